@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from sgpred.models.layers import GraphEncoder, make_phi
+from sgpred.models.packed_lstm import packed_lstm
 
 
 class Recurrent(nn.Module):
@@ -31,24 +32,12 @@ class Recurrent(nn.Module):
         nn.LSTMCell's equations and parameters. The convolution and the LSTM's input projection run
         once per distinct frame of the batch (a frame's result depends on its graph only) and are then
         gathered into the packed layout (Batch.pack_take): the k-th update of every participant is one
-        contiguous block, so the recurrence needs only the hidden-state product per block.
+        contiguous block, so the recurrence needs only the hidden-state product per block
+        (sgpred.models.packed_lstm, which also writes the backward pass by hand).
         """
         z = self.encoder(batch.x, batch.edge_index, batch.edge_attr)  # each distinct frame once
         cell = self.lstm
         gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
-        gates_x = gates_x[batch.pack_take]  # -> the packed layout (see Batch)
-        sizes = batch.pack_sizes
-        weight_hh = cell.weight_hh.t()
-        h = c = z.new_zeros(sizes[0] if sizes else 0, cell.hidden_size)
-        finals = []
-        # split once (its backward is one concatenation; per-step slices would each back-propagate
-        # into a zero tensor of the full size)
-        for k, gx in enumerate(torch.split(gates_x, sizes)):
-            n, keep = sizes[k], sizes[k + 1] if k + 1 < len(sizes) else 0
-            gates = gx + h[:n] @ weight_hh
-            i, f, g, o = gates.chunk(4, dim=1)
-            c = torch.sigmoid(f) * c[:n] + torch.sigmoid(i) * torch.tanh(g)
-            h = torch.sigmoid(o) * torch.tanh(c)
-            finals.append(h[keep:])  # participants whose last update this is (ranks keep .. n-1)
-        last_h = torch.cat(finals[::-1]) if finals else z[:0]  # (S, hidden) by rank
+        gates_x = gates_x.index_select(0, batch.pack_take)  # -> the packed layout (see Batch)
+        last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes)  # (S, hidden) by rank
         return self.phi(last_h[batch.last_rank]).squeeze(-1)

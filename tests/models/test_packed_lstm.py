@@ -1,0 +1,110 @@
+"""The packed LSTM with its hand-written backward equals nn.LSTMCell run step by step under autograd."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from sgpred.models import build_model, model_config
+from sgpred.models.packed_lstm import packed_lstm
+from sgpred.synth.graphs import shard_from_frames
+from sgpred.training.data import FlatGraphs, make_samples
+
+DEVICES = [
+    "cpu",
+    pytest.param("cuda", marks=pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA")),
+]
+
+
+def _reference_lstm(gates_x, weight_hh, sizes):
+    """The same recurrence written with nn.LSTMCell's equations per participant, left to autograd."""
+    hidden = weight_hh.shape[1]
+    rows, start = [], 0
+    for n in sizes:
+        rows.append(gates_x[start : start + n])
+        start += n
+    last = []
+    for rank in range(sizes[0]):
+        h = c = gates_x.new_zeros(hidden)
+        for k, n in enumerate(sizes):
+            if rank >= n:
+                break
+            i, f, g, o = (rows[k][rank] + weight_hh @ h).chunk(4)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+        last.append(h)
+    return torch.stack(last)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("sizes", [[4], [5, 5, 3, 3, 1], [2, 1, 1, 1], [6, 4]])
+def test_forward_and_gradients_equal_the_step_by_step_reference(device, sizes):
+    torch.manual_seed(0)
+    hidden = 3
+    gates_x = torch.randn(sum(sizes), 4 * hidden, dtype=torch.float64, device=device, requires_grad=True)
+    weight = torch.randn(4 * hidden, hidden, dtype=torch.float64, device=device, requires_grad=True)
+    out = packed_lstm(gates_x, weight, sizes)
+    ref = _reference_lstm(gates_x, weight, sizes)
+    assert torch.allclose(out, ref, atol=1e-12)
+    probe = torch.randn_like(out)
+    grads = torch.autograd.grad((out * probe).sum(), (gates_x, weight))
+    ref_grads = torch.autograd.grad((ref * probe).sum(), (gates_x, weight))
+    for got, want in zip(grads, ref_grads, strict=True):
+        assert torch.allclose(got, want, atol=1e-10)
+
+
+def test_gradcheck():
+    torch.manual_seed(1)
+    gates_x = torch.randn(9, 8, dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(8, 2, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda g, w: packed_lstm(g, w, [4, 3, 2]), (gates_x, weight))
+
+
+def _random_frames(seed: int, frames: int = 12, tracks: int = 7) -> list[dict]:
+    """Tracks that come, go and come back (gaps), with random features and edges."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(frames):
+        present = np.flatnonzero(rng.random(tracks) < 0.7)
+        n = len(present)
+        pairs = [(i, j) for i in range(n) for j in range(n) if i != j and rng.random() < 0.4]
+        out.append(
+            {
+                "tracks": present.tolist(),
+                "x": rng.normal(size=(n, 3)).tolist(),
+                "edges": pairs,
+                "edge_attr": rng.normal(size=(len(pairs), 5)).tolist(),
+                "y": rng.normal(size=n).tolist(),
+            }
+        )
+    return out
+
+
+def _reference_model(model, batch):
+    """The recurrent model per step with nn.LSTMCell: absent participants keep their state."""
+    z = model.encoder(batch.x, batch.edge_index, batch.edge_attr)
+    h = z.new_zeros(batch.num_slots, model.lstm.hidden_size)
+    c = torch.zeros_like(h)
+    for t in range(len(batch.step_ptr) - 1):
+        a, b = batch.step_ptr[t], batch.step_ptr[t + 1]
+        slots = batch.slot[a:b]
+        h_new, c_new = model.lstm(z[batch.take[a:b]], (h[slots], c[slots]))
+        h, c = h.index_copy(0, slots, h_new), c.index_copy(0, slots, c_new)
+    return model.phi(h[batch.slot[batch.step_ptr[-2] :]]).squeeze(-1)
+
+
+def test_the_recurrent_model_equals_an_lstm_cell_loop():
+    flat = FlatGraphs.concat([shard_from_frames(_random_frames(3))])
+    samples = make_samples(flat, seq=5)
+    batch = samples.batch(torch.arange(len(samples)))  # overlapping windows share frames
+    assert len(set(batch.pack_sizes)) > 1  # participants with different numbers of updates
+    torch.manual_seed(2)
+    model = build_model(model_config("recurrent", 3, 5)).double()
+    batch.x, batch.edge_attr = batch.x.double(), batch.edge_attr.double()
+    out, ref = model(batch), _reference_model(model, batch)
+    assert torch.allclose(out, ref, atol=1e-10)
+    grads = torch.autograd.grad(out.square().sum(), list(model.parameters()))
+    ref_grads = torch.autograd.grad(ref.square().sum(), list(model.parameters()))
+    for got, want in zip(grads, ref_grads, strict=True):
+        assert torch.allclose(got, want, atol=1e-9)
