@@ -35,6 +35,32 @@ class Standardize(nn.Module):
         return (values - self.mean) / self.std
 
 
+class _EdgeOuterMean(torch.autograd.Function):
+    """agg_i = mean over the edges e = (i, j) of r_e (x) x_j: (m, U), (m, F) -> (n, U * F).
+
+    The same as ``index_add_`` of the broadcast product divided by the degree, with a backward pass
+    that contracts the (m, U, F) gradient with one batched product instead of autograd's broadcast
+    multiply-and-sum over it (about twice as fast on CPU; the edges' tensors are the largest here).
+    """
+
+    @staticmethod
+    def forward(ctx, r: torch.Tensor, xj: torch.Tensor, dst: torch.Tensor, n: int) -> torch.Tensor:
+        outer = torch.einsum("eu,ef->euf", r, xj).reshape(len(r), r.shape[1] * xj.shape[1])
+        deg = torch.bincount(dst, minlength=n).clamp(min=1).to(r.dtype).unsqueeze(1)  # (n, 1)
+        agg = r.new_zeros(n, outer.shape[1]).index_add_(0, dst, outer).div_(deg)
+        ctx.save_for_backward(r, xj, dst, deg)
+        return agg
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        r, xj, dst, deg = ctx.saved_tensors
+        g = (grad / deg).index_select(0, dst).view(len(r), r.shape[1], xj.shape[1])  # (m, U, F)
+        grad_r = torch.bmm(g, xj.unsqueeze(2)).squeeze(2) if ctx.needs_input_grad[0] else None
+        grad_x = torch.bmm(r.unsqueeze(1), g).squeeze(1) if ctx.needs_input_grad[1] else None
+        return grad_r, grad_x, None, None
+
+
 class EdgeMatrixConv(nn.Module):
     """NNConv(aggr="mean", root_weight=True, flow="target_to_source"), computed in a cheaper order.
 
@@ -70,11 +96,7 @@ class EdgeMatrixConv(nn.Module):
         r = first(edge_attr)  # (m, U)
         r1 = torch.cat([r, r.new_ones(len(r), 1)], dim=1)  # (m, U + 1)
         i, j = edge_index[0], edge_index[1]  # i hears j
-        outer = (r1.unsqueeze(2) * x[j].unsqueeze(1)).flatten(1)  # (m, (U + 1) * in)
-        n = x.shape[0]
-        agg = x.new_zeros(n, outer.shape[1]).index_add_(0, i, outer)
-        deg = torch.bincount(i, minlength=n).clamp(min=1).to(x.dtype)
-        agg = agg / deg.unsqueeze(1)
+        agg = _EdgeOuterMean.apply(r1, x[j], i, x.shape[0])  # (n, (U + 1) * in): mean of r1 (x) x_j
         u = r.shape[1]
         # last.weight: (in * out, U) -> (U, in, out); last.bias: (in * out,) -> (1, in, out)
         w = last.weight.t().reshape(u, self.in_channels, self.out_channels)

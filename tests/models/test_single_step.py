@@ -124,14 +124,26 @@ def test_edge_matrix_conv_equals_torch_geometric_nnconv(in_dim):
     torch.manual_seed(2)
     ours, pyg = make_conv("nnconv", in_dim, 64, 5, 32), make_conv("pyg-nnconv", in_dim, 64, 5, 32)
     pyg.load_state_dict(ours.state_dict())
-    x = torch.randn(40, in_dim)
+    x = torch.randn(40, in_dim, requires_grad=True)  # as in a second step: the input has a gradient
     edges = torch.randint(0, 30, (2, 120))  # nodes 30..39 have no edges
     eattr = torch.randn(120, 5)
     a, b = ours(x, edges, eattr), pyg(x, edges, eattr)
     assert torch.allclose(a, b, atol=1e-5)
     names = sorted(dict(ours.named_parameters()))
     assert names == sorted(dict(pyg.named_parameters()))
-    ga = torch.autograd.grad(a.square().sum(), [dict(ours.named_parameters())[k] for k in names])
-    gb = torch.autograd.grad(b.square().sum(), [dict(pyg.named_parameters())[k] for k in names])
-    for name, u, v in zip(names, ga, gb, strict=True):
+    ga = torch.autograd.grad(a.square().sum(), [dict(ours.named_parameters())[k] for k in names] + [x])
+    gb = torch.autograd.grad(b.square().sum(), [dict(pyg.named_parameters())[k] for k in names] + [x])
+    for name, u, v in zip([*names, "x"], ga, gb, strict=True):
         assert u.shape == v.shape and torch.allclose(u, v, rtol=1e-4, atol=1e-4), name
+
+
+def test_a_batch_without_edges_trains():
+    """No edge anywhere (single pedestrians): messages are zero and the backward pass still runs."""
+    from sgpred.models.layers import make_conv
+
+    conv = make_conv("nnconv", 3, 64, 5, 32)
+    x = torch.randn(4, 3, requires_grad=True)
+    out = conv(x, torch.zeros(2, 0, dtype=torch.long), torch.zeros(0, 5))
+    assert torch.allclose(out, conv.lin(x) + conv.bias)
+    out.square().sum().backward()
+    assert x.grad is not None and conv.nn[0].weight.grad is not None
