@@ -26,7 +26,7 @@ import torch
 from sgpred.models import build_model, model_config
 from sgpred.training.config import auto_batch_chunk, auto_batch_size
 from sgpred.training.data import load_flat, make_samples, open_graphs, resolve_target
-from sgpred.training.loop import evaluate, masked_l1, select_dataset
+from sgpred.training.loop import auto_threads, evaluate, masked_l1, select_dataset
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split
 
@@ -95,10 +95,10 @@ def main() -> None:
     ap.add_argument(
         "--every", type=int, default=1, help="keep every K-th target frame (sgpred train --every)"
     )
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=0, help="CPU threads (0 = sgpred train's default)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads)
+    torch.set_num_threads(args.threads or auto_threads())
 
     tmp = None
     if args.graphs is None:

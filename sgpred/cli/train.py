@@ -69,7 +69,11 @@ def train_command(
         None, "--dataset", help="Train on this dataset's graphs (needed when several)."
     ),
     device: str = typer.Option(None, "--device", help="auto | cpu | cuda  [default: auto]"),
-    threads: int = typer.Option(None, "--threads", help="CPU threads (0 = one thread)  [default: 0]"),
+    threads: int = typer.Option(
+        None,
+        "--threads",
+        help="CPU threads (0 = the available cores, at most 4; a resumed run keeps its count)  [default: 0]",
+    ),
     seed: int = typer.Option(None, "--seed", help="Seed (default: the global --seed)."),
     config: Path = typer.Option(
         None, "--config", "-c", help="JSON or TOML file of options; flags override it."

@@ -59,14 +59,31 @@ def pick_device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def set_determinism(seed: int, device: torch.device, threads: int = 0) -> int:
-    """Seed torch, force deterministic kernels, fix the CPU thread count (0: one thread).
+MAX_AUTO_THREADS = 4
 
-    One thread by default: the graphs are small, so kernels do not profit from more threads (measured:
-    two threads were slower on two cores), and results then do not depend on the machine's core count.
-    The thread count is part of determinism on CPU (reduction order); it is recorded in the run.
+
+def auto_threads() -> int:
+    """The CPU threads a run gets by default: the cores this process may use, at most MAX_AUTO_THREADS.
+
+    Measured on 2 cores (docs/training.md): two threads make the default batch sizes 1.4-1.5x faster
+    than one and leave batch size 1 unchanged. More than 4 threads were not measured; the matrices
+    here (about a thousand rows) are too small to split much further. Several trainings sharing the
+    cores should each get ``--threads 1``: oversubscribed threads wait for each other.
     """
-    n = threads or 1
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, MAX_AUTO_THREADS))
+
+
+def set_determinism(seed: int, device: torch.device, threads: int = 0) -> int:
+    """Seed torch, force deterministic kernels, fix the CPU thread count (0: auto_threads()).
+
+    The thread count is part of determinism on CPU (reduction order): it is recorded in the run, and
+    a resumed run keeps the count it started with.
+    """
+    n = threads or auto_threads()
     torch.set_num_threads(n)
     torch.manual_seed(seed)
     if device.type == "cuda":
@@ -280,7 +297,8 @@ def train(
     device = pick_device(cfg.device)
     saved = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled())
     try:
-        threads = set_determinism(cfg.seed, device, cfg.threads)
+        threads = cfg.threads or (_recorded_threads(run_dir) if status == "resume" else 0)
+        threads = set_determinism(cfg.seed, device, threads)
         return _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb)
     finally:  # the process (a demo, a notebook) gets its own settings back
         torch.set_num_threads(saved[0])
@@ -453,6 +471,11 @@ def _summary(state: dict, *, stop_reason: str, finished: bool, train_time: float
         "train_time_s": train_time,
         "train_graphs_per_s": graphs / train_time if train_time > 0 else 0.0,
     }
+
+
+def _recorded_threads(run_dir: Path) -> int:
+    """The thread count an interrupted run was started with (0 when it did not record one)."""
+    return int(read_json(run_dir / "config.json").get("runtime", {}).get("threads", 0))
 
 
 def _check_existing(run_dir: Path, resolved: dict, *, resume: bool, force: bool) -> str:

@@ -103,6 +103,31 @@ def test_resume_equals_uninterrupted(graphs, tmp_path, model):
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
+def test_threads_default_to_the_cores_and_a_resumed_run_keeps_its_count(graphs, tmp_path, monkeypatch):
+    from sgpred.training import loop
+
+    monkeypatch.setattr(loop, "auto_threads", lambda: 2)
+    seen = []
+    on_epoch = Callbacks(on_epoch=lambda row: seen.append(torch.get_num_threads()))
+    before = torch.get_num_threads()
+    res = train(_cfg(name="auto", epochs=1), graphs, tmp_path, callbacks=on_epoch)
+    assert load_run_config(res.run_dir)["runtime"]["threads"] == 2 and seen == [2]
+    assert torch.get_num_threads() == before  # the caller's setting comes back
+
+    class Interrupt(Exception):
+        pass
+
+    def stop(row):
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(_cfg(name="cut", threads=1), graphs, tmp_path, callbacks=Callbacks(on_epoch=stop))
+    seen.clear()
+    resumed = train(_cfg(name="cut"), graphs, tmp_path, resume=True, callbacks=on_epoch)  # threads 0
+    assert resumed.status == "resumed" and set(seen) == {1}
+    assert load_run_config(resumed.run_dir)["runtime"]["threads"] == 1
+
+
 def test_finished_run_is_skipped_and_a_changed_one_refused(graphs, tmp_path):
     train(_cfg(name="r"), graphs, tmp_path)
     assert train(_cfg(name="r"), graphs, tmp_path).status == "skipped"
