@@ -40,7 +40,8 @@ class _EdgeOuterMean(torch.autograd.Function):
 
     The same as ``index_add_`` of the broadcast product divided by the degree, with a backward pass
     that contracts the (m, U, F) gradient with one batched product instead of autograd's broadcast
-    multiply-and-sum over it (about twice as fast on CPU; the edges' tensors are the largest here).
+    multiply-and-sum over it (that contraction measured 1.9x faster on CPU; the edges' tensors are the
+    largest here).
     """
 
     @staticmethod
