@@ -26,7 +26,7 @@ import torch
 from sgpred.models import build_model, model_config
 from sgpred.training.config import auto_batch_chunk, auto_batch_size
 from sgpred.training.data import load_flat, make_samples, open_graphs, resolve_target
-from sgpred.training.loop import auto_threads, evaluate, masked_l1, select_dataset
+from sgpred.training.loop import auto_threads, evaluate, select_dataset, train_step
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split
 
@@ -54,11 +54,7 @@ def train_rate(
         a = time.perf_counter()
         b = samples.batch(rows)
         load += time.perf_counter() - a
-        loss, _ = masked_l1(model(b), b)
-        opt.zero_grad(set_to_none=True)
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-        opt.step()
+        train_step(model, b, opt, 1.0)
         done += len(rows)
         total = time.perf_counter() - t0
         if not full_epoch and total > seconds:

@@ -119,6 +119,18 @@ def masked_l1(pred: torch.Tensor, batch) -> tuple[torch.Tensor, int]:
     return err.mean(), int(err.numel())
 
 
+def train_step(
+    model: torch.nn.Module, batch, opt: torch.optim.Optimizer, clip: float
+) -> tuple[torch.Tensor, int]:
+    """One optimiser step on ``batch``: L1 loss, backward, gradient-norm clipping, step -> (loss, nodes)."""
+    loss, n = masked_l1(model(batch), batch)
+    opt.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
+    opt.step()
+    return loss, n
+
+
 @torch.no_grad()
 def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[str, float]:
     """L1 and MSE summed over every labelled target node of ``samples`` (then divided once).
@@ -380,11 +392,7 @@ def _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb) -
             tb = time.perf_counter()
             batch = train_s.batch(rows)
             t_batches += time.perf_counter() - tb
-            loss, n = masked_l1(model(batch), batch)
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.clip)
-            opt.step()
+            loss, n = train_step(model, batch, opt, cfg.clip)
             abs_sum += float(loss.detach()) * n
             count += n
             if cb.on_batch and (k % 20 == 0 or k == n_batches - 1):
