@@ -6,6 +6,12 @@ product per step, a broadcast per gate) cost more than the forward pass. Here th
 the activations it needs, the backward pass walks the steps in reverse with plain tensor operations,
 and the gradient of the recurrent weight is one product over all steps at the end.
 
+Few operations per step: whatever does not depend on the recurrence (the activations' slopes, the
+factors of the gate gradients) is computed for all steps at once, before the loop. tanh is written as
+tanh(x) = 1 - 2 sigmoid(-2x): on this CPU build sigmoid is about twice as fast as tanh, and with g's
+pre-activation scaled by -2 in advance, one sigmoid covers all four gates and the products that use
+g or tanh(c) become single ``addcmul`` calls.
+
 Packed layout (as ``torch.nn.utils.rnn.PackedSequence``): participants are ranked by their number of
 updates, longest first; update k of every participant that has one is row ``offsets[k] + rank`` of the
 input, so the k-th block holds ranks ``0 .. sizes[k] - 1`` and ``sizes`` is non-increasing. A
@@ -25,104 +31,107 @@ def _offsets(sizes: list[int]) -> list[int]:
     return out + [total]
 
 
-def _tanh_(t: torch.Tensor) -> torch.Tensor:
-    """In place: tanh(x) = 2 sigmoid(2x) - 1; on this CPU build sigmoid is about twice as fast as tanh."""
-    return t.mul_(2).sigmoid_().mul_(2).sub_(1)
-
-
-def _gate_activations(gates: torch.Tensor, hidden: int) -> None:
-    """In place: sigmoid on the i, f and o columns, tanh on g (nn.LSTMCell's order i, f, g, o).
-
-    One sigmoid over the whole contiguous block, with g's columns scaled so that 2 sigmoid(2x) - 1 = tanh.
-    """
-    g = gates[:, 2 * hidden : 3 * hidden]
-    g.mul_(2)
-    gates.sigmoid_()
-    g.mul_(2).sub_(1)
+def _previous_rows(t: torch.Tensor, sizes: list[int], off: list[int]) -> torch.Tensor:
+    """(n - sizes[0], H): for every row of updates 1.., the same participant's row of its previous update."""
+    if len(sizes) < 2:
+        return t[:0]
+    return torch.cat([t[off[k - 1] : off[k - 1] + sizes[k]] for k in range(1, len(sizes))])
 
 
 class PackedLSTM(torch.autograd.Function):
-    """(gates_x (n, 4H), weight_hh (4H, H), sizes) -> each participant's last hidden state (sizes[0], H).
+    """(gates_x (u, 4H), weight_hh (4H, H), sizes, take) -> each participant's last hidden state
+    (sizes[0], H).
 
-    ``gates_x`` is the input projection with both biases, W_ih x + b_ih + b_hh, in the packed layout;
-    ``weight_hh`` is nn.LSTMCell's. Row r of the result is the participant of rank r.
+    ``gates_x`` is the input projection with both biases, W_ih x + b_ih + b_hh; ``take`` (n,) picks its
+    rows into the packed layout (None: ``gates_x`` already is in it, u = n). Gathering here saves a copy
+    of the packed rows, and the backward pass sums their gradients back into gates_x's rows.
+    ``weight_hh`` is nn.LSTMCell's (gate order i, f, g, o). Row r of the result is the participant of
+    rank r.
     """
 
     @staticmethod
-    def forward(ctx, gates_x: torch.Tensor, weight_hh: torch.Tensor, sizes: list[int]) -> torch.Tensor:
+    def forward(
+        ctx, gates_x: torch.Tensor, weight_hh: torch.Tensor, sizes: list[int], take: torch.Tensor | None
+    ) -> torch.Tensor:
         hidden = weight_hh.shape[1]
+        g_cols = slice(2 * hidden, 3 * hidden)
         off = _offsets(sizes)
-        acts = torch.empty_like(gates_x)  # (n, 4H) i, f, g, o after their activations
-        cells = gates_x.new_empty(len(gates_x), hidden)  # (n, H) c after each update
-        tanh_c = torch.empty_like(cells)
+        # acts: (n, 4H) sigmoid(i), sigmoid(f), s_g = sigmoid(-2 g_pre), sigmoid(o); tanh(g_pre) = 1 - 2 s_g
+        acts = gates_x.clone(memory_format=torch.contiguous_format)
+        acts[:, g_cols] *= -2
+        if take is not None:
+            acts = acts.index_select(0, take)
+        w = weight_hh.clone()
+        w[g_cols] *= -2
+        w = w.t()
+        cells = acts.new_empty(len(acts), hidden)  # (n, H) c after each update
+        u = torch.empty_like(cells)  # (n, H) sigmoid(-2c): tanh(c) = 1 - 2u
         hs = torch.empty_like(cells)  # (n, H) h after each update
         last = gates_x.new_empty(sizes[0] if sizes else 0, hidden)
-        w = weight_hh.t()
         for k, n in enumerate(sizes):
             a, b = off[k], off[k + 1]
-            act, c = acts[a:b], cells[a:b]
-            if k == 0:
-                act.copy_(gates_x[a:b])
-            else:
-                torch.addmm(gates_x[a:b], hs[off[k - 1] : off[k - 1] + n], w, out=act)
-            _gate_activations(act, hidden)
-            i, f, g, o = act.chunk(4, dim=1)
-            torch.mul(i, g, out=c)
+            act, c, uk = acts[a:b], cells[a:b], u[a:b]
+            if k:
+                act.addmm_(hs[off[k - 1] : off[k - 1] + n], w)
+            act.sigmoid_()
+            i, f, s_g, o = act.chunk(4, dim=1)
+            torch.addcmul(i, i, s_g, value=-2, out=c)  # i tanh(g) = i (1 - 2 s_g)
             if k:
                 c.addcmul_(f, cells[off[k - 1] : off[k - 1] + n])
-            _tanh_(tanh_c[a:b].copy_(c))
-            torch.mul(o, tanh_c[a:b], out=hs[a:b])
+            torch.mul(c, -2, out=uk).sigmoid_()
+            torch.addcmul(o, o, uk, value=-2, out=hs[a:b])  # o tanh(c)
             keep = sizes[k + 1] if k + 1 < len(sizes) else 0
-            last[keep:n] = hs[a + keep : b]  # participants whose last update this is
-        ctx.sizes = sizes
-        ctx.save_for_backward(weight_hh, acts, cells, tanh_c, hs)
+            if keep < n:
+                last[keep:n] = hs[a + keep : b]  # participants whose last update this is
+        ctx.sizes, ctx.rows = sizes, len(gates_x)
+        ctx.save_for_backward(weight_hh, acts, cells, u, hs, take)
         return last
 
     @staticmethod
     @torch.autograd.function.once_differentiable
     def backward(ctx, grad_last: torch.Tensor):
-        weight_hh, acts, cells, tanh_c, hs = ctx.saved_tensors
+        weight_hh, acts, cells, u, hs, take = ctx.saved_tensors
         sizes = ctx.sizes
         hidden = weight_hh.shape[1]
         off = _offsets(sizes)
         d_gates = torch.empty_like(acts)  # (n, 4H): the gradient of gates_x, in the packed layout
         dh = acts.new_zeros(sizes[0] if sizes else 0, hidden)  # dL/dh of the current update, by rank
         dc = torch.zeros_like(dh)
-        one = acts.new_ones(())
+        grad_w = torch.zeros_like(weight_hh)
+        zero = acts.new_zeros(())
+        # Step by step, so that each step's rows are still in the cache; the recurrent weight's
+        # gradient is accumulated per step for the same reason (measured faster than one product).
         for k in range(len(sizes) - 1, -1, -1):
             n, a, b = sizes[k], off[k], off[k + 1]
             keep = sizes[k + 1] if k + 1 < len(sizes) else 0
-            dh[keep:n] = grad_last[keep:n]  # their last update: only the output's gradient
-            dc[keep:n] = 0
-            act, tc, d = acts[a:b], tanh_c[a:b], d_gates[a:b]
-            i, f, g, o = act.chunk(4, dim=1)
+            if keep < n:
+                dh[keep:n] = grad_last[keep:n]  # their last update: only the output's gradient
+                dc[keep:n] = 0
+            act, uk, d, dhk, dck = acts[a:b], u[a:b], d_gates[a:b], dh[:n], dc[:n]
+            i, f, s_g, o = act.chunk(4, dim=1)
             di, df, dg, do = d.chunk(4, dim=1)
-            dhk, dck = dh[:n], dc[:n]
-            torch.mul(dhk, tc, out=do)  # dL/do
-            dck.addcmul_(dhk, torch.addcmul(o, o * tc, tc, value=-1))  # += dL/dh o tanh'(c)
-            torch.mul(dck, g, out=di)
-            torch.mul(dck, i, out=dg)
+            torch.addcmul(dhk, dhk, uk, value=-2, out=do)  # dL/do = dh tanh(c) = dh (1 - 2u)
+            # dL/dc += dh o tanh'(c), tanh'(c) = 4 u (1 - u)
+            dck.addcmul_(dhk, torch.addcmul(uk, uk, uk, value=-1).mul_(o), value=4)
+            torch.addcmul(dck, dck, s_g, value=-2, out=di)  # dc tanh(g)
+            torch.addcmul(zero, dck, i, value=4, out=dg)  # dc i, times the 4 of tanh' = 4 s_g (1 - s_g)
             if k:
                 torch.mul(dck, cells[off[k - 1] : off[k - 1] + n], out=df)
             else:
                 df.zero_()
             dck.mul_(f)  # -> dL/dc of the previous update
-            # through the activations: sigmoid' = s (1 - s) (all four blocks at once), tanh' = 1 - t^2
-            slope = torch.addcmul(act, act, act, value=-1)
-            torch.addcmul(one, g, g, value=-1, out=slope[:, 2 * hidden : 3 * hidden])
-            d.mul_(slope)
+            d.mul_(torch.addcmul(act, act, act, value=-1))  # through the sigmoids: s (1 - s)
             if k:
+                h_prev = hs[off[k - 1] : off[k - 1] + n]
                 torch.mm(d, weight_hh, out=dhk)  # -> dL/dh of the previous update
-        grad_w = None
-        if ctx.needs_input_grad[1] and len(sizes) > 1:
-            # gates_k = gates_x_k + h_{k-1}[:n_k] W^T for k >= 1: dW = sum_k d_gates_k^T h_{k-1}[:n_k]
-            prev = torch.cat([hs[off[k - 1] : off[k - 1] + sizes[k]] for k in range(1, len(sizes))])
-            grad_w = d_gates[off[1] :].t() @ prev
-        elif ctx.needs_input_grad[1]:
-            grad_w = torch.zeros_like(weight_hh)
-        return d_gates, grad_w, None
+                grad_w.addmm_(d.t(), h_prev)  # gates_k = gates_x_k + h_{k-1}[:n] W^T
+        if take is not None:  # back from the packed layout to the rows of gates_x
+            d_gates = d_gates.new_zeros(ctx.rows, d_gates.shape[1]).index_add_(0, take, d_gates)
+        return d_gates, grad_w if ctx.needs_input_grad[1] else None, None, None
 
 
-def packed_lstm(gates_x: torch.Tensor, weight_hh: torch.Tensor, sizes: list[int]) -> torch.Tensor:
+def packed_lstm(
+    gates_x: torch.Tensor, weight_hh: torch.Tensor, sizes: list[int], take: torch.Tensor | None = None
+) -> torch.Tensor:
     """See PackedLSTM: the last hidden state of each participant, by rank."""
-    return PackedLSTM.apply(gates_x, weight_hh, list(sizes))
+    return PackedLSTM.apply(gates_x, weight_hh, list(sizes), take)

@@ -38,6 +38,6 @@ class Recurrent(nn.Module):
         z = self.encoder(batch.x, batch.edge_index, batch.edge_attr)  # each distinct frame once
         cell = self.lstm
         gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
-        gates_x = gates_x.index_select(0, batch.pack_take)  # -> the packed layout (see Batch)
-        last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes)  # (S, hidden) by rank
+        # rows batch.pack_take of gates_x form the packed layout (see Batch)
+        last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes, batch.pack_take)  # (S, H) by rank
         return self.phi(last_h[batch.last_rank]).squeeze(-1)

@@ -54,6 +54,24 @@ def test_forward_and_gradients_equal_the_step_by_step_reference(device, sizes):
         assert torch.allclose(got, want, atol=1e-10)
 
 
+def test_gathering_rows_equals_passing_them_gathered():
+    """``take`` (rows may repeat, as frames shared by samples do) gathers inside, and its backward sums."""
+    torch.manual_seed(3)
+    sizes = [4, 3, 3, 1]
+    rows = torch.randn(5, 8, dtype=torch.float64, requires_grad=True)
+    weight = torch.randn(8, 2, dtype=torch.float64, requires_grad=True)
+    take = torch.tensor([0, 1, 1, 4, 2, 0, 3, 3, 2, 4, 0])
+    out = packed_lstm(rows, weight, sizes, take)
+    ref = packed_lstm(rows[take], weight, sizes)
+    assert torch.equal(out, ref)
+    probe = torch.randn_like(out)
+    grads = torch.autograd.grad((out * probe).sum(), (rows, weight))
+    ref_grads = torch.autograd.grad((ref * probe).sum(), (rows, weight))
+    for got, want in zip(grads, ref_grads, strict=True):
+        assert torch.allclose(got, want, atol=1e-12)
+    assert torch.autograd.gradcheck(lambda r, w: packed_lstm(r, w, sizes, take), (rows, weight))
+
+
 def test_gradcheck():
     torch.manual_seed(1)
     gates_x = torch.randn(9, 8, dtype=torch.float64, requires_grad=True)
