@@ -218,12 +218,13 @@ class Batch:
     target: torch.Tensor  # (n_last,) bool: labelled target nodes (the loss and the metrics use these)
     num_graphs: int  # B
     take: torch.Tensor | None = None  # (n,) row of ``x`` (and of the convolution output) per position
-    # The LSTM's packed layout (recurrent batches only): a participant's updates are its present
-    # positions in step order (absent: state kept = step skipped; first presence: zero state). Ranking
+    # The LSTM's packed layout (recurrent batches only), over the participants present in the last
+    # step (only their states reach a prediction): a participant's updates are its present positions
+    # in step order (absent: state kept = step skipped; first presence: zero state). Ranking
     # participants by their number of updates, longest first, makes the k-th updates of all of them a
     # prefix of ``pack_sizes[k]`` rows: rows off_k : off_k + pack_sizes[k] of ``pack_take`` (rows of the
     # convolution output), no per-step gather or scatter of states.
-    pack_take: torch.Tensor | None = None  # (n,)
+    pack_take: torch.Tensor | None = None  # (n_live,)
     pack_sizes: list[int] | None = None  # (K,) participants with more than k updates, K <= T
     last_rank: torch.Tensor | None = None  # (n_last,) rank of each predicted node's participant
 
@@ -331,7 +332,13 @@ class Samples:
         keys = (owner % b) * flat.num_tracks + flat.track[node]
         uniq_slot, slot = torch.unique(keys, return_inverse=True)
         last = node[step_ptr[-2] :]
-        pack_take, pack_sizes, rank = _pack(slot, len(uniq_slot))
+        # Only participants present in the last step enter the LSTM: the others' states never reach
+        # a prediction (they shaped their neighbours through the convolution, which sees every node).
+        live = torch.zeros(len(uniq_slot), dtype=torch.bool, device=slot.device)
+        live[slot[step_ptr[-2] :]] = True
+        live_pos = torch.nonzero(live[slot]).squeeze(1)  # (n_live,) positions, still step-major
+        live_id = torch.cumsum(live, 0) - 1  # slot -> its number among the live slots
+        pack_rel, pack_sizes, rank = _pack(live_id[slot[live_pos]], int(live.sum()))
         return Batch(
             x=flat.x[unode],
             edge_index=ei,
@@ -344,9 +351,9 @@ class Samples:
             target=self.target_mask[last],
             num_graphs=b,
             take=take,
-            pack_take=take[pack_take],
+            pack_take=take[live_pos[pack_rel]],
             pack_sizes=pack_sizes,
-            last_rank=rank[slot[step_ptr[-2] :]],
+            last_rank=rank[live_id[slot[step_ptr[-2] :]]],
         )
 
     def labelled_nodes(self) -> int:

@@ -117,6 +117,8 @@ def test_the_recurrent_model_equals_an_lstm_cell_loop():
     samples = make_samples(flat, seq=5)
     batch = samples.batch(torch.arange(len(samples)))  # overlapping windows share frames
     assert len(set(batch.pack_sizes)) > 1  # participants with different numbers of updates
+    # some participants left before their sample's last frame: they stay out of the LSTM
+    assert batch.pack_sizes[0] < batch.num_slots
     torch.manual_seed(2)
     model = build_model(model_config("recurrent", 3, 5)).double()
     batch.x, batch.edge_attr = batch.x.double(), batch.edge_attr.double()
