@@ -65,8 +65,8 @@ MAX_AUTO_THREADS = 4
 def auto_threads() -> int:
     """The CPU threads a run gets by default: the cores this process may use, at most MAX_AUTO_THREADS.
 
-    Measured on 2 idle cores (docs/training.md): two threads train the default batch sizes 1.3-1.4x
-    faster than one and leave batch size 1 within 7%. More than 2 threads were not measured; the cap
+    Measured on 2 idle cores (docs/training.md): two threads train the default batch sizes 1.3-1.6x
+    faster than one and leave batch size 1 within 6%. More than 2 threads were not measured; the cap
     is a guess that the matrices here (about a thousand rows) gain little from more. Several trainings
     sharing the cores should each get ``--threads 1``: oversubscribed threads wait for each other.
     """
