@@ -3,14 +3,13 @@
 The recurrent model's LSTM runs T steps over a few thousand participants. Left to autograd, each step
 records a dozen small operations whose backward passes (a zero-padded copy per slice, a weight-gradient
 product per step, a broadcast per gate) cost more than the forward pass. Here the forward pass keeps
-the activations it needs, the backward pass walks the steps in reverse with plain tensor operations,
-and the gradient of the recurrent weight is one product over all steps at the end.
+the activations it needs, and the backward pass walks the steps in reverse with plain tensor
+operations, step by step so that each step's rows are still in cache (computing the slopes for all
+steps at once was measured slower: full-size temporaries do not fit in cache).
 
-Few operations per step: whatever does not depend on the recurrence (the activations' slopes, the
-factors of the gate gradients) is computed for all steps at once, before the loop. tanh is written as
-tanh(x) = 1 - 2 sigmoid(-2x): on this CPU build sigmoid is about twice as fast as tanh, and with g's
-pre-activation scaled by -2 in advance, one sigmoid covers all four gates and the products that use
-g or tanh(c) become single ``addcmul`` calls.
+Few operations per step: tanh is written as tanh(x) = 1 - 2 sigmoid(-2x). On this CPU build sigmoid is
+about twice as fast as tanh, and with g's pre-activation scaled by -2 in advance, one sigmoid covers all
+four gates and the products that use g or tanh(c) become single ``addcmul`` calls.
 
 Packed layout (as ``torch.nn.utils.rnn.PackedSequence``): participants are ranked by their number of
 updates, longest first; update k of every participant that has one is row ``offsets[k] + rank`` of the
@@ -29,13 +28,6 @@ def _offsets(sizes: list[int]) -> list[int]:
         out.append(total)
         total += n
     return out + [total]
-
-
-def _previous_rows(t: torch.Tensor, sizes: list[int], off: list[int]) -> torch.Tensor:
-    """(n - sizes[0], H): for every row of updates 1.., the same participant's row of its previous update."""
-    if len(sizes) < 2:
-        return t[:0]
-    return torch.cat([t[off[k - 1] : off[k - 1] + sizes[k]] for k in range(1, len(sizes))])
 
 
 class PackedLSTM(torch.autograd.Function):
