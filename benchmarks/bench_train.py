@@ -38,6 +38,15 @@ def synthetic_graphs(root: Path, scenes: int, frames: int) -> Path:
     return make_graphs_folder(root, scenes=scenes, frames=frames, seed=0, spawn_every=22)
 
 
+def _warm_up(samples, model) -> None:
+    """One untimed forward and backward pass: the first one in a process imports numba and loads the
+    compiled aggregation loops (about half a second, once per training run), which would otherwise
+    weigh on a one-epoch measurement."""
+    batch = samples.batch(torch.arange(min(len(samples), 2)))
+    model(batch).sum().backward()
+    model.zero_grad(set_to_none=True)
+
+
 def train_rate(
     samples, model_kind: str, seq: int, batch: int, chunk: int, seconds: float, full_epoch: bool
 ) -> dict:
@@ -47,6 +56,7 @@ def train_rate(
     model.encoder.fit_normalization(flat.x, flat.edge_attr)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=True)
     perm = EpochSampler(samples, chunk).epoch(torch.Generator().manual_seed(0))
+    _warm_up(samples, model)
     load = total = 0.0
     done = 0
     t0 = time.perf_counter()

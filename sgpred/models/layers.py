@@ -7,6 +7,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from sgpred.models.edge_outer import edge_outer_mean
+
 
 class Standardize(nn.Module):
     """(x - mean) / std with statistics from the training split, kept as buffers (saved in state_dict).
@@ -35,33 +37,6 @@ class Standardize(nn.Module):
         return (values - self.mean) / self.std
 
 
-class _EdgeOuterMean(torch.autograd.Function):
-    """agg_i = mean over the edges e = (i, j) of r_e (x) x_j: (m, U), (m, F) -> (n, U * F).
-
-    The same as ``index_add_`` of the broadcast product divided by the degree, with a backward pass
-    that contracts the (m, U, F) gradient with one batched product instead of autograd's broadcast
-    multiply-and-sum over it (that contraction measured 1.9x faster on CPU; the edges' tensors are the
-    largest here).
-    """
-
-    @staticmethod
-    def forward(ctx, r: torch.Tensor, xj: torch.Tensor, dst: torch.Tensor, n: int) -> torch.Tensor:
-        outer = torch.einsum("eu,ef->euf", r, xj).reshape(len(r), r.shape[1] * xj.shape[1])
-        deg = torch.bincount(dst, minlength=n).clamp(min=1).to(r.dtype).unsqueeze(1)  # (n, 1)
-        agg = r.new_zeros(n, outer.shape[1]).index_add_(0, dst, outer).div_(deg)
-        ctx.save_for_backward(r, xj, dst, deg)
-        return agg
-
-    @staticmethod
-    @torch.autograd.function.once_differentiable
-    def backward(ctx, grad: torch.Tensor):
-        r, xj, dst, deg = ctx.saved_tensors
-        g = (grad / deg).index_select(0, dst).view(len(r), r.shape[1], xj.shape[1])  # (m, U, F)
-        grad_r = torch.bmm(g, xj.unsqueeze(2)).squeeze(2) if ctx.needs_input_grad[0] else None
-        grad_x = torch.bmm(r.unsqueeze(1), g).squeeze(1) if ctx.needs_input_grad[1] else None
-        return grad_r, grad_x, None, None
-
-
 class EdgeMatrixConv(nn.Module):
     """NNConv(aggr="mean", root_weight=True, flow="target_to_source"), computed in a cheaper order.
 
@@ -69,10 +44,10 @@ class EdgeMatrixConv(nn.Module):
     r -> W r + c (r = the hidden ReLU layer, 32) whose output is viewed as an in x out matrix. Because
     that last layer and the mean are linear, the per-edge matrices need not exist:
 
-        mean_j x_j (sum_u r_iju W_u + C) = [mean_j (r_ij, 1) (x) x_j] . [W_1 .. W_U, C]
+        mean_j x_j (sum_u r_iju W_u + C) = [mean_j x_j (x) (r_ij, 1)] . [W_1 .. W_U, C]
 
-    so each edge contributes a (U+1) x in outer product, averaged per node, and one matrix product per
-    *node* maps it to the output. The same parameters (``nn``, ``lin``, ``bias``, as NNConv names them)
+    so each edge contributes an in x (U+1) outer product, averaged per node (sgpred.models.edge_outer),
+    and one matrix product per *node* maps it to the output. The same parameters (``nn``, ``lin``, ``bias``, as NNConv names them)
     and the same result as NNConv up to float rounding (a test checks it), about edges/node times
     fewer operations. Nodes without edges get m_i = 0.
     """
@@ -96,13 +71,12 @@ class EdgeMatrixConv(nn.Module):
         first, last = self.nn[:-1], self.nn[-1]
         r = first(edge_attr)  # (m, U)
         r1 = torch.cat([r, r.new_ones(len(r), 1)], dim=1)  # (m, U + 1)
-        i, j = edge_index[0], edge_index[1]  # i hears j
-        agg = _EdgeOuterMean.apply(r1, x[j], i, x.shape[0])  # (n, (U + 1) * in): mean of r1 (x) x_j
+        agg = edge_outer_mean(x, r1, edge_index)  # (n, in * (U + 1)): mean over (i, j) of x_j (x) r1
         u = r.shape[1]
         # last.weight: (in * out, U) -> (U, in, out); last.bias: (in * out,) -> (1, in, out)
         w = last.weight.t().reshape(u, self.in_channels, self.out_channels)
         w = torch.cat([w, last.bias.reshape(1, self.in_channels, self.out_channels)], dim=0)
-        m = agg @ w.reshape((u + 1) * self.in_channels, self.out_channels)
+        m = agg @ w.transpose(0, 1).reshape(self.in_channels * (u + 1), self.out_channels)
         return self.lin(x) + m + self.bias
 
 

@@ -108,6 +108,7 @@ class FlatGraphs:
     """Many scenes' graphs concatenated. G graphs, N nodes, M edges; shapes as in GraphShard.
 
     ``track`` is made global (unique across scenes) so a (sample, track) pair names one participant;
+    each graph's edges are sorted by their first node (see _edges_by_hearer);
     ``graph_scene`` (G,) indexes ``scenes``; ``node_track_name`` recovers the original track id string.
     """
 
@@ -155,6 +156,12 @@ class FlatGraphs:
             e_off += int(s.edge_ptr[-1])
             t_off += len(s.track_ids)
         cat = torch.cat
+        edge_ptr = cat(edge_ptr)
+        edge_index = cat([s.edge_index for s in shards], dim=1).long()
+        edge_attr = cat([s.edge_attr for s in shards]).float()
+        order = _edges_by_hearer(edge_ptr, edge_index)
+        if order is not None:
+            edge_index, edge_attr = edge_index[:, order], edge_attr[order]
         return cls(
             scenes=[s.scene for s in shards],
             datasets=[s.dataset for s in shards],
@@ -164,10 +171,10 @@ class FlatGraphs:
                 [torch.full((s.num_graphs,), k, dtype=torch.int64) for k, s in enumerate(shards)]
             ),
             node_ptr=cat(node_ptr),
-            edge_ptr=cat(edge_ptr),
+            edge_ptr=edge_ptr,
             x=cat([s.x for s in shards]).float(),
-            edge_index=cat([s.edge_index for s in shards], dim=1).long(),
-            edge_attr=cat([s.edge_attr for s in shards]).float(),
+            edge_index=edge_index,
+            edge_attr=edge_attr,
             y=cat([s.y for s in shards]).float(),
             y_mask=cat([s.y_mask for s in shards]).bool(),
             track=cat(tracks).long(),
@@ -180,6 +187,20 @@ class FlatGraphs:
             if isinstance(value, torch.Tensor):
                 setattr(self, name, value.to(device))
         return self
+
+
+def _edges_by_hearer(edge_ptr: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor | None:
+    """The order that sorts each graph's edges by their first node i (stable), or None if they are.
+
+    build-graphs writes them so; sorted edges let the convolution sum each node's messages in one
+    pass (sgpred.models.edge_outer), and batches keep the order because they concatenate graphs."""
+    if edge_index.shape[1] < 2:
+        return None
+    graph = torch.repeat_interleave(torch.arange(len(edge_ptr) - 1), edge_ptr[1:] - edge_ptr[:-1])
+    key = graph * (int(edge_index[0].max()) + 1) + edge_index[0]
+    if bool((key[1:] >= key[:-1]).all()):
+        return None
+    return torch.argsort(key, stable=True)
 
 
 def _ranges(starts: torch.Tensor, counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -117,23 +117,32 @@ def test_batched_graphs_predict_as_separate_graphs(device):
 
 
 @pytest.mark.parametrize("in_dim", [3, 64])
-def test_edge_matrix_conv_equals_torch_geometric_nnconv(in_dim):
-    """The cheaper evaluation order gives NNConv(aggr="mean", flow="target_to_source")'s result."""
+@pytest.mark.parametrize("first_layer", [True, False])
+def test_edge_matrix_conv_equals_torch_geometric_nnconv(in_dim, first_layer):
+    """The cheaper evaluation order gives NNConv(aggr="mean", flow="target_to_source")'s result.
+
+    first_layer: input without a gradient and edges sorted by their first node, as in training (the
+    compiled loops where numba is installed); otherwise as in a second step (the tensor version)."""
+    from sgpred.models import edge_outer
     from sgpred.models.layers import make_conv
 
     torch.manual_seed(2)
     ours, pyg = make_conv("nnconv", in_dim, 64, 5, 32), make_conv("pyg-nnconv", in_dim, 64, 5, 32)
     pyg.load_state_dict(ours.state_dict())
-    x = torch.randn(40, in_dim, requires_grad=True)  # as in a second step: the input has a gradient
+    x = torch.randn(40, in_dim, requires_grad=not first_layer)
     edges = torch.randint(0, 30, (2, 120))  # nodes 30..39 have no edges
+    if first_layer:
+        edges = edges[:, torch.argsort(edges[0], stable=True)]
+        assert edge_outer._use_kernels(x, edges[0]) == (edge_outer._kernels() is not None)
     eattr = torch.randn(120, 5)
     a, b = ours(x, edges, eattr), pyg(x, edges, eattr)
     assert torch.allclose(a, b, atol=1e-5)
     names = sorted(dict(ours.named_parameters()))
     assert names == sorted(dict(pyg.named_parameters()))
-    ga = torch.autograd.grad(a.square().sum(), [dict(ours.named_parameters())[k] for k in names] + [x])
-    gb = torch.autograd.grad(b.square().sum(), [dict(pyg.named_parameters())[k] for k in names] + [x])
-    for name, u, v in zip([*names, "x"], ga, gb, strict=True):
+    inputs = [] if first_layer else [x]
+    ga = torch.autograd.grad(a.square().sum(), [dict(ours.named_parameters())[k] for k in names] + inputs)
+    gb = torch.autograd.grad(b.square().sum(), [dict(pyg.named_parameters())[k] for k in names] + inputs)
+    for name, u, v in zip([*names, "x"], ga, gb, strict=False):
         assert u.shape == v.shape and torch.allclose(u, v, rtol=1e-4, atol=1e-4), name
 
 

@@ -84,3 +84,23 @@ def test_batch_labels_and_nodes_follow_the_samples(samples):
     assert torch.equal(batch.y, flat.y[last])
     # each position's convolution row is a node of the same flat node
     assert torch.equal(batch.x[batch.take], flat.x[batch.node])
+
+
+def test_loading_sorts_each_graphs_edges_by_their_first_node():
+    """Edges come out sorted by (graph, i), each with its own attributes (the convolution's fast path)."""
+    from sgpred.synth.graphs import shard_from_frames
+
+    x = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
+    frames = [
+        {
+            "tracks": [0, 1, 2],
+            "x": x,
+            "edges": [[2, 0], [0, 1], [1, 2], [0, 2]],
+            "edge_attr": [[1.0], [2.0], [3.0], [4.0]],
+        },
+        {"tracks": [0, 1], "x": x[:2], "edges": [[1, 0], [0, 1]], "edge_attr": [[5.0], [6.0]]},
+    ]
+    flat = FlatGraphs.concat([shard_from_frames(frames)])
+    assert flat.edge_ptr.tolist() == [0, 4, 6]
+    assert flat.edge_index.t().tolist() == [[0, 1], [0, 2], [1, 2], [2, 0], [0, 1], [1, 0]]
+    assert flat.edge_attr.squeeze(1).tolist() == [2.0, 4.0, 3.0, 1.0, 6.0, 5.0]
