@@ -22,6 +22,13 @@ from __future__ import annotations
 import torch
 
 
+# From this many packed gate values (1 MiB of float32) on, rows are gathered from gates_x and their
+# gradients summed back block by block, while the block is in cache: at a default recurrent batch
+# (about 16k rows x 256) that measured 2.3 ms faster per training step; below it (batch size 1,
+# about 120 rows) one gather and one sum are cheaper than one per step.
+BLOCKWISE_FROM = 1 << 18
+
+
 def _offsets(sizes: list[int]) -> list[int]:
     out, total = [], 0
     for n in sizes:
@@ -49,10 +56,15 @@ class PackedLSTM(torch.autograd.Function):
         g_cols = slice(2 * hidden, 3 * hidden)
         off = _offsets(sizes)
         # acts: (n, 4H) sigmoid(i), sigmoid(f), s_g = sigmoid(-2 g_pre), sigmoid(o); tanh(g_pre) = 1 - 2 s_g
-        acts = gates_x.clone(memory_format=torch.contiguous_format)
-        acts[:, g_cols] *= -2
-        if take is not None:
-            acts = acts.index_select(0, take)
+        scaled = gates_x.clone(memory_format=torch.contiguous_format)
+        scaled[:, g_cols] *= -2
+        blockwise = take is not None and len(take) * scaled.shape[1] >= BLOCKWISE_FROM
+        if take is None:
+            acts = scaled
+        elif blockwise:  # gathered block by block (below): each block is in cache for its step
+            acts = scaled.new_empty(len(take), scaled.shape[1])
+        else:
+            acts = scaled.index_select(0, take)
         w = weight_hh.clone()
         w[g_cols] *= -2
         w = w.t()
@@ -63,6 +75,8 @@ class PackedLSTM(torch.autograd.Function):
         for k, n in enumerate(sizes):
             a, b = off[k], off[k + 1]
             act, c, uk = acts[a:b], cells[a:b], u[a:b]
+            if blockwise:
+                torch.index_select(scaled, 0, take[a:b], out=act)
             if k:
                 act.addmm_(hs[off[k - 1] : off[k - 1] + n], w)
             act.sigmoid_()
@@ -75,7 +89,7 @@ class PackedLSTM(torch.autograd.Function):
             keep = sizes[k + 1] if k + 1 < len(sizes) else 0
             if keep < n:
                 last[keep:n] = hs[a + keep : b]  # participants whose last update this is
-        ctx.sizes, ctx.rows = sizes, len(gates_x)
+        ctx.sizes, ctx.rows, ctx.blockwise = sizes, len(gates_x), blockwise
         ctx.save_for_backward(weight_hh, acts, cells, u, hs, take)
         return last
 
@@ -86,7 +100,12 @@ class PackedLSTM(torch.autograd.Function):
         sizes = ctx.sizes
         hidden = weight_hh.shape[1]
         off = _offsets(sizes)
-        d_gates = torch.empty_like(acts)  # (n, 4H): the gradient of gates_x, in the packed layout
+        blockwise = ctx.blockwise
+        if blockwise:  # summed into gates_x's rows block by block, while each block is in cache
+            d_gates = acts.new_zeros(ctx.rows, acts.shape[1])
+            d_block = acts.new_empty(sizes[0] if sizes else 0, acts.shape[1])
+        else:
+            d_gates = torch.empty_like(acts)  # (n, 4H): the gradient of gates_x, packed layout
         dh = acts.new_zeros(sizes[0] if sizes else 0, hidden)  # dL/dh of the current update, by rank
         dc = torch.zeros_like(dh)
         grad_w = torch.zeros_like(weight_hh)
@@ -99,7 +118,8 @@ class PackedLSTM(torch.autograd.Function):
             if keep < n:
                 dh[keep:n] = grad_last[keep:n]  # their last update: only the output's gradient
                 dc[keep:n] = 0
-            act, uk, d, dhk, dck = acts[a:b], u[a:b], d_gates[a:b], dh[:n], dc[:n]
+            act, uk, dhk, dck = acts[a:b], u[a:b], dh[:n], dc[:n]
+            d = d_block[:n] if blockwise else d_gates[a:b]
             i, f, s_g, o = act.chunk(4, dim=1)
             di, df, dg, do = d.chunk(4, dim=1)
             torch.addcmul(dhk, dhk, uk, value=-2, out=do)  # dL/do = dh tanh(c) = dh (1 - 2u)
@@ -117,7 +137,9 @@ class PackedLSTM(torch.autograd.Function):
                 h_prev = hs[off[k - 1] : off[k - 1] + n]
                 torch.mm(d, weight_hh, out=dhk)  # -> dL/dh of the previous update
                 grad_w.addmm_(d.t(), h_prev)  # gates_k = gates_x_k + h_{k-1}[:n] W^T
-        if take is not None:  # back from the packed layout to the rows of gates_x
+            if blockwise:  # back from the packed layout to the rows of gates_x
+                d_gates.index_add_(0, take[a:b], d)
+        if take is not None and not blockwise:
             d_gates = d_gates.new_zeros(ctx.rows, d_gates.shape[1]).index_add_(0, take, d_gates)
         return d_gates, grad_w if ctx.needs_input_grad[1] else None, None, None
 

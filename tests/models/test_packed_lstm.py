@@ -54,8 +54,13 @@ def test_forward_and_gradients_equal_the_step_by_step_reference(device, sizes):
         assert torch.allclose(got, want, atol=1e-10)
 
 
-def test_gathering_rows_equals_passing_them_gathered():
-    """``take`` (rows may repeat, as frames shared by samples do) gathers inside, and its backward sums."""
+@pytest.mark.parametrize("blockwise", [False, True])
+def test_gathering_rows_equals_passing_them_gathered(monkeypatch, blockwise):
+    """``take`` (rows may repeat, as frames shared by samples do) gathers inside, and its backward sums;
+    at once or block by block (large batches)."""
+    from sgpred.models import packed_lstm as module
+
+    monkeypatch.setattr(module, "BLOCKWISE_FROM", 1 if blockwise else 10**9)
     torch.manual_seed(3)
     sizes = [4, 3, 3, 1]
     rows = torch.randn(5, 8, dtype=torch.float64, requires_grad=True)
