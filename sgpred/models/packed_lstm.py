@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import torch
 
-
 # From this many packed gate values (1 MiB of float32) on, rows are gathered from gates_x and their
 # gradients summed back block by block, while the block is in cache: at a default recurrent batch
 # (about 16k rows x 256) that measured 2.3 ms faster per training step; below it (batch size 1,

@@ -203,6 +203,11 @@ def _edges_by_hearer(edge_ptr: torch.Tensor, edge_index: torch.Tensor) -> torch.
     return torch.argsort(key, stable=True)
 
 
+def _pick(values: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """values[index] along the first dimension; index_select is cheaper than indexing on the CPU."""
+    return values.index_select(0, index)
+
+
 def _ranges(starts: torch.Tensor, counts: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Concatenated ``arange(s, s + c)`` for each pair, and each element's position in the output batch.
 
@@ -260,15 +265,15 @@ def gather(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The disjoint union of graphs ``gids`` (K,): (node ids (n,), edge_index (2, m), edge ids (m,),
     each node's position in ``gids`` (n,))."""
-    ns = flat.node_ptr[gids]
-    nc = flat.node_ptr[gids + 1] - ns
-    es = flat.edge_ptr[gids]
-    ec = flat.edge_ptr[gids + 1] - es
+    ns = flat.node_ptr.index_select(0, gids)
+    nc = flat.node_ptr.index_select(0, gids + 1) - ns
+    es = flat.edge_ptr.index_select(0, gids)
+    ec = flat.edge_ptr.index_select(0, gids + 1) - es
     node, _ = _ranges(ns, nc)
     edge, _ = _ranges(es, ec)
     # local -> batch node numbering: add each edge's graph start within the batch
     e_off = torch.repeat_interleave(torch.cumsum(nc, 0) - nc, ec, output_size=len(edge))
-    ei = flat.edge_index[:, edge] + e_off
+    ei = flat.edge_index.index_select(1, edge) + e_off
     owner = torch.repeat_interleave(torch.arange(len(gids), device=gids.device), nc, output_size=len(node))
     return node, ei, edge, owner
 
@@ -281,16 +286,17 @@ def _pack(slot: torch.Tensor, num_slots: int) -> tuple[torch.Tensor, list[int], 
     length = torch.bincount(slot, minlength=num_slots)  # (S,) updates per slot
     by_slot = torch.argsort(slot, stable=True)  # positions grouped by slot, in step order
     first = torch.cumsum(length, 0) - length
-    k = torch.empty_like(slot)
-    k[by_slot] = torch.arange(n, device=slot.device) - first[slot[by_slot]]  # (n,) update index
+    grouped = slot.index_select(0, by_slot)
+    k = torch.empty_like(slot).index_copy_(  # (n,) update index
+        0, by_slot, torch.arange(n, device=slot.device) - first.index_select(0, grouped)
+    )
     ranked = torch.argsort(-length, stable=True)  # slots, most updates first
-    rank = torch.empty_like(ranked)
-    rank[ranked] = torch.arange(num_slots, device=slot.device)
+    rank = torch.empty_like(ranked).index_copy_(0, ranked, torch.arange(num_slots, device=slot.device))
     sizes = torch.bincount(length, minlength=int(length.max()) + 1 if n else 1)
     sizes = (sizes.sum() - torch.cumsum(sizes, 0))[:-1]  # (K,) slots with more than k updates
     off = torch.cumsum(sizes, 0) - sizes
-    src = torch.empty_like(slot)
-    src[off[k] + rank[slot]] = torch.arange(n, device=slot.device)
+    row = off.index_select(0, k) + rank.index_select(0, slot)
+    src = torch.empty_like(slot).index_copy_(0, row, torch.arange(n, device=slot.device))
     return src, sizes.tolist(), rank
 
 
@@ -320,20 +326,20 @@ class Samples:
 
         Each distinct graph of the batch is cut out once (see Batch); a sample's T positions then
         index into it."""
-        flat, seq = self.flat, self.seq[rows]
+        flat, seq = self.flat, _pick(self.seq, rows)
         b, t = seq.shape
         if t == 1:
             node, ei, edge, _ = gather(flat, seq.reshape(-1))
             return Batch(
-                x=flat.x[node],
+                x=_pick(flat.x, node),
                 edge_index=ei,
-                edge_attr=flat.edge_attr[edge],
+                edge_attr=_pick(flat.edge_attr, edge),
                 node=node,
                 slot=torch.arange(len(node), device=node.device),
                 step_ptr=[0, len(node)],
                 num_slots=len(node),
-                y=flat.y[node],
-                target=self.target_mask[node],
+                y=_pick(flat.y, node),
+                target=_pick(self.target_mask, node),
                 num_graphs=b,
                 pack_take=torch.arange(len(node), device=node.device),
                 pack_sizes=[len(node)],
@@ -342,39 +348,40 @@ class Samples:
         gids = seq.t().reshape(-1)  # (T*B,) step-major
         uniq, inv = torch.unique(gids, return_inverse=True)  # (u,), (T*B,)
         unode, ei, edge, _ = gather(flat, uniq)
-        nc = flat.node_ptr[uniq + 1] - flat.node_ptr[uniq]  # (u,) nodes per distinct graph
-        pos_count = nc[inv]  # (T*B,) nodes per sequence position
-        take, _ = _ranges((torch.cumsum(nc, 0) - nc)[inv], pos_count)  # (n,) rows of the distinct union
-        node = unode[take]
+        nc = _pick(flat.node_ptr, uniq + 1) - _pick(flat.node_ptr, uniq)  # (u,) nodes per distinct graph
+        pos_count = _pick(nc, inv)  # (T*B,) nodes per sequence position
+        take, _ = _ranges(_pick(torch.cumsum(nc, 0) - nc, inv), pos_count)  # (n,) rows of the union
+        node = _pick(unode, take)
         owner = torch.repeat_interleave(
             torch.arange(len(gids), device=gids.device), pos_count, output_size=len(take)
         )
         step_ptr = [0] + torch.cumsum(pos_count.reshape(t, b).sum(1), 0).tolist()
-        keys = (owner % b) * flat.num_tracks + flat.track[node]
+        keys = (owner % b) * flat.num_tracks + _pick(flat.track, node)
         uniq_slot, slot = torch.unique(keys, return_inverse=True)
-        last = node[step_ptr[-2] :]
+        last, last_slot = node[step_ptr[-2] :], slot[step_ptr[-2] :]
         # Only participants present in the last step enter the LSTM: the others' states never reach
         # a prediction (they shaped their neighbours through the convolution, which sees every node).
-        live = torch.zeros(len(uniq_slot), dtype=torch.bool, device=slot.device)
-        live[slot[step_ptr[-2] :]] = True
-        live_pos = torch.nonzero(live[slot]).squeeze(1)  # (n_live,) positions, still step-major
+        live = torch.zeros(len(uniq_slot), dtype=torch.bool, device=slot.device).index_fill_(
+            0, last_slot, True
+        )
+        live_pos = torch.nonzero(_pick(live, slot)).squeeze(1)  # (n_live,) positions, still step-major
         live_id = torch.cumsum(live, 0) - 1  # slot -> its number among the live slots
-        pack_rel, pack_sizes, rank = _pack(live_id[slot[live_pos]], int(live.sum()))
+        pack_rel, pack_sizes, rank = _pack(_pick(live_id, _pick(slot, live_pos)), int(live.sum()))
         return Batch(
-            x=flat.x[unode],
+            x=_pick(flat.x, unode),
             edge_index=ei,
-            edge_attr=flat.edge_attr[edge],
+            edge_attr=_pick(flat.edge_attr, edge),
             node=node,
             slot=slot,
             step_ptr=step_ptr,
             num_slots=len(uniq_slot),
-            y=flat.y[last],
-            target=self.target_mask[last],
+            y=_pick(flat.y, last),
+            target=_pick(self.target_mask, last),
             num_graphs=b,
             take=take,
-            pack_take=take[live_pos[pack_rel]],
+            pack_take=_pick(take, _pick(live_pos, pack_rel)),
             pack_sizes=pack_sizes,
-            last_rank=rank[live_id[slot[step_ptr[-2] :]]],
+            last_rank=_pick(rank, _pick(live_id, last_slot)),
         )
 
     def labelled_nodes(self) -> int:
