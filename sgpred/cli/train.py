@@ -55,8 +55,9 @@ def train_command(
         None,
         "--batch-chunk",
         help="Shuffle chunks of K consecutive target frames of a scene (batches then share frames, "
-        "computed once); 1 = plain shuffling  [default: 8 where neighbouring targets share at least half "
-        "their frames (recurrent, --every <= seq*stride/2), else 1]",
+        "computed once); 1 = plain shuffling  [default: 16 where a sample spans at least 15 target "
+        "spacings (seq*stride/every >= 15), else 8 where neighbouring targets share at least half their "
+        "frames (recurrent, --every <= seq*stride/2), else 1]",
     ),
     epochs: int = typer.Option(None, "--epochs", help="Maximum epochs  [default: 200]"),
     lr: float = typer.Option(None, "--lr", help="Adam learning rate  [default: 1e-3]"),

@@ -28,12 +28,19 @@ def auto_batch_size(train_samples: int) -> int:
 # samples of nearby targets share frames, whose convolution a batch then computes once. Chunks are
 # used where neighbouring targets share at least half of their frames (every <= seq * stride / 2);
 # otherwise (single step, or thinned targets such as --every 10 with --seq 5) they would only make
-# batches more correlated, so samples are shuffled plainly. docs/training.md has the measurements.
+# batches more correlated, so samples are shuffled plainly. Windows of 15 or more target spacings
+# (Recurrent15 on every frame) get chunks of 16: measured to reach the same validation and test error
+# as 8 within run-to-run noise on both split seeds, and about 9% faster; 32 was measurably worse.
+# Shorter windows keep 8 (validated for Recurrent5). docs/training.md has the measurements.
 DEFAULT_BATCH_CHUNK = 8
+LONG_WINDOW_CHUNK = 16
+LONG_WINDOW = 15  # seq * stride / every, in target spacings
 
 
 def auto_batch_chunk(seq: int, stride: int = 1, every: int = 1) -> int:
-    return DEFAULT_BATCH_CHUNK if seq > 1 and 2 * every <= seq * stride else 1
+    if seq <= 1 or 2 * every > seq * stride:
+        return 1
+    return LONG_WINDOW_CHUNK if seq * stride >= LONG_WINDOW * every else DEFAULT_BATCH_CHUNK
 
 
 DEFAULT_SEQ = 5

@@ -83,12 +83,14 @@ def test_bad_chunk_is_refused(samples):
 
 
 def test_default_chunk_only_where_neighbours_share_frames():
-    from sgpred.training.config import DEFAULT_BATCH_CHUNK, auto_batch_chunk
+    from sgpred.training.config import DEFAULT_BATCH_CHUNK, LONG_WINDOW_CHUNK, auto_batch_chunk
 
     assert auto_batch_chunk(1) == 1  # single step: samples share nothing
-    assert auto_batch_chunk(5) == auto_batch_chunk(15, 1, 5) == DEFAULT_BATCH_CHUNK
+    assert auto_batch_chunk(5) == auto_batch_chunk(10) == auto_batch_chunk(15, 1, 5) == DEFAULT_BATCH_CHUNK
     assert auto_batch_chunk(5, 1, 10) == auto_batch_chunk(15, 1, 10) == 1  # thinned targets
-    assert auto_batch_chunk(5, 4, 10) == DEFAULT_BATCH_CHUNK
+    assert auto_batch_chunk(5, 4, 10) == auto_batch_chunk(15, 1, 2) == DEFAULT_BATCH_CHUNK
+    # windows of 15 target spacings or more: longer chunks
+    assert auto_batch_chunk(15) == auto_batch_chunk(5, 3) == auto_batch_chunk(15, 2, 2) == LONG_WINDOW_CHUNK
 
 
 def test_identity_keeps_plain_shuffling_runs_and_tells_chunked_ones_apart():
