@@ -73,7 +73,7 @@ def train_command(
     threads: int = typer.Option(
         None,
         "--threads",
-        help="CPU threads (0 = the available cores, at most 4; a resumed run keeps its count)  [default: 0]",
+        help="CPU threads (0 = the available cores, at most 4, and 1 for --batch-size 1; a resumed run keeps its count)  [default: 0]",
     ),
     seed: int = typer.Option(None, "--seed", help="Seed (default: the global --seed)."),
     config: Path = typer.Option(

@@ -113,6 +113,12 @@ def test_threads_default_to_the_cores_and_a_resumed_run_keeps_its_count(graphs, 
     res = train(_cfg(name="auto", epochs=1), graphs, tmp_path, callbacks=on_epoch)
     assert load_run_config(res.run_dir)["runtime"]["threads"] == 2 and seen == [2]
     assert torch.get_num_threads() == before  # the caller's setting comes back
+    seen.clear()
+    res = train(_cfg(name="paper", epochs=1, batch_size=1), graphs, tmp_path, callbacks=on_epoch)
+    assert load_run_config(res.run_dir)["runtime"]["threads"] == 1 and seen == [1]  # batch 1: one thread
+    seen.clear()
+    res = train(_cfg(name="paper2", epochs=1, batch_size=1, threads=2), graphs, tmp_path, callbacks=on_epoch)
+    assert seen == [2]  # unless asked for
 
     class Interrupt(Exception):
         pass
