@@ -126,7 +126,7 @@ def main() -> None:
         f"graphs: {folder.root} ({', '.join(folder.datasets)}); train {n_graphs} graphs, "
         f"{len(train_flat.x)} nodes, {train_flat.edge_index.shape[1]} edges "
         f"({len(train_flat.x) / n_graphs:.1f} nodes, {train_flat.edge_index.shape[1] / n_graphs:.1f} edges per graph); "
-        f"shards loaded and precollated in {load_s:.2f}s; torch threads {torch.get_num_threads()}"
+        f"shards loaded and precollated in {load_s:.2f}s"
     )
     results = []
     for spec in args.models.split(","):
@@ -143,7 +143,11 @@ def main() -> None:
         ]
         chunks = list(dict.fromkeys(chunks))  # "1,auto" is one point where auto is 1
         for bs, chunk in [(s, c) for s in sizes for c in (chunks if s > 1 else [1])]:
+            # as sgpred train: batch size 1 gets one thread unless --threads says otherwise
+            threads = args.threads or (1 if bs == 1 else auto_threads())
+            torch.set_num_threads(threads)
             r = train_rate(samples, kind, seq, bs, chunk, args.seconds, full_epoch=bs != 1)
+            r["threads"] = threads
             model = r.pop("_model")
             t = time.perf_counter()
             evaluate(model, val, 1024)
@@ -152,7 +156,7 @@ def main() -> None:
             r["speedup_vs_bs1"] = r["graphs_per_s"] / base
             results.append(r)
             print(
-                f"{r['model']:>12} batch {bs:>4} chunk {chunk:>3}: train {r['graphs_per_s']:8.0f} graphs/s "
+                f"{r['model']:>12} batch {bs:>4} chunk {chunk:>3} threads {threads}: train {r['graphs_per_s']:8.0f} graphs/s "
                 f"(x{r['speedup_vs_bs1']:.1f} vs batch 1), loading {100 * r['load_share']:4.1f}% of the time, "
                 f"epoch {'' if r['epoch_measured'] else '~'}{r['epoch_s']:.1f}s ({r['samples']} samples), "
                 f"eval {r['eval_graphs_per_s']:8.0f} graphs/s",

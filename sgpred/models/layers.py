@@ -47,9 +47,9 @@ class EdgeMatrixConv(nn.Module):
         mean_j x_j (sum_u r_iju W_u + C) = [mean_j x_j (x) (r_ij, 1)] . [W_1 .. W_U, C]
 
     so each edge contributes an in x (U+1) outer product, averaged per node (sgpred.models.edge_outer),
-    and one matrix product per *node* maps it to the output. The same parameters (``nn``, ``lin``, ``bias``, as NNConv names them)
-    and the same result as NNConv up to float rounding (a test checks it), about edges/node times
-    fewer operations. Nodes without edges get m_i = 0.
+    and one matrix product per *node* maps it to the output. The same parameters (``nn``, ``lin``,
+    ``bias``, as NNConv names them) and the same result as NNConv up to float rounding (a test checks
+    it), about edges/node times fewer operations. Nodes without edges get m_i = 0.
     """
 
     def __init__(self, in_dim: int, out_dim: int, theta_edge: nn.Sequential):

@@ -23,8 +23,9 @@ import torch
 
 # From this many packed gate values (1 MiB of float32) on, rows are gathered from gates_x and their
 # gradients summed back block by block, while the block is in cache: at a default recurrent batch
-# (about 16k rows x 256) that measured 2.3 ms faster per training step; below it (batch size 1,
-# about 120 rows) one gather and one sum are cheaper than one per step.
+# (about 16k rows x 256) a training step measured 4% (separate runs) to 10% (interleaved in one
+# process) faster; below it (batch size 1, about 120 rows) one gather and one sum are cheaper than one
+# per step (per step, batch size 1 measured 7% slower).
 BLOCKWISE_FROM = 1 << 18
 
 
