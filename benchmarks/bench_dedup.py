@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import shapely
+from timing import best_of
 
 from sgpred import dedup as dd
 from sgpred.datasets import pandaset as ps
@@ -45,15 +46,6 @@ def naive_pairs(c: dict, frames: np.ndarray, iou_min: float) -> set[tuple[int, i
                 if inter > 0 and inter / (pa.area + pb.area - inter) >= iou_min:
                     found.add((a, b))
     return found
-
-
-def best_of(fn, repeat: int) -> float:
-    times = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t)
-    return min(times)
 
 
 def run_case(name: str, cfg: SynthConfig, tmp: Path, repeat: int, naive_frames: int | None) -> dict:
