@@ -10,7 +10,10 @@ clip, Adam), and reports:
 training graphs/s (a recurrent sample of T frames counts T graphs), the share of the time spent
 assembling batches from the precollated tensors ("loading"), and the time of one full epoch (measured
 at the default batch size; extrapolated from the rate at batch size 1, marked ``~``). Evaluation graphs/s
-is measured over the validation split with the evaluation batch size.
+is measured over the validation split with the evaluation batch size. Each point runs on sgpred train's
+default thread count for its batch size (one thread at batch size 1) unless ``--threads`` is given.
+The points run one after another: for the ratio of two of them on a machine whose speed drifts, see
+bench_ratio.py.
 """
 
 from __future__ import annotations
