@@ -27,7 +27,7 @@ def _sorted(dst: torch.Tensor) -> bool:
 
 @functools.cache
 def _kernels():
-    """The compiled forward and backward loops over nodes lo..hi-1, or None where numba is missing."""
+    """The compiled forward and backward loops (over all nodes), or None where numba is missing."""
     try:
         import numba
     except ImportError:
