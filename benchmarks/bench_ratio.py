@@ -46,7 +46,9 @@ def main() -> None:
     samples = make_samples(flat, seq=seq, target=resolve_target("auto", folder.datasets))
     default_bs = auto_batch_size(len(samples))
     chunks = [auto_batch_chunk(seq) if c == "auto" else int(c) for c in args.batch_chunks.split(",")]
-    settings = [(1, 1, 1), (1, 1, 2)] + [(default_bs, c, auto_threads()) for c in dict.fromkeys(chunks)]
+    settings = [(1, 1, 1), (1, 1, 2)] + [
+        (default_bs, c, auto_threads(default_bs)) for c in dict.fromkeys(chunks)
+    ]
 
     torch.manual_seed(0)
     model = build_model(model_config(kind, flat.x.shape[1], flat.edge_attr.shape[1]))

@@ -146,8 +146,7 @@ def main() -> None:
         ]
         chunks = list(dict.fromkeys(chunks))  # "1,auto" is one point where auto is 1
         for bs, chunk in [(s, c) for s in sizes for c in (chunks if s > 1 else [1])]:
-            # as sgpred train: batch size 1 gets one thread unless --threads says otherwise
-            threads = args.threads or (1 if bs == 1 else auto_threads())
+            threads = args.threads or auto_threads(bs)  # as sgpred train
             torch.set_num_threads(threads)
             r = train_rate(samples, kind, seq, bs, chunk, args.seconds, full_epoch=bs != 1)
             r["threads"] = threads

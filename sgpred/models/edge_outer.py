@@ -7,8 +7,9 @@ For node i with edges e = (i, j) (i hears j), node features x (n, F) and per-edg
 Written with tensor operations this needs the (m, F * U) outer products in memory; at a default batch
 of the recurrent model (about 15k edges, F * U = 297) that is 15-25 MB, written and read again on the way
 forward and back, and it cost about 9 ms of a 64 ms training step. On the CPU, edges sorted by i (as
-the graphs are: sgpred.scene.tensors writes each graph's edges by their first node, and a batch
-concatenates graphs), two small compiled loops (numba) accumulate per node in registers instead,
+the graphs are: build-graphs writes each graph's edges by their first node, loading re-sorts any that
+are not, sgpred.training.data, and a batch concatenates graphs), two small compiled loops (numba)
+accumulate per node in registers instead,
 skipping zero features (the one-hot class columns are mostly zero, and x_j * 0 adds exactly nothing).
 Elsewhere (CUDA, unsorted edges, numba missing) the tensor version runs; both give the same numbers up
 to float rounding, and each node's sum runs in edge order, so either is deterministic.
@@ -83,11 +84,12 @@ class EdgeOuterMean(torch.autograd.Function):
         dst, src = edge_index[0], edge_index[1]
         n = x.shape[0]
         x, r = x.detach().contiguous(), r.detach().contiguous()
-        inv = 1 / torch.bincount(dst, minlength=n).clamp(min=1).to(r.dtype)  # (n,) 1 / degree
+        degree = torch.bincount(dst, minlength=n)  # (n,)
+        inv = 1 / degree.clamp(min=1).to(r.dtype)
         # the loops give no gradient for x (only a layer after the first, --steps > 1, needs one)
         ctx.fast = not ctx.needs_input_grad[0] and _use_kernels(x, dst)
         if ctx.fast:
-            ptr = torch.searchsorted(dst, torch.arange(n + 1, device=dst.device))  # (n + 1,)
+            ptr = torch.cat([degree.new_zeros(1), degree.cumsum(0)])  # (n + 1,) edges sorted by node
             agg = x.new_zeros(n, x.shape[1] * r.shape[1])
             _kernels()[0](x.numpy(), r.numpy(), src.numpy(), ptr.numpy(), inv.numpy(), agg.numpy())
             ctx.save_for_backward(x, r, src, ptr, inv)

@@ -265,10 +265,10 @@ def gather(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The disjoint union of graphs ``gids`` (K,): (node ids (n,), edge_index (2, m), edge ids (m,),
     each node's position in ``gids`` (n,))."""
-    ns = flat.node_ptr.index_select(0, gids)
-    nc = flat.node_ptr.index_select(0, gids + 1) - ns
-    es = flat.edge_ptr.index_select(0, gids)
-    ec = flat.edge_ptr.index_select(0, gids + 1) - es
+    ns = _pick(flat.node_ptr, gids)
+    nc = _pick(flat.node_ptr, gids + 1) - ns
+    es = _pick(flat.edge_ptr, gids)
+    ec = _pick(flat.edge_ptr, gids + 1) - es
     node, _ = _ranges(ns, nc)
     edge, _ = _ranges(es, ec)
     # local -> batch node numbering: add each edge's graph start within the batch

@@ -62,15 +62,18 @@ def pick_device(name: str) -> torch.device:
 MAX_AUTO_THREADS = 4
 
 
-def auto_threads() -> int:
-    """The CPU threads a run gets by default: the cores this process may use, at most MAX_AUTO_THREADS.
+def auto_threads(batch_size: int | None = None) -> int:
+    """The CPU threads a run gets by default: the cores this process may use, at most MAX_AUTO_THREADS;
+    one for batch size 1, whose tensors are too small to split.
 
     Measured on 2 idle cores (docs/training.md): two threads train the default batch sizes 1.3-1.6x
-    faster than one; batch size 1 was at best as fast (within 6%) and in one session 8% slower, so
-    ``--batch-size 1`` runs get one thread by default (see train). More than 2 threads were not measured; the cap
-    is a guess that the matrices here (about a thousand rows) gain little from more. Several trainings
-    sharing the cores should each get ``--threads 1``: oversubscribed threads wait for each other.
+    faster than one; batch size 1 was at best as fast (within 6%) and, interleaved in one process, 8-15%
+    slower. More than 2 threads were not measured; the cap is a guess that the matrices here (about a
+    thousand rows) gain little from more. Several trainings sharing the cores should each get
+    ``--threads 1``: oversubscribed threads wait for each other.
     """
+    if batch_size == 1:
+        return 1
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -311,9 +314,7 @@ def train(
     saved = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled())
     try:
         threads = cfg.threads or (_recorded_threads(run_dir) if status == "resume" else 0)
-        if not threads and cfg.batch_size == 1:
-            threads = 1  # batch size 1: tensors too small to split; measured faster on one thread
-        threads = set_determinism(cfg.seed, device, threads)
+        threads = set_determinism(cfg.seed, device, threads or auto_threads(cfg.batch_size))
         return _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb)
     finally:  # the process (a demo, a notebook) gets its own settings back
         torch.set_num_threads(saved[0])

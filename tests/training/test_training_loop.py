@@ -106,7 +106,7 @@ def test_resume_equals_uninterrupted(graphs, tmp_path, model):
 def test_threads_default_to_the_cores_and_a_resumed_run_keeps_its_count(graphs, tmp_path, monkeypatch):
     from sgpred.training import loop
 
-    monkeypatch.setattr(loop, "auto_threads", lambda: 2)
+    monkeypatch.setattr(loop.os, "sched_getaffinity", lambda pid: {0, 1})  # two cores
     seen = []
     on_epoch = Callbacks(on_epoch=lambda row: seen.append(torch.get_num_threads()))
     before = torch.get_num_threads()
