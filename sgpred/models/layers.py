@@ -71,13 +71,36 @@ class EdgeMatrixConv(nn.Module):
         first, last = self.nn[:-1], self.nn[-1]
         r = first(edge_attr)  # (m, U)
         r1 = torch.cat([r, r.new_ones(len(r), 1)], dim=1)  # (m, U + 1)
-        agg = edge_outer_mean(x, r1, edge_index)  # (n, in * (U + 1)): mean over (i, j) of x_j (x) r1
         u = r.shape[1]
         # last.weight: (in * out, U) -> (U, in, out); last.bias: (in * out,) -> (1, in, out)
         w = last.weight.t().reshape(u, self.in_channels, self.out_channels)
         w = torch.cat([w, last.bias.reshape(1, self.in_channels, self.out_channels)], dim=0)
-        m = agg @ w.transpose(0, 1).reshape(self.in_channels * (u + 1), self.out_channels)
+        w = w.transpose(0, 1)  # (in, U + 1, out)
+        senders = x
+        live = _live_columns(x)
+        if live is not None:  # all-zero input columns add exactly nothing: leave their blocks out
+            senders, w = x.index_select(1, live), w.index_select(0, live)
+        agg = edge_outer_mean(senders, r1, edge_index)  # (n, F * (U + 1)): mean over (i, j) of x_j (x) r1
+        m = agg @ w.reshape(-1, self.out_channels)
         return self.lin(x) + m + self.bias
+
+
+def _live_columns(x: torch.Tensor) -> torch.Tensor | None:
+    """The columns of x that are not all zero, or None to keep them all.
+
+    The first layer's input is mostly one-hot class columns, and a batch rarely holds every class
+    (INTERACTION: cars only in most batches, 2 of 9 columns live), so about three quarters of the
+    aggregated features and of the weight product that follows are exactly zero: leaving them out made
+    a default Recurrent15 training step 3-6% faster (interleaved, 2 cores). Only on the CPU (on a GPU,
+    finding the columns would wait for the device every step), where x needs no gradient (a dropped
+    column's gradient would be lost), and when at least one column can go.
+    """
+    if x.device.type != "cpu" or x.requires_grad or x.shape[0] == 0:
+        return None
+    live = (x != 0).any(dim=0).nonzero().squeeze(1)
+    if len(live) == x.shape[1]:
+        return None
+    return live if len(live) else live.new_zeros(1)  # keep one (zero) column: shapes stay valid
 
 
 def make_conv(

@@ -117,19 +117,33 @@ def test_batched_graphs_predict_as_separate_graphs(device):
 
 
 @pytest.mark.parametrize("in_dim", [3, 64])
-@pytest.mark.parametrize("first_layer", [True, False])
-def test_edge_matrix_conv_equals_torch_geometric_nnconv(in_dim, first_layer):
+@pytest.mark.parametrize(
+    "first_layer, dead", [(True, "none"), (True, "some"), (True, "all"), (False, "none"), (False, "some")]
+)
+def test_edge_matrix_conv_equals_torch_geometric_nnconv(in_dim, first_layer, dead):
     """The cheaper evaluation order gives NNConv(aggr="mean", flow="target_to_source")'s result.
 
     first_layer: input without a gradient and edges sorted by their first node, as in training (the
-    compiled loops where numba is installed); otherwise as in a second step (the tensor version)."""
+    compiled loops where numba is installed); otherwise as in a second step (the tensor version).
+    dead: which input columns are all zero (absent classes), left out of the product where x needs
+    no gradient."""
     from sgpred.models import edge_outer
-    from sgpred.models.layers import make_conv
+    from sgpred.models.layers import _live_columns, make_conv
 
     torch.manual_seed(2)
     ours, pyg = make_conv("nnconv", in_dim, 64, 5, 32), make_conv("pyg-nnconv", in_dim, 64, 5, 32)
     pyg.load_state_dict(ours.state_dict())
-    x = torch.randn(40, in_dim, requires_grad=not first_layer)
+    x = torch.randn(40, in_dim)
+    if dead == "some":
+        x[:, 1::2] = 0  # column 1 of 3, every second of 64
+    elif dead == "all":
+        x.zero_()
+    x.requires_grad_(not first_layer)
+    live = _live_columns(x)
+    if first_layer and dead != "none":
+        assert live is not None and len(live) == {"some": in_dim - in_dim // 2, "all": 1}[dead]
+    else:
+        assert live is None
     edges = torch.randint(0, 30, (2, 120))  # nodes 30..39 have no edges
     if first_layer:
         edges = edges[:, torch.argsort(edges[0], stable=True)]
