@@ -8,12 +8,13 @@ turns in rounds of ``--seconds`` each (batch size 1 on one and on two threads, t
 with each ``--batch-chunks`` value, on sgpred train's default threads), all training the same model
 with the real loop's steps, and the ratio is taken per round, so that drift cancels. Reported: the
 median graphs/s of each setting, and the median (min-max) per-round ratio to batch size 1 on the
-faster of its two thread counts.
+faster of its two thread counts; ``--json FILE`` keeps every round.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
 import time
 from pathlib import Path
@@ -36,6 +37,7 @@ def main() -> None:
     ap.add_argument("--batch-chunks", default="auto", help="comma-separated; auto = sgpred train's default")
     ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--seconds", type=float, default=4.0, help="per setting and round")
+    ap.add_argument("--json", type=Path, help="also write every round's rates and ratios here")
     args = ap.parse_args()
 
     kind, seq = (
@@ -71,14 +73,26 @@ def main() -> None:
                 graphs += len(rows) * seq
             rates[s].append(graphs / (time.perf_counter() - t0))
     base = [max(a, b) for a, b in zip(rates[settings[0]], rates[settings[1]], strict=True)]
+    results = []
     for s in settings:
         ratio = [r / b for r, b in zip(rates[s], base, strict=True)]
+        results.append(
+            {
+                "batch_size": s[0],
+                "batch_chunk": s[1],
+                "threads": s[2],
+                "graphs_per_s": rates[s],
+                "ratio": ratio,
+            }
+        )
         print(
             f"{args.model} batch {s[0]:>4} chunk {s[1]:>3} threads {s[2]}: "
             f"{statistics.median(rates[s]):8.0f} graphs/s (median of {args.rounds} rounds); "
             f"vs batch 1 on its faster thread count: {statistics.median(ratio):5.1f}x "
             f"({min(ratio):.1f}-{max(ratio):.1f})"
         )
+    if args.json:
+        args.json.write_text(json.dumps({"model": args.model, "settings": results}, indent=2) + "\n")
 
 
 if __name__ == "__main__":
