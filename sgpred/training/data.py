@@ -264,7 +264,7 @@ def gather(
     flat: FlatGraphs, gids: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """The disjoint union of graphs ``gids`` (K,): (node ids (n,), edge_index (2, m), edge ids (m,),
-    each node's position in ``gids`` (n,))."""
+    nodes per graph (K,))."""
     ns = _pick(flat.node_ptr, gids)
     nc = _pick(flat.node_ptr, gids + 1) - ns
     es = _pick(flat.edge_ptr, gids)
@@ -274,8 +274,7 @@ def gather(
     # local -> batch node numbering: add each edge's graph start within the batch
     e_off = torch.repeat_interleave(torch.cumsum(nc, 0) - nc, ec, output_size=len(edge))
     ei = flat.edge_index.index_select(1, edge) + e_off
-    owner = torch.repeat_interleave(torch.arange(len(gids), device=gids.device), nc, output_size=len(node))
-    return node, ei, edge, owner
+    return node, ei, edge, nc
 
 
 def _pack(slot: torch.Tensor, num_slots: int) -> tuple[torch.Tensor, list[int], torch.Tensor]:
@@ -347,8 +346,7 @@ class Samples:
             )
         gids = seq.t().reshape(-1)  # (T*B,) step-major
         uniq, inv = torch.unique(gids, return_inverse=True)  # (u,), (T*B,)
-        unode, ei, edge, _ = gather(flat, uniq)
-        nc = _pick(flat.node_ptr, uniq + 1) - _pick(flat.node_ptr, uniq)  # (u,) nodes per distinct graph
+        unode, ei, edge, nc = gather(flat, uniq)  # nc (u,): nodes per distinct graph
         pos_count = _pick(nc, inv)  # (T*B,) nodes per sequence position
         take, _ = _ranges(_pick(torch.cumsum(nc, 0) - nc, inv), pos_count)  # (n,) rows of the union
         node = _pick(unode, take)
