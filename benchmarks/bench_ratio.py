@@ -24,7 +24,7 @@ import torch
 from sgpred.models import build_model, model_config
 from sgpred.training.config import auto_batch_chunk, auto_batch_size
 from sgpred.training.data import load_flat, make_samples, open_graphs, resolve_target
-from sgpred.training.loop import auto_threads, select_dataset, train_step
+from sgpred.training.loop import auto_threads, select_dataset, set_determinism, train_step
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split
 
@@ -52,7 +52,7 @@ def main() -> None:
         (default_bs, c, auto_threads(default_bs)) for c in dict.fromkeys(chunks)
     ]
 
-    torch.manual_seed(0)
+    set_determinism(0, torch.device("cpu"))  # sgpred train's settings (the threads change per setting)
     model = build_model(model_config(kind, flat.x.shape[1], flat.edge_attr.shape[1]))
     model.encoder.fit_normalization(flat.x, flat.edge_attr)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=True)

@@ -29,7 +29,7 @@ import torch
 from sgpred.models import build_model, model_config
 from sgpred.training.config import auto_batch_chunk, auto_batch_size
 from sgpred.training.data import load_flat, make_samples, open_graphs, resolve_target
-from sgpred.training.loop import auto_threads, evaluate, select_dataset, train_step
+from sgpred.training.loop import auto_threads, evaluate, select_dataset, set_determinism, train_step
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split
 
@@ -107,7 +107,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=0, help="CPU threads (0 = sgpred train's default)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args()
-    torch.set_num_threads(args.threads or auto_threads())
+    set_determinism(0, torch.device("cpu"), args.threads or auto_threads())  # as sgpred train
 
     tmp = None
     if args.graphs is None:

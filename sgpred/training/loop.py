@@ -86,6 +86,12 @@ def set_determinism(seed: int, device: torch.device, threads: int = 0) -> int:
 
     The thread count is part of determinism on CPU (reduction order): it is recorded in the run, and
     a resumed run keeps the count it started with.
+
+    Deterministic mode would also fill every new tensor with NaN, a debugging aid that makes reads of
+    uninitialised memory visible; that costs a fill per allocation (about 85 per recurrent step,
+    6% of a default Recurrent15 step on 2 cores) and changes no result of code that writes what it
+    allocates, as sgpred's does (a test trains with the fill on and off and compares bit for bit).
+    So it is switched off; the kernels stay deterministic. ``train`` restores the caller's settings.
     """
     n = threads or auto_threads()
     torch.set_num_threads(n)
@@ -95,7 +101,23 @@ def set_determinism(seed: int, device: torch.device, threads: int = 0) -> int:
         torch.use_deterministic_algorithms(True, warn_only=True)  # scatter has no deterministic CUDA kernel
     else:
         torch.use_deterministic_algorithms(True)
+    torch.utils.deterministic.fill_uninitialized_memory = False
     return n
+
+
+def determinism_settings() -> tuple[int, bool, bool]:
+    """The process's (threads, deterministic algorithms, NaN fill), for restoring them afterwards."""
+    return (
+        torch.get_num_threads(),
+        torch.are_deterministic_algorithms_enabled(),
+        torch.utils.deterministic.fill_uninitialized_memory,
+    )
+
+
+def restore_determinism(saved: tuple[int, bool, bool]) -> None:
+    torch.set_num_threads(saved[0])
+    torch.use_deterministic_algorithms(saved[1])
+    torch.utils.deterministic.fill_uninitialized_memory = saved[2]
 
 
 def select_dataset(folder: GraphsFolder, dataset: str | None) -> GraphsFolder:
@@ -311,14 +333,13 @@ def train(
         return TrainResult(run_dir, "skipped", read_json(run_dir / "metrics.json")["summary"])
 
     device = pick_device(cfg.device)
-    saved = (torch.get_num_threads(), torch.are_deterministic_algorithms_enabled())
+    saved = determinism_settings()
     try:
         threads = cfg.threads or (_recorded_threads(run_dir) if status == "resume" else 0)
         threads = set_determinism(cfg.seed, device, threads or auto_threads(cfg.batch_size))
         return _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb)
     finally:  # the process (a demo, a notebook) gets its own settings back
-        torch.set_num_threads(saved[0])
-        torch.use_deterministic_algorithms(saved[1])
+        restore_determinism(saved)
 
 
 def _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb) -> TrainResult:

@@ -79,6 +79,35 @@ def test_same_seed_gives_identical_metrics(graphs, tmp_path):
     assert _metrics(c.run_dir) != _metrics(a.run_dir)
 
 
+@pytest.mark.parametrize("model", ["single", "recurrent", "recurrent-blockwise"])
+def test_no_result_depends_on_uninitialised_memory(graphs, tmp_path, monkeypatch, model):
+    """Training switches off deterministic mode's NaN fill of new tensors (it costs time); with the fill
+    on, a read of memory that was allocated but never written would turn the weights into NaN or
+    change them, so both runs must agree bit for bit. ``blockwise`` takes the LSTM's large-batch path."""
+    from sgpred.models import packed_lstm
+    from sgpred.training import loop
+
+    kind = model.split("-")[0]
+    kw = dict(model=kind, epochs=2, **({"seq": 3} if kind == "recurrent" else {}))
+    if model.endswith("blockwise"):
+        monkeypatch.setattr(packed_lstm, "BLOCKWISE_FROM", 0)
+    fast = train(_cfg(name="fast", **kw), graphs, tmp_path)
+    assert torch.utils.deterministic.fill_uninitialized_memory  # the caller's setting came back
+    plain = loop.set_determinism
+
+    def with_fill(*args, **kwargs):
+        n = plain(*args, **kwargs)
+        torch.utils.deterministic.fill_uninitialized_memory = True
+        return n
+
+    monkeypatch.setattr(loop, "set_determinism", with_fill)
+    filled = train(_cfg(name="filled", **kw), graphs, tmp_path)
+    assert _metrics(fast.run_dir) == _metrics(filled.run_dir)
+    wa = torch.load(fast.run_dir / "last.pt", weights_only=True)["model"]
+    wb = torch.load(filled.run_dir / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
 @pytest.mark.parametrize("model", ["single", "recurrent"])
 def test_resume_equals_uninterrupted(graphs, tmp_path, model):
     kw = dict(model=model, epochs=4, **({"seq": 3} if model == "recurrent" else {}))
