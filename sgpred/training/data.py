@@ -277,18 +277,63 @@ def gather(
     return node, ei, edge, nc
 
 
-def _pack(slot: torch.Tensor, num_slots: int) -> tuple[torch.Tensor, list[int], torch.Tensor]:
+# Below this many positions a batch numbers its participants and their updates by sorting (fewer
+# operations: batch size 1 of Recurrent15, about 120 positions, measured 0.89 against 0.99 ms per
+# batch); from it on with tables instead (Recurrent15 at batch 128, about 16k positions: 2.75 against
+# 2.22 ms; at batch 32, about 4k: 1.81 against 1.71). Both give identical batches.
+SORT_BELOW = 2048
+# _participants' table per sample spans the track ids present together; beyond this many entries per
+# position (tracks of very different ids in one sample) sorting is cheaper.
+DENSE_TRACK_SPAN = 8
+
+
+def _participants(
+    sample: torch.Tensor, track: torch.Tensor, num_samples: int, num_tracks: int
+) -> tuple[torch.Tensor, int]:
+    """Number the distinct (sample, track) pairs of positions (n,) in (sample, track) order -> (id of
+    each position (n,), number of pairs).
+
+    Large batches avoid ``torch.unique``'s sort (about 1 ms at a default recurrent batch) with a table
+    per sample over its range of track ids, which is short: tracks present in one window have nearby
+    ids."""
+    n = len(sample)
+    if n >= SORT_BELOW:
+        lo = torch.full((num_samples,), num_tracks, dtype=track.dtype, device=track.device)
+        lo.scatter_reduce_(0, sample, track, "amin")
+        hi = torch.full_like(lo, -1).scatter_reduce_(0, sample, track, "amax")
+        span = (hi - lo + 1).clamp_min_(0)  # (B,) 0 for a sample without positions
+        total = int(span.sum())
+        if total <= DENSE_TRACK_SPAN * n:
+            cell = _pick(torch.cumsum(span, 0) - span - lo, sample) + track  # (n,) table entry
+            present = torch.zeros(total, dtype=torch.int64, device=track.device).index_fill_(0, cell, 1)
+            ids = torch.cumsum(present, 0) - 1
+            return _pick(ids, cell), int(ids[-1]) + 1
+    uniq, ids = torch.unique(sample * num_tracks + track, return_inverse=True)
+    return ids, len(uniq)
+
+
+def _pack(
+    slot: torch.Tensor, num_slots: int, step: torch.Tensor | None = None, num_steps: int = 0
+) -> tuple[torch.Tensor, list[int], torch.Tensor]:
     """Packed order of positions ``slot`` (n,) (step-major, so a slot's positions are in step order).
 
+    ``step`` (n,), each position's step of ``num_steps``, lets the update index come from a (S, T)
+    table instead of a sort (see SORT_BELOW); None sorts.
     Returns (position of each packed row (n,), rows per update index (K,), rank of each slot (S,))."""
     n = len(slot)
     length = torch.bincount(slot, minlength=num_slots)  # (S,) updates per slot
-    by_slot = torch.argsort(slot, stable=True)  # positions grouped by slot, in step order
-    first = torch.cumsum(length, 0) - length
-    grouped = slot.index_select(0, by_slot)
-    k = torch.empty_like(slot).index_copy_(  # (n,) update index
-        0, by_slot, torch.arange(n, device=slot.device) - first.index_select(0, grouped)
-    )
+    if step is None:
+        by_slot = torch.argsort(slot, stable=True)  # positions grouped by slot, in step order
+        first = torch.cumsum(length, 0) - length
+        grouped = slot.index_select(0, by_slot)
+        k = torch.empty_like(slot).index_copy_(  # (n,) update index
+            0, by_slot, torch.arange(n, device=slot.device) - first.index_select(0, grouped)
+        )
+    else:
+        cell = slot * num_steps + step
+        seen = torch.zeros(num_slots * num_steps, dtype=torch.int64, device=slot.device)
+        updates = seen.index_fill_(0, cell, 1).view(num_slots, num_steps).cumsum(1)  # (S, T)
+        k = _pick(updates.view(-1), cell) - 1  # (n,) the slot's presences up to this step, minus one
     ranked = torch.argsort(-length, stable=True)  # slots, most updates first
     rank = torch.empty_like(ranked).index_copy_(0, ranked, torch.arange(num_slots, device=slot.device))
     sizes = torch.bincount(length, minlength=int(length.max()) + 1 if n else 1)
@@ -350,21 +395,25 @@ class Samples:
         pos_count = _pick(nc, inv)  # (T*B,) nodes per sequence position
         take, _ = _ranges(_pick(torch.cumsum(nc, 0) - nc, inv), pos_count)  # (n,) rows of the union
         node = _pick(unode, take)
-        owner = torch.repeat_interleave(
-            torch.arange(len(gids), device=gids.device), pos_count, output_size=len(take)
+        sample = torch.repeat_interleave(  # (n,) the sample of each position
+            torch.arange(len(gids), device=gids.device) % b, pos_count, output_size=len(take)
         )
-        step_ptr = [0] + torch.cumsum(pos_count.reshape(t, b).sum(1), 0).tolist()
-        keys = (owner % b) * flat.num_tracks + _pick(flat.track, node)
-        uniq_slot, slot = torch.unique(keys, return_inverse=True)
+        per_step = pos_count.reshape(t, b).sum(1)  # (T,)
+        step_ptr = [0] + torch.cumsum(per_step, 0).tolist()
+        slot, num_slots = _participants(sample, _pick(flat.track, node), b, flat.num_tracks)
         last, last_slot = node[step_ptr[-2] :], slot[step_ptr[-2] :]
         # Only participants present in the last step enter the LSTM: the others' states never reach
         # a prediction (they shaped their neighbours through the convolution, which sees every node).
-        live = torch.zeros(len(uniq_slot), dtype=torch.bool, device=slot.device).index_fill_(
-            0, last_slot, True
-        )
+        live = torch.zeros(num_slots, dtype=torch.bool, device=slot.device).index_fill_(0, last_slot, True)
         live_pos = torch.nonzero(_pick(live, slot)).squeeze(1)  # (n_live,) positions, still step-major
         live_id = torch.cumsum(live, 0) - 1  # slot -> its number among the live slots
-        pack_rel, pack_sizes, rank = _pack(_pick(live_id, _pick(slot, live_pos)), int(live.sum()))
+        step = None
+        if len(live_pos) >= SORT_BELOW:  # each position's step: update indices from a table
+            step = torch.repeat_interleave(
+                torch.arange(t, device=slot.device), per_step, output_size=len(slot)
+            )
+            step = _pick(step, live_pos)
+        pack_rel, pack_sizes, rank = _pack(_pick(live_id, _pick(slot, live_pos)), int(live.sum()), step, t)
         return Batch(
             x=_pick(flat.x, unode),
             edge_index=ei,
@@ -372,7 +421,7 @@ class Samples:
             node=node,
             slot=slot,
             step_ptr=step_ptr,
-            num_slots=len(uniq_slot),
+            num_slots=num_slots,
             y=_pick(flat.y, last),
             target=_pick(self.target_mask, last),
             num_graphs=b,
