@@ -278,10 +278,10 @@ def gather(
 
 
 # Below this many positions a batch numbers its participants and their updates by sorting (fewer
-# operations: batch size 1 of Recurrent15, about 120 positions, measured 0.89 against 0.99 ms per
-# batch); from it on with tables instead (Recurrent15 at batch 128, about 16k positions: 2.75 against
-# 2.22 ms; at batch 32, about 4k: 1.81 against 1.71). Both give identical batches.
-SORT_BELOW = 2048
+# operations), from it on with tables. Recurrent15 batches on the real INTERACTION graphs, ms per batch
+# sorting / tables: batch size 1 (about 90 positions) 0.87 / 0.97, 16 (2,100) 1.28 / 1.31, 32 (3,900)
+# 1.70 / 1.66, 128 (19,000) 2.60 / 2.10. Both give identical batches.
+SORT_BELOW = 3072
 # _participants' table per sample spans the track ids present together; beyond this many entries per
 # position (tracks of very different ids in one sample) sorting is cheaper.
 DENSE_TRACK_SPAN = 8
