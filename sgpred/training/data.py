@@ -321,8 +321,8 @@ def _pack(
     table instead of a sort (see SORT_BELOW); None sorts.
     Returns (position of each packed row (n,), rows per update index (K,), rank of each slot (S,))."""
     n = len(slot)
-    length = torch.bincount(slot, minlength=num_slots)  # (S,) updates per slot
     if step is None:
+        length = torch.bincount(slot, minlength=num_slots)  # (S,) updates per slot
         by_slot = torch.argsort(slot, stable=True)  # positions grouped by slot, in step order
         first = torch.cumsum(length, 0) - length
         grouped = slot.index_select(0, by_slot)
@@ -334,6 +334,7 @@ def _pack(
         seen = torch.zeros(num_slots * num_steps, dtype=torch.int64, device=slot.device)
         updates = seen.index_fill_(0, cell, 1).view(num_slots, num_steps).cumsum(1)  # (S, T)
         k = _pick(updates.view(-1), cell) - 1  # (n,) the slot's presences up to this step, minus one
+        length = updates[:, -1]  # (S,) updates per slot
     ranked = torch.argsort(-length, stable=True)  # slots, most updates first
     rank = torch.empty_like(ranked).index_copy_(0, ranked, torch.arange(num_slots, device=slot.device))
     sizes = torch.bincount(length, minlength=int(length.max()) + 1 if n else 1)
