@@ -43,3 +43,20 @@ class UsageError(SgpredError):
     """The command line asks for something impossible (exit code 2)."""
 
     exit_code = 2
+
+
+class OptionError(UsageError):
+    """An option has the wrong type or value (exit code 2).
+
+    ``key`` is the option's library name (``batch_size``); ``path`` the config file it came from, if any.
+    The CLI shows a key without a file as its flag (``--batch-size``), so library code never words its
+    messages for one front end.
+    """
+
+    def __init__(self, key: str, message: str, *, path: str | Path | None = None):
+        super().__init__(message, path=path, key=key)
+
+    def __str__(self) -> str:
+        if self.path is not None:
+            return f"{self.path} [{self.key}]: {self.message}"
+        return f"{self.key}: {self.message}"

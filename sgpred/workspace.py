@@ -37,6 +37,11 @@ class Workspace:
     def resolve(cls, path: str | Path | None = None) -> Workspace:
         return cls(Path(path or os.environ.get(ENV_WORKSPACE) or DEFAULT_WORKSPACE).expanduser())
 
+    @classmethod
+    def of(cls, workspace: str | Path | Workspace | None) -> Workspace:
+        """A ``Workspace`` from a path, an existing ``Workspace``, or None (the default location)."""
+        return workspace if isinstance(workspace, Workspace) else cls.resolve(workspace)
+
     @property
     def synth(self) -> Path:
         return self.root / "synth"

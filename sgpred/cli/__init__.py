@@ -54,28 +54,25 @@ def _root(
     ctx.obj = AppState.create(workspace=workspace, seed=seed, workers=workers, quiet=quiet, verbose=verbose)
 
 
+COMMANDS: tuple[tuple[str, str], ...] = (
+    ("sgpred.cli.synth", "synth"),
+    ("sgpred.cli.convert", "convert"),
+    ("sgpred.cli.dedup", "dedup"),
+    ("sgpred.cli.graphs", "build-graphs"),
+    ("sgpred.cli.render", "render"),
+    ("sgpred.cli.train", "train"),
+    ("sgpred.cli.baselines", "baselines"),
+    ("sgpred.cli.evaluate", "eval"),
+    ("sgpred.cli.demo", "demo"),
+)
+
+
 def _register() -> None:
-    """Attach each stage's sub-app. Modules that do not exist yet are simply absent."""
+    """Attach each stage's command: every module has ``register(app, name)``."""
     import importlib
 
-    for module, name in [
-        ("sgpred.cli.synth", "synth"),
-        ("sgpred.cli.convert", "convert"),
-        ("sgpred.cli.dedup", "dedup"),
-        ("sgpred.cli.graphs", "build-graphs"),
-        ("sgpred.cli.render", "render"),
-        ("sgpred.cli.train", "train"),
-        ("sgpred.cli.baselines", "baselines"),
-        ("sgpred.cli.evaluate", "eval"),
-        ("sgpred.cli.demo", "demo"),
-    ]:
-        try:
-            mod = importlib.import_module(module)
-        except ModuleNotFoundError as exc:
-            if exc.name != module:
-                raise
-            continue
-        mod.register(app, name)
+    for module, name in COMMANDS:
+        importlib.import_module(module).register(app, name)
 
 
 _register()
@@ -86,11 +83,11 @@ def main() -> None:
     from sgpred.errors import SgpredError
 
     try:
-        app(standalone_mode=False)
+        code = app(standalone_mode=False)  # a command's typer.Exit(n) comes back as n here
     except SgpredError as exc:
         from rich.markup import escape  # "[line 7, column y]" in a message is text, not markup
 
-        error_console.print(f"[bold red]error:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+        error_console.print(f"[bold red]error:[/] {escape(error_text(exc))}", highlight=False, soft_wrap=True)
         sys.exit(exc.exit_code)
     except typer.Exit as exc:
         sys.exit(exc.exit_code)
@@ -110,3 +107,13 @@ def main() -> None:
             exc.show()
             sys.exit(exc.exit_code)
         raise
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def error_text(exc: Exception) -> str:
+    """The one line shown for a library error; an option without a file is named as its flag."""
+    from sgpred.errors import OptionError
+
+    if isinstance(exc, OptionError) and exc.path is None:
+        return f"--{str(exc.key).replace('_', '-')} {exc.message}"
+    return str(exc)

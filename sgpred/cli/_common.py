@@ -14,6 +14,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from sgpred.results import ProgressCallback, StageResult
+
 console = Console()  # summaries and reports (stdout)
 error_console = Console(stderr=True)  # progress, warnings, errors (stderr)
 
@@ -101,3 +103,28 @@ def skipped(stage: str, out_dir: Path) -> None:
 
 def warn(message: str) -> None:
     error_console.print(f"[yellow]warning:[/] {message}", highlight=False, soft_wrap=True)
+
+
+@contextlib.contextmanager
+def progress_callback(st: AppState) -> Iterator[ProgressCallback]:
+    """A ``ProgressCallback`` for the API that draws one rich bar per task (off as ``make_progress``)."""
+    with make_progress(st) as bar:
+        tasks: dict[str, Any] = {}
+
+        def report(task: str, done: int, total: int | None, status: str = "") -> None:
+            if task not in tasks:
+                tasks[task] = bar.add_task(task, total=total, completed=done, status=status)
+            else:
+                bar.update(tasks[task], completed=done, total=total, status=status)
+
+        yield report
+
+
+def show_result(result: StageResult, title: str, rows: Mapping[str, Any] | None = None) -> None:
+    """A stage's warnings, then "skipped" or its summary table."""
+    for message in result.warnings:
+        warn(message)
+    if result.skipped:
+        skipped(title, result.output)
+    elif rows is not None:
+        summary(title, rows)
