@@ -56,6 +56,9 @@ class OptionError(UsageError):
     def __init__(self, key: str, message: str, *, path: str | Path | None = None):
         super().__init__(message, path=path, key=key)
 
+    def __reduce__(self) -> tuple:  # picklable, so that one raised in a worker process reaches the caller
+        return (type(self), (self.key, self.message), self.__dict__)
+
     def __str__(self) -> str:
         if self.path is not None:
             return f"{self.path} [{self.key}]: {self.message}"

@@ -22,7 +22,6 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.dataset as pads
 import pyarrow.parquet as pq
 
 from sgpred.errors import DataError, SchemaError
@@ -208,11 +207,6 @@ def read_tracks(root: str | Path, scenes: Sequence[str] | None = None) -> pd.Dat
     if not parts:
         return pd.DataFrame({c: pd.Series(dtype=object) for c in TRACK_COLUMNS})
     return pd.concat(parts, ignore_index=True)[list(TRACK_COLUMNS)]
-
-
-def open_dataset(root: str | Path) -> pads.Dataset:
-    """A pyarrow dataset over a track folder, with hive partitions (for filtered scans)."""
-    return pads.dataset(Path(root), format="parquet", partitioning="hive", exclude_invalid_files=True)
 
 
 def _check_version(metadata: dict | None, path: Path) -> None:

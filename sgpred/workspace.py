@@ -204,3 +204,28 @@ def require_stage_output(folder: str | Path, stage: str | tuple[str, ...], hint:
     if manifest.stage not in stages:
         raise DataError(f"expected output of {'/'.join(stages)}, found {manifest.stage}", path=folder)
     return manifest
+
+
+def refuse_foreign_folder(out_dir: str | Path, *, dataset: str | None = None, force: bool = False) -> None:
+    """A stage replaces its whole output folder: refuse one that holds anything but a stage output.
+
+    With ``dataset``, also refuse (unless ``force``) a track folder converted from another dataset, so
+    that converting a second dataset into the default workspace does not silently replace the first.
+    """
+    from sgpred.errors import OptionError, UsageError
+
+    out_dir = Path(out_dir)
+    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MANIFEST).exists():
+        raise UsageError(
+            "output folder exists and is not an sgpred stage output; choose a new one", path=out_dir
+        )
+    if dataset is None or force:
+        return
+    existing = Manifest.load(out_dir)
+    other = None if existing is None else existing.params.get("dataset")
+    if other not in (None, dataset):
+        raise OptionError(
+            "out",
+            f"{out_dir} holds {other} tracks; converting {dataset} would replace them. Choose another "
+            f"out folder (e.g. WORKSPACE/tracks-{dataset}) or workspace, or force to replace them",
+        )

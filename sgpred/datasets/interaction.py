@@ -1,17 +1,18 @@
 """INTERACTION recordings -> the common track table.
 
-Two layouts, told apart by the header (never by the file name):
+Two layouts, told apart by the header (never by the file name; see ``interaction_csv``):
 
 1. ``recorded_trackfiles/<location>/vehicle_tracks_NNN.csv`` (``track_id,frame_id,timestamp_ms,agent_type,
    x,y,vx,vy,psi_rad,length,width``) plus the matching ``pedestrian_tracks_NNN.csv`` (the same without
    ``psi_rad,length,width``; ids like ``P4``; type ``pedestrian/bicycle``). Vehicles and pedestrians of one
    NNN are one scene, ``<location>_<NNN>``.
-2. v1.2 multi-agent files (``case_id,track_id,...``, case_id written as a float, track ids unique only
-   within a case): one scene per case, ``<file stem>_case<N>``.
+2. v1.2 multi-agent files (``case_id,track_id,...``): one scene per case, ``<file stem>_case<N>``; their
+   naming, reader and case cutting are ``interaction_v12``.
 
 The work is split in two so that it parallelises over recordings: ``discover`` (cheap: headers, maps,
 split list) returns a ``Plan`` of ``Job``s; ``convert_job`` reads one job's CSVs with pyarrow (explicit
-column types), cleans them with vectorised numpy, and writes its scenes straight into the output folder.
+column types), cleans them with vectorised numpy, and writes its scenes straight into the output folder:
+read -> drop faulty rows -> sort -> drop duplicate rows -> map agent types -> cut cases -> write.
 
 Row faults that lose nothing valid (NaN/empty positions or velocities, missing ids, exact duplicate
 rows) drop the row and are counted by reason; everything else (a missing column, a non-numeric value, an
@@ -24,53 +25,33 @@ from __future__ import annotations
 import hashlib
 import re
 from collections import Counter
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field, replace
 from enum import StrEnum
+from functools import partial
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
-import pyarrow.csv as pacsv
 
-from sgpred.errors import DataError
+from sgpred.datasets import interaction_v12 as v12
+from sgpred.datasets.base import ConvertSummary, DatasetAdapter, check_path
+from sgpred.datasets.interaction_csv import Layout, TrackFile, detect_layout, read_header, read_source
+from sgpred.errors import DataError, OptionError
+from sgpred.options import check_bool
 from sgpred.tracks import TRACK_SCHEMA, AgentType, Split, safe_scene_id, wrap_angle, write_scene
 
 DATASET = "interaction"
+AUTO = "auto"
 
 # Below this speed (m/s) the velocity direction is noise: a track without psi_rad (pedestrians) keeps the
 # heading it last had while moving (leading slow rows take the first moving heading).
 HEADING_MIN_SPEED = 0.1
 
-
-class Layout(StrEnum):
-    VEHICLE = "vehicle"
-    PEDESTRIAN = "pedestrian"
-    MULTI_AGENT = "multi_agent"  # v1.2
-
-
-PEDESTRIAN_COLUMNS = ("track_id", "frame_id", "timestamp_ms", "agent_type", "x", "y", "vx", "vy")
-VEHICLE_COLUMNS = (*PEDESTRIAN_COLUMNS, "psi_rad", "length", "width")
-MULTI_AGENT_COLUMNS = ("case_id", *VEHICLE_COLUMNS)
-LAYOUT_COLUMNS = {
-    Layout.VEHICLE: VEHICLE_COLUMNS,
-    Layout.PEDESTRIAN: PEDESTRIAN_COLUMNS,
-    Layout.MULTI_AGENT: MULTI_AGENT_COLUMNS,
-}
-COLUMN_TYPES: dict[str, pa.DataType] = {
-    "case_id": pa.float64(),
-    "track_id": pa.string(),
-    "frame_id": pa.int64(),
-    "timestamp_ms": pa.int64(),
-    "agent_type": pa.string(),
-    **{c: pa.float64() for c in ("x", "y", "vx", "vy", "psi_rad", "length", "width")},
-}
-# Text that means "no value" in a numeric column (pyarrow turns these into nulls).
-NULL_VALUES = ["", "NaN", "nan", "NAN", "NA", "N/A", "null", "NULL", "None"]
-
 # Raw agent_type (lower-cased) -> AgentType. Anything else becomes ``other`` and is counted.
-AGENT_TYPE_MAP: dict[str, str] = {
+AGENT_TYPE_MAP: dict[str, AgentType] = {
     "car": AgentType.CAR,
     "truck": AgentType.TRUCK,
     "bus": AgentType.BUS,
@@ -94,15 +75,31 @@ class DropReason(StrEnum):
 
 
 _TRACK_FILE = re.compile(r"^(?:vehicle|pedestrian)_tracks_(\d+)$")
-_V12_SUFFIX = re.compile(r"_(train|val|test|obs|tracks)$")
-_V12_SPLIT = {"train": Split.TRAIN, "val": Split.VAL, "test": Split.TEST, "obs": Split.TEST}
 _VAL_ENTRY = re.compile(r"^vehicle_tracks_(\d+)(?:\.csv)?$")
 
 
 @dataclass(frozen=True)
-class TrackFile:
-    path: Path
-    layout: Layout
+class ConvertOptions:
+    """Parameters of the conversion. ``maps``: folder of ``<location>.osm`` (default: a ``maps/`` folder
+    beside the recordings); ``split``: the official validation list, or ``"auto"`` for one found under
+    the root; ``no_split``: set no train/val split."""
+
+    maps: Path | None = None
+    split: Path | str = AUTO
+    no_split: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "maps", check_path("maps", self.maps, optional=True))
+        if not (isinstance(self.split, str) and self.split == AUTO):
+            object.__setattr__(self, "split", check_path("split", self.split))
+        check_bool("no_split", self.no_split)
+        if self.no_split and self.split != AUTO:
+            raise OptionError("no_split", "cannot be combined with a split file")
+
+    @property
+    def split_list(self) -> Path | str | None:
+        """What ``discover`` takes: a list file, ``"auto"``, or None for no split."""
+        return None if self.no_split else self.split
 
 
 @dataclass(frozen=True)
@@ -154,39 +151,16 @@ class Plan:
     def files(self) -> list[Path]:
         return [f.path for job in self.jobs for f in job.files]
 
+    @property
+    def units(self) -> tuple[Job, ...]:
+        return self.jobs
+
+    @property
+    def sources(self) -> list[Path]:
+        return self.files
+
 
 # --------------------------------------------------------------------------------------------- discovery
-
-
-def read_header(path: Path) -> list[str]:
-    """The column names of a CSV (first line); DataError for an empty file."""
-    with open(path, "rb") as fh:
-        first = fh.readline()
-    names = first.decode("utf-8-sig", errors="replace").strip()
-    if not names:
-        raise DataError("empty file (no header line)", path=path, key="line 1")
-    return [n.strip() for n in names.split(",")]
-
-
-def detect_layout(header: Sequence[str], path: Path) -> Layout:
-    """The layout a header belongs to; DataError naming the missing columns when it fits none fully."""
-    cols = set(header)
-    if "case_id" in cols:
-        layout = Layout.MULTI_AGENT
-    elif cols & {"psi_rad", "length", "width"}:
-        layout = Layout.VEHICLE
-    elif "track_id" in cols or "frame_id" in cols:
-        layout = Layout.PEDESTRIAN
-    else:
-        raise DataError(
-            f"not an INTERACTION track file: header {','.join(header)!r} has no track_id/frame_id",
-            path=path,
-            key="line 1",
-        )
-    missing = [c for c in LAYOUT_COLUMNS[layout] if c not in cols]
-    if missing:
-        raise DataError(f"missing column(s) {', '.join(missing)} ({layout} layout)", path=path, key="header")
-    return layout
 
 
 def parse_validation_list(path: Path) -> frozenset[tuple[str, str]]:
@@ -225,38 +199,46 @@ def find_map(location: str, near: Path, root: Path, maps_dir: Path | None) -> Pa
         folder = folder.parent
 
 
-AUTO = "auto"
+class _MapLookup:
+    """``find_map`` remembered per location: the first folder that asks for a location decides its map."""
+
+    def __init__(self, base: Path, maps_dir: Path | None):
+        self.base, self.maps_dir = base, maps_dir
+        self.found: dict[str, str | None] = {}
+
+    def exists(self, location: str, near: Path) -> bool:
+        return find_map(location, near, self.base, self.maps_dir) is not None
+
+    def __call__(self, location: str, near: Path) -> str | None:
+        if location not in self.found:
+            path = find_map(location, near, self.base, self.maps_dir)
+            self.found[location] = None if path is None else str(path)
+        return self.found[location]
 
 
-def discover(
-    root: str | Path, *, maps_dir: str | Path | None = None, split: str | Path | None = AUTO
-) -> Plan:
-    """Find every INTERACTION track file under ``root`` (or ``root`` itself when it is a file).
-
-    ``split``: ``"auto"`` uses an official ``validation-set-list*.txt`` under ``root`` when there is one;
-    a path uses that file; ``None`` sets no split (v1.2 files still take theirs from the file name).
-    """
-    root = Path(root)
-    if not root.exists():
-        raise DataError("input not found", path=root)
-    maps = None if maps_dir is None else Path(maps_dir)
-    if maps is not None and not maps.is_dir():
-        raise DataError("maps folder not found", path=maps)
+def _track_csvs(root: Path) -> list[Path]:
+    """``root`` itself when it is a file, else every CSV under it; DataError when there is none."""
     csvs = [root] if root.is_file() else sorted(p for p in root.rglob("*.csv") if p.is_file())
     if not csvs:
         raise DataError("no INTERACTION recordings (*.csv) found", path=root)
-    base = root.parent if root.is_file() else root
+    return csvs
 
-    split_file: Path | None = None
+
+def _split_file(root: Path, split: str | Path | None) -> Path | None:
+    """The validation list to use: ``"auto"`` takes the first ``validation-set-list*.txt`` under root."""
     if split == AUTO:
         lists = [] if root.is_file() else sorted(root.rglob("validation-set-list*.txt"))
-        split_file = lists[0] if lists else None
-    elif split is not None:
-        split_file = Path(split)
-        if not split_file.is_file():
-            raise DataError("split list not found", path=split_file)
-    val = parse_validation_list(split_file) if split_file is not None else None
+        return lists[0] if lists else None
+    if split is None:
+        return None
+    split_file = Path(split)
+    if not split_file.is_file():
+        raise DataError("split list not found", path=split_file)
+    return split_file
 
+
+def _group_files(csvs: Sequence[Path]) -> tuple[dict[tuple[Path, str], dict[Layout, Path]], list[TrackFile]]:
+    """v1.x files by recording ((folder, NNN) -> layout -> file), and the v1.2 files on their own."""
     recordings: dict[tuple[Path, str], dict[Layout, Path]] = {}
     singles: list[TrackFile] = []
     for path in csvs:
@@ -270,36 +252,40 @@ def discover(
         if layout in slot:
             raise DataError(f"two {layout} files for one recording (also {slot[layout]})", path=path)
         slot[layout] = path
+    return recordings, singles
 
-    jobs: list[Job] = []
-    map_of: dict[str, str | None] = {}
-    warnings: list[str] = []
 
-    def map_for(location: str, near: Path) -> str | None:
-        if location not in map_of:
-            found = find_map(location, near, base, maps)
-            map_of[location] = None if found is None else str(found)
-        return map_of[location]
-
+def _recording_jobs(
+    recordings: dict[tuple[Path, str], dict[Layout, Path]],
+    val: frozenset[tuple[str, str]] | None,
+    maps: _MapLookup,
+) -> list[Job]:
+    """One job per v1.x recording, in folder and number order; the split from the validation list."""
+    jobs = []
     for (folder, number), slot in sorted(recordings.items(), key=lambda kv: (str(kv[0][0]), kv[0][1])):
         location = folder.name
         files = tuple(TrackFile(slot[lay], lay) for lay in (Layout.VEHICLE, Layout.PEDESTRIAN) if lay in slot)
-        split_value = None
+        split_value: Split | None = None
         if val is not None:
             split_value = Split.VAL if (location, number) in val else Split.TRAIN
         scene = safe_scene_id(location, number)
-        jobs.append(Job(files, scene, location, map_for(location, folder), split_value))
+        jobs.append(Job(files, scene, location, maps(location, folder), split_value))
+    return jobs
 
+
+def _v12_jobs(singles: Sequence[TrackFile], maps: _MapLookup, warnings: list[str]) -> list[Job]:
+    """One job per v1.2 file, named by ``interaction_v12.name_v12_file``."""
+    jobs = []
     for tf in singles:
-        stem = tf.path.stem
-        m = _V12_SUFFIX.search(stem)
-        split_value = _V12_SPLIT.get(m.group(1)) if m else None
-        guess = stem[: m.start()] if m else stem
-        location = guess if find_map(guess, tf.path.parent, base, maps) or guess.startswith("DR_") else ""
-        if not location:
-            warnings.append(f"{tf.path}: v1.2 file name names no location; its scenes get none (no map)")
-        jobs.append(Job((tf,), safe_scene_id(stem), location, map_for(location, tf.path.parent), split_value))
+        near = tf.path.parent
+        name = v12.name_v12_file(tf.path, partial(maps.exists, near=near))
+        if name.warning is not None:
+            warnings.append(name.warning)
+        jobs.append(Job((tf,), name.scene, name.location, maps(name.location, near), name.split))
+    return jobs
 
+
+def _check_unique_scenes(jobs: Sequence[Job]) -> None:
     seen: dict[str, Path] = {}
     for job in jobs:
         if job.scene in seen:
@@ -307,75 +293,80 @@ def discover(
                 f"scene id {job.scene!r} also comes from {seen[job.scene]}", path=job.files[0].path
             )
         seen[job.scene] = job.files[0].path
-    for location, path in sorted(map_of.items()):
+
+
+def discover(
+    root: str | Path, *, maps_dir: str | Path | None = None, split: str | Path | None = AUTO
+) -> Plan:
+    """Find every INTERACTION track file under ``root`` (or ``root`` itself when it is a file).
+
+    ``split``: ``"auto"`` uses an official ``validation-set-list*.txt`` under ``root`` when there is one;
+    a path uses that file; ``None`` sets no split (v1.2 files still take theirs from the file name).
+    """
+    root = Path(root)
+    if not root.exists():
+        raise DataError("input not found", path=root)
+    maps_folder = None if maps_dir is None else Path(maps_dir)
+    if maps_folder is not None and not maps_folder.is_dir():
+        raise DataError("maps folder not found", path=maps_folder)
+    csvs = _track_csvs(root)
+    base = root.parent if root.is_file() else root
+    split_file = _split_file(root, split)
+    val = parse_validation_list(split_file) if split_file is not None else None
+    recordings, singles = _group_files(csvs)
+    maps = _MapLookup(base, maps_folder)
+    warnings: list[str] = []
+    jobs = _recording_jobs(recordings, val, maps) + _v12_jobs(singles, maps, warnings)
+    _check_unique_scenes(jobs)
+    for location, path in sorted(maps.found.items()):
         if location and path is None:
             warnings.append(f"no Lanelet2 map found for location {location!r} (build-graphs needs one)")
-    return Plan(root, tuple(jobs), {k: v for k, v in map_of.items() if k}, split_file, tuple(warnings))
+    return Plan(root, tuple(jobs), {k: v for k, v in maps.found.items() if k}, split_file, tuple(warnings))
 
 
 # ------------------------------------------------------------------------------------------------ reading
 
 
-def _find_line(path: Path, column: str, value: str) -> int | None:
-    """The file line (1 = header) where ``column`` first holds ``value``; only run after an error."""
-    opts = pacsv.ConvertOptions(
-        include_columns=[column], column_types={column: pa.string()}, strings_can_be_null=False
-    )
-    col = pacsv.read_csv(path, convert_options=opts)[column]
-    hits = np.flatnonzero(pc.equal(pc.utf8_trim_whitespace(col), value).to_numpy(zero_copy_only=False))
-    return int(hits[0]) + 2 if len(hits) else None
+def read_recording(files: tuple[TrackFile, ...]) -> pa.Table:
+    """A v1.x recording (its vehicle file and/or pedestrian file) as one typed table.
 
-
-def _find_text_line(path: Path, text: str) -> int | None:
-    with open(path, "rb") as fh:
-        for n, line in enumerate(fh, start=1):
-            if line.rstrip(b"\r\n").decode("utf-8", errors="replace") == text.rstrip("\r\n"):
-                return n
-    return None
-
-
-_CONVERSION = re.compile(r"In CSV column #(\d+): CSV conversion error to (\w+): invalid value '(.*)'")
-_PARSE = re.compile(r"Expected (\d+) columns, got (\d+): (.*)$", re.S)
-
-
-def read_track_csv(path: Path, layout: Layout) -> pa.Table:
-    """One track file as an Arrow table with the layout's columns typed per COLUMN_TYPES.
-
-    Adds ``line`` (int64, the file line of each row, 1 = header) so that later checks can name rows.
+    Vehicles and pedestrians of one recording share the scene's id space: a pedestrian id that is also
+    a vehicle id is a DataError.
     """
-    header = read_header(path)
-    wanted = list(LAYOUT_COLUMNS[layout])
-    opts = pacsv.ConvertOptions(
-        column_types={c: COLUMN_TYPES[c] for c in wanted},
-        include_columns=wanted,
-        null_values=NULL_VALUES,
-        strings_can_be_null=False,
-    )
-    try:
-        table = pacsv.read_csv(path, convert_options=opts)
-    except pa.ArrowInvalid as exc:
-        msg = str(exc)
-        m = _CONVERSION.search(msg)
-        if m:
-            column = header[int(m.group(1))] if int(m.group(1)) < len(header) else f"#{m.group(1)}"
-            line = _find_line(path, column, m.group(3))
-            where = f"line {line}, column {column}" if line else f"column {column}"
-            kind = "integer" if m.group(2).startswith("int") else "numeric"
+    parts = [read_source(tf, src) for src, tf in enumerate(files)]
+    if len(parts) == 2:
+        clash = pc.is_in(parts[1]["track_id"], value_set=pc.unique(parts[0]["track_id"]))
+        if pc.any(clash).as_py():
+            i = int(np.flatnonzero(clash.to_numpy(zero_copy_only=False))[0])
             raise DataError(
-                f"non-{kind} value {m.group(3)!r} in column {column!r}", path=path, key=where
-            ) from None
-        m = _PARSE.search(msg)
-        if m:
-            line = _find_text_line(path, m.group(3))
-            raise DataError(
-                f"row has {m.group(2)} fields, the header has {m.group(1)}",
-                path=path,
-                key=f"line {line}" if line else None,
-            ) from None
-        raise DataError(f"unreadable CSV: {msg.splitlines()[0]}", path=path) from None
-    if table.num_rows == 0:
-        raise DataError("empty file (a header but no rows)", path=path, key="line 2")
-    return table.append_column("line", pa.array(np.arange(2, table.num_rows + 2, dtype=np.int64)))
+                f"track id {parts[1]['track_id'][i].as_py()!r} is also a vehicle id in {files[0].path}",
+                path=str(files[1].path),
+                key=f"line {i + 2}",
+            )
+    return pa.concat_tables(parts, promote_options="permissive") if len(parts) > 1 else parts[0]
+
+
+def whole_recording(table: pa.Table, scene: str, path: str) -> tuple[np.ndarray, list[str]]:
+    """A v1.x recording is one scene: row bounds [0, N] and its id."""
+    return np.array([0, table.num_rows]), [scene]
+
+
+@dataclass(frozen=True)
+class LayoutReader:
+    """How a job's files become one table, the keys that group its rows before track_id, and how the
+    cleaned table is cut into scenes."""
+
+    read: Callable[[tuple[TrackFile, ...]], pa.Table]
+    group_keys: tuple[str, ...]
+    cut: Callable[[pa.Table, str, str], tuple[np.ndarray, list[str]]]
+
+
+V1_READER = LayoutReader(read_recording, (), whole_recording)
+V12_READER = LayoutReader(v12.read_v12_cases, v12.GROUP_KEYS, v12.cut_cases)
+
+
+def reader_for(job: Job) -> LayoutReader:
+    return V12_READER if job.files[0].layout is Layout.MULTI_AGENT else V1_READER
 
 
 # ---------------------------------------------------------------------------------------------- cleaning
@@ -390,7 +381,7 @@ def _bools(col: pa.ChunkedArray) -> np.ndarray:
     return col.to_numpy(zero_copy_only=False).astype(bool, copy=False)
 
 
-def _repeat(values: Sequence[str], counts: np.ndarray) -> pa.Array:
+def _repeat(values: Sequence[str], counts: Sequence[int] | np.ndarray) -> pa.Array:
     """A string array holding ``values[k]`` ``counts[k]`` times, without building Python lists of rows."""
     return pa.array(list(values), pa.string()).take(pa.array(np.repeat(np.arange(len(values)), counts)))
 
@@ -400,7 +391,7 @@ def _floats(col: pa.ChunkedArray) -> np.ndarray:
     return pc.fill_null(col, np.nan).to_numpy().astype(np.float64, copy=False)
 
 
-def _row_faults(table: pa.Table) -> np.ndarray:
+def _row_faults(table: pa.Table, group_keys: Sequence[str] = ()) -> np.ndarray:
     """(N,) int8: index into DropReason of each row's first fault, -1 for a good row."""
     n = table.num_rows
     reason = np.full(n, -1, dtype=np.int8)
@@ -409,8 +400,8 @@ def _row_faults(table: pa.Table) -> np.ndarray:
         | _bools(table["frame_id"].is_null())
         | _bools(table["timestamp_ms"].is_null())
     )
-    if "case_id" in table.column_names:
-        missing |= ~_finite(table["case_id"])
+    for key in group_keys:
+        missing |= ~_finite(table[key])
     checks = [
         missing,
         ~(_finite(table["x"]) & _finite(table["y"])),
@@ -442,26 +433,25 @@ def _heading(psi: np.ndarray, vx: np.ndarray, vy: np.ndarray, starts: np.ndarray
         nxt = np.minimum.accumulate(np.where(valid, idx, n)[::-1])[::-1]
         src = np.where(last >= start_of, last, np.where(nxt <= end_of, nxt, idx))
         heading = heading[src]
-    return wrap_angle(heading)
+    return np.asarray(wrap_angle(heading))
 
 
-def _sort_order(table: pa.Table) -> np.ndarray:
-    """(N,) row order by (case_id,) track_id as text, frame_id: the order write_scene stores.
+def _sort_order(table: pa.Table, group_keys: Sequence[str] = ()) -> np.ndarray:
+    """(N,) row order by (group keys,) track_id as text, frame_id: the order write_scene stores.
 
     Sorts integer ranks of the distinct ids with numpy instead of comparing strings row by row.
     """
     enc = table["track_id"].combine_chunks().dictionary_encode()
     names = enc.dictionary.to_numpy(zero_copy_only=False).astype(str)
-    rank = np.empty(len(names), dtype=np.int64)
+    rank: np.ndarray = np.empty(len(names), dtype=np.int64)
     rank[np.argsort(names, kind="stable")] = np.arange(len(names))
     keys = [table["frame_id"].to_numpy(), rank[enc.indices.to_numpy()]]
-    if "case_id" in table.column_names:
-        keys.append(table["case_id"].to_numpy())
+    keys.extend(table[key].to_numpy() for key in group_keys)
     return np.lexsort(keys)
 
 
-def _duplicates(table: pa.Table, path_of: list[str]) -> np.ndarray:
-    """(N,) bool: rows repeating the (case, track, frame) of the row before them (table sorted by it).
+def _duplicates(table: pa.Table, path_of: list[str], group_keys: Sequence[str] = ()) -> np.ndarray:
+    """(N,) bool: rows repeating the (group keys, track, frame) of the row before them (table sorted by it).
 
     Conflicting repeats (other values differ) are a DataError: there is no way to tell which one is right.
     """
@@ -470,9 +460,9 @@ def _duplicates(table: pa.Table, path_of: list[str]) -> np.ndarray:
     frame = table["frame_id"].to_numpy()
     same = np.zeros(n, dtype=bool)
     same[1:] = (codes[1:] == codes[:-1]) & (frame[1:] == frame[:-1])
-    if "case_id" in table.column_names:
-        case = table["case_id"].to_numpy()
-        same[1:] &= case[1:] == case[:-1]
+    for key in group_keys:
+        group = table[key].to_numpy()
+        same[1:] &= group[1:] == group[:-1]
     if not same.any():
         return same
     rows = np.flatnonzero(same)
@@ -497,56 +487,43 @@ def _duplicates(table: pa.Table, path_of: list[str]) -> np.ndarray:
     return same
 
 
-# ------------------------------------------------------------------------------------------------ convert
+@dataclass
+class Drops:
+    """Rows dropped so far, by reason, and where the first of each reason was."""
+
+    paths: list[str]
+    counts: Counter[str] = field(default_factory=Counter)
+    first: dict[str, str] = field(default_factory=dict)
+
+    def add(self, reason: str, rows: np.ndarray, table: pa.Table) -> None:
+        self.counts[reason] += len(rows)
+        r = int(rows[0])
+        self.first[reason] = f"{self.paths[table['src'][r].as_py()]} line {table['line'][r].as_py()}"
 
 
-def convert_job(job: Job) -> JobResult:
-    """Read, clean and write the scenes of one job into ``job.out``; returns what was written."""
-    if job.out is None:
-        raise ValueError("job.out is not set")
-    parts = []
-    paths = [str(f.path) for f in job.files]
-    for src, tf in enumerate(job.files):
-        t = read_track_csv(tf.path, tf.layout)
-        for name in ("psi_rad", "length", "width"):
-            if name not in t.column_names:
-                t = t.append_column(name, pa.nulls(t.num_rows, pa.float64()))
-        t = t.append_column("src", pa.array(np.full(t.num_rows, src, dtype=np.int8)))
-        parts.append(t)
-    if len(parts) == 2:  # vehicles and pedestrians of one recording share the scene's id space
-        clash = pc.is_in(parts[1]["track_id"], value_set=pc.unique(parts[0]["track_id"]))
-        if pc.any(clash).as_py():
-            i = int(np.flatnonzero(clash.to_numpy(zero_copy_only=False))[0])
-            raise DataError(
-                f"track id {parts[1]['track_id'][i].as_py()!r} is also a vehicle id in {paths[0]}",
-                path=paths[1],
-                key=f"line {i + 2}",
-            )
-    table = pa.concat_tables(parts, promote_options="permissive") if len(parts) > 1 else parts[0]
-    rows_in = table.num_rows
-
-    dropped: Counter[str] = Counter()
-    first_dropped: dict[str, str] = {}
+def drop_faulty_rows(table: pa.Table, group_keys: Sequence[str], drops: Drops) -> pa.Table:
+    """The rows without a fault (``_row_faults``); the others are counted in ``drops``."""
+    fault = _row_faults(table, group_keys)
+    if not (fault >= 0).any():
+        return table
     reasons = list(DropReason)
-    fault = _row_faults(table)
-    if (fault >= 0).any():
-        for code in np.unique(fault[fault >= 0]):
-            rows = np.flatnonzero(fault == code)
-            dropped[reasons[code]] += len(rows)
-            r = int(rows[0])
-            first_dropped[reasons[code]] = f"{paths[table['src'][r].as_py()]} line {table['line'][r].as_py()}"
-        table = table.filter(pa.array(fault < 0))
+    for code in np.unique(fault[fault >= 0]):
+        drops.add(reasons[code], np.flatnonzero(fault == code), table)
+    return table.filter(pa.array(fault < 0))
 
-    table = table.take(_sort_order(table))
-    dup = _duplicates(table, paths)
-    if dup.any():
-        r = int(np.flatnonzero(dup)[0])
-        dropped[DropReason.DUPLICATE_ROW] += int(dup.sum())
-        first_dropped[DropReason.DUPLICATE_ROW] = (
-            f"{paths[table['src'][r].as_py()]} line {table['line'][r].as_py()}"
-        )
-        table = table.filter(pa.array(~dup))
 
+def drop_duplicate_rows(table: pa.Table, group_keys: Sequence[str], drops: Drops) -> pa.Table:
+    """A sorted table less its exact repeats (counted in ``drops``); conflicting repeats are a DataError."""
+    dup = _duplicates(table, drops.paths, group_keys)
+    if not dup.any():
+        return table
+    drops.add(DropReason.DUPLICATE_ROW, np.flatnonzero(dup), table)
+    return table.filter(pa.array(~dup))
+
+
+def map_agent_types(table: pa.Table) -> tuple[pa.ChunkedArray, Counter[str]]:
+    """Each row's AgentType value (AGENT_TYPE_MAP, case and spaces ignored; ``other`` for anything else)
+    and the count of each unknown raw type."""
     raw_types = pc.utf8_lower(pc.utf8_trim_whitespace(table["agent_type"]))
     known = pc.is_in(raw_types, value_set=pa.array(list(AGENT_TYPE_MAP)))
     unknown = Counter(pc.filter(raw_types, pc.invert(known)).to_pylist())
@@ -554,36 +531,39 @@ def convert_job(job: Job) -> JobResult:
     for raw, mapped in AGENT_TYPE_MAP.items():
         if raw != mapped:
             agent_type = pc.if_else(pc.equal(agent_type, raw), mapped.value, agent_type)
+    return agent_type, unknown
 
-    if "case_id" in table.column_names:
-        case = table["case_id"].to_numpy()
-        if not np.all(case == np.round(case)):
-            i = int(np.flatnonzero(case != np.round(case))[0])
-            raise DataError(
-                f"case_id {case[i]} is not a whole number",
-                path=paths[0],
-                key=f"line {table['line'][i].as_py()}",
-            )
-        bounds = np.flatnonzero(np.diff(case)) + 1
-        cuts = np.concatenate([[0], bounds, [len(case)]])
-        scene_ids = [f"{job.scene}_case{int(case[a])}" for a in cuts[:-1]]
-    else:
-        cuts = np.array([0, table.num_rows])
-        scene_ids = [job.scene]
 
-    vx, vy = _floats(table["vx"]), _floats(table["vy"])
+# ------------------------------------------------------------------------------------------------ convert
+
+
+def _track_starts(table: pa.Table, cuts: np.ndarray) -> np.ndarray:
+    """(N,) bool: the first row of each track (a track never spans two scenes)."""
     codes = table["track_id"].combine_chunks().dictionary_encode().indices.to_numpy()
-    new_track = np.ones(len(codes), dtype=bool)
+    new_track: np.ndarray = np.ones(len(codes), dtype=bool)
     new_track[1:] = codes[1:] != codes[:-1]
     new_track[cuts[:-1]] = True
+    return new_track
+
+
+def track_table(
+    table: pa.Table,
+    location: str,
+    scene_ids: list[str],
+    cuts: np.ndarray,
+    new_track: np.ndarray,
+    agent_type: pa.ChunkedArray,
+) -> pa.Table:
+    """The cleaned, sorted rows in TRACK_SCHEMA (headings filled in, speed from the velocity)."""
+    vx, vy = _floats(table["vx"]), _floats(table["vy"])
     starts = np.flatnonzero(new_track)
     heading = _heading(_floats(table["psi_rad"]), vx, vy, starts)
     n = table.num_rows
-    out = pa.table(
+    return pa.table(
         {
             "dataset": _repeat([DATASET], [n]),
             "scene": _repeat(scene_ids, np.diff(cuts)),
-            "location": _repeat([job.location], [n]),
+            "location": _repeat([location], [n]),
             "track_id": table["track_id"],
             "frame": table["frame_id"],
             "timestamp_ms": table["timestamp_ms"],
@@ -603,8 +583,15 @@ def convert_job(job: Job) -> JobResult:
         },
         schema=TRACK_SCHEMA,
     )
+
+
+def write_scenes(
+    out: pa.Table, job: Job, scene_ids: list[str], cuts: np.ndarray, new_track: np.ndarray
+) -> list[SceneInfo]:
+    """Write each scene's slice of ``out`` into ``job.out``; its scenes.parquet rows."""
+    assert job.out is not None
     scenes = []
-    source = ";".join(paths)
+    source = ";".join(str(f.path) for f in job.files)
     for scene, a, b in zip(scene_ids, cuts[:-1], cuts[1:], strict=True):
         part = out.slice(a, b - a)
         write_scene(part, job.out, presorted=True)
@@ -621,15 +608,37 @@ def convert_job(job: Job) -> JobResult:
                 frames=len(pc.unique(part["frame"])),
             )
         )
+    return scenes
+
+
+def convert_job(job: Job) -> JobResult:
+    """Read, clean and write the scenes of one job into ``job.out``; returns what was written."""
+    if job.out is None:
+        raise ValueError("job.out is not set")
+    reader = reader_for(job)
+    paths = [str(f.path) for f in job.files]
+    table = reader.read(job.files)
+    rows_in = table.num_rows
+    drops = Drops(paths)
+    table = drop_faulty_rows(table, reader.group_keys, drops)
+    table = table.take(_sort_order(table, reader.group_keys))
+    table = drop_duplicate_rows(table, reader.group_keys, drops)
+    agent_type, unknown = map_agent_types(table)
+    cuts, scene_ids = reader.cut(table, job.scene, paths[0])
+    new_track = _track_starts(table, cuts)
+    out = track_table(table, job.location, scene_ids, cuts, new_track, agent_type)
+    scenes = write_scenes(out, job, scene_ids, cuts, new_track)
     rows_out = sum(s.rows for s in scenes)
-    if rows_out != rows_in - sum(dropped.values()):  # the accounting is part of the contract
-        raise AssertionError(f"{source}: {rows_out} rows out, {rows_in} in, {sum(dropped.values())} dropped")
+    if rows_out != rows_in - sum(drops.counts.values()):  # the accounting is part of the contract
+        raise AssertionError(
+            f"{';'.join(paths)}: {rows_out} rows out, {rows_in} in, {sum(drops.counts.values())} dropped"
+        )
     return JobResult(
         scenes=tuple(scenes),
         rows_in=rows_in,
         rows_out=rows_out,
-        dropped={str(k): v for k, v in sorted(dropped.items())},
-        first_dropped={str(k): v for k, v in sorted(first_dropped.items())},
+        dropped={str(k): v for k, v in sorted(drops.counts.items())},
+        first_dropped={str(k): v for k, v in sorted(drops.first.items())},
         unknown_agent_types=dict(sorted(unknown.items())),
     )
 
@@ -642,10 +651,10 @@ class Totals:
     tracks: int = 0
     rows_in: int = 0
     rows_out: int = 0
-    dropped: Counter = field(default_factory=Counter)
-    unknown_agent_types: Counter = field(default_factory=Counter)
+    dropped: Counter[str] = field(default_factory=Counter)
+    unknown_agent_types: Counter[str] = field(default_factory=Counter)
     per_location: dict[str, dict[str, int]] = field(default_factory=dict)
-    splits: Counter = field(default_factory=Counter)
+    splits: Counter[str] = field(default_factory=Counter)
 
     def add(self, result: JobResult) -> None:
         self.rows_in += result.rows_in
@@ -661,7 +670,7 @@ class Totals:
             loc["rows"] += s.rows
             self.splits[s.split or "none"] += 1
 
-    def counts(self) -> dict:
+    def counts(self) -> dict[str, Any]:
         return {
             "scenes": self.scenes,
             "tracks": self.tracks,
@@ -696,3 +705,66 @@ def input_fingerprints(plan: Plan) -> dict[str, str]:
     if plan.split_file is not None:
         inputs["split"] = fingerprint(plan.split_file)
     return inputs
+
+
+def result_warnings(result: JobResult) -> Iterator[str]:
+    """The warnings of one job: rows dropped (by reason, with the first place) and unknown agent types."""
+    for reason, where in result.first_dropped.items():
+        yield f"dropped {result.dropped[reason]} row(s): {reason} (first at {where})"
+    for raw, n in result.unknown_agent_types.items():
+        yield f"{n} row(s) of unknown agent_type {raw!r} stored as 'other'"
+
+
+# ------------------------------------------------------------------------------------------------ adapter
+
+
+class InteractionAdapter:
+    """INTERACTION as a ``sgpred.datasets.base.DatasetAdapter``: one unit per recording or v1.2 file."""
+
+    name = DATASET
+    options_type = ConvertOptions
+    convert_unit = staticmethod(convert_job)
+
+    def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
+        split = options.split
+        return {
+            "dataset": DATASET,
+            "root": str(Path(root).resolve()),
+            "maps": None if options.maps is None else str(options.maps.resolve()),
+            "split": "none" if options.no_split else (AUTO if split == AUTO else str(Path(split).resolve())),
+        }
+
+    def discover(self, root: Path, options: ConvertOptions) -> Plan:
+        return discover(root, maps_dir=options.maps, split=options.split_list)
+
+    def input_fingerprints(self, plan: Plan) -> dict[str, str]:
+        return input_fingerprints(plan)
+
+    def jobs(self, plan: Plan, out: Path, options: ConvertOptions) -> list[Job]:
+        return with_out(plan.jobs, out)
+
+    def scene_rows(self, result: JobResult) -> list[dict[str, Any]]:
+        return [vars(s) for s in result.scenes]
+
+    def summarize(self, plan: Plan, options: ConvertOptions, results: Sequence[JobResult]) -> ConvertSummary:
+        totals = Totals()
+        warnings: list[str] = []
+        for result in results:
+            totals.add(result)
+            warnings.extend(result_warnings(result))
+        missing = sorted(loc for loc, p in plan.maps.items() if p is None)
+        counts = {
+            **totals.counts(),
+            "maps_found": len(plan.maps) - len(missing),
+            "maps_missing": len(missing),
+        }
+        info = {
+            "maps": dict(sorted(plan.maps.items())),
+            "maps_missing": missing,
+            "split_file": None if plan.split_file is None else str(plan.split_file.resolve()),
+            "warnings": list(plan.warnings),
+        }
+        return ConvertSummary(counts, info, tuple(warnings))
+
+
+ADAPTER: DatasetAdapter[ConvertOptions, Plan, Job, JobResult] = InteractionAdapter()

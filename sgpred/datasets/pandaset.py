@@ -29,13 +29,17 @@ import json
 import math
 import re
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, UsageError
+from sgpred.datasets.base import ConvertSummary, DatasetAdapter, UnitPlan
+from sgpred.errors import DataError, OptionError
+from sgpred.options import check_bool, check_float, check_int
 from sgpred.tracks import AgentType, MotionState, safe_scene_id, to_table, wrap_angle, write_scene
 
 DATASET = "pandaset"
@@ -103,22 +107,26 @@ class ConvertOptions:
     ego_length: float = EGO_LENGTH
     ego_width: float = EGO_WIDTH
 
+    def __post_init__(self) -> None:
+        self.validate()
+
     def validate(self) -> None:
-        if not self.max_range > 0:
-            raise UsageError(f"--max-range must be > 0 (got {self.max_range}); use inf to keep all")
-        if not 1 <= self.filter_order <= 8:
-            raise UsageError(f"--filter-order must be 1..8 (got {self.filter_order})")
-        if not (self.ego_length > 0 and self.ego_width > 0):
-            raise UsageError("--ego-length and --ego-width must be > 0")
-        if not self.cutoff_hz > 0:
-            raise UsageError(f"--cutoff-hz must be > 0 (got {self.cutoff_hz})")
+        """Check every field (OptionError naming the key); an int given for a float is stored as one."""
+        max_range = self.max_range
+        if isinstance(max_range, bool) or not isinstance(max_range, int | float) or not max_range > 0:
+            raise OptionError("max_range", f"must be > 0 (got {max_range}); use inf to keep all")
+        object.__setattr__(self, "max_range", float(max_range))
+        check_bool("keep_static", self.keep_static)
+        check_int("filter_order", self.filter_order, minimum=1, maximum=8)
+        for key in ("cutoff_hz", "ego_length", "ego_width"):
+            object.__setattr__(self, key, check_float(key, getattr(self, key), positive=True))
 
 
 @dataclass
 class SequenceResult:
     """What one sequence contributed (picklable; travels back from worker processes)."""
 
-    scene: dict  # a row of SCENE_SCHEMA
+    scene: dict[str, Any]  # a row of SCENE_SCHEMA
     frames: int = 0
     tracks: int = 0
     rows: int = 0
@@ -128,7 +136,7 @@ class SequenceResult:
     filtered_runs: int = 0
     short_runs: int = 0  # too short to filter: plain differences
     single_frame_runs: int = 0  # velocity 0
-    unknown_labels: Counter = field(default_factory=Counter)
+    unknown_labels: Counter[str] = field(default_factory=Counter)
 
 
 # --- discovery -------------------------------------------------------------------------------------
@@ -282,7 +290,7 @@ def velocities(t: np.ndarray, xy: np.ndarray, order: int, cutoff_hz: float) -> t
         return np.gradient(xy, t, axis=0), "plain"
     fs = 1.0 / float(np.median(np.diff(t)))
     if cutoff_hz >= fs / 2:
-        raise UsageError(f"--cutoff-hz {cutoff_hz} is not below half the frame rate ({fs / 2:.3g} Hz)")
+        raise OptionError("cutoff_hz", f"{cutoff_hz} is not below half the frame rate ({fs / 2:.3g} Hz)")
     sos = butter(order, cutoff_hz, fs=fs, output="sos")
     origin = xy.mean(axis=0)
     smooth = sosfiltfilt(sos, xy - origin, axis=0)
@@ -319,27 +327,30 @@ def read_sequence(seq: Path) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
     return cub, poses, t
 
 
-def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, SequenceResult]:
-    """One sequence as track rows (TRACK_COLUMNS order) and its counts; nothing is written."""
-    seq = Path(seq)
-    cub, poses, t = read_sequence(seq)
-    scene = safe_scene_id(DATASET, seq.name)
-    res = SequenceResult(scene={}, frames=len(t), cuboids_in=len(cub))
-
+def drop_static(cub: pd.DataFrame, keep_static: bool) -> tuple[pd.DataFrame, pd.Series, int]:
+    """The cuboids (less the static ones unless ``keep_static``), their labels as text, and how many
+    static cuboids were dropped."""
     labels = cub["label"].astype(str)
+    if keep_static:
+        return cub, labels, 0
     static = labels.isin(STATIC_LABELS).to_numpy()
-    if not opts.keep_static:
-        res.dropped_static = int(static.sum())
-        cub, labels = cub[~static].reset_index(drop=True), labels[~static].reset_index(drop=True)
-    known = labels.isin(LABEL_TYPES.keys()) | labels.isin(STATIC_LABELS)
-    res.unknown_labels = Counter(labels[~known].tolist())
-    agent = labels.map(LABEL_TYPES).fillna(AgentType.OTHER.value).astype(str)
+    return cub[~static].reset_index(drop=True), labels[~static].reset_index(drop=True), int(static.sum())
 
+
+def unknown_labels(labels: pd.Series) -> Counter[str]:
+    """How often each label outside LABEL_TYPES and STATIC_LABELS occurs (stored as agent_type other)."""
+    known = labels.isin(LABEL_TYPES.keys()) | labels.isin(STATIC_LABELS)
+    return Counter(labels[~known].tolist())
+
+
+def object_rows(cub: pd.DataFrame, labels: pd.Series) -> pd.DataFrame:
+    """The cuboids as track rows without velocities: agent type, box, motion state, lidar columns."""
+    agent = labels.map(LABEL_TYPES).fillna(AgentType.OTHER.value).astype(str)
     sensor = pd.to_numeric(cub["cuboids.sensor_id"], errors="coerce")
     sibling = cub["cuboids.sibling_id"].where(cub["cuboids.sibling_id"].notna(), None)
     sibling = sibling.map(lambda s: None if s is None or str(s) in ("-", "", "nan") else str(s))
     motion = cub["attributes.object_motion"].map(MOTION_STATES)
-    obj = pd.DataFrame(
+    return pd.DataFrame(
         {
             "track_id": cub["uuid"].astype(str),
             "frame": cub["frame"].astype(np.int64),
@@ -355,10 +366,15 @@ def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, Seq
             "sibling_id": sibling,
         }
     )
-    ego = pd.DataFrame(
+
+
+def ego_rows(poses: np.ndarray, opts: ConvertOptions) -> pd.DataFrame:
+    """The ego as track ``ego``, one row per frame, in the object rows' columns."""
+    n = len(poses)
+    return pd.DataFrame(
         {
             "track_id": EGO_ID,
-            "frame": np.arange(len(t), dtype=np.int64),
+            "frame": np.arange(n, dtype=np.int64),
             "agent_type": AgentType.CAR.value,
             "x": poses[:, 0],
             "y": poses[:, 1],
@@ -367,33 +383,32 @@ def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, Seq
             "width": opts.ego_width,
             "motion_state": None,
             "is_ego": True,
-            "sensor_id": pd.array([pd.NA] * len(t), dtype="Int16"),
+            "sensor_id": pd.array([pd.NA] * n, dtype="Int16"),
             "sibling_id": None,
         }
     )
-    if (obj["track_id"] == EGO_ID).any():
-        raise DataError(f"a cuboid has uuid {EGO_ID!r}, reserved for the ego track", path=seq)
-    df = pd.concat([obj, ego], ignore_index=True).sort_values(["track_id", "frame"], kind="stable")
-    df = df.reset_index(drop=True)
 
-    # Velocities per contiguous run of frames of each track.
+
+def run_velocities(df: pd.DataFrame, t: np.ndarray, opts: ConvertOptions) -> tuple[np.ndarray, Counter[str]]:
+    """Velocity (N, 2) of rows sorted by track, frame, per contiguous run of frames of each track
+    (``velocities``), and how many runs were made each way."""
     frame = df["frame"].to_numpy()
     tid = df["track_id"].to_numpy()
-    new_run = np.ones(len(df), dtype=bool)
+    new_run: np.ndarray = np.ones(len(df), dtype=bool)
     new_run[1:] = (tid[1:] != tid[:-1]) | (frame[1:] != frame[:-1] + 1)
     starts = np.flatnonzero(new_run)
-    ends = np.append(starts[1:], len(df))
+    ends: np.ndarray = np.append(starts[1:], len(df))
     xy = df[["x", "y"]].to_numpy()
     vel = np.empty_like(xy)
-    kinds: Counter = Counter()
+    kinds: Counter[str] = Counter()
     for a, b in zip(starts, ends, strict=True):
         vel[a:b], kind = velocities(t[frame[a:b]], xy[a:b], opts.filter_order, opts.cutoff_hz)
         kinds[kind] += 1
-    res.filtered_runs, res.short_runs, res.single_frame_runs = (
-        kinds["filtered"],
-        kinds["plain"],
-        kinds["single"],
-    )
+    return vel, kinds
+
+
+def add_velocities(df: pd.DataFrame, vel: np.ndarray) -> None:
+    """Set vx, vy and speed, and the ego's motion state from its speed (in place)."""
     df["vx"], df["vy"] = vel[:, 0], vel[:, 1]
     df["speed"] = np.hypot(vel[:, 0], vel[:, 1])
     is_ego = df["is_ego"].to_numpy()
@@ -401,12 +416,41 @@ def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, Seq
         df.loc[is_ego, "speed"] >= EGO_MOVING_SPEED, MotionState.MOVING.value, MotionState.STOPPED.value
     )
 
-    # Range cut w.r.t. the ego in the same frame (the ego itself is at distance 0).
-    dist = np.hypot(xy[:, 0] - poses[frame, 0], xy[:, 1] - poses[frame, 1])
-    keep = dist <= opts.max_range
-    res.dropped_range = int((~keep).sum())
-    df = df[keep].reset_index(drop=True)
 
+def cut_range(df: pd.DataFrame, poses: np.ndarray, max_range: float) -> tuple[pd.DataFrame, int]:
+    """The rows within ``max_range`` of the ego in the same frame (the ego itself is at distance 0), and
+    how many were dropped."""
+    xy = df[["x", "y"]].to_numpy()
+    frame = df["frame"].to_numpy()
+    dist = np.hypot(xy[:, 0] - poses[frame, 0], xy[:, 1] - poses[frame, 1])
+    keep = dist <= max_range
+    return df[keep].reset_index(drop=True), int((~keep).sum())
+
+
+def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, SequenceResult]:
+    """One sequence as track rows (TRACK_COLUMNS order) and its counts; nothing is written.
+
+    read -> drop static -> object and ego rows -> velocities on whole tracks -> range cut -> timestamps.
+    """
+    seq = Path(seq)
+    cub, poses, t = read_sequence(seq)
+    scene = safe_scene_id(DATASET, seq.name)
+    res = SequenceResult(scene={}, frames=len(t), cuboids_in=len(cub))
+    cub, labels, res.dropped_static = drop_static(cub, opts.keep_static)
+    res.unknown_labels = unknown_labels(labels)
+    obj = object_rows(cub, labels)
+    if (obj["track_id"] == EGO_ID).any():
+        raise DataError(f"a cuboid has uuid {EGO_ID!r}, reserved for the ego track", path=seq)
+    df = pd.concat([obj, ego_rows(poses, opts)], ignore_index=True)
+    df = df.sort_values(["track_id", "frame"], kind="stable").reset_index(drop=True)
+    vel, kinds = run_velocities(df, t, opts)
+    res.filtered_runs, res.short_runs, res.single_frame_runs = (
+        kinds["filtered"],
+        kinds["plain"],
+        kinds["single"],
+    )
+    add_velocities(df, vel)
+    df, res.dropped_range = cut_range(df, poses, opts.max_range)
     df["timestamp_ms"] = np.rint(t[df["frame"].to_numpy()] * 1000.0).astype(np.int64)
     df["dataset"], df["scene"], df["location"] = DATASET, scene, ""
     res.rows, res.tracks = len(df), int(df["track_id"].nunique())
@@ -440,7 +484,7 @@ def convert_job(job: Job) -> SequenceResult:
     return res
 
 
-def totals(results: list[SequenceResult]) -> dict:
+def totals(results: list[SequenceResult]) -> dict[str, Any]:
     """Counts over all sequences, for the manifest and the summary."""
     unknown: Counter = Counter()
     for r in results:
@@ -466,5 +510,52 @@ def input_fingerprint(seqs: list[Path]) -> str:
     return h.hexdigest()[:16]
 
 
-def params(root: Path, opts: ConvertOptions) -> dict:
+def params(root: Path, opts: ConvertOptions) -> dict[str, Any]:
     return {"dataset": DATASET, "root": str(Path(root).resolve()), **asdict(opts)}
+
+
+def result_warnings(counts: dict[str, Any], filter_order: int) -> list[str]:
+    """The warnings over all sequences: unknown labels, and runs too short for the velocity filter."""
+    warnings = [
+        f"{n} cuboid(s) of unknown label {label!r} stored as agent_type 'other'"
+        for label, n in counts["unknown_labels"].items()
+    ]
+    if counts["short_runs"] or counts["single_frame_runs"]:
+        warnings.append(
+            f"{counts['short_runs']} track run(s) too short to filter (<= {filter_padlen(filter_order)} "
+            f"frames) used plain differences; {counts['single_frame_runs']} one-frame run(s) got velocity 0"
+        )
+    return warnings
+
+
+class PandaSetAdapter:
+    """PandaSet as a ``sgpred.datasets.base.DatasetAdapter``: one unit per sequence folder."""
+
+    name = DATASET
+    options_type = ConvertOptions
+    convert_unit = staticmethod(convert_job)
+
+    def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
+        return params(root, options)
+
+    def discover(self, root: Path, options: ConvertOptions) -> UnitPlan:
+        seqs = tuple(find_sequences(root))
+        return UnitPlan(Path(root), seqs, seqs)
+
+    def input_fingerprints(self, plan: UnitPlan) -> dict[str, str]:
+        return {"root": input_fingerprint(list(plan.units))}
+
+    def jobs(self, plan: UnitPlan, out: Path, options: ConvertOptions) -> list[Job]:
+        return [Job(seq, out, options) for seq in plan.units]
+
+    def scene_rows(self, result: SequenceResult) -> list[dict[str, Any]]:
+        return [result.scene]
+
+    def summarize(
+        self, plan: UnitPlan, options: ConvertOptions, results: Sequence[SequenceResult]
+    ) -> ConvertSummary:
+        counts = totals(list(results))
+        return ConvertSummary(counts, {}, tuple(result_warnings(counts, options.filter_order)))
+
+
+ADAPTER: DatasetAdapter[ConvertOptions, UnitPlan, Job, SequenceResult] = PandaSetAdapter()

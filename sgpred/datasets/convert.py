@@ -1,0 +1,105 @@
+"""The ``convert`` stage, shared by every dataset adapter: raw root -> a track folder with a manifest.
+
+discover units -> refuse a foreign output folder -> skip when inputs and parameters are unchanged ->
+convert the units (``sgpred.executor``, results in unit order) -> scenes.parquet, counts, info and
+warnings in the manifest and the returned ``StageResult``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from sgpred.datasets.base import ConvertPlan, DatasetAdapter, make_options
+from sgpred.results import ProgressCallback, StageResult, Status, tracked
+from sgpred.workspace import Stage, Workspace, refuse_foreign_folder
+
+STAGE = "convert"
+
+
+def convert_units(
+    adapter: DatasetAdapter[Any, Any, Any, Any],
+    plan: ConvertPlan,
+    options: Any,
+    out: Path,
+    workers: int,
+    progress: ProgressCallback | None,
+) -> list[Any]:
+    """Every unit of ``plan`` converted into ``out`` (in parallel when ``workers`` > 1), in unit order."""
+    from sgpred.executor import make_executor
+
+    jobs = adapter.jobs(plan, out, options)
+    results = make_executor(workers).map(adapter.convert_unit, jobs)
+    return list(tracked(results, progress, f"{STAGE} {adapter.name}", total=len(jobs)))
+
+
+def scene_rows(adapter: DatasetAdapter[Any, Any, Any, Any], results: Sequence[Any]) -> list[dict[str, Any]]:
+    return [row for result in results for row in adapter.scene_rows(result)]
+
+
+def run_convert(
+    adapter: DatasetAdapter[Any, Any, Any, Any],
+    root: str | Path,
+    *,
+    workspace: str | Path | Workspace | None = None,
+    options: Any = None,
+    out: str | Path | None = None,
+    force: bool = False,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Convert the raw files under ``root`` with ``adapter`` into ``out`` (default WORKSPACE/tracks).
+
+    ``options``: the adapter's options dataclass, or a mapping of its fields (None: the defaults).
+    Skipped (status "skipped", no warnings) when the output's manifest has the same parameters and
+    input fingerprints, unless ``force``. Refuses (UsageError) an output folder that is not a stage
+    output, and one converted from another dataset unless ``force``.
+    """
+    from sgpred.options import check_bool, check_int
+    from sgpred.tracks import write_scenes_table
+
+    start = time.perf_counter()
+    if not isinstance(options, adapter.options_type):
+        options = make_options(adapter, {} if options is None else dict(_mapping(options)))
+    check_bool("force", force)
+    check_int("workers", workers, minimum=1)
+    root = Path(root)
+    out_dir = Path(out) if out is not None else Workspace.of(workspace).tracks
+    plan = adapter.discover(root, options)
+    refuse_foreign_folder(out_dir, dataset=adapter.name, force=force)
+    stage = Stage(out_dir, STAGE, adapter.params(root, options), inputs=adapter.input_fingerprints(plan))
+    if not force and stage.up_to_date():
+        return _result(stage, "skipped", (), start)
+    with stage.writing() as run:
+        results = convert_units(adapter, plan, options, run.path, workers, progress)
+        write_scenes_table(scene_rows(adapter, results), run.path)
+        summary = adapter.summarize(plan, options, results)
+        run.counts.update(summary.counts)
+        run.info.update({**summary.info, "sources": [str(p) for p in plan.sources]})
+    return _result(stage, "done", (*plan.warnings, *summary.warnings), start)
+
+
+def _mapping(options: Any) -> Mapping[str, Any]:
+    from sgpred.errors import OptionError
+
+    if not isinstance(options, Mapping):
+        raise OptionError(
+            "options", f"must be the adapter's options or a mapping, not {type(options).__name__}"
+        )
+    return options
+
+
+def _result(stage: Stage, status: Status, warnings: tuple[str, ...], start: float) -> StageResult:
+    manifest = stage.manifest
+    assert manifest is not None
+    return StageResult(
+        stage=STAGE,
+        status=status,
+        output=stage.out_dir,
+        counts=manifest.counts,
+        warnings=warnings,
+        elapsed_s=time.perf_counter() - start,
+        info=manifest.info,
+    )
