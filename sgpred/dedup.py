@@ -29,8 +29,11 @@ Method, per scene (all frames at once, vectorised):
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -39,20 +42,38 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import shapely
 
-from sgpred.errors import DataError, UsageError
-from sgpred.tracks import METADATA_KEY, SCHEMA_VERSION, TRACK_COLUMNS, write_scene
+from sgpred.errors import DataError, OptionError
+from sgpred.io import write_json
+from sgpred.options import check_float, check_int
+from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.tracks import (
+    METADATA_KEY,
+    SCHEMA_VERSION,
+    TRACK_COLUMNS,
+    read_scenes,
+    scene_file,
+    write_scene,
+    write_scenes_table,
+)
+from sgpred.workspace import Stage, Workspace, fingerprint
 
 
 @dataclass(frozen=True)
 class DedupOptions:
+    """Options of dedup, checked when made (they are the manifest's params, ``asdict``)."""
+
     iou: float = 0.2  # a pair with IoU >= iou conflicts
     exact_max_nodes: int = 40  # larger components: greedy fallback
 
-    def validate(self) -> None:
-        if not 0.0 < self.iou <= 1.0:
-            raise UsageError(f"--iou must be in (0, 1] (got {self.iou})")
-        if self.exact_max_nodes < 2:
-            raise UsageError(f"exact_max_nodes must be >= 2 (got {self.exact_max_nodes})")
+    def __post_init__(self) -> None:
+        """The one check of every option; ``iou`` becomes a float (so the manifest is the same)."""
+        iou = check_float("iou", self.iou)
+        if not 0.0 < iou <= 1.0:
+            raise OptionError("iou", f"must be in (0, 1] (got {iou})")
+        object.__setattr__(self, "iou", iou)
+        object.__setattr__(
+            self, "exact_max_nodes", check_int("exact_max_nodes", self.exact_max_nodes, minimum=2)
+        )
 
 
 # --- geometry --------------------------------------------------------------------------------------
@@ -488,3 +509,82 @@ def frame_table(results: list[SceneStats]) -> pa.Table:
     cols = ["dataset", "scene", "frame", "objects", "conflicts", "components", "removed"]
     df = pd.concat(parts, ignore_index=True) if parts else pd.DataFrame({c: [] for c in cols})
     return pa.Table.from_pandas(df[cols], preserve_index=False)
+
+
+# --- the stage -------------------------------------------------------------------------------------
+
+STAGE = "dedup"
+
+
+def dedup_folders(ws: Workspace, input: str | Path | None, out: str | Path | None) -> tuple[Path, Path]:
+    """(input, output) track folders: the given ones or WORKSPACE/tracks and WORKSPACE/tracks-dedup."""
+    in_dir = Path(input) if input is not None else ws.tracks
+    out_dir = Path(out) if out is not None else ws.tracks_dedup
+    if not in_dir.exists():
+        raise DataError("no track table here; run `sgpred convert ...` first (or give --input)", path=in_dir)
+    if in_dir.resolve() == out_dir.resolve():
+        raise OptionError("out", "must differ from the input folder")
+    return in_dir, out_dir
+
+
+def dedup_folder(
+    in_dir: Path,
+    out_dir: Path,
+    scenes: pd.DataFrame,
+    opts: DedupOptions,
+    workers: int,
+    progress: ProgressCallback | None,
+) -> dict:
+    """Deduplicate every scene of ``in_dir`` into ``out_dir`` (scene files, scenes.parquet with the kept
+    rows and tracks, report.json, frame_stats.parquet); returns the report."""
+    from sgpred.executor import make_executor
+
+    jobs = [
+        Job(str(scene_file(in_dir, r.dataset, r.scene)), r.dataset, r.scene, str(out_dir), opts)
+        for r in scenes.itertuples()
+    ]
+    results = list(tracked(make_executor(workers).map(dedup_job, jobs), progress, STAGE, len(jobs)))
+    by_scene = {(r.dataset, r.scene): r for r in results}
+    rows = []
+    for r in pq.read_table(in_dir / "scenes.parquet").to_pylist():
+        res = by_scene[(r["dataset"], r["scene"])]
+        rows.append({**r, "rows": res.kept, "tracks": res.tracks_kept})
+    write_scenes_table(rows, out_dir)
+    rep = report(results, opts)
+    write_json(out_dir / "report.json", rep)
+    pq.write_table(frame_table(results), out_dir / "frame_stats.parquet")
+    return rep
+
+
+def run_dedup(
+    ws: Workspace,
+    opts: DedupOptions,
+    *,
+    input: str | Path | None = None,
+    out: str | Path | None = None,
+    force: bool = False,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Deduplicate a track folder (or skip it when up to date, unless ``force``).
+
+    ``counts`` holds the report's totals (also the manifest's counts; on a skip, the manifest's);
+    ``info["sibling_pairs"]`` the report's sibling agreement (empty without sibling ids).
+    """
+    in_dir, out_dir = dedup_folders(ws, input, out)
+    scenes = read_scenes(in_dir)
+    stage = Stage(out_dir, STAGE, asdict(opts), inputs={"tracks": fingerprint(in_dir)})
+    info: dict[str, Any] = {"input": str(in_dir.resolve())}
+    if not force and stage.up_to_date():
+        counts = stage.manifest.counts if stage.manifest is not None else {}
+        return StageResult(STAGE, "skipped", out_dir, counts=counts, info=info)
+
+    start = time.perf_counter()
+    with stage.writing() as run:
+        rep = dedup_folder(in_dir, run.path, scenes, opts, workers, progress)
+        run.counts.update(rep["totals"])
+        run.info["input"] = info["input"]
+    info["sibling_pairs"] = rep["sibling_pairs"]
+    return StageResult(
+        STAGE, "done", out_dir, counts=rep["totals"], elapsed_s=time.perf_counter() - start, info=info
+    )

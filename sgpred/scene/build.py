@@ -18,6 +18,7 @@ node (``y_mask`` False, ``y`` 0).
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,8 +26,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, SgpredError
+from sgpred.errors import DataError, OptionError, SgpredError
 from sgpred.lanes.graph import LaneGraph
+from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
 from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
@@ -63,15 +65,52 @@ def node_feature_names(groups: tuple[str, ...] | list[str]) -> list[str]:
     return [name for g in groups for name in NODE_FEATURE_GROUPS[g]]
 
 
+def node_feature_groups(value: str | Sequence[str]) -> tuple[str, ...]:
+    """Node feature groups from a comma-separated string ("type,speed") or a sequence of names, checked:
+    at least one, none twice, each a key of NODE_FEATURE_GROUPS. Errors name the key ``node_features``."""
+    if isinstance(value, str):
+        groups, shown = tuple(g.strip() for g in value.split(",") if g.strip()), value
+    elif isinstance(value, Sequence) and all(isinstance(g, str) for g in value):
+        groups = tuple(value)
+        shown = ",".join(groups)
+    else:
+        raise OptionError("node_features", f"must be group names, not {type(value).__name__} {value!r}")
+    if not groups:
+        raise OptionError("node_features", "needs at least one group")
+    if len(set(groups)) != len(groups):
+        raise OptionError("node_features", f"repeats a group: {shown}")
+    unknown = [g for g in groups if g not in NODE_FEATURE_GROUPS]
+    if unknown:
+        raise OptionError(
+            "node_features", f"has an unknown group {unknown[0]!r}; known: {', '.join(NODE_FEATURE_GROUPS)}"
+        )
+    return groups
+
+
 @dataclass(frozen=True)
 class BuildParams:
-    """Parameters of graph building (they go into the graphs manifest)."""
+    """Options of graph building, checked when made (they go into the graphs manifest, ``to_dict``).
+
+    ``node_features`` may be given as a comma-separated string too; it is kept as a tuple of group names.
+    """
 
     max_distance: float = RelationParams.max_distance  # m, relation search bound
     lat_change_only: bool = False
     delta_frames: int = 10  # label horizon in frames (1 s at 10 Hz)
     node_features: tuple[str, ...] = DEFAULT_NODE_FEATURES
     allow_missing_maps: bool = False  # a missing / broken map: infer lanes from the tracks instead
+
+    def __post_init__(self) -> None:
+        """The one check of every option; numbers become float / int (so the manifest is the same)."""
+        checked = {
+            "max_distance": check_float("max_distance", self.max_distance, positive=True),
+            "lat_change_only": check_bool("lat_change_only", self.lat_change_only),
+            "delta_frames": check_int("delta_frames", self.delta_frames, minimum=1),
+            "node_features": node_feature_groups(self.node_features),
+            "allow_missing_maps": check_bool("allow_missing_maps", self.allow_missing_maps),
+        }
+        for key, value in checked.items():
+            object.__setattr__(self, key, value)
 
     @property
     def relation_params(self) -> RelationParams:
@@ -271,32 +310,43 @@ def match_rows(match_index, xy: np.ndarray, heading: np.ndarray) -> LaneMatches:
     return LaneMatches(cat[0].astype(np.int64), cat[1].astype(np.int64), cat[2], cat[3], cat[4])
 
 
-def build_scene_graphs(
-    df: pd.DataFrame, lanes: LaneGraph, params: BuildParams, *, dataset: str, scene: str
-) -> tuple[GraphShard, dict[str, Any]]:
-    """The GraphShard of one scene's track rows, and its counts. Pure: no file access."""
-    df, track_ids = prepare_rows(df)
-    n = len(df)
-    rel_index, match_index = indexes(lanes, params.relation_params)
+@dataclass(frozen=True)
+class FrameLayout:
+    """Where each frame's nodes lie in a scene's rows, sorted by (frame, track) (see ``prepare_rows``).
+
+    ``frames`` (G,) the frame numbers; ``node_start`` (G,) each frame's first row; ``per_frame`` (G,) its
+    number of rows; ``fidx`` (N,) the frame index of each row; ``node_ptr`` (G + 1,) the CSR pointer.
+    """
+
+    frames: np.ndarray
+    node_start: np.ndarray
+    per_frame: np.ndarray
+    fidx: np.ndarray
+    node_ptr: np.ndarray
+
+
+def frame_layout(df: pd.DataFrame) -> FrameLayout:
+    """The frame layout of rows sorted by (frame, track)."""
     frame = df["frame"].to_numpy(np.int64)
     frames, node_start, per_frame = np.unique(frame, return_index=True, return_counts=True)
     fidx = np.repeat(np.arange(len(frames)), per_frame)
-    node_ptr = np.append(node_start, n).astype(np.int64)
+    node_ptr = np.append(node_start, len(df)).astype(np.int64)
+    return FrameLayout(frames, node_start, per_frame, fidx, node_ptr)
 
-    xy = df[["x", "y"]].to_numpy(np.float64)
-    heading = df["heading"].to_numpy(np.float64)
-    atype = df["agent_type"].to_numpy()
+
+def match_scene_rows(
+    xy: np.ndarray, heading: np.ndarray, atype: np.ndarray, lanes: LaneGraph, match_index, counts: dict
+) -> tuple[LaneMatches, np.ndarray]:
+    """Lane matches of the rows that can be matched (MATCH_TYPES with a position and a heading), whose
+    ``agent`` indexes all rows, and the number of matches (N,) of each row. Adds ``vehicles``, ``nan_heading``, ``outside_map``, ``matched`` and
+    ``unmatched`` to ``counts``."""
+    n = len(xy)
     matchable = np.isin(atype, list(MATCH_TYPES))
     valid_xy = np.isfinite(xy).all(axis=1)
     nan_heading = matchable & ~np.isfinite(heading)  # vehicles that cannot be matched for it
     cand = np.flatnonzero(matchable & valid_xy & ~nan_heading)
-    counts: dict[str, Any] = {
-        "rows": n,
-        "graphs": len(frames),
-        "vehicles": int(matchable.sum()),
-        "nan_heading": int(nan_heading.sum()),
-        "single_participant_frames": int((per_frame == 1).sum()),
-    }
+    counts["vehicles"] = int(matchable.sum())
+    counts["nan_heading"] = int(nan_heading.sum())
     if lanes.num_lanes and len(cand):
         lo, hi = lanes.points.min(axis=0) - OUTSIDE_MARGIN, lanes.points.max(axis=0) + OUTSIDE_MARGIN
         pts = xy[matchable & valid_xy]
@@ -310,38 +360,86 @@ def build_scene_graphs(
     lane_count = np.bincount(m.agent, minlength=n)
     counts["matched"] = int((lane_count[matchable] > 0).sum())
     counts["unmatched"] = counts["vehicles"] - counts["matched"]
+    return m, lane_count
 
-    # relations, many frames per call (chunks end at frame boundaries)
+
+def scene_relations(
+    rel_index: RelationIndex, m: LaneMatches, layout: FrameLayout, n: int
+) -> tuple[np.ndarray, ...]:
+    """(src, dst, etype, prob, dist) of every frame's relations, many frames per call (chunks of about
+    CHUNK_ROWS rows that end at frame boundaries), sorted by frame."""
+    num_frames, node_ptr = len(layout.frames), layout.node_ptr
     src_l, dst_l, typ_l, prob_l, dist_l = [], [], [], [], []
     order = np.argsort(m.agent, kind="stable")
     m_agent, m_lane, m_s, m_off, m_prob = (a[order] for a in (m.agent, m.lane, m.s, m.offset, m.prob))
-    bounds = list(range(0, len(frames), max(1, int(len(frames) * CHUNK_ROWS / max(n, 1)))))
+    bounds = list(range(0, num_frames, max(1, int(num_frames * CHUNK_ROWS / max(n, 1)))))
     for k, f0 in enumerate(bounds):
-        f1 = bounds[k + 1] if k + 1 < len(bounds) else len(frames)
+        f1 = bounds[k + 1] if k + 1 < len(bounds) else num_frames
         r0, r1 = node_ptr[f0], node_ptr[f1]
         a0, a1 = np.searchsorted(m_agent, [r0, r1])
         if a1 <= a0:
             continue
         chunk = LaneMatches(m_agent[a0:a1], m_lane[a0:a1], m_s[a0:a1], m_off[a0:a1], m_prob[a0:a1])
-        e = find_relations(rel_index, chunk, group=fidx)
-        (
-            src_l.append(e.src),
-            dst_l.append(e.dst),
-            typ_l.append(e.etype),
-            prob_l.append(e.prob),
-            dist_l.append(e.dist),
-        )
+        e = find_relations(rel_index, chunk, group=layout.fidx)
+        src_l.append(e.src)
+        dst_l.append(e.dst)
+        typ_l.append(e.etype)
+        prob_l.append(e.prob)
+        dist_l.append(e.dist)
     cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
-    src, dst = cat(src_l, np.int64), cat(dst_l, np.int64)
-    etype, eprob, edist = cat(typ_l, np.int64), cat(prob_l, np.float64), cat(dist_l, np.float64)
-    efr = fidx[src]
-    edge_ptr = np.searchsorted(efr, np.arange(len(frames) + 1)).astype(np.int64)
-    local = np.stack([src - node_ptr[efr], dst - node_ptr[efr]])
+    return (
+        cat(src_l, np.int64),
+        cat(dst_l, np.int64),
+        cat(typ_l, np.int64),
+        cat(prob_l, np.float64),
+        cat(dist_l, np.float64),
+    )
+
+
+def edge_arrays(
+    src: np.ndarray,
+    dst: np.ndarray,
+    etype: np.ndarray,
+    eprob: np.ndarray,
+    edist: np.ndarray,
+    layout: FrameLayout,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(edge_ptr, edge_index, edge_attr) of a shard: the per-frame CSR pointer, the (2, M) endpoints as
+    indices within their frame, and the (M, EDGE_FEATURES) attributes (type one-hot, prob, dist)."""
+    efr = layout.fidx[src]
+    edge_ptr = np.searchsorted(efr, np.arange(len(layout.frames) + 1)).astype(np.int64)
+    local = np.stack([src - layout.node_ptr[efr], dst - layout.node_ptr[efr]])
     attr = np.zeros((len(src), len(EDGE_FEATURES)), dtype=np.float32)
     for t, name in enumerate(("lon", "lat", "int")):
         attr[:, EDGE_FEATURES.index(name)] = etype == t
     attr[:, EDGE_FEATURES.index("prob")] = eprob
     attr[:, EDGE_FEATURES.index("dist")] = edist
+    return edge_ptr, local, attr
+
+
+def build_scene_graphs(
+    df: pd.DataFrame, lanes: LaneGraph, params: BuildParams, *, dataset: str, scene: str
+) -> tuple[GraphShard, dict[str, Any]]:
+    """The GraphShard of one scene's track rows, and its counts. Pure: no file access.
+
+    Steps: sort the rows and lay out the frames, match to lanes, find the relations, make the edge
+    arrays, the labels and the node features.
+    """
+    df, track_ids = prepare_rows(df)
+    n = len(df)
+    rel_index, match_index = indexes(lanes, params.relation_params)
+    layout = frame_layout(df)
+    counts: dict[str, Any] = {
+        "rows": n,
+        "graphs": len(layout.frames),
+        "single_participant_frames": int((layout.per_frame == 1).sum()),
+    }
+    xy = df[["x", "y"]].to_numpy(np.float64)
+    heading = df["heading"].to_numpy(np.float64)
+    m, lane_count = match_scene_rows(xy, heading, df["agent_type"].to_numpy(), lanes, match_index, counts)
+
+    src, dst, etype, eprob, edist = scene_relations(rel_index, m, layout, n)
+    edge_ptr, local, attr = edge_arrays(src, dst, etype, eprob, edist, layout)
     counts["edges"] = len(src)
     for t, name in enumerate(("lon", "lat", "int")):
         counts[f"edges_{name}"] = int((etype == t).sum())
@@ -358,9 +456,9 @@ def build_scene_graphs(
         node_features=names,
         edge_features=list(EDGE_FEATURES),
         track_ids=track_ids,
-        frame=_tensor(frames.astype(np.int64)),
-        timestamp_ms=_tensor(ts[node_start] if n else np.zeros(0, np.int64)),
-        node_ptr=_tensor(node_ptr),
+        frame=_tensor(layout.frames.astype(np.int64)),
+        timestamp_ms=_tensor(ts[layout.node_start] if n else np.zeros(0, np.int64)),
+        node_ptr=_tensor(layout.node_ptr),
         edge_ptr=_tensor(edge_ptr),
         x=_tensor(x),
         edge_index=_tensor(local.astype(np.int64)),

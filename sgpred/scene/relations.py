@@ -242,6 +242,134 @@ def _feasible(a, b, etype, D, ci, cj, lo, hi, lengths, p: RelationParams) -> np.
     return (sj_lo <= sj_hi) & (dmax > low) & (dmin <= p.max_distance)
 
 
+# ------------------------------------------------------------------------------- candidate entries
+
+Entries = tuple[np.ndarray, ...]
+"""Candidate entries of one kind, as 8 columns (a, b, etype, D, ci, cj, lo, hi) of equal length."""
+
+
+@dataclass(frozen=True)
+class Routes:
+    """Route offsets (``src``, ``dst``, ``D``) from :func:`shortest_routes`, bounded for the index.
+
+    ``trivial``: the row (k, k, 0) of a lane to itself; ``near``: the offset is usable from i's lane
+    (D - L_src <= max_distance + slack).
+    """
+
+    src: np.ndarray
+    dst: np.ndarray
+    D: np.ndarray
+    trivial: np.ndarray
+    near: np.ndarray
+
+
+@dataclass(frozen=True)
+class Conflicts:
+    """The lane graph's conflicts, one row per lane and conflict (both directions), fork artefacts
+    dropped: lane ``lane`` meets ``other`` (``kind``) at ``s`` on it and ``s_other`` on the other."""
+
+    lane: np.ndarray
+    other: np.ndarray
+    kind: np.ndarray
+    s: np.ndarray
+    s_other: np.ndarray
+
+
+def entries(a, b, etype, D, ci, cj, lo, hi) -> Entries:
+    """One kind's entries as columns; scalars are broadcast to the length of ``a``."""
+    n = len(a)
+    full = lambda v: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))  # noqa: E731
+    return (a, b, np.full(n, etype, np.int8), full(D), full(ci), full(cj), full(lo), full(hi))
+
+
+def route_table(lanes: LaneGraph, p: RelationParams) -> Routes:
+    """Shortest routes far enough for every entry kind (a lane's length, the search bound and slack,
+    and the longest lane, past which a partner lane may start)."""
+    lengths = lanes.lengths
+    reach_bound = lengths + p.max_distance + p.slack + (lengths.max() if lanes.num_lanes else 0.0)
+    rs, rd, rD = shortest_routes(lanes, reach_bound)
+    trivial = (rs == rd) & (rD == 0.0)
+    near = rD - lengths[rs] <= p.max_distance + p.slack  # route offsets usable from i's lane
+    return Routes(rs, rd, rD, trivial, near)
+
+
+def real_conflicts(lanes: LaneGraph, p: RelationParams) -> Conflicts:
+    """Conflicts, stored per lane (both directions), without the fork artefacts."""
+    cl = np.repeat(np.arange(lanes.num_lanes), np.diff(lanes.conf_ptr))
+    real = ~fork_artefacts(lanes, p.fork_tolerance)
+    return Conflicts(
+        cl[real], lanes.conf_lane[real], lanes.conf_kind[real], lanes.conf_s[real], lanes.conf_s_other[real]
+    )
+
+
+def lon_entries(routes: Routes) -> Entries:
+    """lon along successors: b on a's route at offset D, j ahead of i."""
+    return entries(routes.src, routes.dst, LON, routes.D, 1.0, 1.0, -np.inf, np.inf)
+
+
+def merge_entries(lanes: LaneGraph, routes: Routes, conf: Conflicts, p: RelationParams) -> Entries:
+    """lon across a merge: a ->(D1) a' ~merge~ m ->(D2) b, j at or past the merge point on m's route."""
+    rs, rd, rD, lengths = routes.src, routes.dst, routes.D, lanes.lengths
+    cs, cso = conf.s, conf.s_other
+    merge_rows = np.flatnonzero(conf.kind == int(ConflictKind.MERGE))
+    near_rows = np.flatnonzero(routes.near)
+    li, ci_ = _join(rd[near_rows], conf.lane[merge_rows])
+    route_i, c = near_rows[li], merge_rows[ci_]
+    keep = rD[route_i] + cs[c] - lengths[rs[route_i]] <= p.max_distance + p.slack
+    route_i, c = route_i[keep], c[keep]
+    li, route_j = _join(conf.other[c], rs)  # routes from m (to m itself and on)
+    route_i, c = route_i[li], c[li]
+    D = rD[route_i] + cs[c] + rD[route_j] - cso[c]
+    keep = D - lengths[rs[route_i]] <= p.max_distance + p.slack
+    return entries(
+        rs[route_i][keep], rd[route_j][keep], LON, D[keep], 1.0, 1.0, (cso[c] - rD[route_j])[keep], np.inf
+    )
+
+
+def lat_entries(lanes: LaneGraph, routes: Routes, p: RelationParams) -> tuple[Entries, Entries]:
+    """lat, forward (b beside a lane a' on a's route: j projected onto a') and reverse (a beside a lane
+    b' on b's route: the same offset, negated, j behind)."""
+    rs, rd, rD = routes.src, routes.dst, routes.D
+    nx, nn, alpha, beta = neighbour_maps(lanes, p.lat_change_only)
+    all_rows = np.arange(len(rs))
+    li, ni = _join(rd, nx)
+    route = all_rows[li]
+    forward = entries(rs[route], nn[ni], LAT, rD[route] + alpha[ni], 1.0, beta[ni], -np.inf, np.inf)
+    rev_rows = np.flatnonzero(~routes.trivial)
+    li, ni = _join(rd[rev_rows], nx)
+    route = rev_rows[li]
+    reverse = entries(nn[ni], rs[route], LAT, -(rD[route] + alpha[ni]), beta[ni], 1.0, -np.inf, np.inf)
+    return forward, reverse
+
+
+def int_entries(lanes: LaneGraph, routes: Routes, conf: Conflicts, p: RelationParams) -> Entries:
+    """int: a ->(D1) a' conflicts with c <-(D2) b, neither at the point yet; valid for s_j in
+    [d_j0 - max_distance, d_j0) where d_j0 = D2 + s_p on c."""
+    rs, rd, rD, lengths = routes.src, routes.dst, routes.D, lanes.lengths
+    near_rows = np.flatnonzero(routes.near)
+    li, c = _join(rd[near_rows], conf.lane)
+    route_i = near_rows[li]
+    di0 = rD[route_i] + conf.s[c]
+    keep = di0 - lengths[rs[route_i]] <= p.max_distance + p.slack
+    route_i, c, di0 = route_i[keep], c[keep], di0[keep]
+    li, rj = _join(conf.other[c], rd)
+    route_i, c, di0, route_j = route_i[li], c[li], di0[li], rj
+    dj0 = rD[route_j] + conf.s_other[c]
+    keep = dj0 - lengths[rs[route_j]] <= p.max_distance + p.slack
+    return entries(
+        rs[route_i][keep], rs[route_j][keep], INT, di0[keep], 1.0, 0.0, dj0[keep] - p.max_distance, dj0[keep]
+    )
+
+
+def entry_table(parts: list[Entries], lengths: np.ndarray, p: RelationParams) -> np.recarray:
+    """All kinds' entries, the infeasible ones dropped, exact duplicates dropped, ordered by (a, b)."""
+    cols = [np.concatenate([part[c] for part in parts]) for c in range(8)]
+    a, b, etype, D, ci, cj, lo, hi = cols
+    keep = _feasible(a, b, etype, D, ci, cj, lo, hi, lengths, p)
+    table = np.rec.fromarrays([c[keep] for c in cols])
+    return np.unique(table)
+
+
 class RelationIndex:
     """Candidate-entry table of one lane graph, built once and used for every frame of every scene on it.
 
@@ -255,90 +383,15 @@ class RelationIndex:
     def __init__(self, lanes: LaneGraph, params: RelationParams | None = None):
         self.lanes = lanes
         self.params = p = params or RelationParams()
-        L = lanes.num_lanes
-        lengths = lanes.lengths
-        reach_bound = lengths + p.max_distance + p.slack + (lengths.max() if L else 0.0)
-        rs, rd, rD = shortest_routes(lanes, reach_bound)
-        trivial = (rs == rd) & (rD == 0.0)
-        near = rD - lengths[rs] <= p.max_distance + p.slack  # route offsets usable from i's lane
-        parts: list[tuple[np.ndarray, ...]] = []
-
-        def add(a, b, etype, D, ci, cj, lo, hi):
-            n = len(a)
-            full = lambda v: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))  # noqa: E731
-            parts.append((a, b, np.full(n, etype, np.int8), full(D), full(ci), full(cj), full(lo), full(hi)))
-
-        inf = np.inf
-        # lon along successors
-        add(rs, rd, LON, rD, 1.0, 1.0, -inf, inf)
-
-        # conflicts, stored per lane (both directions), without the fork artefacts
-        cl = np.repeat(np.arange(L), np.diff(lanes.conf_ptr))
-        co, ck, cs, cso = lanes.conf_lane, lanes.conf_kind, lanes.conf_s, lanes.conf_s_other
-        real = ~fork_artefacts(lanes, p.fork_tolerance)
-        cl, co, ck, cs, cso = cl[real], co[real], ck[real], cs[real], cso[real]
-
-        # lon across a merge: a ->(D1) a' ~merge~ m ->(D2) b, j at or past p on m's route
-        merge_rows = np.flatnonzero(ck == int(ConflictKind.MERGE))
-        near_rows = np.flatnonzero(near)
-        li, ci_ = _join(rd[near_rows], cl[merge_rows])
-        route_i, conf = near_rows[li], merge_rows[ci_]
-        keep = rD[route_i] + cs[conf] - lengths[rs[route_i]] <= p.max_distance + p.slack
-        route_i, conf = route_i[keep], conf[keep]
-        li, route_j = _join(co[conf], rs)  # routes from m (to m itself and on)
-        route_i, conf = route_i[li], conf[li]
-        D = rD[route_i] + cs[conf] + rD[route_j] - cso[conf]
-        keep = D - lengths[rs[route_i]] <= p.max_distance + p.slack
-        add(
-            rs[route_i][keep],
-            rd[route_j][keep],
-            LON,
-            D[keep],
-            1.0,
-            1.0,
-            (cso[conf] - rD[route_j])[keep],
-            np.inf,
-        )
-
-        # lat: forward (b beside a lane a' on a's route) and reverse (a beside a lane b' on b's route)
-        nx, nn, alpha, beta = neighbour_maps(lanes, p.lat_change_only)
-        all_rows = np.arange(len(rs))
-        li, ni = _join(rd, nx)
-        route = all_rows[li]
-        add(rs[route], nn[ni], LAT, rD[route] + alpha[ni], 1.0, beta[ni], -inf, inf)
-        rev_rows = np.flatnonzero(~trivial)
-        li, ni = _join(rd[rev_rows], nx)
-        route = rev_rows[li]
-        add(nn[ni], rs[route], LAT, -(rD[route] + alpha[ni]), beta[ni], 1.0, -inf, inf)
-
-        # int: a ->(D1) a' conflicts with c <-(D2) b, neither at the point yet
-        li, conf = _join(rd[near_rows], cl)
-        route_i = near_rows[li]
-        di0 = rD[route_i] + cs[conf]
-        keep = di0 - lengths[rs[route_i]] <= p.max_distance + p.slack
-        route_i, conf, di0 = route_i[keep], conf[keep], di0[keep]
-        li, rj = _join(co[conf], rd)
-        route_i, conf, di0, route_j = route_i[li], conf[li], di0[li], rj
-        dj0 = rD[route_j] + cso[conf]
-        keep = dj0 - lengths[rs[route_j]] <= p.max_distance + p.slack
-        add(
-            rs[route_i][keep],
-            rs[route_j][keep],
-            INT,
-            di0[keep],
-            1.0,
-            0.0,
-            dj0[keep] - p.max_distance,
-            dj0[keep],
-        )
-
-        cols = [np.concatenate([part[c] for part in parts]) for c in range(8)]
-        a, b, etype, D, ci, cj, lo, hi = cols
-        keep = _feasible(a, b, etype, D, ci, cj, lo, hi, lengths, p)
-        a, b, etype, D, ci, cj, lo, hi = (c[keep] for c in cols)
-        # drop exact duplicates, order by (a, b)
-        table = np.rec.fromarrays([a, b, etype, D, ci, cj, lo, hi])
-        table = np.unique(table)
+        routes = route_table(lanes, p)
+        conf = real_conflicts(lanes, p)
+        parts = [
+            lon_entries(routes),
+            merge_entries(lanes, routes, conf, p),
+            *lat_entries(lanes, routes, p),
+            int_entries(lanes, routes, conf, p),
+        ]
+        table = entry_table(parts, lanes.lengths, p)
         self.a = table.f0.astype(np.int64)
         self.b = table.f1.astype(np.int64)
         self.etype = table.f2.astype(np.int8)
@@ -346,14 +399,18 @@ class RelationIndex:
             np.ascontiguousarray(getattr(table, f"f{k}")) for k in range(3, 8)
         )
         self.positive = self.etype != LAT
-        pair_key = self.a * L + self.b
+        self._index_lane_pairs(lanes.num_lanes)
+
+    def _index_lane_pairs(self, num_lanes: int) -> None:
+        """The CSR over distinct (a, b) of the sorted entries: ``entry_ptr``, ``pair_a/b``, ``pair_ptr``."""
+        pair_key = self.a * num_lanes + self.b
         new = np.ones(len(pair_key), dtype=bool)
         new[1:] = pair_key[1:] != pair_key[:-1]
         starts = np.flatnonzero(new)
         self.entry_ptr = np.append(starts, len(pair_key)).astype(np.int64)
         self.pair_a = self.a[starts]
         self.pair_b = self.b[starts]
-        self.pair_ptr = np.searchsorted(self.pair_a, np.arange(L + 1)).astype(np.int64)
+        self.pair_ptr = np.searchsorted(self.pair_a, np.arange(num_lanes + 1)).astype(np.int64)
 
     @property
     def num_entries(self) -> int:
