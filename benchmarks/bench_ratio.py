@@ -22,9 +22,10 @@ from pathlib import Path
 import torch
 
 from sgpred.models import build_model, model_config
+from sgpred.scene.reader import open_graphs, select_dataset
 from sgpred.training.config import auto_batch_chunk, auto_batch_size
-from sgpred.training.data import load_flat, make_samples, open_graphs, resolve_target
-from sgpred.training.loop import auto_threads, select_dataset, set_determinism, train_step
+from sgpred.training.data import load_flat, make_samples, resolve_target
+from sgpred.training.loop import auto_threads, set_determinism, train_step
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split
 

@@ -1,10 +1,15 @@
-"""`sgpred train`: the paper's models and training protocol on the workspace's graphs."""
+"""`sgpred train`: the paper's models and training protocol on the workspace's graphs (``sgpred.api.train``)."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+
+if TYPE_CHECKING:
+    from sgpred.cli._common import AppState
+    from sgpred.results import StageResult
 
 HELP = """Train a model on the scene graphs (the paper's protocol by default).
 
@@ -22,6 +27,74 @@ Each run is a folder runs/<name>/ (config, split, best.pt/last.pt, metrics.csv/j
 An interrupted run continues with --resume; a finished run with the same config is skipped.
 """
 
+CHUNK_HELP = (
+    "Shuffle chunks of K consecutive target frames of a scene (batches then share frames, "
+    "computed once); 1 = plain shuffling  [default: 16 where a sample spans at least 15 target "
+    "spacings (seq*stride/every >= 15), else 8 where neighbouring targets share at least half their "
+    "frames (recurrent, --every <= seq*stride/2), else 1]"
+)
+THREADS_HELP = (
+    "CPU threads (0 = the available cores, at most 4, and 1 for --batch-size 1; a resumed run keeps its "
+    "count)  [default: 0]"
+)
+
+Model = Annotated[str | None, typer.Option("--model", "-m", help="single | recurrent  [default: single]")]
+Seq = Annotated[
+    int | None, typer.Option("--seq", help="Recurrent: scenes per sequence (paper: 5, 10, 15)  [default: 5]")
+]
+Stride = Annotated[
+    int | None,
+    typer.Option("--stride", help="Recurrent: frames between the scenes of a sequence  [default: 1]"),
+]
+NoEdgeData = Annotated[
+    bool, typer.Option("--no-edge-data", help="Ablation: all edge attributes set to zero.")
+]
+Steps = Annotated[int | None, typer.Option("--steps", help="Message-passing steps  [default: 1]")]
+Conv = Annotated[
+    str | None,
+    typer.Option(
+        "--conv",
+        help="nnconv (the paper's) | gatv2 | pyg-nnconv (torch_geometric's NNConv, slower)  [default: nnconv]",
+    ),
+]
+BatchSize = Annotated[
+    int | None,
+    typer.Option(
+        "--batch-size",
+        "-b",
+        help="Samples per batch; 1 = the paper  [default: 128 for >= 8192 training samples, else 32]",
+    ),
+]
+BatchChunk = Annotated[int | None, typer.Option("--batch-chunk", help=CHUNK_HELP)]
+Epochs = Annotated[int | None, typer.Option("--epochs", help="Maximum epochs  [default: 200]")]
+Lr = Annotated[float | None, typer.Option("--lr", help="Adam learning rate  [default: 1e-3]")]
+Patience = Annotated[
+    int | None,
+    typer.Option("--patience", help="Early stop after this many epochs without improvement  [default: 25]"),
+]
+Every = Annotated[int | None, typer.Option("--every", help="Keep every K-th target frame  [default: 1]")]
+Target = Annotated[
+    str | None, typer.Option("--target", help="all | ego | auto (ego for PandaSet, all otherwise)")
+]
+Dataset = Annotated[
+    str | None, typer.Option("--dataset", help="Train on this dataset's graphs (needed when several).")
+]
+Device = Annotated[str | None, typer.Option("--device", help="auto | cpu | cuda  [default: auto]")]
+Threads = Annotated[int | None, typer.Option("--threads", help=THREADS_HELP)]
+Seed = Annotated[int | None, typer.Option("--seed", help="Seed (default: the global --seed).")]
+Config = Annotated[
+    Path | None, typer.Option("--config", "-c", help="JSON or TOML file of options; flags override it.")
+]
+Name = Annotated[
+    str | None, typer.Option("--name", help="Run folder name  [default: from the model, e.g. recurrent15]")
+]
+Graphs = Annotated[Path | None, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")]
+Runs = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
+Resume = Annotated[bool, typer.Option("--resume", help="Continue an interrupted run from its last.pt.")]
+Force = Annotated[
+    bool, typer.Option("--force", help="Retrain even if a finished run with this config exists.")
+]
+
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, help=HELP, no_args_is_help=False)(train_command)
@@ -29,75 +102,34 @@ def register(app: typer.Typer, name: str) -> None:
 
 def train_command(
     ctx: typer.Context,
-    model: str = typer.Option(None, "--model", "-m", help="single | recurrent  [default: single]"),
-    seq: int = typer.Option(
-        None, "--seq", help="Recurrent: scenes per sequence (paper: 5, 10, 15)  [default: 5]"
-    ),
-    stride: int = typer.Option(
-        None, "--stride", help="Recurrent: frames between the scenes of a sequence  [default: 1]"
-    ),
-    no_edge_data: bool = typer.Option(
-        False, "--no-edge-data", help="Ablation: all edge attributes set to zero."
-    ),
-    steps: int = typer.Option(None, "--steps", help="Message-passing steps  [default: 1]"),
-    conv: str = typer.Option(
-        None,
-        "--conv",
-        help="nnconv (the paper's) | gatv2 | pyg-nnconv (torch_geometric's NNConv, slower)  [default: nnconv]",
-    ),
-    batch_size: int = typer.Option(
-        None,
-        "--batch-size",
-        "-b",
-        help="Samples per batch; 1 = the paper  [default: 128 for >= 8192 training samples, else 32]",
-    ),
-    batch_chunk: int = typer.Option(
-        None,
-        "--batch-chunk",
-        help="Shuffle chunks of K consecutive target frames of a scene (batches then share frames, "
-        "computed once); 1 = plain shuffling  [default: 16 where a sample spans at least 15 target "
-        "spacings (seq*stride/every >= 15), else 8 where neighbouring targets share at least half their "
-        "frames (recurrent, --every <= seq*stride/2), else 1]",
-    ),
-    epochs: int = typer.Option(None, "--epochs", help="Maximum epochs  [default: 200]"),
-    lr: float = typer.Option(None, "--lr", help="Adam learning rate  [default: 1e-3]"),
-    patience: int = typer.Option(
-        None, "--patience", help="Early stop after this many epochs without improvement  [default: 25]"
-    ),
-    every: int = typer.Option(None, "--every", help="Keep every K-th target frame  [default: 1]"),
-    target: str = typer.Option(None, "--target", help="all | ego | auto (ego for PandaSet, all otherwise)"),
-    dataset: str = typer.Option(
-        None, "--dataset", help="Train on this dataset's graphs (needed when several)."
-    ),
-    device: str = typer.Option(None, "--device", help="auto | cpu | cuda  [default: auto]"),
-    threads: int = typer.Option(
-        None,
-        "--threads",
-        help="CPU threads (0 = the available cores, at most 4, and 1 for --batch-size 1; a resumed run keeps its count)  [default: 0]",
-    ),
-    seed: int = typer.Option(None, "--seed", help="Seed (default: the global --seed)."),
-    config: Path = typer.Option(
-        None, "--config", "-c", help="JSON or TOML file of options; flags override it."
-    ),
-    name: str = typer.Option(
-        None, "--name", help="Run folder name  [default: from the model, e.g. recurrent15]"
-    ),
-    graphs: Path = typer.Option(None, "--graphs", help="Graphs folder  [default: WORKSPACE/graphs]"),
-    runs: Path = typer.Option(None, "--runs", help="Runs folder  [default: WORKSPACE/runs]"),
-    resume: bool = typer.Option(False, "--resume", help="Continue an interrupted run from its last.pt."),
-    force: bool = typer.Option(
-        False, "--force", help="Retrain even if a finished run with this config exists."
-    ),
+    model: Model = None,
+    seq: Seq = None,
+    stride: Stride = None,
+    no_edge_data: NoEdgeData = False,
+    steps: Steps = None,
+    conv: Conv = None,
+    batch_size: BatchSize = None,
+    batch_chunk: BatchChunk = None,
+    epochs: Epochs = None,
+    lr: Lr = None,
+    patience: Patience = None,
+    every: Every = None,
+    target: Target = None,
+    dataset: Dataset = None,
+    device: Device = None,
+    threads: Threads = None,
+    seed: Seed = None,
+    config: Config = None,
+    name: Name = None,
+    graphs: Graphs = None,
+    runs: Runs = None,
+    resume: Resume = False,
+    force: Force = False,
 ) -> None:
     from sgpred.cli._common import state
 
     st = state(ctx)
-    from sgpred.cli._common import console, error_console, make_progress, summary
-    from sgpred.training.config import build_config
-    from sgpred.training.loop import Callbacks, train
-
-    cfg = build_config(
-        config,
+    options = dict(
         model=model,
         seq=seq,
         stride=stride,
@@ -114,69 +146,54 @@ def train_command(
         dataset=dataset,
         device=device,
         threads=threads,
-        seed=st.seed if seed is None else seed,
+        seed=st.seed if seed is None else seed,  # the global --seed beats the config file's
         name=name,
     )
-    graphs_dir = graphs or st.ws.graphs
-    runs_dir = runs or st.ws.runs
+    paths = dict(workspace=st.workspace, graphs=graphs, runs=runs, config_file=config)
+    _show(_run(st, paths, options, resume=resume, force=force))
 
-    bar = make_progress(st)
-    tasks: dict[str, int] = {}
 
-    def on_start(info: dict) -> None:
-        tasks["epoch"] = bar.add_task(
-            f"train {info['name']}",
-            total=info["epochs"],
-            completed=info["start_epoch"],
-            status=f"{info['train_samples']} train / {info['val_samples']} val samples",
-        )
-        tasks["batch"] = bar.add_task("  batches", total=info["batches"], status="")
+def _run(
+    st: AppState, paths: dict[str, Any], options: dict[str, Any], *, resume: bool, force: bool
+) -> StageResult:
+    """``sgpred.api.train`` with progress bars; Ctrl-C says what last.pt holds (exit 130)."""
+    from sgpred import api
+    from sgpred.cli._common import error_console, progress_callback
 
-    def on_batch(done: int, total: int) -> None:
-        bar.update(tasks["batch"], completed=done)
-
-    def on_epoch(row: dict) -> None:
-        bar.update(tasks["batch"], completed=0)
-        bar.update(
-            tasks["epoch"],
-            completed=row["epoch"],
-            status=f"train L1 {row['train_l1']:.4f}  val L1 {row['val_l1']:.4f}  lr {row['lr']:.1e}",
-        )
-
-    finished: dict[str, int] = {"epoch": 0}
-
-    def on_epoch_done(row: dict) -> None:
-        finished["epoch"] = row["epoch"]
-        on_epoch(row)
+    epochs: list[int] = []  # the epoch task's reports: the first is the start, later ones finished epochs
 
     try:
-        with bar:
-            result = train(
-                cfg,
-                graphs_dir,
-                runs_dir,
-                resume=resume,
-                force=force,
-                callbacks=Callbacks(on_start=on_start, on_batch=on_batch, on_epoch=on_epoch_done),
-            )
-            if "batch" in tasks:
-                bar.remove_task(tasks["batch"])
+        with progress_callback(st) as bars:
+
+            def progress(task: str, done: int, total: int | None, status: str = "") -> None:
+                if task.startswith("train "):
+                    epochs.append(done)
+                bars(task, done, total, status)
+
+            return api.train(resume=resume, force=force, progress=progress, **paths, **options)
     except KeyboardInterrupt:
+        finished = epochs[-1] if len(epochs) > 1 else 0
         error_console.print(
-            f"interrupted; last.pt holds epoch {finished['epoch']}: continue with the same command and --resume"
-            if finished["epoch"]
+            f"interrupted; last.pt holds epoch {finished}: continue with the same command and --resume"
+            if finished
             else "interrupted before the first epoch ended; nothing to resume"
         )
         raise typer.Exit(130) from None
-    s = result.summary
-    if result.status == "skipped":
+
+
+def _show(result: StageResult) -> None:
+    """The summary table (after a note when the run was already finished)."""
+    from sgpred.cli._common import console, summary
+
+    s = result.counts
+    if result.skipped:
         console.print(
-            f"train: {result.run_dir} is finished with this configuration, skipped; use --force to retrain"
+            f"train: {result.output} is finished with this configuration, skipped; use --force to retrain"
         )
     summary(
-        f"train {result.run_dir.name} ({result.status})",
+        f"train {result.output.name} ({result.info['run']})",
         {
-            "run folder": str(result.run_dir),
+            "run folder": str(result.output),
             "epochs run": s.get("epochs_run", 0),
             "stopped by": s.get("stop_reason", ""),
             "best epoch": s.get("best_epoch", 0),

@@ -13,6 +13,7 @@ from typing import Any
 import torch
 
 MODEL_KINDS = ("single", "recurrent")
+CONV_KINDS = ("nnconv", "gatv2", "pyg-nnconv")
 
 
 def model_config(
@@ -29,14 +30,13 @@ def model_config(
     heads: int = 1,
 ) -> dict[str, Any]:
     """The plain dict a model is rebuilt from (stored in config.json and every checkpoint)."""
-    from sgpred.errors import UsageError
+    from sgpred.errors import OptionError
+    from sgpred.options import check_choice
 
-    if model not in MODEL_KINDS:
-        raise UsageError(f"--model must be one of {', '.join(MODEL_KINDS)}, not {model!r}")
-    if conv not in ("nnconv", "gatv2", "pyg-nnconv"):
-        raise UsageError(f"--conv must be nnconv, gatv2 or pyg-nnconv, not {conv!r}")
+    check_choice("model", model, MODEL_KINDS)
+    check_choice("conv", conv, CONV_KINDS)
     if steps < 1:
-        raise UsageError("--steps must be at least 1")
+        raise OptionError("steps", f"must be at least 1, got {steps}")
     return {
         "model": model,
         "node_dim": int(node_dim),

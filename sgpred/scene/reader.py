@@ -1,69 +1,207 @@
-"""Reading a graphs folder (written by ``sgpred build-graphs``) back, with its layout checked.
+"""The one reader of a graphs folder (written by ``sgpred build-graphs``): training, baselines, evaluation
+and users all open it here, with the same checks.
 
-    index, shards = load_graphs("sgpred-work/graphs")
-    row = index.iloc[0]
-    data = shards[row.scene].graph(row.graph)   # a torch_geometric Data
+A graphs folder holds::
 
-``index`` has one row per graph (dataset, scene, frame, timestamp_ms, shard, graph, nodes, edges,
-labelled, split); ``shards`` maps scene -> GraphShard (all frames of the scene as concatenated tensors).
-Edges point from the participant that hears to the one it hears (see sgpred.scene.tensors): a
-torch_geometric layer must use ``flow="target_to_source"`` or flip ``edge_index``.
+    manifest.json      stage "build-graphs": fingerprint, counts, and in ``info`` the format version and
+                       the node / edge feature names (the layout every shard has)
+    index.parquet      one row per graph: dataset, scene, frame, timestamp_ms, shard, graph, nodes, edges,
+                       labelled, split (the official split, or None)
+    shards/<scene>.pt  one GraphShard per scene: all its frames' graphs as concatenated tensors
+
+Read one graph, one scene, or all of them::
+
+    from sgpred.scene.reader import open_graphs
+
+    folder = open_graphs("sgpred-work/graphs")   # manifest and index; refuses other stages and formats
+    row = folder.index.iloc[0]
+    shard = folder.shard(row.scene)               # one scene, checked (layout, offsets, finite values)
+    data = shard.graph(int(row.graph))            # one graph, a torch_geometric Data
+    shards = folder.shards()                      # scene -> GraphShard, every scene of the index
+
+``read_scene_shard(dir, scene)`` reads one scene of a build-graphs folder or of a bare folder of shards (what
+``sgpred render`` uses); ``load_graphs(dir, scenes=None)`` returns ``(index, scene -> GraphShard)`` in one call. Edges point from
+the participant that hears to the one it hears (see sgpred.scene.tensors): a torch_geometric layer must
+use ``flow="target_to_source"`` or flip ``edge_index``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
+import torch
 
-from sgpred.errors import DataError, SchemaError
+from sgpred.errors import DataError, OptionError, SchemaError
 from sgpred.scene.tensors import GraphShard, check_layout
-from sgpred.workspace import Manifest, require_stage_output
+from sgpred.workspace import require_stage_output
+
+INDEX_COLUMNS = ("dataset", "scene", "frame")
 
 
-def graphs_manifest(graphs_dir: str | Path) -> Manifest:
-    """The manifest of a graphs folder, refusing other stages and other format versions."""
-    graphs_dir = Path(graphs_dir)
-    manifest = require_stage_output(graphs_dir, "build-graphs", "sgpred build-graphs")
-    check_layout(manifest.info, source=graphs_dir / "manifest.json")
-    return manifest
+@dataclass(frozen=True)
+class GraphsFolder:
+    """A graphs folder's manifest facts and index (one row per graph)."""
+
+    root: Path
+    fingerprint: str
+    format_version: int
+    node_features: list[str]
+    edge_features: list[str]
+    index: pd.DataFrame
+
+    @property
+    def datasets(self) -> list[str]:
+        return sorted(self.index["dataset"].unique().tolist())
+
+    def layout(self) -> dict[str, Any]:
+        return {
+            "format_version": self.format_version,
+            "node_features": list(self.node_features),
+            "edge_features": list(self.edge_features),
+        }
+
+    def shard_path(self, scene: str) -> Path:
+        rows = self.index[self.index["scene"] == scene]
+        if rows.empty:
+            known = sorted(self.index["scene"].unique().tolist())
+            hint = ", ".join(known[:5]) + (" ..." if len(known) > 5 else "")
+            raise DataError(
+                f"no scene {scene!r} in the graphs (known: {hint})", path=self.root / "index.parquet"
+            )
+        name = str(rows["shard"].iloc[0]) if "shard" in rows.columns else scene
+        if not name.endswith(".pt"):
+            name = f"shards/{name}.pt"
+        return self.root / name
+
+    def shard(self, scene: str) -> GraphShard:
+        """The shard of ``scene``, refused when missing, of another feature layout, or inconsistent."""
+        path = self.shard_path(scene)
+        if not path.exists():
+            raise DataError(f"shard of scene {scene!r} is missing", path=path)
+        shard = GraphShard.load(path)
+        if shard.node_features != self.node_features or shard.edge_features != self.edge_features:
+            raise SchemaError("shard feature layout differs from the folder manifest", path=path)
+        check_shard(shard, path)
+        return shard
+
+    def shards(self, scenes: Iterable[str] | None = None) -> dict[str, GraphShard]:
+        """scene -> GraphShard for ``scenes`` (in this order), or every scene of the index."""
+        if scenes is None:
+            scenes = self.index["scene"].drop_duplicates().tolist()
+        return {str(scene): self.shard(str(scene)) for scene in scenes}
 
 
-def load_index(graphs_dir: str | Path) -> pd.DataFrame:
-    path = Path(graphs_dir) / "index.parquet"
-    if not path.exists():
-        raise DataError("graphs folder has no index.parquet; rebuild with `sgpred build-graphs --force`",
-                        path=graphs_dir)  # fmt: skip
-    return pd.read_parquet(path)
-
-
-def load_shard(graphs_dir: str | Path, rel: str, manifest: Manifest | None = None) -> GraphShard:
-    """One shard, checked against the manifest's feature layout when given."""
-    path = Path(graphs_dir) / rel
-    if not path.exists():
-        raise DataError("shard named in index.parquet is missing", path=path)
-    shard = GraphShard.load(path)
-    if manifest is not None:
-        for key in ("node_features", "edge_features"):
-            want = manifest.info.get(key)
-            if want is not None and list(getattr(shard, key)) != list(want):
-                raise SchemaError(
-                    f"{key} {list(getattr(shard, key))} differ from the manifest's {list(want)}", path=path
-                )
-    return shard
+def open_graphs(root: str | Path) -> GraphsFolder:
+    """Read a graphs folder's manifest and index; refuse other stages and other format versions."""
+    root = Path(root)
+    manifest = require_stage_output(root, "build-graphs", "sgpred build-graphs")
+    info = manifest.info or {}
+    check_layout(info, source=root / "manifest.json")
+    for key in ("node_features", "edge_features"):
+        if not isinstance(info.get(key), list):
+            raise SchemaError(f"manifest info lacks {key}", path=root / "manifest.json", key=key)
+    index_path = root / "index.parquet"
+    if not index_path.exists():
+        raise DataError(
+            "graphs folder has no index.parquet; rebuild with `sgpred build-graphs --force`", path=root
+        )
+    index = pd.read_parquet(index_path)
+    missing = [c for c in INDEX_COLUMNS if c not in index.columns]
+    if missing:
+        raise SchemaError(f"graph index lacks columns {missing}", path=index_path)
+    return GraphsFolder(
+        root=root,
+        fingerprint=manifest.fingerprint,
+        format_version=int(info["format_version"]),
+        node_features=list(info["node_features"]),
+        edge_features=list(info["edge_features"]),
+        index=index,
+    )
 
 
 def load_graphs(
     graphs_dir: str | Path, scenes: Iterable[str] | None = None
 ) -> tuple[pd.DataFrame, dict[str, GraphShard]]:
     """(index, scene -> GraphShard) of a graphs folder, optionally only the named scenes."""
-    graphs_dir = Path(graphs_dir)
-    manifest = graphs_manifest(graphs_dir)
-    index = load_index(graphs_dir)
+    folder = open_graphs(graphs_dir)
+    index = folder.index
     if scenes is not None:
         index = index[index["scene"].isin(list(scenes))].reset_index(drop=True)
-    shards: dict[str, GraphShard] = {}
-    for scene, rel in index.groupby("scene", sort=False)["shard"].first().items():
-        shards[str(scene)] = load_shard(graphs_dir, str(rel), manifest)
-    return index, shards
+    return index, folder.shards(index["scene"].drop_duplicates().tolist())
+
+
+def read_scene_shard(graphs_dir: str | Path, scene: str) -> GraphShard:
+    """One scene's shard, checked: through the folder's manifest and index when it has them (a
+    build-graphs output), else ``shards/<scene>.pt`` of a bare folder of shards (e.g. made by hand)."""
+    graphs_dir = Path(graphs_dir)
+    if (graphs_dir / "manifest.json").exists():
+        return open_graphs(graphs_dir).shard(scene)
+    path = graphs_dir / "shards" / f"{scene}.pt"
+    if not path.exists():
+        raise DataError(f"no graph shard for scene {scene!r}; run `sgpred build-graphs` first", path=path)
+    shard = GraphShard.load(path)
+    check_shard(shard, path)
+    return shard
+
+
+def check_shard(shard: GraphShard, path: str | Path) -> None:
+    """Refuse a shard whose offsets, edge indices or shapes are inconsistent (vectorised)."""
+    n, m = int(shard.node_ptr[-1]), int(shard.edge_ptr[-1])
+    if len(shard.node_ptr) != shard.num_graphs + 1 or len(shard.edge_ptr) != shard.num_graphs + 1:
+        raise SchemaError("shard offsets do not match its number of graphs", path=path)
+    if shard.x.shape[0] != n or shard.y.shape[0] != n or shard.track.shape[0] != n:
+        raise SchemaError(f"shard node tensors do not have node_ptr[-1] = {n} rows", path=path)
+    if shard.edge_index.shape != (2, m) or shard.edge_attr.shape[0] != m:
+        raise SchemaError(f"shard edge tensors do not have edge_ptr[-1] = {m} columns", path=path)
+    if m:
+        counts = shard.node_ptr[1:] - shard.node_ptr[:-1]
+        per_edge = torch.repeat_interleave(counts, shard.edge_ptr[1:] - shard.edge_ptr[:-1])
+        bad = (shard.edge_index < 0).any(dim=0) | (shard.edge_index >= per_edge).any(dim=0)
+        if bool(bad.any()):
+            k = int(torch.nonzero(bad)[0])
+            raise SchemaError(f"edge {k} points outside its graph", path=path, key=f"edge {k}")
+    if not torch.isfinite(shard.x).all() or not torch.isfinite(shard.edge_attr).all():
+        raise SchemaError("shard has NaN or infinite node or edge attributes", path=path)
+    if not torch.isfinite(shard.y[shard.y_mask]).all():
+        raise SchemaError("shard has NaN or infinite labels", path=path)
+
+
+def check_same_layout(folder: GraphsFolder, layout: dict, *, what: str = "the run") -> None:
+    """Refuse graphs whose format or feature layout differs from the one a model was trained on."""
+    have = folder.layout()
+    for key in ("format_version", "node_features", "edge_features"):
+        if have[key] != layout.get(key):
+            raise SchemaError(
+                f"{key} {have[key]} differ from {what}'s {layout.get(key)}; "
+                "use the graphs it was trained on or retrain",
+                path=folder.root,
+                key=key,
+            )
+
+
+def select_dataset(folder: GraphsFolder, dataset: str | None) -> GraphsFolder:
+    """Keep one dataset's graphs: the named one, or the only one present."""
+    have = folder.datasets
+    if dataset is None:
+        if len(have) > 1:
+            raise OptionError("dataset", f"is needed: the graphs hold several datasets ({', '.join(have)})")
+        return folder
+    if dataset not in have:
+        raise OptionError("dataset", f"{dataset!r} is not in the graphs (they hold {', '.join(have)})")
+    return replace(folder, index=folder.index[folder.index["dataset"] == dataset].reset_index(drop=True))
+
+
+def select_scenes(folder: GraphsFolder, scenes: list[str], *, source: str | Path = "<split>") -> list[str]:
+    """``scenes`` in order, after checking that the folder's index has them all."""
+    have = set(folder.index["scene"].unique())
+    missing = [s for s in scenes if s not in have]
+    if missing:
+        raise DataError(
+            f"{len(missing)} scene(s) of the split are not in the graphs at {folder.root} (e.g. {missing[0]!r})",
+            path=source,
+        )
+    return list(scenes)

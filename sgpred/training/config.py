@@ -1,14 +1,20 @@
-"""Training configuration: defaults = the paper's protocol, then a config file, then command-line flags."""
+"""Training configuration: defaults = the paper's protocol, then a config file, then options (flags).
+
+``build_config(file, **options)`` merges them and returns a resolved ``TrainConfig``; ``validate`` is the
+one place that checks the values, naming the key (and the file, for a value read from one).
+"""
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, fields
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-from sgpred.errors import DataError, UsageError
+from sgpred.errors import DataError, OptionError
+from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
 # measurements on the real INTERACTION graphs): LARGE when the split has at least AUTO_LARGE_FROM samples
@@ -17,7 +23,6 @@ from sgpred.errors import DataError, UsageError
 AUTO_BATCH_SMALL = 32
 AUTO_BATCH_LARGE = 128
 AUTO_LARGE_FROM = 64 * AUTO_BATCH_LARGE
-DEFAULT_BATCH_SIZE = AUTO_BATCH_LARGE  # what a full INTERACTION-sized training split gets
 
 
 def auto_batch_size(train_samples: int) -> int:
@@ -44,11 +49,16 @@ def auto_batch_chunk(seq: int, stride: int = 1, every: int = 1) -> int:
 
 
 DEFAULT_SEQ = 5
+DEVICES = ("auto", "cpu", "cuda")
+TARGETS = ("auto", "all", "ego")
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrainConfig:
-    """Everything that defines a training run. ``None`` means "derive": seq (1 or 5), name."""
+    """Everything that defines a training run. ``None`` means "derive": seq (1 or 5), name.
+
+    ``resolved()`` validates every field (the one place that does) and fills the derived ones.
+    """
 
     model: str = "single"
     seq: int | None = None
@@ -79,29 +89,13 @@ class TrainConfig:
     eval_batch_size: int = 512  # graphs per evaluation batch
     name: str | None = None
 
-    def resolved(self) -> TrainConfig:
-        """Fill the derived fields and check ranges (UsageError on nonsense)."""
-        from sgpred.models import MODEL_KINDS
+    def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
+        """Validated (OptionError naming the key) with the derived fields filled.
 
-        c = TrainConfig(**asdict(self))
-        if c.model not in MODEL_KINDS:
-            raise UsageError(f"--model must be one of {', '.join(MODEL_KINDS)}, not {c.model!r}")
-        if c.seq is None:
-            c.seq = 1 if c.model == "single" else DEFAULT_SEQ
-        if c.model == "single" and c.seq != 1:
-            raise UsageError("--seq applies to --model recurrent only")
-        keys = ("seq", "stride", "steps", "batch_size", "batch_chunk", "epochs", "every", "eval_batch_size")
-        for key in keys + ("hidden",):
-            if getattr(c, key) is not None and getattr(c, key) < 1:
-                raise UsageError(f"--{key.replace('_', '-')} must be at least 1, got {getattr(c, key)}")
-        if c.lr <= 0:
-            raise UsageError(f"--lr must be positive, got {c.lr}")
-        if c.device not in ("auto", "cpu", "cuda"):
-            raise UsageError(f"--device must be auto, cpu or cuda, not {c.device!r}")
-        if c.target not in ("auto", "all", "ego"):
-            raise UsageError(f"--target must be all, ego or auto, not {c.target!r}")
-        c.fractions = [float(f) for f in c.fractions]
-        return c
+        ``origins`` maps the keys that came from a config file to that file, which errors then name."""
+        validate(self, origins or {})
+        seq = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
+        return replace(self, seq=seq, fractions=[float(f) for f in self.fractions])
 
     def default_name(self) -> str:
         """``single``, ``single-noedge``, ``recurrent5``; non-default options and --dataset are appended."""
@@ -151,6 +145,59 @@ def identity(config: dict[str, Any]) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
+# Integer fields and their least value; the optional ones may also be None (derived).
+_INTS = {
+    "stride": 1,
+    "steps": 1,
+    "hidden": 1,
+    "edge_hidden": 1,
+    "phi_hidden": 1,
+    "heads": 1,
+    "epochs": 1,
+    "patience": 0,
+    "lr_patience": 0,
+    "every": 1,
+    "seed": 0,
+    "threads": 0,
+    "eval_batch_size": 1,
+}
+_OPTIONAL_INTS = {"seq": 1, "batch_size": 1, "batch_chunk": 1}
+
+
+def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
+    """Check every field's type and range (strict: a bool is no integer, NaN no number, a string is
+    never parsed); OptionError names the key and, via ``origins``, the config file it came from.
+
+    Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
+    from sgpred.models import CONV_KINDS, MODEL_KINDS
+    from sgpred.training.splits import check_fractions
+
+    def at(key: str) -> str | Path | None:
+        return origins.get(key)
+
+    check_choice("model", cfg.model, MODEL_KINDS, path=at("model"))
+    for key, least in _INTS.items():
+        check_int(key, getattr(cfg, key), minimum=least, path=at(key))
+    for key, least in _OPTIONAL_INTS.items():
+        if getattr(cfg, key) is not None:
+            check_int(key, getattr(cfg, key), minimum=least, path=at(key))
+    if cfg.model == "single" and cfg.seq not in (None, 1):
+        raise OptionError("seq", "applies to the recurrent model only", path=at("seq"))
+    check_float("lr", cfg.lr, positive=True, path=at("lr"))
+    check_float("clip", cfg.clip, positive=True, path=at("clip"))
+    if check_float("lr_factor", cfg.lr_factor, positive=True, path=at("lr_factor")) >= 1:
+        raise OptionError("lr_factor", f"must be below 1, got {cfg.lr_factor:g}", path=at("lr_factor"))
+    for key in ("edge_data", "normalize"):
+        check_bool(key, getattr(cfg, key), path=at(key))
+    check_choice("conv", cfg.conv, CONV_KINDS, path=at("conv"))
+    check_choice("target", cfg.target, TARGETS, path=at("target"))
+    check_choice("device", cfg.device, DEVICES, path=at("device"))
+    for key in ("dataset", "name"):
+        if getattr(cfg, key) is not None:
+            check_str(key, getattr(cfg, key), path=at(key))
+    check_fractions(cfg.fractions, path=at("fractions"))
+
+
 def read_config_file(path: str | Path) -> dict[str, Any]:
     """A JSON or TOML file of TrainConfig keys (``batch-size`` and ``batch_size`` both accepted)."""
     path = Path(path)
@@ -169,21 +216,33 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
         raise DataError("config file must hold a table/object of options", path=path)
     data = {str(k).replace("-", "_"): v for k, v in data.items()}
     if "no_edge_data" in data:
-        data["edge_data"] = not bool(data.pop("no_edge_data"))
-    known = {f.name for f in fields(TrainConfig)}
-    unknown = sorted(set(data) - known)
+        data["edge_data"] = not check_bool("no_edge_data", data.pop("no_edge_data"), path=path)
+    unknown = sorted(set(data) - OPTION_NAMES)
     if unknown:
-        raise DataError(f"unknown option(s) {unknown}; known: {sorted(known)}", path=path, key=unknown[0])
+        raise DataError(
+            f"unknown option(s) {unknown}; known: {sorted(OPTION_NAMES)}", path=path, key=unknown[0]
+        )
     return data
 
 
-def build_config(file: str | Path | None = None, **overrides: Any) -> TrainConfig:
-    """Defaults, then ``file``, then the ``overrides`` that are not None."""
-    values: dict[str, Any] = {}
+OPTION_NAMES = frozenset(f.name for f in fields(TrainConfig))
+
+
+def build_config(
+    file: str | Path | None = None, *, base: TrainConfig | None = None, **overrides: Any
+) -> TrainConfig:
+    """``base`` (or the defaults), then ``file``, then the ``overrides`` that are not None; resolved."""
+    unknown = sorted(set(overrides) - OPTION_NAMES)
+    if unknown:
+        raise OptionError(unknown[0], f"is not a training option; known: {', '.join(sorted(OPTION_NAMES))}")
+    values: dict[str, Any] = asdict(base) if base is not None else {}
+    origins: dict[str, str | Path] = {}
     if file is not None:
-        values.update(read_config_file(file))
-    values.update({k: v for k, v in overrides.items() if v is not None})
-    try:
-        return TrainConfig(**values).resolved()
-    except TypeError as exc:
-        raise UsageError(f"bad training option: {exc}") from exc
+        from_file = read_config_file(file)
+        values.update(from_file)
+        origins = dict.fromkeys(from_file, Path(file))
+    for key, value in overrides.items():
+        if value is not None:
+            values[key] = value
+            origins.pop(key, None)
+    return TrainConfig(**values).resolved(origins)

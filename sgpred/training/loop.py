@@ -1,15 +1,9 @@
 """The training loop: the paper's protocol, run folders, checkpoints, exact resume.
 
-Run folder ``runs/<name>/``::
-
-    config.json     resolved TrainConfig + model config + graphs path/fingerprint/feature layout + split
-    split.json      {"train": [...], "val": [...], "test": [...]} scene ids (how: config.json "split")
-    best.pt         {"model", "model_config", "epoch", "val_l1"} at the best validation epoch
-    last.pt         everything to continue: model, optimizer, scheduler, epoch, RNG states, history
-    metrics.csv     one row per epoch: epoch, train_l1, val_l1, lr, time_s, load_s, graphs_per_s
-    metrics.json    the same rows plus a summary (best epoch, finished, stop reason)
-    loss.png        train and validation L1 per epoch
-    manifest.json   written when the run finishes (stage "train")
+``train`` runs the steps: prepare (graphs, dataset, target, split, identity) -> check the run folder
+(new, resume or skip; sgpred.training.run_folder describes the folder) -> set up (samples, model,
+optimizer, restore last.pt or start fresh, batching, config.json) -> epochs (train, validate, record in
+the ``TrainState``, checkpoint) until the maximum or early stop -> finish (summary, manifest).
 
 All ``.pt`` files are dicts of tensors and plain values, loadable with torch.load(weights_only=True).
 Protocol: Adam, ReduceLROnPlateau(factor, patience) on the validation L1, early stop after ``patience``
@@ -22,40 +16,41 @@ from __future__ import annotations
 
 import math
 import os
-import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 import torch
 
 from sgpred import __version__
-from sgpred.errors import DataError, UsageError
-from sgpred.io import atomic_path, read_json, write_json
+from sgpred.errors import DataError, OptionError
+from sgpred.io import atomic_path, write_json
 from sgpred.models import build_model, model_config
+from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
-from sgpred.training.data import (
-    GraphsFolder,
-    Samples,
-    load_flat,
-    make_samples,
-    open_graphs,
-    resolve_target,
+from sgpred.training.data import Samples, load_flat, make_samples, resolve_target
+from sgpred.training.run_folder import (
+    check_existing,
+    finished_summary,
+    plot_loss,
+    recorded_threads,
+    start_fresh,
+    write_manifest,
+    write_metrics,
 )
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split, split_method
 
 CHECKPOINT_FORMAT = 1
-METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "graphs_per_s")
 
 
 def pick_device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
     if name == "cuda" and not torch.cuda.is_available():
-        raise UsageError("--device cuda asked for, but torch sees no CUDA device")
+        raise OptionError("device", "cuda asked for, but torch sees no CUDA device")
     return torch.device(name)
 
 
@@ -118,26 +113,6 @@ def restore_determinism(saved: tuple[int, bool, bool]) -> None:
     torch.set_num_threads(saved[0])
     torch.use_deterministic_algorithms(saved[1])
     torch.utils.deterministic.fill_uninitialized_memory = saved[2]
-
-
-def select_dataset(folder: GraphsFolder, dataset: str | None) -> GraphsFolder:
-    """Keep one dataset's graphs: the named one, or the only one present."""
-    have = folder.datasets
-    if dataset is None:
-        if len(have) > 1:
-            raise UsageError(f"the graphs hold several datasets ({', '.join(have)}); pick one with --dataset")
-        return folder
-    if dataset not in have:
-        raise UsageError(f"--dataset {dataset!r} is not in the graphs (they hold {', '.join(have)})")
-    index = folder.index[folder.index["dataset"] == dataset].reset_index(drop=True)
-    return GraphsFolder(
-        folder.root,
-        folder.fingerprint,
-        folder.format_version,
-        folder.node_features,
-        folder.edge_features,
-        index,
-    )
 
 
 def masked_l1(pred: torch.Tensor, batch) -> tuple[torch.Tensor, int]:
@@ -208,40 +183,6 @@ def load_checkpoint(path: Path) -> dict[str, Any]:
     return data
 
 
-def write_metrics(run_dir: Path, history: list[dict], summary: dict) -> None:
-    lines = [",".join(METRIC_COLUMNS)]
-    for row in history:
-        lines.append(
-            ",".join(f"{row[c]:.6g}" if isinstance(row[c], float) else str(row[c]) for c in METRIC_COLUMNS)
-        )
-    with atomic_path(run_dir / "metrics.csv") as tmp:
-        tmp.write_text("\n".join(lines) + "\n")
-    write_json(run_dir / "metrics.json", {"epochs": history, "summary": summary})
-
-
-def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    epochs = [r["epoch"] for r in history]
-    ax.plot(epochs, [r["train_l1"] for r in history], label="train L1")
-    ax.plot(epochs, [r["val_l1"] for r in history], label="validation L1")
-    if history:
-        best = min(history, key=lambda r: r["val_l1"])
-        ax.axvline(best["epoch"], color="grey", linestyle=":", label=f"best (epoch {best['epoch']})")
-    ax.set_xlabel("epoch")
-    ax.set_ylabel("L1 (m/s²)")
-    ax.set_title(title)
-    ax.legend()
-    fig.tight_layout()
-    with atomic_path(run_dir / "loss.png") as tmp:
-        fig.savefig(tmp, format="png", dpi=100)
-    plt.close(fig)
-
-
 @dataclass
 class TrainResult:
     run_dir: Path
@@ -251,7 +192,7 @@ class TrainResult:
 
 @dataclass
 class Callbacks:
-    """Hooks for the CLI's progress display (library code never prints)."""
+    """Hooks into the loop (library code never prints); sgpred.training.stage turns them into progress."""
 
     on_start: Callable[[dict], None] | None = None  # {"name", "epochs", "start_epoch", "batches"}
     on_batch: Callable[[int, int], None] | None = None  # (batches done, batches per epoch)
@@ -275,7 +216,7 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
         edge_data=cfg.edge_data,
         heads=cfg.heads,
     )
-    resolved = {
+    resolved: dict[str, Any] = {
         "train": cfg.to_dict(),
         "target_resolved": target,
         "dataset_resolved": folder.datasets,
@@ -312,6 +253,76 @@ def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target
     )
 
 
+@dataclass
+class TrainState:
+    """What the epochs change besides the weights; saved in last.pt (these keys, in this order)."""
+
+    epoch: int = 0  # epochs finished
+    best_val: float = math.inf
+    best_epoch: int = 0
+    since_best: int = 0  # epochs without improvement
+    history: list[dict] = field(default_factory=list)  # the metrics rows
+
+    @classmethod
+    def from_checkpoint(cls, ck: dict[str, Any]) -> TrainState:
+        return cls(**{f.name: ck[f.name] for f in fields(cls)})
+
+    def to_dict(self) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+    def record(self, row: dict) -> bool:
+        """Append an epoch's row; True when its validation L1 is the best so far."""
+        self.history.append(row)
+        self.epoch = row["epoch"]
+        if row["val_l1"] < self.best_val:
+            self.best_val, self.best_epoch, self.since_best = row["val_l1"], row["epoch"], 0
+            return True
+        self.since_best += 1
+        return False
+
+    def stop_reason(self, patience: int) -> str:
+        return "early stop" if self.since_best >= patience else "max epochs"
+
+    def summary(self, *, stop_reason: str, finished: bool, train_time: float, graphs: int) -> dict[str, Any]:
+        return {
+            "finished": finished,
+            "stop_reason": stop_reason,
+            "epochs_run": self.epoch,
+            "best_epoch": self.best_epoch,
+            "best_val_l1": self.best_val,
+            "train_time_s": train_time,
+            "train_graphs_per_s": graphs / train_time if train_time > 0 else 0.0,
+        }
+
+
+@dataclass
+class Training:
+    """One run in progress: its folder and resolved config, data, model, optimizer and state."""
+
+    cfg: TrainConfig
+    run_dir: Path
+    resolved: dict[str, Any]  # what config.json holds
+    device: torch.device
+    train_s: Samples
+    val_s: Samples
+    model: torch.nn.Module
+    opt: torch.optim.Optimizer
+    sched: torch.optim.lr_scheduler.ReduceLROnPlateau
+    shuffle: torch.Generator  # the epochs' sample order
+    state: TrainState = field(default_factory=TrainState)
+    batch_size: int = 0
+    batch_chunk: int = 0
+    sampler: EpochSampler | None = None
+    load_s: float = 0.0  # seconds to load the samples
+    t_run: float = 0.0  # perf_counter() when the epochs began
+    train_time: float = 0.0  # seconds in training steps, this process
+    graphs_seen: int = 0  # graphs trained on, this process
+
+    @property
+    def num_batches(self) -> int:
+        return math.ceil(len(self.train_s) / self.batch_size)
+
+
 def train(
     cfg: TrainConfig,
     graphs_dir: str | Path,
@@ -328,29 +339,61 @@ def train(
     name = cfg.name or cfg.default_name()
     resolved["train"]["name"] = name
     run_dir = Path(runs_dir) / name
-    status = _check_existing(run_dir, resolved, resume=resume, force=force)
-    if status == "skipped":
-        return TrainResult(run_dir, "skipped", read_json(run_dir / "metrics.json")["summary"])
+    start = check_existing(run_dir, resolved, resume=resume, force=force)
+    if start == "skipped":
+        return TrainResult(run_dir, "skipped", finished_summary(run_dir))
 
     device = pick_device(cfg.device)
     saved = determinism_settings()
     try:
-        threads = cfg.threads or (_recorded_threads(run_dir) if status == "resume" else 0)
+        threads = cfg.threads or (recorded_threads(run_dir) if start == "resume" else 0)
         threads = set_determinism(cfg.seed, device, threads or auto_threads(cfg.batch_size))
-        return _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb)
+        resolved["runtime"] = {"device": str(device), "threads": threads, "torch": torch.__version__}
+        run = _set_up(cfg, folder, split, resolved, run_dir, device, resume=start == "resume")
+        _run_epochs(run, cb)
+        summary = _finish(run)
+        return TrainResult(run_dir, "resumed" if start == "resume" else "trained", summary)
     finally:  # the process (a demo, a notebook) gets its own settings back
         restore_determinism(saved)
 
 
-def _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb) -> TrainResult:
-    name = run_dir.name
-    resolved["runtime"] = {"device": str(device), "threads": threads, "torch": torch.__version__}
-    target = resolved["target_resolved"]
+def _set_up(
+    cfg: TrainConfig,
+    folder: GraphsFolder,
+    split: dict[str, list[str]],
+    resolved: dict[str, Any],
+    run_dir: Path,
+    device: torch.device,
+    *,
+    resume: bool,
+) -> Training:
+    """Load the samples, build the model and optimizer, restore last.pt or start a fresh folder,
+    choose the batching, and write config.json."""
     t_load = time.perf_counter()
+    target = resolved["target_resolved"]
     train_s = samples_for(folder, split["train"], resolved["train"], target, "train")
     val_s = samples_for(folder, split["val"], resolved["train"], target, "val")
-    load_time = time.perf_counter() - t_load
+    load_s = time.perf_counter() - t_load
+    run = _build(cfg, run_dir, resolved, device, train_s, val_s)
+    run.load_s = load_s
+    if resume:
+        _restore(run, load_checkpoint(run_dir / "last.pt"))
+    else:
+        start_fresh(run_dir, split)
+    _choose_batching(run)
+    write_json(run_dir / "config.json", resolved)
+    return run
 
+
+def _build(
+    cfg: TrainConfig,
+    run_dir: Path,
+    resolved: dict[str, Any],
+    device: torch.device,
+    train_s: Samples,
+    val_s: Samples,
+) -> Training:
+    """A fresh model (normalisation fitted on the training split), optimizer, scheduler and shuffle."""
     model = build_model(resolved["model_config"])
     if cfg.normalize:
         model.encoder.fit_normalization(train_s.flat.x, train_s.flat.edge_attr)
@@ -362,192 +405,142 @@ def _train(cfg, folder, split, resolved, run_dir, status, device, threads, cb) -
         opt, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience
     )
     shuffle = torch.Generator().manual_seed(cfg.seed)
-    state = {"epoch": 0, "best_val": math.inf, "best_epoch": 0, "since_best": 0, "history": []}
+    return Training(cfg, run_dir, resolved, device, train_s, val_s, model, opt, sched, shuffle)
 
-    if status == "resume":
-        ck = load_checkpoint(run_dir / "last.pt")
-        model.load_state_dict(ck["model"])
-        opt.load_state_dict(ck["optimizer"])
-        sched.load_state_dict(ck["scheduler"])
-        shuffle.set_state(ck["rng_shuffle"])
-        torch.set_rng_state(ck["rng_torch"])
-        state = {k: ck[k] for k in state}
-    else:
-        if run_dir.exists():
-            shutil.rmtree(run_dir)
-        run_dir.mkdir(parents=True)
-        write_json(
-            run_dir / "split.json",
-            {k: split[k] for k in ("train", "val", "test")},
-        )
-    batch_size = cfg.batch_size or auto_batch_size(len(train_s))
-    resolved["batch_size_resolved"] = batch_size
-    batch_chunk = cfg.batch_chunk or auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
-    resolved["batch_chunk_resolved"] = batch_chunk
-    sampler = EpochSampler(train_s, batch_chunk)
-    write_json(run_dir / "config.json", resolved)
-    n_batches = math.ceil(len(train_s) / batch_size)
+
+def _restore(run: Training, ck: dict[str, Any]) -> None:
+    """Continue exactly where last.pt left off: weights, optimizer, scheduler, RNG states, epochs."""
+    run.model.load_state_dict(ck["model"])
+    run.opt.load_state_dict(ck["optimizer"])
+    run.sched.load_state_dict(ck["scheduler"])
+    run.shuffle.set_state(ck["rng_shuffle"])
+    torch.set_rng_state(ck["rng_torch"])
+    run.state = TrainState.from_checkpoint(ck)
+
+
+def _choose_batching(run: Training) -> None:
+    """Batch size and sampler chunk (the configured ones, or the defaults for this split)."""
+    cfg, train_s = run.cfg, run.train_s
+    run.batch_size = cfg.batch_size or auto_batch_size(len(train_s))
+    run.resolved["batch_size_resolved"] = run.batch_size
+    run.batch_chunk = cfg.batch_chunk or auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
+    run.resolved["batch_chunk_resolved"] = run.batch_chunk
+    run.sampler = EpochSampler(train_s, run.batch_chunk)
+
+
+def _run_epochs(run: Training, cb: Callbacks) -> None:
+    """Epochs until the maximum, or until ``patience`` epochs brought no improvement."""
     if cb.on_start:
         cb.on_start(
             {
-                "name": name,
-                "epochs": cfg.epochs,
-                "start_epoch": state["epoch"],
-                "batches": n_batches,
-                "train_samples": len(train_s),
-                "val_samples": len(val_s),
+                "name": run.run_dir.name,
+                "epochs": run.cfg.epochs,
+                "start_epoch": run.state.epoch,
+                "batches": run.num_batches,
+                "train_samples": len(run.train_s),
+                "val_samples": len(run.val_s),
             }
         )
-    stop_reason = "max epochs"
-    train_time = 0.0
-    graphs_seen = 0
-    t_run = time.perf_counter()
-    while state["epoch"] < cfg.epochs:
-        if state["since_best"] >= cfg.patience:
-            stop_reason = "early stop"
-            break
-        epoch = state["epoch"] + 1
-        lr = opt.param_groups[0]["lr"]
-        model.train()
-        t0 = time.perf_counter()
-        t_batches = 0.0
-        abs_sum, count = 0.0, 0
-        perm = sampler.epoch(shuffle).to(device)
-        for k, rows in enumerate(perm.split(batch_size)):
-            tb = time.perf_counter()
-            batch = train_s.batch(rows)
-            t_batches += time.perf_counter() - tb
-            loss, n = train_step(model, batch, opt, cfg.clip)
-            abs_sum += float(loss.detach()) * n
-            count += n
-            if cb.on_batch and (k % 20 == 0 or k == n_batches - 1):
-                cb.on_batch(k + 1, n_batches)
-        epoch_time = time.perf_counter() - t0
-        val = evaluate(model, val_s, cfg.eval_batch_size)
-        sched.step(val["l1"])
-        train_time += epoch_time
-        graphs_seen += len(train_s) * train_s.seq_len
-        row = {
-            "epoch": epoch,
-            "train_l1": abs_sum / max(count, 1),
-            "val_l1": val["l1"],
-            "lr": lr,
-            "time_s": time.perf_counter() - t0,
-            "load_s": t_batches,
-            "graphs_per_s": len(train_s) * train_s.seq_len / max(epoch_time, 1e-9),
-        }
-        state["history"].append(row)
-        state["epoch"] = epoch
-        if val["l1"] < state["best_val"]:
-            state.update(best_val=val["l1"], best_epoch=epoch, since_best=0)
-            save_checkpoint(
-                run_dir / "best.pt",
-                {
-                    "format": CHECKPOINT_FORMAT,
-                    "model": model.state_dict(),
-                    "model_config": resolved["model_config"],
-                    "epoch": epoch,
-                    "val_l1": val["l1"],
-                },
-            )
-        else:
-            state["since_best"] += 1
-        save_checkpoint(
-            run_dir / "last.pt",
-            {
-                "format": CHECKPOINT_FORMAT,
-                "model": model.state_dict(),
-                "model_config": resolved["model_config"],
-                "optimizer": opt.state_dict(),
-                "scheduler": sched.state_dict(),
-                "rng_shuffle": shuffle.get_state(),
-                "rng_torch": torch.get_rng_state(),
-                **state,
-            },
-        )
-        summary = _summary(
-            state, stop_reason="running", finished=False, train_time=train_time, graphs=graphs_seen
-        )
-        write_metrics(run_dir, state["history"], summary)
-        if epoch % 10 == 0:
-            plot_loss(run_dir, state["history"], name)
+    run.t_run = time.perf_counter()
+    while run.state.epoch < run.cfg.epochs and run.state.since_best < run.cfg.patience:
+        row = _epoch(run, cb)
+        improved = run.state.record(row)
+        _checkpoint(run, improved)
         if cb.on_epoch:
             cb.on_epoch(row)
-    else:
-        if state["since_best"] >= cfg.patience:
-            stop_reason = "early stop"
-    summary = _summary(
-        state, stop_reason=stop_reason, finished=True, train_time=train_time, graphs=graphs_seen
-    )
-    summary.update(
-        batch_size=batch_size,
-        batch_chunk=batch_chunk,
-        load_s=load_time,
-        wall_s=time.perf_counter() - t_run,
-        train_samples=len(train_s),
-        val_samples=len(val_s),
-        device=str(device),
-    )
-    write_metrics(run_dir, state["history"], summary)
-    plot_loss(run_dir, state["history"], name)
-    _write_manifest(run_dir, resolved, summary)
-    return TrainResult(run_dir, "resumed" if status == "resume" else "trained", summary)
 
 
-def _summary(state: dict, *, stop_reason: str, finished: bool, train_time: float, graphs: int) -> dict:
+def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
+    """Train one epoch, validate, step the scheduler -> the epoch's metrics row."""
+    epoch = run.state.epoch + 1
+    lr = run.opt.param_groups[0]["lr"]
+    run.model.train()
+    t0 = time.perf_counter()
+    t_batches = 0.0
+    abs_sum, count = 0.0, 0
+    n_batches = run.num_batches
+    assert run.sampler is not None  # _choose_batching made it
+    perm = run.sampler.epoch(run.shuffle).to(run.device)
+    for k, rows in enumerate(perm.split(run.batch_size)):
+        tb = time.perf_counter()
+        batch = run.train_s.batch(rows)
+        t_batches += time.perf_counter() - tb
+        loss, n = train_step(run.model, batch, run.opt, run.cfg.clip)
+        abs_sum += float(loss.detach()) * n
+        count += n
+        if cb.on_batch and (k % 20 == 0 or k == n_batches - 1):
+            cb.on_batch(k + 1, n_batches)
+    epoch_time = time.perf_counter() - t0
+    val = evaluate(run.model, run.val_s, run.cfg.eval_batch_size)
+    run.sched.step(val["l1"])
+    graphs = len(run.train_s) * run.train_s.seq_len
+    run.train_time += epoch_time
+    run.graphs_seen += graphs
     return {
-        "finished": finished,
-        "stop_reason": stop_reason,
-        "epochs_run": state["epoch"],
-        "best_epoch": state["best_epoch"],
-        "best_val_l1": state["best_val"],
-        "train_time_s": train_time,
-        "train_graphs_per_s": graphs / train_time if train_time > 0 else 0.0,
+        "epoch": epoch,
+        "train_l1": abs_sum / max(count, 1),
+        "val_l1": val["l1"],
+        "lr": lr,
+        "time_s": time.perf_counter() - t0,
+        "load_s": t_batches,
+        "graphs_per_s": graphs / max(epoch_time, 1e-9),
     }
 
 
-def _recorded_threads(run_dir: Path) -> int:
-    """The thread count an interrupted run was started with (0 when it did not record one)."""
-    return int(read_json(run_dir / "config.json").get("runtime", {}).get("threads", 0))
-
-
-def _check_existing(run_dir: Path, resolved: dict, *, resume: bool, force: bool) -> str:
-    """-> "new", "resume" or "skipped"; UsageError when the folder holds something else."""
-    cfg_path = run_dir / "config.json"
-    if force or not cfg_path.exists():
-        if resume and not force:
-            raise UsageError(f"nothing to resume: {run_dir} has no run")
-        return "new"
-    old = read_json(cfg_path)
-    same = old.get("identity") == resolved["identity"]
-    metrics = run_dir / "metrics.json"
-    finished = metrics.exists() and read_json(metrics).get("summary", {}).get("finished", False)
-    if not same:
-        raise UsageError(
-            f"{run_dir} holds a run with another configuration or other graphs; "
-            "use --force to overwrite it or --name for a new run"
+def _checkpoint(run: Training, improved: bool) -> None:
+    """best.pt when the epoch improved, last.pt and the metrics always, the loss plot every 10 epochs."""
+    state, mcfg = run.state, run.resolved["model_config"]
+    if improved:
+        save_checkpoint(
+            run.run_dir / "best.pt",
+            {
+                "format": CHECKPOINT_FORMAT,
+                "model": run.model.state_dict(),
+                "model_config": mcfg,
+                "epoch": state.epoch,
+                "val_l1": state.best_val,
+            },
         )
-    if finished:
-        return "skipped"
-    if not (run_dir / "last.pt").exists():
-        return "new"
-    if resume:
-        return "resume"
-    raise UsageError(f"{run_dir} holds an interrupted run; continue it with --resume or restart with --force")
-
-
-def _write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
-    from sgpred.workspace import Manifest
-
-    manifest = Manifest(
-        stage="train",
-        version=__version__,
-        params=resolved["train"],
-        inputs={"graphs": resolved["graphs"]["fingerprint"]},
-        counts={"epochs": summary["epochs_run"], "train_samples": summary.get("train_samples", 0)},
-        info={"model_config": resolved["model_config"], "best_val_l1": summary["best_val_l1"]},
-        created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        duration_s=round(summary.get("wall_s", 0.0), 3),
-        fingerprint=resolved["identity"],
+    save_checkpoint(
+        run.run_dir / "last.pt",
+        {
+            "format": CHECKPOINT_FORMAT,
+            "model": run.model.state_dict(),
+            "model_config": mcfg,
+            "optimizer": run.opt.state_dict(),
+            "scheduler": run.sched.state_dict(),
+            "rng_shuffle": run.shuffle.get_state(),
+            "rng_torch": torch.get_rng_state(),
+            **state.to_dict(),
+        },
     )
-    write_json(run_dir / "manifest.json", manifest.to_dict())
+    summary = state.summary(
+        stop_reason="running", finished=False, train_time=run.train_time, graphs=run.graphs_seen
+    )
+    write_metrics(run.run_dir, state.history, summary)
+    if state.epoch % 10 == 0:
+        plot_loss(run.run_dir, state.history, run.run_dir.name)
+
+
+def _finish(run: Training) -> dict[str, Any]:
+    """The final summary, metrics, loss plot and manifest of a finished run."""
+    state = run.state
+    summary = state.summary(
+        stop_reason=state.stop_reason(run.cfg.patience),
+        finished=True,
+        train_time=run.train_time,
+        graphs=run.graphs_seen,
+    )
+    summary.update(
+        batch_size=run.batch_size,
+        batch_chunk=run.batch_chunk,
+        load_s=run.load_s,
+        wall_s=time.perf_counter() - run.t_run,
+        train_samples=len(run.train_s),
+        val_samples=len(run.val_s),
+        device=str(run.device),
+    )
+    write_metrics(run.run_dir, state.history, summary)
+    plot_loss(run.run_dir, state.history, run.run_dir.name)
+    write_manifest(run.run_dir, run.resolved, summary)
+    return summary

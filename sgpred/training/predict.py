@@ -18,32 +18,50 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, UsageError
+from sgpred.errors import DataError, SchemaError, UsageError
 from sgpred.io import read_json
 
 PREDICTION_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "pred", "label")
 
 
-def load_run_config(run_dir: str | Path) -> dict[str, Any]:
-    """The resolved config.json of a run (train options, model config, graphs layout, split method)."""
+RUN_CONFIG_KEYS = ("train", "model_config", "graphs", "target_resolved")
+
+
+def load_run_config(run_dir: str | Path, *, baseline: bool = False) -> dict[str, Any]:
+    """The config.json of a run folder: a training run's resolved config (train options, model config,
+    graphs layout, split method), or with ``baseline`` a stored baseline's (``sgpred.evaluation.baselines``)."""
     path = Path(run_dir) / "config.json"
     if not path.exists():
-        raise DataError("not a training run (no config.json); train one with `sgpred train`", path=run_dir)
+        hint = "not a run folder" if baseline else "not a training run"
+        suffix = "" if baseline else "; train one with `sgpred train`"
+        raise DataError(f"{hint} (no config.json){suffix}", path=run_dir)
     try:
         cfg = read_json(path)
     except ValueError as exc:
-        raise DataError(f"unreadable run config: {exc}", path=path) from exc
-    for key in ("train", "model_config", "graphs", "target_resolved"):
+        raise SchemaError(f"unreadable run config: {exc}", path=path) from exc
+    if baseline:
+        from sgpred.evaluation.baselines import BY_KEY
+
+        if cfg.get("kind") != "baseline" or cfg.get("model") not in BY_KEY:
+            raise SchemaError("not a baseline run (config kind/model)", path=path)
+        return cfg
+    for key in RUN_CONFIG_KEYS:
         if key not in cfg:
             raise DataError(f"run config lacks {key!r}", path=path, key=key)
     return cfg
 
 
 def load_run_split(run_dir: str | Path) -> dict[str, list[str]]:
+    """The scene split of a run folder, model or baseline (``split.json``: part name -> scene ids)."""
     path = Path(run_dir) / "split.json"
     if not path.exists():
         raise DataError("run has no split.json", path=run_dir)
-    return read_json(path)
+    data = read_json(path)
+    if isinstance(data, dict) and "scenes" in data and isinstance(data["scenes"], dict):
+        data = data["scenes"]  # tolerate {"scenes": {...}, ...} wrappers
+    if not isinstance(data, dict) or not all(isinstance(v, list) for v in data.values()):
+        raise SchemaError("split.json is not a mapping of split name to scene list", path=path)
+    return {str(k): [str(s) for s in v] for k, v in data.items()}
 
 
 def load_model(run_dir: str | Path, device: str = "cpu"):
@@ -73,7 +91,8 @@ def predict_run(
     """
     import torch
 
-    from sgpred.training.data import agent_type_names, check_same_layout, open_graphs, select_scenes
+    from sgpred.scene.reader import check_same_layout, open_graphs, select_scenes
+    from sgpred.training.data import agent_type_names
     from sgpred.training.loop import pick_device, predict_samples, samples_for
 
     run_dir = Path(run_dir)
@@ -122,6 +141,3 @@ def predict_run(
             graphs=len(samples) * samples.seq_len, samples=len(samples), nodes=len(df), seconds=elapsed
         )
     return df
-
-
-PREDICT_RUN = predict_run  # the name the issue's API notes use

@@ -18,20 +18,34 @@ Every split must hold at least one scene: too few scenes is a DataError, never a
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, UsageError
+from sgpred.errors import DataError, OptionError
+from sgpred.options import check_float
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 
 
-def _check_fractions(fractions: Sequence[float]) -> tuple[float, float, float]:
-    if len(fractions) != 3 or any(f < 0 for f in fractions) or abs(sum(fractions) - 1.0) > 1e-6:
-        raise UsageError(f"split fractions must be three non-negative numbers summing to 1, got {fractions}")
+def check_fractions(fractions: Any, *, path: str | Path | None = None) -> tuple[float, float, float]:
+    """(train, val, test) from three finite non-negative numbers summing to 1, train and val positive."""
+    if not isinstance(fractions, list | tuple) or len(fractions) != 3:
+        raise OptionError(
+            "fractions", f"must be three numbers (train, val, test), got {fractions!r}", path=path
+        )
+    for f in fractions:
+        check_float("fractions", f, path=path)
+    if any(f < 0 for f in fractions) or abs(sum(fractions) - 1.0) > 1e-6:
+        raise OptionError(
+            "fractions", f"must be three non-negative numbers summing to 1, got {fractions}", path=path
+        )
     if fractions[0] <= 0 or fractions[1] <= 0:
-        raise UsageError("the train and validation fractions must be positive")
+        raise OptionError(
+            "fractions", "must give the train and validation splits a positive share", path=path
+        )
     return float(fractions[0]), float(fractions[1]), float(fractions[2])
 
 
@@ -88,7 +102,7 @@ def make_split(
     ``index_df``: the graphs' index.parquet (columns scene, optionally labelled, split, dataset).
     Deterministic for a given ``seed``; see the module docstring for the rules.
     """
-    f_train, f_val, f_test = _check_fractions(fractions)
+    f_train, f_val, f_test = check_fractions(fractions)
     table = _scene_table(index_df)
     weights = table["graphs"].to_dict()
     rng = np.random.default_rng(seed)
@@ -127,6 +141,3 @@ def make_split(
                 f"train/val/test split (each split needs at least one whole scene)"
             )
     return out
-
-
-MAKE_SPLIT = make_split  # the name the issue's API notes use
