@@ -12,20 +12,29 @@ What is drawn for one frame (graph) of a GraphShard:
 Lanes come from, in this order: an explicit lane graph or map file, ``GRAPHS/lanes/<scene>.npz``
 (written by build-graphs when it caches per-scene lanes), the scene's Lanelet2 map (``map_path`` in the
 track folder's ``scenes.parquet``, loaded through the workspace lanes cache), or lanes inferred from the
-scene's tracks. Library code: nothing here prints; errors are DataError / UsageError.
+scene's tracks. ``render_scene`` is the render stage (``sgpred.api.render``). Library code: nothing
+here prints; errors are DataError / OptionError (by option key).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sgpred.errors import DataError, UsageError
+from sgpred.errors import DataError, OptionError
 from sgpred.lanes.graph import LaneGraph
+from sgpred.options import check_float, check_int
+from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.scene.reader import read_scene_shard
 from sgpred.scene.tensors import EDGE_TYPES, GraphShard
 from sgpred.tracks import AGENT_TYPES
+
+if TYPE_CHECKING:
+    from sgpred.workspace import Workspace
 
 EDGE_COLOURS = {"lon": "#1f77b4", "lat": "#2ca02c", "int": "#d62728"}
 CLASS_COLOURS = {
@@ -74,25 +83,6 @@ class SceneView:
         return int(hits[0])
 
 
-def shard_path(graphs_dir: Path, scene: str) -> Path:
-    """The shard file of a scene: from index.parquet's ``shard`` column when present."""
-    index = graphs_dir / "index.parquet"
-    if index.exists():
-        import pyarrow.parquet as pq
-
-        table = pq.read_table(index, columns=["scene", "shard"]).to_pandas()
-        rows = table[table["scene"] == scene]
-        if len(rows):
-            return graphs_dir / str(rows["shard"].iloc[0])
-        known = sorted(table["scene"].unique().tolist())
-        hint = ", ".join(known[:5]) + (" ..." if len(known) > 5 else "")
-        raise DataError(f"no scene {scene!r} in the graphs (known: {hint})", path=index)
-    path = graphs_dir / "shards" / f"{scene}.pt"
-    if not path.exists():
-        raise DataError(f"no graph shard for scene {scene!r}; run `sgpred build-graphs` first", path=path)
-    return path
-
-
 def load_scene_view(
     graphs_dir: str | Path,
     scene: str,
@@ -104,7 +94,7 @@ def load_scene_view(
 ) -> SceneView:
     """The shard of ``scene`` and its lanes and box sizes (see the module docstring for the lane order)."""
     graphs_dir = Path(graphs_dir)
-    shard = GraphShard.load(shard_path(graphs_dir, scene))
+    shard = read_scene_shard(graphs_dir, scene)
     view = SceneView(shard=shard)
     tracks = None
     scene_row = None
@@ -139,15 +129,32 @@ def load_scene_view(
     return view
 
 
-def parse_frames(spec: str) -> tuple[int, int]:
-    """``A:B`` -> (A, B), inclusive."""
-    try:
-        a, b = (int(x) for x in spec.split(":"))
-    except ValueError as exc:
-        raise UsageError(f"--frames wants A:B (two frame numbers), got {spec!r}") from exc
+def parse_frames(spec: str | tuple[int, int]) -> tuple[int, int]:
+    """``A:B`` (or a pair (A, B)) -> (A, B), inclusive."""
+    if isinstance(spec, str):
+        try:
+            a, b = (int(x) for x in spec.split(":"))
+        except ValueError as exc:
+            raise OptionError("frames", f"wants A:B (two frame numbers), got {spec!r}") from exc
+    else:
+        try:
+            a, b = (check_int("frames", x) for x in spec)
+        except (TypeError, ValueError) as exc:
+            raise OptionError("frames", f"wants (A, B) (two frame numbers), got {spec!r}") from exc
     if b < a:
-        raise UsageError(f"--frames {spec}: the end comes before the start")
+        raise OptionError("frames", f"{spec}: the end comes before the start")
     return a, b
+
+
+def check_out(out: str | Path, several: bool) -> Path:
+    """``out`` if it suits what is drawn: one frame as .png / .svg, several as a .gif or a folder."""
+    out = Path(out)
+    suffix = out.suffix.lower()
+    if not several and suffix not in {".png", ".svg"}:
+        raise OptionError("out", f"{out}: a single frame is written as .png or .svg")
+    if several and suffix and suffix != ".gif":
+        raise OptionError("out", f"{out}: several frames go to a .gif file or to a folder (no suffix)")
+    return out
 
 
 def _extent(view: SceneView, graphs: list[int]) -> tuple[float, float, float, float]:
@@ -186,18 +193,29 @@ def draw_graph(
 ) -> list:
     """Draw graph g's participants and edges (over :func:`draw_background`); returns the artists added,
     so that an animation can remove them before the next frame."""
-    from matplotlib.patches import FancyArrowPatch, Polygon
-
     x0, x1, _, _ = extent
-    artists: list = []
     shard = view.shard
-    ns, es = shard.node_slice(g), shard.edge_slice(g)
-    pos = shard.pos[ns].numpy().astype(np.float64)
+    pos = shard.pos[shard.node_slice(g)].numpy().astype(np.float64)
+    font = max(5.0, min(8.0, 600.0 / (x1 - x0)))
+    artists = _draw_participants(ax, view, g, pos, font)
+    edges = _EdgeTable.of(shard, g)
+    artists += _draw_edges(ax, edges, pos, font, label_boxes)
+    ax.set_title(_title(shard, g, len(pos), edges), fontsize=9)
+    return artists
+
+
+def _draw_participants(ax, view: SceneView, g: int, pos: np.ndarray, font: float) -> list:
+    """Each node of graph g as an oriented box coloured by class (the ego outlined), its front edge
+    drawn thick where the heading is known, and its track id above it."""
+    from matplotlib.patches import Polygon
+
+    shard = view.shard
+    ns = shard.node_slice(g)
     heading = shard.heading[ns].numpy().astype(np.float64)
     types = shard.agent_type[ns].numpy()
     ids = [shard.track_ids[int(t)] for t in shard.track[ns].numpy()]
     ego = shard.is_ego[ns].numpy()
-    font = max(5.0, min(8.0, 600.0 / (x1 - x0)))
+    artists: list = []
     for i in range(len(pos)):
         kind = AGENT_TYPES[int(types[i])] if 0 <= int(types[i]) < len(AGENT_TYPES) else "other"
         length, width = view.sizes.get(ids[i], DEFAULT_SIZE.get(kind, (1.0, 1.0)))
@@ -228,16 +246,48 @@ def draw_graph(
             zorder=6,
         )
         artists.append(label)
-    index = shard.edge_index[:, es].numpy()
-    attr = shard.edge_attr[es].numpy().astype(np.float64)
-    names = list(shard.edge_features)
-    onehot = attr[:, [names.index(t) for t in EDGE_TYPES]] if len(attr) else np.zeros((0, 3))
-    prob = attr[:, names.index("prob")] if "prob" in names else np.ones(len(attr))
-    dist = attr[:, names.index("dist")] if "dist" in names else np.full(len(attr), np.nan)
-    pairs = {(int(a), int(b)) for a, b in index.T}
-    for k, (i, j) in enumerate(index.T):
-        kind = EDGE_TYPES[int(np.argmax(onehot[k]))]
-        colour = EDGE_COLOURS[kind]
+    return artists
+
+
+@dataclass(frozen=True)
+class _EdgeTable:
+    """Graph g's edges as drawn: (i, j) pairs, type one-hot, probability and distance per edge."""
+
+    index: np.ndarray  # (2, E) local node indices, i hears j
+    onehot: np.ndarray  # (E, 3) in EDGE_TYPES order
+    prob: np.ndarray
+    dist: np.ndarray
+
+    @classmethod
+    def of(cls, shard: GraphShard, g: int) -> _EdgeTable:
+        es = shard.edge_slice(g)
+        index = shard.edge_index[:, es].numpy()
+        attr = shard.edge_attr[es].numpy().astype(np.float64)
+        names = list(shard.edge_features)
+        onehot = attr[:, [names.index(t) for t in EDGE_TYPES]] if len(attr) else np.zeros((0, 3))
+        prob = attr[:, names.index("prob")] if "prob" in names else np.ones(len(attr))
+        dist = attr[:, names.index("dist")] if "dist" in names else np.full(len(attr), np.nan)
+        return cls(index, onehot, prob, dist)
+
+    def __len__(self) -> int:
+        return len(self.prob)
+
+    def type_counts(self) -> dict[str, int]:
+        """Edges per type (empty when the graph has none)."""
+        if not len(self):
+            return {}
+        kinds = np.argmax(self.onehot, axis=1)
+        return {t: int((kinds == n).sum()) for n, t in enumerate(EDGE_TYPES)}
+
+
+def _draw_edges(ax, edges: _EdgeTable, pos: np.ndarray, font: float, label_boxes: bool) -> list:
+    """Each edge e_ij as an arrow from i to j coloured by type, labelled at its apex with its distance."""
+    from matplotlib.patches import FancyArrowPatch
+
+    artists: list = []
+    pairs = {(int(a), int(b)) for a, b in edges.index.T}
+    for k, (i, j) in enumerate(edges.index.T):
+        colour = EDGE_COLOURS[EDGE_TYPES[int(np.argmax(edges.onehot[k]))]]
         rad = 0.18 if (int(j), int(i)) in pairs else 0.06  # keep e_ij and e_ji apart
         gap = pos[j] - pos[i]
         norm = float(np.linalg.norm(gap))
@@ -251,7 +301,7 @@ def draw_graph(
             mutation_scale=9,
             color=colour,
             linewidth=1.2,
-            alpha=0.35 + 0.65 * float(np.clip(prob[k], 0, 1)),
+            alpha=0.35 + 0.65 * float(np.clip(edges.prob[k], 0, 1)),
             shrinkA=0,
             shrinkB=0,
             zorder=5,
@@ -260,14 +310,12 @@ def draw_graph(
         mid = 0.5 * (pos[i] + pos[j])
         d = pos[j] - pos[i]
         label_at = mid + 0.5 * rad * np.array([d[1], -d[0]])  # the arc's apex (matplotlib's arc3)
-        text = f"{dist[k]:.1f}" if np.isfinite(dist[k]) else "?"
-        if prob[k] < 0.995:
-            text += f" ({prob[k]:.2f})"
         bbox = (
             {"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.7}
             if label_boxes
             else None
         )
+        text = _edge_label(float(edges.dist[k]), float(edges.prob[k]))
         artists.append(
             ax.text(
                 *label_at,
@@ -280,16 +328,24 @@ def draw_graph(
                 bbox=bbox,
             )
         )
-    counts = (
-        {t: int((np.argmax(onehot, axis=1) == n).sum()) for n, t in enumerate(EDGE_TYPES)}
-        if len(attr)
-        else {}
-    )
-    title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {len(pos)} nodes, {len(attr)} edges"
+    return artists
+
+
+def _edge_label(dist: float, prob: float) -> str:
+    """An edge's label: its distance in m ("?" when unknown), and its probability when below 1."""
+    text = f"{dist:.1f}" if np.isfinite(dist) else "?"
+    if prob < 0.995:
+        text += f" ({prob:.2f})"
+    return text
+
+
+def _title(shard: GraphShard, g: int, nodes: int, edges: _EdgeTable) -> str:
+    """Scene, frame, node and edge counts (and edges per type) of graph g."""
+    title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {nodes} nodes, {len(edges)} edges"
+    counts = edges.type_counts()
     if counts:
         title += "  (" + ", ".join(f"{t} {c}" for t, c in counts.items()) + ")"
-    ax.set_title(title, fontsize=9)
-    return artists
+    return title
 
 
 def _draw_lanes(ax, lanes: LaneGraph, extent) -> None:
@@ -356,9 +412,7 @@ def _figure():
 
 def render_frame(view: SceneView, frame: int, out: str | Path) -> Path:
     """Write one frame as PNG or SVG (by the file's suffix)."""
-    out = Path(out)
-    if out.suffix.lower() not in {".png", ".svg"}:
-        raise UsageError(f"--out {out}: a single frame is written as .png or .svg")
+    out = check_out(out, several=False)
     g = view.graph_of_frame(frame)
     import matplotlib.pyplot as plt
 
@@ -377,12 +431,8 @@ def render_frame(view: SceneView, frame: int, out: str | Path) -> Path:
     return out
 
 
-def render_frames(
-    view: SceneView, first: int, last: int, out: str | Path, fps: float = 10.0
-) -> tuple[Path, int]:
-    """Frames first..last (those with a graph) as an animated GIF (``out`` ends in .gif) or as PNGs in
-    the folder ``out``. One fixed view for all frames. Returns (output, frames written)."""
-    out = Path(out)
+def _graphs_in(view: SceneView, first: int, last: int) -> list[int]:
+    """The graphs of frames first..last (inclusive); a DataError when there is none."""
     frames = view.shard.frame.numpy()
     graphs = [int(g) for g in np.flatnonzero((frames >= first) & (frames <= last))]
     if not graphs:
@@ -393,14 +443,39 @@ def render_frames(
             else f"scene {view.shard.scene!r} has no graphs",
             key=f"frames {first}:{last}",
         )
+    return graphs
+
+
+def _gif_frame(fig):
+    """The figure as drawn now, as a 128-colour image for a GIF."""
+    from PIL import Image
+
+    fig.canvas.draw()
+    rgba = np.asarray(fig.canvas.buffer_rgba())
+    return Image.fromarray(rgba[..., :3].copy()).quantize(colors=128, method=Image.Quantize.FASTOCTREE)
+
+
+def render_frames(
+    view: SceneView,
+    first: int,
+    last: int,
+    out: str | Path,
+    fps: float = 10.0,
+    progress: ProgressCallback | None = None,
+) -> tuple[Path, int]:
+    """Frames first..last (those with a graph) as an animated GIF (``out`` ends in .gif) or as PNGs in
+    the folder ``out``. One fixed view for all frames. Returns (output, frames written); ``progress``
+    hears of each frame drawn (task "render")."""
+    out = Path(out)
+    frames = view.shard.frame.numpy()
+    graphs = _graphs_in(view, first, last)
     extent = _extent(view, graphs)
     import matplotlib.pyplot as plt
 
     from sgpred.io import atomic_path
 
     gif = out.suffix.lower() == ".gif"
-    if out.suffix and not gif:
-        raise UsageError(f"--out {out}: several frames go to a .gif file or to a folder (no suffix)")
+    check_out(out, several=True)
     fig, ax = _figure()
     images = []
     try:
@@ -409,18 +484,10 @@ def render_frames(
                 tmp.mkdir(parents=True)
             draw_background(ax, view, extent)  # once: lanes do not move
             fig.tight_layout()
-            for g in graphs:
+            for g in tracked(graphs, progress, "render", len(graphs)):
                 artists = draw_graph(ax, view, g, extent, label_boxes=not gif)  # boxes: slow to draw
                 if gif:
-                    from PIL import Image
-
-                    fig.canvas.draw()
-                    rgba = np.asarray(fig.canvas.buffer_rgba())
-                    images.append(
-                        Image.fromarray(rgba[..., :3].copy()).quantize(
-                            colors=128, method=Image.Quantize.FASTOCTREE
-                        )
-                    )
+                    images.append(_gif_frame(fig))
                 else:
                     fig.savefig(tmp / f"{view.shard.scene}_{int(frames[g]):06d}.png")
                 for artist in artists:
@@ -431,3 +498,50 @@ def render_frames(
     finally:
         plt.close(fig)
     return out, len(graphs)
+
+
+def render_scene(
+    ws: Workspace,
+    scene: str,
+    frame: int | None = None,
+    *,
+    frames: str | tuple[int, int] | None = None,
+    graphs: str | Path | None = None,
+    tracks: str | Path | None = None,
+    map_file: str | Path | None = None,
+    out: str | Path | None = None,
+    fps: float = 10.0,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """The render stage: one frame of ``scene`` as PNG / SVG, or ``frames`` (``"A:B"`` or (A, B),
+    inclusive) as a GIF or a PNG folder, into ``out`` (default WORKSPACE/renders/<scene>_<frame>.png or
+    <scene>_<A>-<B>.gif). ``graphs`` default WORKSPACE/graphs, ``tracks`` (box sizes, the scene's map)
+    the workspace's latest tracks, ``map_file`` a Lanelet2 map that overrides the scene's.
+
+    ``counts["frames"]``: frames drawn; ``info["lanes"]``: where the lanes came from.
+    """
+    t0 = time.perf_counter()
+    graphs_dir = Path(graphs) if graphs is not None else ws.graphs
+    tracks_dir = Path(tracks) if tracks is not None else ws.latest_tracks()
+    if not fps > 0:
+        raise OptionError("fps", f"must be > 0 (got {fps})")
+    check_float("fps", fps)
+    if frames is None and frame is None:
+        raise OptionError("frame", "is needed when no frames range is given")
+    if out is not None:  # refuse before the slow loading
+        check_out(out, several=frames is not None)
+    span = parse_frames(frames) if frames is not None else None
+    view = load_scene_view(
+        graphs_dir, scene, tracks_dir=tracks_dir, map_path=map_file, cache_dir=ws.lanes_cache
+    )
+    if span is None:
+        assert frame is not None  # refused above
+        target = Path(out) if out is not None else ws.renders / f"{scene}_{frame}.png"
+        path, n = render_frame(view, frame, target), 1
+    else:
+        a, b = span
+        target = Path(out) if out is not None else ws.renders / f"{scene}_{a}-{b}.gif"
+        path, n = render_frames(view, a, b, target, fps=fps, progress=progress)
+    return StageResult(
+        "render", "done", path, {"frames": n}, (), time.perf_counter() - t0, {"lanes": view.lanes_source}
+    )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
@@ -18,54 +19,63 @@ EPILOG = (
     "per-scene lanes, else the scene's Lanelet2 map, else lanes inferred from the tracks. See docs/lanes.md."
 )
 
+SceneArg = Annotated[str, typer.Argument(help="Scene id (as in the graphs' index.parquet).")]
+FrameArg = Annotated[int, typer.Argument(help="Frame number to draw (ignored with --frames).")]
+FramesOpt = Annotated[str, typer.Option("--frames", help="Range A:B (inclusive): a GIF or a PNG folder.")]
+GraphsOpt = Annotated[Path, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")]
+TracksOpt = Annotated[
+    Path,
+    typer.Option(
+        "--tracks", "-t", help="Track folder, for box sizes and the map (default: the workspace's)."
+    ),
+]
+MapOpt = Annotated[Path, typer.Option("--map", help="Lanelet2 map to draw (overrides the scene's).")]
+OutOpt = Annotated[
+    Path,
+    typer.Option(
+        "--out",
+        "-o",
+        help="Output .png/.svg (one frame), .gif or a folder (--frames). Default WORKSPACE/renders/.",
+    ),
+]
+FpsOpt = Annotated[float, typer.Option("--fps", help="GIF frames per second (10 = real time).")]
+
 
 def register(app: typer.Typer, name: str) -> None:
-    @app.command(name, epilog=EPILOG)
-    def render(
-        ctx: typer.Context,
-        scene: str = typer.Argument(..., help="Scene id (as in the graphs' index.parquet)."),
-        frame: int = typer.Argument(..., help="Frame number to draw (ignored with --frames)."),
-        frames: str = typer.Option(None, "--frames", help="Range A:B (inclusive): a GIF or a PNG folder."),
-        graphs: Path = typer.Option(None, "--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs)."),
-        tracks: Path = typer.Option(
-            None, "--tracks", "-t", help="Track folder, for box sizes and the map (default: the workspace's)."
-        ),
-        map_file: Path = typer.Option(None, "--map", help="Lanelet2 map to draw (overrides the scene's)."),
-        out: Path = typer.Option(
-            None,
-            "--out",
-            "-o",
-            help="Output .png/.svg (one frame), .gif or a folder (--frames). Default WORKSPACE/renders/.",
-        ),
-        fps: float = typer.Option(10.0, "--fps", help="GIF frames per second (10 = real time)."),
-    ) -> None:
-        """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
-        from sgpred.cli._common import console, state
-        from sgpred.errors import UsageError
+    app.command(name, epilog=EPILOG)(render)
 
-        st = state(ctx)
-        ws = st.ws
-        graphs_dir = Path(graphs) if graphs is not None else ws.graphs
-        tracks_dir = Path(tracks) if tracks is not None else ws.latest_tracks()
-        if not fps > 0:
-            raise UsageError(f"--fps must be > 0 (got {fps})")
-        suffix = Path(out).suffix.lower() if out is not None else None  # refuse before the slow imports
-        if frames is None and suffix is not None and suffix not in {".png", ".svg"}:
-            raise UsageError(f"--out {out}: a single frame is written as .png or .svg")
-        if frames is not None and suffix and suffix != ".gif":
-            raise UsageError(f"--out {out}: several frames go to a .gif file or to a folder (no suffix)")
-        from sgpred import render as rd
 
-        span = rd.parse_frames(frames) if frames is not None else None
-        view = rd.load_scene_view(
-            graphs_dir, scene, tracks_dir=tracks_dir, map_path=map_file, cache_dir=ws.lanes_cache
+def render(
+    ctx: typer.Context,
+    scene: SceneArg,
+    frame: FrameArg,
+    frames: FramesOpt = None,
+    graphs: GraphsOpt = None,
+    tracks: TracksOpt = None,
+    map_file: MapOpt = None,
+    out: OutOpt = None,
+    fps: FpsOpt = 10.0,
+) -> None:
+    """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
+    from sgpred import api
+    from sgpred.cli._common import console, progress_callback, state
+
+    st = state(ctx)
+    with progress_callback(st) as progress:
+        result = api.render(
+            scene,
+            frame,
+            workspace=st.ws,
+            frames=frames,
+            graphs=graphs,
+            tracks=tracks,
+            map_file=map_file,
+            out=out,
+            fps=fps,
+            progress=progress,
         )
-        if span is None:
-            target = Path(out) if out is not None else ws.renders / f"{scene}_{frame}.png"
-            rd.render_frame(view, frame, target)
-            console.print(f"render: {target} (lanes: {view.lanes_source})")
-        else:
-            a, b = span
-            target = Path(out) if out is not None else ws.renders / f"{scene}_{a}-{b}.gif"
-            path, n = rd.render_frames(view, a, b, target, fps=fps)
-            console.print(f"render: {path} ({n} frames; lanes: {view.lanes_source})")
+    lanes = result.info["lanes"]
+    if frames is None:
+        console.print(f"render: {result.output} (lanes: {lanes})")
+    else:
+        console.print(f"render: {result.output} ({result.counts['frames']} frames; lanes: {lanes})")

@@ -20,15 +20,18 @@ import json
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pandas as pd
 
 from sgpred.errors import DataError, SchemaError
 from sgpred.io import read_json, write_json
+from sgpred.training.predict import PREDICTION_COLUMNS, load_run_config, load_run_split
 
-PRED_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "pred", "label")
+if TYPE_CHECKING:
+    from sgpred.workspace import Stage
+
 KEY_COLUMNS = ("dataset", "scene", "frame", "track_id")
 
 
@@ -71,13 +74,13 @@ def constants(train: pd.DataFrame, test: pd.DataFrame) -> dict[str, dict[str, fl
 
 
 def apply_constant(nodes: pd.DataFrame, constant: Mapping[str, float]) -> pd.DataFrame:
-    """Prediction rows (PRED_COLUMNS) that predict ``constant[dataset]`` for every node."""
+    """Prediction rows (PREDICTION_COLUMNS) that predict ``constant[dataset]`` for every node."""
     missing = sorted(set(nodes["dataset"]) - set(constant))
     if missing:
         raise DataError(f"baseline has no constant for dataset(s) {missing}")
     out = nodes.copy()
     out["pred"] = out["dataset"].map(dict(constant)).astype(np.float64)
-    return out[list(PRED_COLUMNS)].reset_index(drop=True)
+    return out[list(PREDICTION_COLUMNS)].reset_index(drop=True)
 
 
 def write_baseline(
@@ -91,19 +94,6 @@ def write_baseline(
     write_json(folder / "split.json", {k: list(v) for k, v in split.items()})
 
 
-def load_baseline_config(run_dir: str | Path) -> dict[str, Any]:
-    path = Path(run_dir) / "config.json"
-    if not path.exists():
-        raise DataError("not a run folder (no config.json)", path=run_dir)
-    try:
-        config = read_json(path)
-    except json.JSONDecodeError as exc:
-        raise SchemaError(f"unreadable run config: {exc}", path=path) from exc
-    if config.get("kind") != "baseline" or config.get("model") not in BY_KEY:
-        raise SchemaError("not a baseline run (config kind/model)", path=path)
-    return config
-
-
 def is_baseline(run_dir: str | Path) -> bool:
     path = Path(run_dir) / "config.json"
     if not path.exists():
@@ -114,19 +104,6 @@ def is_baseline(run_dir: str | Path) -> bool:
         return False
 
 
-def read_split(run_dir: str | Path) -> dict[str, list[str]]:
-    """The scene split of a run folder (``split.json``: part name -> scene ids)."""
-    path = Path(run_dir) / "split.json"
-    if not path.exists():
-        raise DataError("run folder has no split.json", path=run_dir)
-    data = read_json(path)
-    if isinstance(data, dict) and "scenes" in data and isinstance(data["scenes"], dict):
-        data = data["scenes"]  # tolerate {"scenes": {...}, ...} wrappers
-    if not isinstance(data, dict) or not all(isinstance(v, list) for v in data.values()):
-        raise SchemaError("split.json is not a mapping of split name to scene list", path=path)
-    return {str(k): [str(s) for s in v] for k, v in data.items()}
-
-
 def target_nodes(graphs_dir: str | Path, scenes: Sequence[str], *, target: str, every: int) -> pd.DataFrame:
     """The labelled target nodes of ``scenes``: KEY_COLUMNS + agent_type, is_ego, label (one row per node).
 
@@ -134,7 +111,8 @@ def target_nodes(graphs_dir: str | Path, scenes: Sequence[str], *, target: str, 
     ``target`` all / ego (already resolved, not auto) and frame thinning ``every``. A model with a longer
     sequence predicts a subset of these nodes (frames without enough history have no sample).
     """
-    from sgpred.training.data import agent_type_names, load_flat, make_samples, open_graphs
+    from sgpred.scene.reader import open_graphs
+    from sgpred.training.data import agent_type_names, load_flat, make_samples
 
     folder = open_graphs(graphs_dir)
     known = set(folder.index["scene"])
@@ -181,8 +159,8 @@ def predict_baseline(
     ``device`` is accepted for symmetry with model runs and ignored. ``memo``: a dict shared by calls,
     so the three baselines of one selection read the graphs once.
     """
-    config = load_baseline_config(run_dir)
-    parts = read_split(run_dir)
+    config = load_run_config(run_dir, baseline=True)
+    parts = load_run_split(run_dir)
     if split not in parts:
         raise DataError(f"split {split!r} not in this run's split.json ({sorted(parts)})", path=run_dir)
     graphs = Path(graphs_dir) if graphs_dir is not None else Path(config["graphs"])
@@ -219,8 +197,8 @@ def default_selections(
     datasets: Sequence[str] | None = None,
 ) -> list[Selection]:
     """One selection per dataset, made exactly as ``sgpred train`` makes its run's (same make_split)."""
-    from sgpred.training.data import open_graphs, resolve_target
-    from sgpred.training.loop import select_dataset
+    from sgpred.scene.reader import open_graphs, select_dataset
+    from sgpred.training.data import resolve_target
     from sgpred.training.splits import make_split
 
     folder = open_graphs(graphs_dir)
@@ -232,20 +210,33 @@ def default_selections(
     return out
 
 
-def selection_of_run(run_dir: str | Path) -> Selection:
-    """The selection a training run was made with (``--like RUN``)."""
-    from sgpred.training.predict import load_run_config
+def selection_of_run(run_dir: str | Path, config: Mapping[str, Any] | None = None) -> Selection:
+    """The selection a training run was made with (``like`` a run; eval's match of a run with baselines).
 
-    config = load_run_config(run_dir)
+    ``config``: the run's config.json when already loaded.
+    """
+    config = load_run_config(run_dir) if config is None else config
     datasets = list(config.get("dataset_resolved") or [])
     if len(datasets) != 1:
         raise SchemaError(f"run covers datasets {datasets}; expected one", path=Path(run_dir) / "config.json")
     return Selection(
         datasets[0],
-        read_split(run_dir),
+        load_run_split(run_dir),
         str(config["target_resolved"]),
         int(config["train"].get("every", 1)),
         f"run {Path(run_dir).name}",
+    )
+
+
+def baseline_selection(run_dir: str | Path) -> Selection:
+    """The selection a stored baseline was fit on."""
+    config = load_run_config(run_dir, baseline=True)
+    return Selection(
+        str(config["dataset"]),
+        load_run_split(run_dir),
+        str(config["target"]),
+        int(config["every"]),
+        config["split_source"],
     )
 
 
@@ -262,6 +253,91 @@ class BaselineOutcome:
     counts: dict
 
 
+def _baseline_stages(
+    graphs_dir: Path, runs_dir: str | Path, selection: Selection, suffix: str
+) -> tuple[dict[str, Stage], dict[str, str]]:
+    """One workspace stage per baseline folder of ``selection``, and their inputs (the graphs' fingerprint)."""
+    from sgpred.workspace import Stage, fingerprint
+
+    params = {
+        "dataset": selection.dataset,
+        "target": selection.target,
+        "every": selection.every,
+        "split": split_digest(selection.split),
+        "split_source": selection.source,
+    }
+    inputs = {"graphs": fingerprint(graphs_dir)}
+    stages = {
+        b.key: Stage(
+            baseline_folder(runs_dir, b, selection.dataset, suffix),
+            "baselines",
+            {"model": b.key, **params},
+            inputs,
+        )
+        for b in BASELINES
+    }
+    return stages, inputs
+
+
+def _stored_outcomes(stages: Mapping[str, Stage]) -> list[BaselineOutcome]:
+    """The outcomes of baseline folders that are up to date: their constants and manifest counts."""
+    out = []
+    for b in BASELINES:
+        stage = stages[b.key]
+        config = load_run_config(stage.out_dir, baseline=True)
+        assert stage.manifest is not None  # up to date: its manifest was read
+        out.append(BaselineOutcome(b, stage.out_dir, True, config["constant"], stage.manifest.counts))
+    return out
+
+
+def _test_metrics(preds: pd.DataFrame) -> dict[str, Any]:
+    """A baseline's metrics.json body: its metrics per group on the test nodes."""
+    from sgpred.evaluation.metrics import MetricAccumulator
+
+    acc = MetricAccumulator()
+    acc.update(
+        preds["pred"].to_numpy(),
+        preds["label"].to_numpy(),
+        preds["agent_type"].to_numpy(),
+        preds["is_ego"].to_numpy(),
+    )
+    return {"split": "test", "groups": {k: m.as_dict() for k, m in acc.results().items()}}
+
+
+def _fit_and_write(
+    graphs_dir: Path, selection: Selection, stages: Mapping[str, Stage], inputs: Mapping[str, str], seed: int
+) -> list[BaselineOutcome]:
+    """Fit the constants on the selection's train and test nodes and write each baseline's folder."""
+    train = target_nodes(graphs_dir, selection.split["train"], target=selection.target, every=selection.every)
+    test = target_nodes(graphs_dir, selection.split["test"], target=selection.target, every=selection.every)
+    consts = constants(train, test)
+    counts = {
+        "train_nodes": len(train),
+        "test_nodes": len(test),
+        "test_graphs": int(test[["scene", "frame"]].drop_duplicates().shape[0]),
+    }
+    config = {
+        "dataset": selection.dataset,
+        "graphs": str(graphs_dir),
+        "graphs_fingerprint": inputs["graphs"],
+        "seed": seed,
+        "target": selection.target,
+        "every": selection.every,
+        "split_source": selection.source,
+        "split_digest": split_digest(selection.split),
+    }
+    out = []
+    for b in BASELINES:
+        metrics = _test_metrics(apply_constant(test, consts[b.key]))
+        with stages[b.key].writing() as run:
+            write_baseline(run.path, b, consts[b.key], config, selection.split)
+            write_json(run.path / "metrics.json", metrics)
+            run.counts.update(counts)
+            run.info["constant"] = consts[b.key]
+        out.append(BaselineOutcome(b, stages[b.key].out_dir, False, consts[b.key], counts))
+    return out
+
+
 def run_baselines(
     graphs_dir: str | Path,
     runs_dir: str | Path,
@@ -275,82 +351,32 @@ def run_baselines(
 
     One stage per folder; skips when all of them are up to date with these graphs and this selection.
     """
-    from sgpred.evaluation.metrics import MetricAccumulator
-    from sgpred.workspace import Stage, fingerprint
-
     graphs_dir = Path(graphs_dir).resolve()
-    digest = split_digest(selection.split)
-    params = {
-        "dataset": selection.dataset,
-        "target": selection.target,
-        "every": selection.every,
-        "split": digest,
-        "split_source": selection.source,
-    }
-    inputs = {"graphs": fingerprint(graphs_dir)}
-    stages = {
-        b.key: Stage(
-            baseline_folder(runs_dir, b, selection.dataset, suffix),
-            "baselines",
-            {"model": b.key, **params},
-            inputs,
-        )
-        for b in BASELINES
-    }
+    stages, inputs = _baseline_stages(graphs_dir, runs_dir, selection, suffix)
     if not force and all(s.up_to_date() for s in stages.values()):
-        out = []
-        for b in BASELINES:
-            stage = stages[b.key]
-            config = load_baseline_config(stage.out_dir)
-            out.append(BaselineOutcome(b, stage.out_dir, True, config["constant"], stage.manifest.counts))
-        return out
-    train = target_nodes(graphs_dir, selection.split["train"], target=selection.target, every=selection.every)
-    test = target_nodes(graphs_dir, selection.split["test"], target=selection.target, every=selection.every)
-    consts = constants(train, test)
-    counts = {
-        "train_nodes": len(train),
-        "test_nodes": len(test),
-        "test_graphs": int(test[["scene", "frame"]].drop_duplicates().shape[0]),
-    }
+        return _stored_outcomes(stages)
+    return _fit_and_write(graphs_dir, selection, stages, inputs, seed)
+
+
+def unmatched_runs(runs_dir: Path) -> list[str]:
+    """Warnings for model runs that no stored baseline set matches (eval fits baselines for those)."""
+    from sgpred.errors import SgpredError
+
+    if not runs_dir.is_dir():
+        return []
+    runs = [p for p in sorted(runs_dir.iterdir()) if (p / "config.json").exists()]
+    stored = {baseline_selection(p).identity() for p in runs if is_baseline(p)}
     out = []
-    for b in BASELINES:
-        config = {
-            "dataset": selection.dataset,
-            "graphs": str(graphs_dir),
-            "graphs_fingerprint": inputs["graphs"],
-            "seed": seed,
-            "target": selection.target,
-            "every": selection.every,
-            "split_source": selection.source,
-            "split_digest": digest,
-        }
-        preds = apply_constant(test, consts[b.key])
-        acc = MetricAccumulator()
-        acc.update(
-            preds["pred"].to_numpy(),
-            preds["label"].to_numpy(),
-            preds["agent_type"].to_numpy(),
-            preds["is_ego"].to_numpy(),
-        )
-        with stages[b.key].writing() as run:
-            write_baseline(run.path, b, consts[b.key], config, selection.split)
-            write_json(
-                run.path / "metrics.json",
-                {"split": "test", "groups": {k: m.as_dict() for k, m in acc.results().items()}},
+    for p in runs:
+        if is_baseline(p):
+            continue
+        try:
+            identity = selection_of_run(p).identity()
+        except SgpredError:
+            continue
+        if identity not in stored:
+            out.append(
+                f"run {p.name} has another split or target selection than the stored baselines; `sgpred eval` "
+                f"fits baselines on its split in memory (store them with `sgpred baselines --like {p.name}`)"
             )
-            run.counts.update(counts)
-            run.info["constant"] = consts[b.key]
-        out.append(BaselineOutcome(b, stages[b.key].out_dir, False, consts[b.key], counts))
     return out
-
-
-def baseline_selection(run_dir: str | Path) -> Selection:
-    """The selection a stored baseline was fit on."""
-    config = load_baseline_config(run_dir)
-    return Selection(
-        str(config["dataset"]),
-        read_split(run_dir),
-        str(config["target"]),
-        int(config["every"]),
-        config["split_source"],
-    )

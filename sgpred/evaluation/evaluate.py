@@ -24,11 +24,12 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, SgpredError, UsageError
+from sgpred.errors import DataError, OptionError, SgpredError
 from sgpred.evaluation import cache
 from sgpred.evaluation.baselines import (
     BASELINE_PREFIX,
@@ -40,15 +41,23 @@ from sgpred.evaluation.baselines import (
     baseline_selection,
     constants,
     is_baseline,
-    load_baseline_config,
     predict_baseline,
-    read_split,
+    selection_of_run,
     target_nodes,
 )
 from sgpred.evaluation.report import RunResult, display_model_name
+from sgpred.results import ProgressCallback, no_progress
+from sgpred.training.predict import load_run_config
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")
+
+
+def check_split(split: str) -> str:
+    """``split`` if it is one eval scores (train, val, test)."""
+    if split not in SPLITS:
+        raise OptionError("split", f"must be train, val or test, not {split!r}")
+    return split
 
 
 @dataclass
@@ -110,12 +119,27 @@ def _run_dirs(runs_dir: Path, names: Sequence[str]) -> list[Path]:
     return found
 
 
-def _model_selection(run: Path, config: dict) -> Selection:
-    datasets = list(config.get("dataset_resolved") or [])
-    if len(datasets) != 1:
-        raise DataError(f"run covers datasets {datasets}; expected one", path=run / "config.json")
-    every = int(config["train"].get("every", 1))
-    return Selection(datasets[0], read_split(run), str(config["target_resolved"]), every, f"run {run.name}")
+def _split_runs(runs_dir: Path, names: Sequence[str]) -> tuple[list[Path], list[Path]]:
+    """(baseline folders, model run folders) to score; every stored baseline takes part (matched below)."""
+    dirs = _run_dirs(runs_dir, names)
+    base_dirs = [p for p in dirs if is_baseline(p)]
+    if runs_dir.is_dir():
+        base_dirs += [
+            p for p in sorted(runs_dir.glob(f"{BASELINE_PREFIX}*")) if p not in base_dirs and is_baseline(p)
+        ]
+    return base_dirs, [p for p in dirs if not is_baseline(p)]
+
+
+def _model_configs(model_dirs: Sequence[Path]) -> dict[Path, dict[str, Any]]:
+    """Each model run's config, after the cheap checks (config, checkpoint) that precede any slow prediction."""
+    configs = {p: load_run_config(p) for p in model_dirs}
+    for p in model_dirs:
+        if not (p / "best.pt").exists():
+            raise DataError(
+                "run has no checkpoint (best.pt); train or `sgpred train --resume` it, or name the runs to evaluate",
+                path=p,
+            )
+    return configs
 
 
 def _norm_keys(df: pd.DataFrame) -> pd.DataFrame:
@@ -159,70 +183,46 @@ def _fit_set(graphs: Path, sel: Selection, split: str, run_name: str) -> _Baseli
     return _BaselineSet(sel, results, stored=False)
 
 
-def evaluate(
-    runs_dir: str | Path,
-    names: Sequence[str] = (),
-    *,
-    graphs_dir: str | Path | None = None,
-    split: str = "test",
-    device: str = "cpu",
-    predict: Predictor | None = None,
-    on_run: Callable[[str], None] | None = None,
-    cache_dir: str | Path | None = None,
-) -> Evaluation:
-    """Score the named runs (default: every run in ``runs_dir``) and their baselines on ``split``.
+@dataclass
+class _Scorer:
+    """Runs a predictor on one run folder and times it; reports each run it predicts to ``progress``."""
 
-    ``cache_dir``: keep each model run's predictions there (sgpred.evaluation.cache) and reuse them
-    while the checkpoint, config, split and graphs are unchanged.
-    """
-    if split not in SPLITS:
-        raise UsageError(f"--split must be train, val or test, not {split!r}")
-    runs_dir = Path(runs_dir)
-    dirs = _run_dirs(runs_dir, names)
-    base_dirs = [p for p in dirs if is_baseline(p)]
-    if runs_dir.is_dir():  # stored baselines always take part (they are matched to the runs below)
-        base_dirs += [
-            p for p in sorted(runs_dir.glob(f"{BASELINE_PREFIX}*")) if p not in base_dirs and is_baseline(p)
-        ]
-    model_dirs = [p for p in dirs if not is_baseline(p)]
-    from sgpred.training.predict import load_run_config
+    graphs: Path | None
+    split: str
+    device: str
+    progress: ProgressCallback
+    total: int
+    done: int = 0
 
-    configs = {p: load_run_config(p) for p in model_dirs}
-    for p in model_dirs:  # cheap checks first, before any slow prediction
-        if not (p / "best.pt").exists():
-            raise DataError(
-                "run has no checkpoint (best.pt); train or `sgpred train --resume` it, or name the runs to evaluate",
-                path=p,
-            )
-    if predict is None:
-        from sgpred.training.predict import predict_run as predict
-    graphs = None if graphs_dir is None else Path(graphs_dir)
-    ev = Evaluation([], split)
-
-    def timed(fn: Predictor, path: Path) -> tuple[pd.DataFrame, float, float]:
+    def __call__(self, fn: Predictor, path: Path) -> tuple[pd.DataFrame, float, float]:
         """Predictions, seconds inside the predictor (its own figure when it reports one), wall seconds."""
-        if on_run is not None:
-            on_run(path.name)
+        self.progress("eval", self.done, self.total, f"predicting {path.name}")
+        self.done += 1
         t0 = time.perf_counter()
         stats: dict = {}
         if "stats" in inspect.signature(fn).parameters:  # predict_run times sample building + model only
-            preds = fn(path, graphs_dir=graphs, split=split, device=device, stats=stats)
+            preds = fn(path, graphs_dir=self.graphs, split=self.split, device=self.device, stats=stats)
         else:
-            preds = fn(path, graphs_dir=graphs, split=split, device=device)
+            preds = fn(path, graphs_dir=self.graphs, split=self.split, device=self.device)
         wall = time.perf_counter() - t0
         seconds = float(stats.get("seconds", wall))
         if preds is None or len(preds) == 0:
-            raise DataError(f"the {split} split has no labelled target nodes", path=path)
+            raise DataError(f"the {self.split} split has no labelled target nodes", path=path)
         return preds, seconds, wall
 
+
+def _score_stored_baselines(
+    base_dirs: Sequence[Path], score: _Scorer, ev: Evaluation
+) -> dict[tuple, _BaselineSet]:
+    """The stored baseline sets, by selection identity; a stale folder is skipped with a note."""
     sets: dict[tuple, _BaselineSet] = {}
     memo: dict = {}  # target nodes per selection, shared by its three baselines
     for path in base_dirs:
         sel = baseline_selection(path)
-        config = load_baseline_config(path)
+        config = load_run_config(path, baseline=True)
         b = BY_KEY[config["model"]]
         try:
-            preds, seconds, wall = timed(functools.partial(predict_baseline, memo=memo), path)
+            preds, seconds, wall = score(functools.partial(predict_baseline, memo=memo), path)
         except SgpredError as exc:  # stale (graphs moved or rebuilt): the models get baselines fit anew
             ev.notes.append(f"{path.name} skipped: {exc}; refit with `sgpred baselines --force`")
             continue
@@ -239,56 +239,110 @@ def evaluate(
             wall_seconds=wall,
             set_label=label,
         )
+    return sets
+
+
+def _score_model(
+    path: Path,
+    config: dict[str, Any],
+    where: Path,
+    predict: Predictor,
+    score: _Scorer,
+    cache_dir: Path | None,
+) -> RunResult:
+    """A model run's predictions: from eval's cache while its inputs are unchanged, else predicted (and kept)."""
+    key = None if cache_dir is None else cache.prediction_key(path, where, score.split, score.device)
+    hit = None if key is None or cache_dir is None else cache.load(cache_dir, path, score.split, key)
+    if hit is not None:
+        preds, meta = hit
+        seconds, wall = float(meta["seconds"]), float(meta["wall"])
+    else:
+        preds, seconds, wall = score(predict, path)
+        if key is not None and cache_dir is not None:
+            cache.save(cache_dir, path, score.split, key, preds, {"seconds": seconds, "wall": wall})
+    return RunResult(
+        path.name,
+        display_model_name(config["train"]),
+        "model",
+        preds,
+        seconds,
+        wall_seconds=wall,
+        cached=hit is not None,
+    )
+
+
+def _match_baselines(
+    result: RunResult,
+    path: Path,
+    config: dict[str, Any],
+    where: Path,
+    sets: dict[tuple, _BaselineSet],
+    ev: Evaluation,
+) -> _BaselineSet:
+    """The baseline set scored on the run's very nodes: a stored one, else one fit on the run's own split."""
+    sel = selection_of_run(path, config)
+    entry = sets.get(sel.identity())
+    if entry is None or not _same_nodes(result.preds, entry.nodes):
+        # no stored set for this split/target, or one on other graphs: fit on the graphs this run used
+        fit_key = (*sel.identity(), "fit", str(where))
+        entry = sets.get(fit_key)
+        if entry is None:
+            entry = sets[fit_key] = _fit_set(where, sel, ev.split, path.name)
+            ev.notes.append(
+                f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
+                f"its own split (`sgpred baselines --like {path.name}` stores them)"
+            )
+        if not _same_nodes(result.preds, entry.nodes):
+            raise DataError("its predictions are not on the nodes of its own split and target", path=path)
+    return entry
+
+
+def _shown_baselines(sets: dict[tuple, _BaselineSet]) -> list[RunResult]:
+    """The sets paired with a model, and the stored sets of datasets that no model covers."""
+    covered = {s.selection.dataset for s in sets.values() if s.used}
+    show = [s for s in sets.values() if s.used or (s.stored and s.selection.dataset not in covered)]
+    return [entry.results[b.key] for entry in show for b in BASELINES if b.key in entry.results]
+
+
+def evaluate(
+    runs_dir: str | Path,
+    names: Sequence[str] = (),
+    *,
+    graphs_dir: str | Path | None = None,
+    split: str = "test",
+    device: str = "cpu",
+    predict: Predictor | None = None,
+    progress: ProgressCallback | None = None,
+    cache_dir: str | Path | None = None,
+) -> Evaluation:
+    """Score the named runs (default: every run in ``runs_dir``) and their baselines on ``split``.
+
+    ``cache_dir``: keep each model run's predictions there (sgpred.evaluation.cache) and reuse them
+    while the checkpoint, config, split and graphs are unchanged. ``progress`` hears of each run as
+    its prediction starts (task "eval", status "predicting <run>").
+    """
+    check_split(split)
+    runs_dir = Path(runs_dir)
+    base_dirs, model_dirs = _split_runs(runs_dir, names)
+    configs = _model_configs(model_dirs)
+    if predict is None:
+        from sgpred.training.predict import predict_run
+
+        predict = predict_run
+    graphs = None if graphs_dir is None else Path(graphs_dir)
+    cache_path = None if cache_dir is None else Path(cache_dir)
+    ev = Evaluation([], split)
+    score = _Scorer(graphs, split, device, progress or no_progress, len(base_dirs) + len(model_dirs))
+    sets = _score_stored_baselines(base_dirs, score, ev)
     for path in model_dirs:
         config = configs[path]
         where = graphs if graphs is not None else Path(config["graphs"]["path"])
-        key = None if cache_dir is None else cache.prediction_key(path, where, split, device)
-        hit = None if key is None else cache.load(Path(cache_dir), path, split, key)
-        if hit is not None:
-            preds, meta = hit
-            seconds, wall = float(meta["seconds"]), float(meta["wall"])
-        else:
-            preds, seconds, wall = timed(predict, path)
-            if key is not None:
-                cache.save(
-                    Path(cache_dir),
-                    path,
-                    split,
-                    key,
-                    preds,
-                    {"seconds": seconds, "wall": wall},
-                )
-        r = RunResult(
-            path.name,
-            display_model_name(config["train"]),
-            "model",
-            preds,
-            seconds,
-            wall_seconds=wall,
-            cached=hit is not None,
-        )
-        sel = _model_selection(path, config)
-        entry = sets.get(sel.identity())
-        if entry is None or not _same_nodes(preds, entry.nodes):
-            # no stored set for this split/target, or one on other graphs: fit on the graphs this run used
-            fit_key = (*sel.identity(), "fit", str(where))
-            entry = sets.get(fit_key)
-            if entry is None:
-                entry = sets[fit_key] = _fit_set(where, sel, split, path.name)
-                ev.notes.append(
-                    f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
-                    f"its own split (`sgpred baselines --like {path.name}` stores them)"
-                )
-            if not _same_nodes(preds, entry.nodes):
-                raise DataError("its predictions are not on the nodes of its own split and target", path=path)
+        result = _score_model(path, config, where, predict, score, cache_path)
+        entry = _match_baselines(result, path, config, where, sets, ev)
         entry.used = True
-        r.refs = {k: v.constant for k, v in entry.results.items()}
-        ev.results.append(r)
-    # the sets paired with a model, and the stored sets of datasets that no model covers
-    covered = {s.selection.dataset for s in sets.values() if s.used}
-    show = [s for s in sets.values() if s.used or (s.stored and s.selection.dataset not in covered)]
-    for entry in show:
-        ev.results.extend(entry.results[b.key] for b in BASELINES if b.key in entry.results)
+        result.refs = {k: v.constant for k, v in entry.results.items()}
+        ev.results.append(result)
+    ev.results.extend(_shown_baselines(sets))
     if not ev.results:
         raise DataError("nothing to evaluate: no model runs and no baselines", path=runs_dir)
     return ev

@@ -1,6 +1,6 @@
 """Rows of the paper's Table 1 from prediction tables, and their text / Markdown / CSV / JSON forms.
 
-A prediction table has the columns of ``sgpred.evaluation.baselines.PRED_COLUMNS`` (one row per predicted
+A prediction table has the columns of ``sgpred.training.predict.PREDICTION_COLUMNS`` (one row per predicted
 node). Each row of the report is one (model, dataset, group): L1, MSE, FDE_3 and the node count, plus the
 improvement in percent over the *better baseline*:
 
@@ -30,7 +30,6 @@ from sgpred.evaluation.metrics import ALL, MetricAccumulator, Metrics
 DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet"}
 REFERENCES = ("auto", "zero", "mean-train", "mean")
 AUTO_REFERENCE = ("zero", "mean-train")
-FORMATS = ("table", "markdown", "csv", "json")
 PEEK_NOTE = (
     "Mean uses the test labels' mean (as the paper does): it peeks at the answers and is never the reference."
 )

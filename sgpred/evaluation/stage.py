@@ -1,0 +1,269 @@
+"""The ``baselines`` and ``eval`` stages: typed options, run discovery, report writing, counts and warnings.
+
+``sgpred.api.baselines`` and ``sgpred.api.evaluate`` call these; the CLI only renders their
+``StageResult``. Library code: nothing here prints.
+
+- ``fit_baselines``: one ``Selection`` per dataset (the split ``sgpred train`` makes with the same seed,
+  or a run's own with ``like``), the three baseline folders of each (skipped while up to date), and a
+  warning per model run that no stored baseline set matches.
+- ``run_eval``: every run and baseline scored on one split (``sgpred.evaluation.evaluate``), the rows of
+  Table 1, the report in the asked format (written to ``out`` or ``reports/table1.<ext>``, except the
+  plain table, which is only returned unless ``out`` is given).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from sgpred.errors import OptionError
+from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.results import ProgressCallback, StageResult, tracked
+
+if TYPE_CHECKING:
+    from sgpred.evaluation.baselines import BaselineOutcome, Selection
+    from sgpred.evaluation.evaluate import Evaluation
+    from sgpred.workspace import Workspace
+
+EVAL_REFERENCES = ("auto", "zero", "mean-train")
+
+
+# ------------------------------------------------------------------------------------------- baselines
+
+
+@dataclass(frozen=True)
+class BaselinesOptions:
+    """How the baselines choose their nodes (as ``sgpred train`` does), validated by ``validate``.
+
+    ``like``: a run folder or a run name in the runs folder whose split, dataset and target selection
+    are copied (then ``datasets``, ``target``, ``every`` and ``fractions`` are not used).
+    """
+
+    datasets: tuple[str, ...] = ()
+    target: str = "auto"
+    every: int = 1
+    fractions: tuple[float, ...] | str = (0.7, 0.15, 0.15)  # or text: "0.7,0.15,0.15"
+    like: str | None = None
+    seed: int = 0
+
+    def validate(self) -> BaselinesOptions:
+        """These options, checked, with ``fractions`` as three floats (when no ``like``)."""
+        from sgpred.training.data import resolve_target
+
+        resolve_target(self.target, [])  # the training code's check of a target
+        check_int("every", self.every, minimum=1)
+        check_int("seed", self.seed)
+        for dataset in self.datasets:
+            check_str("datasets", dataset)
+        if self.like is not None:
+            check_str("like", self.like)
+            return self
+        return replace(self, fractions=parse_fractions(self.fractions))
+
+
+def parse_fractions(fractions: Sequence[float] | str) -> tuple[float, float, float]:
+    """Train, val and test shares: three numbers, or text such as "0.7,0.15,0.15"."""
+    if isinstance(fractions, str):
+        wrong = OptionError("fractions", f"must be three numbers like 0.7,0.15,0.15, not {fractions!r}")
+        try:
+            values = [float(x) for x in fractions.split(",")]
+        except ValueError as exc:
+            raise wrong from exc
+        if len(values) != 3:
+            raise wrong
+        return values[0], values[1], values[2]
+    if len(fractions) != 3:
+        raise OptionError("fractions", f"must be three numbers (train, val, test), not {fractions!r}")
+    a, b, c = (check_float("fractions", value) for value in fractions)
+    return a, b, c
+
+
+@dataclass(frozen=True)
+class BaselineSet:
+    """The baselines of one dataset and selection, as ``fit_baselines`` left them."""
+
+    selection: Selection
+    outcomes: tuple[BaselineOutcome, ...]  # one per baseline
+    folders: str  # the folders, as a glob pattern
+
+    @property
+    def skipped(self) -> bool:
+        return all(o.skipped for o in self.outcomes)
+
+    @property
+    def counts(self) -> Mapping[str, Any]:
+        """train_nodes, test_nodes, test_graphs (the same for the three baselines)."""
+        return self.outcomes[0].counts
+
+
+def _selections(options: BaselinesOptions, graphs_dir: Path, runs_dir: Path) -> tuple[list[Selection], str]:
+    """The selections to fit (one per dataset, or the ``like`` run's) and the folders' suffix."""
+    from sgpred.evaluation.baselines import default_selections, selection_of_run
+
+    if options.like:
+        run_dir = Path(options.like) if Path(options.like).is_dir() else runs_dir / options.like
+        return [selection_of_run(run_dir)], f"like-{run_dir.name}"
+    selections = default_selections(
+        graphs_dir,
+        seed=options.seed,
+        fractions=list(parse_fractions(options.fractions)),  # validated: three floats already
+        target=options.target,
+        every=options.every,
+        datasets=list(options.datasets),
+    )
+    return selections, ""
+
+
+def fit_baselines(
+    ws: Workspace,
+    options: BaselinesOptions,
+    *,
+    graphs: str | Path | None = None,
+    runs: str | Path | None = None,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Fit and store the baselines of every selection; "skipped" when all their folders were up to date.
+
+    Reads ``graphs`` (default WORKSPACE/graphs), writes into ``runs`` (default WORKSPACE/runs).
+    ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the model runs no stored set matches.
+    """
+    from sgpred.evaluation.baselines import BASELINES, run_baselines, unmatched_runs
+
+    t0 = time.perf_counter()
+    options = options.validate()
+    graphs_dir = Path(graphs) if graphs is not None else ws.graphs
+    runs_dir = Path(runs) if runs is not None else ws.runs
+    selections, suffix = _selections(options, graphs_dir, runs_dir)
+    sets = []
+    for sel in tracked(selections, progress, "baselines", len(selections)):
+        outcomes = run_baselines(graphs_dir, runs_dir, sel, seed=options.seed, force=force, suffix=suffix)
+        folders = str(runs_dir / f"baseline-*-{sel.dataset}{'-' + suffix if suffix else ''}")
+        sets.append(BaselineSet(sel, tuple(outcomes), folders))
+    counts = {
+        "datasets": len(sets),
+        "folders": len(BASELINES) * len(selections),
+        "written": sum(not o.skipped for s in sets for o in s.outcomes),
+    }
+    return StageResult(
+        "baselines",
+        "skipped" if sets and all(s.skipped for s in sets) else "done",
+        runs_dir,
+        counts,
+        tuple(unmatched_runs(runs_dir)),
+        time.perf_counter() - t0,
+        {"sets": sets},
+    )
+
+
+# ------------------------------------------------------------------------------------------------ eval
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    """What eval scores and how it reports, validated by ``validate``.
+
+    ``reference``: the improvement is over auto (the better of Zero and Mean (train)), zero or
+    mean-train; ``cache``: reuse a model's predictions while its checkpoint, split and graphs are unchanged.
+    """
+
+    split: str = "test"
+    report: str = "table"
+    by_type: bool = False
+    reference: str = "auto"
+    device: str = "cpu"
+    cache: bool = True
+
+    def validate(self) -> EvalOptions:
+        from sgpred.evaluation.evaluate import check_split
+        from sgpred.evaluation.report import FORMATTERS
+
+        check_choice("report", self.report, FORMATTERS)
+        if self.reference not in EVAL_REFERENCES:
+            raise OptionError("reference", f"must be auto, zero or mean-train, not {self.reference!r}")
+        check_split(self.split)
+        check_bool("by_type", self.by_type)
+        check_bool("cache", self.cache)
+        check_str("device", self.device)
+        return self
+
+
+def _report_file(out: str | Path | None, reports_dir: Path, report: str) -> Path | None:
+    """``out``, else ``reports/table1.<ext>`` for a file format; None: the table is only returned."""
+    from sgpred.evaluation.report import EXTENSIONS
+
+    if out is not None or report == "table":
+        return None if out is None else Path(out)
+    return reports_dir / f"table1.{EXTENSIONS[report]}"
+
+
+def _eval_counts(ev: Evaluation) -> dict[str, Any]:
+    """The figures of an evaluation: runs, graphs scored, prediction time and throughput, cache hits."""
+    models = ev.models
+    return {
+        "models": len(models),
+        "baselines": len(ev.results) - len(models),
+        "graphs": sum(r.graphs for r in models),
+        "prediction_s": sum(r.seconds for r in models),
+        "cached": sum(r.cached for r in models),
+        "graphs_per_s": ev.graphs_per_second(),
+        "graphs_per_s_wall": ev.graphs_per_second(wall=True),
+    }
+
+
+def run_eval(
+    ws: Workspace,
+    options: EvalOptions,
+    names: Sequence[str] = (),
+    *,
+    runs: str | Path | None = None,
+    graphs: str | Path | None = None,
+    out: str | Path | None = None,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Score the runs (``names``: run names or folders, default every run in ``runs``, by default
+    WORKSPACE/runs) and their baselines on each run's graphs (or ``graphs``), and write the report.
+
+    ``info``: ``text`` the report in ``options.report``'s format, ``table`` the plain-text table, ``rows``
+    the rows as plain dicts, ``report_path`` the file written (None when none), ``evaluation`` the
+    ``Evaluation``. ``warnings``: eval's notes (baselines fit in memory, stale baselines skipped).
+    """
+    from sgpred.evaluation.evaluate import evaluate
+    from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, rows_as_dicts
+    from sgpred.io import atomic_path
+
+    t0 = time.perf_counter()
+    options.validate()
+    runs_dir = Path(runs) if runs is not None else ws.runs
+    ev = evaluate(
+        runs_dir,
+        names,
+        graphs_dir=graphs,
+        split=options.split,
+        device=options.device,
+        progress=progress,
+        cache_dir=ws.root / "cache" / "eval" if options.cache else None,
+    )
+    rows = build_rows(ev.results, by_type=options.by_type, reference=options.reference)
+    gps = ev.graphs_per_second()
+    meta = {"graphs_per_s": gps if gps == gps else None, "notes": ev.notes}
+    split, reference, by_type = options.split, options.reference, options.by_type
+    text = FORMATTERS[options.report](rows, split=split, reference=reference, meta=meta, by_type=by_type)
+    target = _report_file(out, ws.reports, options.report)
+    if target is not None:
+        with atomic_path(target) as tmp:
+            tmp.write_text(text)
+    info = {
+        "text": text,
+        "table": format_table(rows, split=split, reference=reference, by_type=by_type),
+        "rows": rows_as_dicts(rows),
+        "report_path": target,
+        "evaluation": ev,
+    }
+    output = target if target is not None else runs_dir
+    return StageResult(
+        "eval", "done", output, _eval_counts(ev), tuple(ev.notes), time.perf_counter() - t0, info
+    )
