@@ -22,14 +22,18 @@ the entry points and imports each library when its stage is called, so importing
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from sgpred.results import ProgressCallback, StageResult
+from sgpred.training.config import TrainConfig
 from sgpred.workspace import Workspace
 
 __all__ = [
     "ProgressCallback",
     "StageResult",
+    "TrainConfig",
     "Workspace",
     "baselines",
     "build_graphs",
@@ -42,3 +46,313 @@ __all__ = [
 ]
 
 WorkspaceLike = str | Path | Workspace | None
+
+
+# --- dedup ---
+
+
+def dedup(
+    *,
+    workspace: WorkspaceLike = None,
+    input: str | Path | None = None,
+    out: str | Path | None = None,
+    iou: float = 0.2,
+    exact_max_nodes: int = 40,
+    force: bool = False,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Remove duplicate boxes from a track folder: per frame, boxes overlapping with IoU >= ``iou``
+    conflict, and a maximum independent set of the conflict graph is kept (see ``sgpred.dedup``).
+
+    Reads ``input`` (default WORKSPACE/tracks), writes ``out`` (default WORKSPACE/tracks-dedup) with the
+    same track-table layout plus report.json and frame_stats.parquet. Components above
+    ``exact_max_nodes`` boxes are solved greedily. ``counts``: the report's totals (objects_in,
+    conflicts, components, removed, kept, id_switches, ...); ``info["sibling_pairs"]``: how often a
+    pair of sibling boxes (PandaSet's two lidars) that conflict ends with one kept.
+    """
+    from sgpred.dedup import DedupOptions, run_dedup
+
+    opts = DedupOptions(iou=iou, exact_max_nodes=exact_max_nodes)
+    return run_dedup(
+        Workspace.of(workspace), opts, input=input, out=out, force=force, workers=workers, progress=progress
+    )
+
+
+# --- build-graphs ---
+
+
+def build_graphs(
+    *,
+    workspace: WorkspaceLike = None,
+    tracks: str | Path | None = None,
+    out: str | Path | None = None,
+    max_distance: float = 50.0,
+    node_features: str | Sequence[str] = ("type", "speed"),
+    delta_frames: int = 10,
+    lat_change_only: bool = False,
+    allow_missing_maps: bool = False,
+    force: bool = False,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Build the scene graphs: per frame, vehicles and bicycles matched to lanes, lon / lat / int
+    relations within ``max_distance`` metres along the road, label a = dv over ``delta_frames`` frames.
+
+    Reads ``tracks`` (default WORKSPACE/tracks-dedup when present, else WORKSPACE/tracks) and the maps
+    its scenes name; writes ``out`` (default WORKSPACE/graphs): one shard per scene and index.parquet.
+    ``node_features``: groups in order, a sequence or a comma string (type, speed, heading, velocity,
+    size, lanes, ego); ``lat_change_only``: lat only where a lane change is allowed;
+    ``allow_missing_maps``: infer lanes from the tracks where a map is missing or broken (else an
+    error). ``counts``: scenes, graphs, nodes, edges (and per type), labelled, matching counts and
+    ``by_location``; ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
+    """
+    from sgpred.scene.build import BuildParams, node_feature_groups
+    from sgpred.scene.stage import run_build_graphs
+
+    params = BuildParams(
+        max_distance=max_distance,
+        lat_change_only=lat_change_only,
+        delta_frames=delta_frames,
+        node_features=node_feature_groups(node_features),
+        allow_missing_maps=allow_missing_maps,
+    )
+    ws = Workspace.of(workspace)
+    return run_build_graphs(
+        ws, params, tracks=tracks, out=out, force=force, workers=workers, progress=progress
+    )
+
+
+# --- synth ---
+
+
+def synth(
+    dataset: str,
+    out: str | Path | None = None,
+    *,
+    workspace: WorkspaceLike = None,
+    seed: int = 0,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+    **options: Any,
+) -> StageResult:
+    """Generate a small dataset in the real ``dataset`` format ("interaction" or "pandaset") into ``out``
+    (default WORKSPACE/synth/<dataset>); the same ``seed`` and options give byte-identical files.
+
+    interaction: ``duration`` (s, 60), ``vehicles`` (24), ``pedestrians`` (4), ``recordings`` (1):
+    a Lanelet2 map plus ``vehicle_tracks_NNN.csv`` / ``pedestrian_tracks_NNN.csv``, written as a stage
+    output (skipped when up to date unless ``force``); ``counts``: vehicles, pedestrians, vehicle_rows,
+    pedestrian_rows, lanelets; ``info``: map, recordings, seed, lanelets.
+    pandaset: ``frames`` (80), ``objects`` (None: ~32), ``density`` (1.0), ``sequences`` (1),
+    ``gzip`` (True): sequences 001/, 002/, ... in PandaSet's layout; a folder that is not empty is
+    replaced only with ``force``; ``counts``: sequences, frames, cuboids, duplicates.
+    """
+    from sgpred.synth.stage import run_synth
+
+    return run_synth(dataset, out, workspace=workspace, seed=seed, force=force, progress=progress, **options)
+
+
+# --- train ---
+
+
+def train(
+    config: TrainConfig | None = None,
+    *,
+    workspace: WorkspaceLike = None,
+    graphs: str | Path | None = None,
+    runs: str | Path | None = None,
+    config_file: str | Path | None = None,
+    resume: bool = False,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+    **options: Any,
+) -> StageResult:
+    """Train a model on the workspace's graphs (WORKSPACE/graphs, or ``graphs``) into the run folder
+    ``runs/<name>`` (WORKSPACE/runs, or ``runs``); the paper's protocol by default.
+
+    The configuration is ``config`` (a ``sgpred.training.config.TrainConfig``, default the paper's),
+    then the options of ``config_file`` (JSON or TOML), then ``options`` (TrainConfig fields, e.g.
+    ``model="recurrent", seq=15, epochs=50``; None means "not given"). Bad values raise
+    ``sgpred.errors.OptionError`` naming the key (and the file, for a value read from one).
+
+    A finished run with the same configuration and graphs is skipped (``status`` "skipped") unless
+    ``force``; an interrupted one continues from its last.pt with ``resume``. ``output`` is the run
+    folder; ``counts`` its summary (epochs_run, stop_reason, best_epoch, best_val_l1, train_samples,
+    batch_size, train_time_s, train_graphs_per_s, device, ...); ``info["run"]`` is "trained", "resumed"
+    or "skipped". Progress: a task ``train <name>`` per epoch and a task ``batches`` per batch.
+    """
+    from sgpred.training.stage import train_stage
+
+    return train_stage(
+        config,
+        workspace=workspace,
+        graphs=graphs,
+        runs=runs,
+        config_file=config_file,
+        resume=resume,
+        force=force,
+        progress=progress,
+        options=options,
+    )
+
+
+# --- baselines ---
+
+
+def baselines(
+    *,
+    workspace: WorkspaceLike = None,
+    graphs: str | Path | None = None,
+    runs: str | Path | None = None,
+    datasets: Sequence[str] = (),
+    target: str = "auto",
+    every: int = 1,
+    fractions: Sequence[float] | str = (0.7, 0.15, 0.15),
+    like: str | Path | None = None,
+    seed: int = 0,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Fit the constant baselines Zero, Mean (the test labels' mean, as the paper; it peeks) and
+    Mean (train) on the split and target nodes ``train`` uses, and store each as a run folder.
+
+    Per dataset of ``graphs`` (default WORKSPACE/graphs; ``datasets`` to pick some), writes
+    ``runs`` (default WORKSPACE/runs) ``/baseline-<zero|mean|mean-train>-<dataset>/``. The split is the
+    one ``train`` makes with the same ``seed`` and ``fractions`` (three numbers, or text such as
+    "0.7,0.15,0.15"), ``target`` (all / ego / auto) and
+    ``every`` as train's; or, with ``like`` (a run name or folder), that run's own split and selection
+    (folders then end in ``-like-<run>``). Skipped while up to date unless ``force``. ``counts``:
+    datasets, folders, written; ``info["sets"]``: per dataset its selection, constants and node counts;
+    ``warnings``: model runs that no stored baseline set matches.
+    """
+    from sgpred.evaluation.stage import BaselinesOptions, fit_baselines
+
+    options = BaselinesOptions(
+        datasets=tuple(datasets),
+        target=target,
+        every=every,
+        fractions=fractions if isinstance(fractions, str) else tuple(fractions),
+        like=None if like is None else str(like),
+        seed=seed,
+    )
+    return fit_baselines(
+        Workspace.of(workspace), options, graphs=graphs, runs=runs, force=force, progress=progress
+    )
+
+
+# --- eval ---
+
+
+def evaluate(
+    runs: Sequence[str | Path] = (),
+    *,
+    workspace: WorkspaceLike = None,
+    runs_dir: str | Path | None = None,
+    graphs: str | Path | None = None,
+    split: str = "test",
+    report: str = "table",
+    out: str | Path | None = None,
+    by_type: bool = False,
+    reference: str = "auto",
+    device: str = "cpu",
+    cache: bool = True,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Score model runs and baselines on one split, as the paper's Table 1 (the ``eval`` stage).
+
+    ``runs``: run names (in ``runs_dir``, default WORKSPACE/runs) or folders; default every run there.
+    Each is scored on the graphs it was trained on (or ``graphs``) and compared with the baselines of
+    the very same nodes (stored ones, else fit in memory, with a warning). ``report``: table, markdown,
+    csv or json, written to ``out`` or WORKSPACE/reports/table1.<ext> (a table only to ``out``);
+    ``by_type``: rows per agent type and ego / others; ``reference``: auto (the better of Zero and
+    Mean (train)), zero or mean-train; ``cache``: reuse predictions in WORKSPACE/cache/eval.
+    ``info["text"]``: the report; ``info["rows"]``: its rows as dicts; ``info["table"]``: the plain
+    table; ``counts``: models, baselines, graphs, prediction_s, cached, graphs_per_s (and _wall).
+    """
+    from sgpred.evaluation.stage import EvalOptions, run_eval
+
+    options = EvalOptions(
+        split=split, report=report, by_type=by_type, reference=reference, device=device, cache=cache
+    )
+    names = [str(r) for r in runs]
+    return run_eval(
+        Workspace.of(workspace), options, names, runs=runs_dir, graphs=graphs, out=out, progress=progress
+    )
+
+
+# --- render ---
+
+
+def render(
+    scene: str,
+    frame: int | None = None,
+    *,
+    workspace: WorkspaceLike = None,
+    frames: str | tuple[int, int] | None = None,
+    graphs: str | Path | None = None,
+    tracks: str | Path | None = None,
+    map_file: str | Path | None = None,
+    out: str | Path | None = None,
+    fps: float = 10.0,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
+    (who hears) to j coloured by type and labelled with their distance.
+
+    One ``frame`` of ``scene`` as .png / .svg, or ``frames`` (``"A:B"`` or (A, B), inclusive) as a .gif
+    (``fps`` frames per second) or a folder of PNGs, to ``out`` (default WORKSPACE/renders/). Lanes:
+    ``map_file``, else the graphs' per-scene lanes, else the scene's Lanelet2 map (from ``tracks``,
+    default the workspace's), else lanes inferred from the tracks. ``output``: the file or folder
+    written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
+    """
+    from sgpred.render import render_scene
+
+    return render_scene(
+        Workspace.of(workspace),
+        scene,
+        frame,
+        frames=frames,
+        graphs=graphs,
+        tracks=tracks,
+        map_file=map_file,
+        out=out,
+        fps=fps,
+        progress=progress,
+    )
+
+
+# --- convert ---
+
+
+def convert(
+    dataset: str,
+    root: str | Path,
+    *,
+    workspace: WorkspaceLike = None,
+    out: str | Path | None = None,
+    force: bool = False,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+    **options: Any,
+) -> StageResult:
+    """Convert a dataset's raw files under ``root`` into the common track table (WORKSPACE/tracks or ``out``).
+
+    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset"); ``options``
+    are the fields of its adapter's options dataclass: INTERACTION ``maps`` (folder of ``<location>.osm``),
+    ``split`` (a validation list, or "auto"), ``no_split``; PandaSet ``max_range``, ``keep_static``,
+    ``filter_order``, ``cutoff_hz``, ``ego_length``, ``ego_width``. ``counts`` holds the rows, tracks and
+    scenes written and what was dropped; ``warnings`` the dropped rows, unknown types and missing maps.
+    """
+    from sgpred.datasets import get_adapter
+    from sgpred.datasets.convert import run_convert
+
+    return run_convert(
+        get_adapter(dataset),
+        root,
+        workspace=workspace,
+        options=options,
+        out=out,
+        force=force,
+        workers=workers,
+        progress=progress,
+    )

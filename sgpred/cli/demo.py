@@ -75,8 +75,10 @@ def demo_command(
     recordings: int = typer.Option(6, "--recordings", min=3, help="INTERACTION-format recordings (scenes)."),
     sequences: int = typer.Option(10, "--sequences", min=3, help="PandaSet-format sequences (scenes)."),
 ) -> None:
+    """Run the demo's stage commands in-process, showing each, then eval over all runs."""
     from sgpred.cli import app
     from sgpred.cli._common import console, state
+    from sgpred.workspace import Workspace
 
     st = state(ctx)
     ws = st.ws.root
@@ -85,5 +87,7 @@ def demo_command(
         console.print(f"$ sgpred {' '.join(argv)}", style="dim", highlight=False)
         app([*(["--quiet"] if st.quiet else []), *argv], standalone_mode=False, prog_name="sgpred")
     console.rule("[bold]Table 1")
-    runs = [str(p) for work in ("interaction", "pandaset") for p in sorted((ws / work / "runs").iterdir())]
+    runs = [
+        str(p) for work in ("interaction", "pandaset") for p in sorted(Workspace(ws / work).runs.iterdir())
+    ]
     app(["--workspace", str(ws), "eval", *runs, "--report", "markdown"], standalone_mode=False)

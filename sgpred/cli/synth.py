@@ -1,4 +1,4 @@
-"""`sgpred synth`: one sub-command per dataset, each in its own module (synth_<dataset>.py)."""
+"""`sgpred synth`: one sub-command per dataset of ``sgpred.synth.DATASETS``, each in cli/synth_<dataset>.py."""
 
 from __future__ import annotations
 
@@ -10,13 +10,9 @@ HELP = "Generate small datasets in the real INTERACTION and PandaSet formats (te
 
 
 def register(app: typer.Typer, name: str) -> None:
+    from sgpred.synth import DATASETS
+
     sub = typer.Typer(help=HELP, no_args_is_help=True)
-    for dataset in ("interaction", "pandaset"):
-        try:
-            module = importlib.import_module(f"sgpred.cli.synth_{dataset}")
-        except ModuleNotFoundError as exc:
-            if not exc.name.endswith(f"synth_{dataset}"):
-                raise
-            continue
-        module.add(sub, dataset)
+    for dataset in DATASETS:
+        importlib.import_module(f"sgpred.cli.synth_{dataset}").register(sub, dataset)
     app.add_typer(sub, name=name)

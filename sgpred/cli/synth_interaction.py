@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from pathlib import Path
+from typing import Any
 
 import typer
 
@@ -16,80 +18,52 @@ EPILOG = (
 )
 
 
-def refuse_foreign_folder(out_dir: Path) -> None:
-    """A stage replaces its whole output folder: refuse one that holds anything but a stage output."""
-    from sgpred.errors import UsageError
-    from sgpred.workspace import MANIFEST
+def register(sub: typer.Typer, name: str) -> None:
+    sub.command(name, epilog=EPILOG)(synth_interaction)
 
-    if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MANIFEST).exists():
-        raise UsageError(
-            "output folder exists and is not an sgpred stage output; choose a new one", path=out_dir
+
+def synth_interaction(
+    ctx: typer.Context,
+    out: Path = typer.Argument(None, help="Output folder (default WORKSPACE/synth/interaction)."),
+    seed: int = typer.Option(None, "--seed", help="Random seed (default: the global --seed)."),
+    duration: float = typer.Option(60.0, "--duration", min=1.0, help="Seconds of traffic (10 Hz)."),
+    vehicles: int = typer.Option(24, "--vehicles", min=0, help="Vehicles entering during the recording."),
+    pedestrians: int = typer.Option(4, "--pedestrians", min=0, help="Pedestrians crossing the road."),
+    recordings: int = typer.Option(
+        1, "--recordings", min=1, help="Recordings (vehicle_tracks_NNN), one scene each."
+    ),
+    force: bool = typer.Option(False, "--force", "-f", help="Regenerate even if the output is up to date."),
+) -> None:
+    """Generate a map (two-lane road, on-ramp merge, crossing road, crosswalk) and IDM traffic on it."""
+    from sgpred import api
+    from sgpred.cli._common import progress_callback, show_result, state
+
+    st = state(ctx)
+    with progress_callback(st) as progress:
+        result = api.synth(
+            "interaction",
+            out,
+            workspace=st.ws,
+            seed=st.seed if seed is None else seed,
+            duration=duration,
+            vehicles=vehicles,
+            pedestrians=pedestrians,
+            recordings=recordings,
+            force=force,
+            progress=progress,
         )
+    rows = None if result.skipped else summary_rows(result.output, result.counts, result.info)
+    show_result(result, "synth interaction", rows)
 
 
-def add(sub: typer.Typer, name: str) -> None:
-    @sub.command(name, epilog=EPILOG)
-    def synth_interaction(
-        ctx: typer.Context,
-        out: Path = typer.Argument(None, help="Output folder (default WORKSPACE/synth/interaction)."),
-        seed: int = typer.Option(None, "--seed", help="Random seed (default: the global --seed)."),
-        duration: float = typer.Option(60.0, "--duration", min=1.0, help="Seconds of traffic (10 Hz)."),
-        vehicles: int = typer.Option(24, "--vehicles", min=0, help="Vehicles entering during the recording."),
-        pedestrians: int = typer.Option(4, "--pedestrians", min=0, help="Pedestrians crossing the road."),
-        recordings: int = typer.Option(
-            1, "--recordings", min=1, help="Recordings (vehicle_tracks_NNN), one scene each."
-        ),
-        force: bool = typer.Option(
-            False, "--force", "-f", help="Regenerate even if the output is up to date."
-        ),
-    ) -> None:
-        """Generate a map (two-lane road, on-ramp merge, crossing road, crosswalk) and IDM traffic on it."""
-        from sgpred.cli._common import skipped, state, summary
-        from sgpred.synth.interaction import generate_interaction
-        from sgpred.workspace import Stage
-
-        st = state(ctx)
-        out_dir = Path(out) if out is not None else st.ws.synth / "interaction"
-        params = {
-            "seed": st.seed if seed is None else seed,
-            "duration_s": duration,
-            "vehicles": vehicles,
-            "pedestrians": pedestrians,
-            "recordings": recordings,
-        }
-        refuse_foreign_folder(out_dir)
-        stage = Stage(out_dir, "synth-interaction", params, inputs={})
-        if not force and stage.up_to_date():
-            skipped("synth interaction", out_dir)
-            return
-        with stage.writing() as run:
-            res = generate_interaction(
-                run.path,
-                seed=params["seed"],
-                duration_s=duration,
-                vehicles=vehicles,
-                pedestrians=pedestrians,
-                recordings=recordings,
-            )
-            run.counts.update(
-                {
-                    "vehicles": res.vehicles,
-                    "pedestrians": res.pedestrians,
-                    "vehicle_rows": res.vehicle_rows,
-                    "pedestrian_rows": res.pedestrian_rows,
-                    "lanelets": len(res.lanelets),
-                }
-            )
-            run.info["lanelets"] = res.lanelets
-        summary(
-            "synth interaction",
-            {
-                "output": str(out_dir),
-                "map": str(out_dir / res.map_path.relative_to(run.path)),
-                "recordings": res.recordings,
-                "vehicles": res.vehicles,
-                "pedestrians": res.pedestrians,
-                "rows (vehicles / pedestrians)": f"{res.vehicle_rows:,} / {res.pedestrian_rows:,}",
-                "seed": params["seed"],
-            },
-        )
+def summary_rows(out_dir: Path, counts: Mapping[str, Any], info: Mapping[str, Any]) -> dict[str, Any]:
+    """The summary table of a written recording set."""
+    return {
+        "output": str(out_dir),
+        "map": str(info["map"]),
+        "recordings": info["recordings"],
+        "vehicles": counts["vehicles"],
+        "pedestrians": counts["pedestrians"],
+        "rows (vehicles / pedestrians)": f"{counts['vehicle_rows']:,} / {counts['pedestrian_rows']:,}",
+        "seed": info["seed"],
+    }

@@ -38,6 +38,10 @@ def car_following(gap: np.ndarray, speed: np.ndarray, has_leader: np.ndarray) ->
     return np.where(has_leader, follow, 0.0) - 0.1 * (speed - 10.0)
 
 
+_FrameRecord = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list[list[float]]]
+"""One simulated frame: track ids, positions, speeds, accelerations, edge_index (2, m), edge attributes."""
+
+
 def make_shard(
     scene: str,
     frames: int = 60,
@@ -50,12 +54,20 @@ def make_shard(
 ) -> GraphShard:
     """One scene of ``frames`` frames at 10 Hz. ``ego``: the first vehicle is the measurement vehicle."""
     rng = np.random.default_rng(seed)
+    records, n_tracks = _simulate_road(rng, frames, spawn_every, lat_edges)
+    return _assemble_shard(records, n_tracks, scene=scene, dataset=dataset, ego=ego)
+
+
+def _simulate_road(
+    rng: np.random.Generator, frames: int, spawn_every: int, lat_edges: float
+) -> tuple[list[_FrameRecord], int]:
+    """Drive the lane for ``frames`` frames; the per-frame records and the number of tracks spawned."""
     dt = 0.1
     pos: list[float] = []
     vel: list[float] = []
     tid: list[int] = []
     next_id = 0
-    records = []  # per frame: (ids, pos, vel, edges list, edge attrs)
+    records: list[_FrameRecord] = []
     for f in range(frames):
         if f % spawn_every == 0 and (not pos or min(pos) > 8.0):
             pos.append(0.0)
@@ -68,24 +80,38 @@ def make_shard(
         leader[order[:-1]] = order[1:]
         gap = np.where(leader >= 0, p[leader] - p, 0.0)
         acc = car_following(gap, v, leader >= 0)
-        src = np.nonzero(leader >= 0)[0]
-        e_i, e_j = list(src), list(leader[src])
-        attrs = [[1.0, 0.0, 0.0, 1.0, float(gap[k])] for k in src]
-        for k in range(len(p)):
-            if len(p) > 2 and rng.random() < lat_edges:
-                j = int(rng.integers(len(p)))
-                if j != k:
-                    e_i.append(k)
-                    e_j.append(j)
-                    attrs.append([0.0, 1.0, 0.0, float(rng.uniform(0.2, 1.0)), float(rng.normal(0, 10))])
-        records.append((ids, p, v, acc, np.array([e_i, e_j], dtype=np.int64).reshape(2, -1), attrs))
+        edge_index, attrs = _frame_edges(rng, leader, gap, lat_edges)
+        records.append((ids, p, v, acc, edge_index, attrs))
         # integrate and drop vehicles past the end of the road
         v = np.maximum(v + acc * dt, 0.0)
         p = p + v * dt
         keep = p < ROAD_LENGTH
         pos, vel, tid = list(p[keep]), list(v[keep]), list(ids[keep])
+    return records, next_id
 
-    # the label needs the track's presence DELTA frames later
+
+def _frame_edges(
+    rng: np.random.Generator, leader: np.ndarray, gap: np.ndarray, lat_edges: float
+) -> tuple[np.ndarray, list[list[float]]]:
+    """A ``lon`` edge from each follower to its leader (with the gap), and random noisy ``lat`` edges."""
+    n = len(leader)
+    src = np.nonzero(leader >= 0)[0]
+    e_i, e_j = list(src), list(leader[src])
+    attrs = [[1.0, 0.0, 0.0, 1.0, float(gap[k])] for k in src]
+    for k in range(n):
+        if n > 2 and rng.random() < lat_edges:
+            j = int(rng.integers(n))
+            if j != k:
+                e_i.append(k)
+                e_j.append(j)
+                attrs.append([0.0, 1.0, 0.0, float(rng.uniform(0.2, 1.0)), float(rng.normal(0, 10))])
+    return np.array([e_i, e_j], dtype=np.int64).reshape(2, -1), attrs
+
+
+def _assemble_shard(
+    records: list[_FrameRecord], n_tracks: int, *, scene: str, dataset: str, ego: bool
+) -> GraphShard:
+    """The records as a GraphShard; a node is labelled when its track is still there ``DELTA`` frames later."""
     last_frame: dict[int, int] = {}
     for f, rec in enumerate(records):
         for i in rec[0]:
@@ -119,7 +145,7 @@ def make_shard(
         scene=scene,
         node_features=list(NODE_FEATURES),
         edge_features=list(EDGE_FEATURES),
-        track_ids=[str(i) for i in range(next_id)],
+        track_ids=[str(i) for i in range(n_tracks)],
         frame=torch.tensor(frames_out, dtype=torch.int64),
         timestamp_ms=torch.tensor(frames_out, dtype=torch.int64) * 100,
         node_ptr=torch.tensor(nptr, dtype=torch.int64),

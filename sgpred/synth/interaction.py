@@ -12,13 +12,18 @@ arguments: the same seed gives byte-identical files.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from sgpred.options import check_float, check_int
+from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.synth import interaction_map as geo
 from sgpred.synth.interaction_traffic import simulate
+
+STAGE = "synth-interaction"
 
 VEHICLE_HEADER = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"
 PEDESTRIAN_HEADER = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy"
@@ -60,11 +65,13 @@ def generate_interaction(
     vehicles: int = 24,
     pedestrians: int = 4,
     recordings: int = 1,
+    progress: ProgressCallback | None = None,
 ) -> SynthResult:
     """Write the map and ``recordings`` recordings (``vehicle_tracks_NNN`` + ``pedestrian_tracks_NNN``).
 
     Recording 0 is drawn from ``seed`` alone and recording k > 0 from ``(seed, k)``, so adding recordings
     never changes the earlier ones. Several recordings give scene-level train/val/test splits.
+    ``progress`` hears of each recording written (task "synth interaction").
     """
     if duration_s <= 0 or vehicles < 0 or pedestrians < 0 or recordings < 1:
         raise ValueError("duration_s must be > 0, vehicles and pedestrians >= 0, recordings >= 1")
@@ -76,7 +83,7 @@ def generate_interaction(
         _write_recording(
             folder, k, np.random.default_rng(seed if k == 0 else [seed, k]), duration_s, vehicles, pedestrians
         )
-        for k in range(recordings)
+        for k in tracked(range(recordings), progress, "synth interaction", recordings)
     ]
     first = results[0]
     return SynthResult(
@@ -142,4 +149,90 @@ def _write_recording(
         len(set(ped["track_id"])),
         n,
         m,
+    )
+
+
+@dataclass(frozen=True)
+class StageOptions:
+    """The options of ``synth interaction`` (``sgpred.api.synth("interaction", ...)``), checked on creation.
+
+    ``duration`` is in seconds of traffic (10 Hz); ``vehicles`` enter during each recording,
+    ``pedestrians`` cross the road; ``recordings`` (``vehicle_tracks_NNN``) are one scene each.
+    """
+
+    seed: int = 0
+    duration: float = 60.0
+    vehicles: int = 24
+    pedestrians: int = 4
+    recordings: int = 1
+
+    def __post_init__(self) -> None:
+        check_int("seed", self.seed)
+        object.__setattr__(self, "duration", check_float("duration", self.duration, minimum=1.0))
+        check_int("vehicles", self.vehicles, minimum=0)
+        check_int("pedestrians", self.pedestrians, minimum=0)
+        check_int("recordings", self.recordings, minimum=1)
+
+    def params(self) -> dict[str, float | int]:
+        """The stage's manifest parameters (what makes a rerun skip itself)."""
+        return {
+            "seed": self.seed,
+            "duration_s": self.duration,
+            "vehicles": self.vehicles,
+            "pedestrians": self.pedestrians,
+            "recordings": self.recordings,
+        }
+
+
+def synth_stage(
+    out_dir: Path, options: StageOptions, *, force: bool = False, progress: ProgressCallback | None = None
+) -> StageResult:
+    """Write the map and recordings into ``out_dir`` as a stage output (skipped when up to date).
+
+    ``counts`` are the manifest's (track and row totals, lanelets); ``info`` holds the ``map`` path, the
+    number of ``recordings``, the ``seed`` and the ``lanelets`` (name -> id).
+    """
+    from sgpred.workspace import Stage, refuse_foreign_folder
+
+    refuse_foreign_folder(out_dir)
+    stage = Stage(out_dir, STAGE, options.params(), inputs={})
+    info = {
+        "map": out_dir / "maps" / f"{geo.LOCATION}.osm",
+        "recordings": options.recordings,
+        "seed": options.seed,
+    }
+    if not force and stage.up_to_date():
+        manifest = stage.manifest
+        counts = manifest.counts if manifest is not None else {}
+        lanelets = manifest.info.get("lanelets", {}) if manifest is not None else {}
+        return StageResult(STAGE, "skipped", out_dir, counts=counts, info={**info, "lanelets": lanelets})
+    start = time.perf_counter()
+    with stage.writing() as run:
+        res = generate_interaction(
+            run.path,
+            seed=options.seed,
+            duration_s=options.duration,
+            vehicles=options.vehicles,
+            pedestrians=options.pedestrians,
+            recordings=options.recordings,
+            progress=progress,
+        )
+        run.counts.update(
+            {
+                "vehicles": res.vehicles,
+                "pedestrians": res.pedestrians,
+                "vehicle_rows": res.vehicle_rows,
+                "pedestrian_rows": res.pedestrian_rows,
+                "lanelets": len(res.lanelets),
+            }
+        )
+        run.info["lanelets"] = res.lanelets
+    info["map"] = out_dir / res.map_path.relative_to(run.path)
+    return StageResult(
+        STAGE,
+        "done",
+        out_dir,
+        counts=dict(run.counts),
+        elapsed_s=time.perf_counter() - start,
+        info={**info, "recordings": res.recordings, "lanelets": res.lanelets},
     )

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -88,86 +89,117 @@ class SynthMap:
     lanelets: dict[str, int]
 
 
+BORDER = {"type": "road_border"}
+DASHED = {"type": "line_thin", "subtype": "dashed"}
+SOLID = {"type": "line_thin", "subtype": "solid"}
+CURB = {"type": "curbstone", "subtype": "low"}
+ZEBRA = {"type": "zebra_marking"}
+WALK_TAGS = {"type": "lanelet", "subtype": "walkway", "location": "urban", "one_way": "no", "region": "de"}
+
+
 def write_map(path: str | Path) -> SynthMap:
-    """Build the map with lanelet2 and write it to ``path`` (.osm). Ids are deterministic (from 1)."""
-    from lanelet2.core import AttributeMap, Lanelet, LaneletMap, LineString3d, Point3d
+    """Build the map with lanelet2 and write it to ``path`` (.osm). Ids are deterministic (from 1).
+
+    The steps create the primitives in a fixed order (main road, on-ramp, crossing road, walkways), so the
+    ids, and the written file, are the same every time.
+    """
+    from lanelet2.core import LaneletMap
     from lanelet2.io import Origin, write
     from lanelet2.projection import UtmProjector
 
-    counter = iter(range(1, 1_000_000))
-    shared: dict[tuple[float, float], Point3d] = {}
-
-    def point(x: float, y: float, share: bool = True) -> Point3d:
-        """A point; with ``share`` one object per coordinate, so bounds that meet there share it."""
-        key = (round(float(x), 6), round(float(y), 6))
-        if share and key in shared:
-            return shared[key]
-        p = Point3d(next(counter), key[0], key[1], 0.0)
-        if share:
-            shared[key] = p
-        return p
-
-    def line(xy: np.ndarray, tags: dict[str, str], shared_ends: bool = True) -> LineString3d:
-        pts = [point(x, y, share=shared_ends and i in (0, len(xy) - 1)) for i, (x, y) in enumerate(xy)]
-        return LineString3d(next(counter), pts, AttributeMap(tags))
-
-    border = {"type": "road_border"}
-    dashed = {"type": "line_thin", "subtype": "dashed"}
-    solid = {"type": "line_thin", "subtype": "solid"}
-    curb = {"type": "curbstone", "subtype": "low"}
-    zebra = {"type": "zebra_marking"}
-
-    lanelets: dict[str, Lanelet] = {}
-
-    def lanelet(name: str, left: LineString3d, right: LineString3d, tags: dict[str, str]) -> None:
-        lanelets[name] = Lanelet(next(counter), left, right, AttributeMap({**tags, "name": name}))
-
-    # Main road: three sections, each a right and a left lane sharing the dashed middle line.
-    xs = [X_START, X_MERGE, X_SEG3, X_END]
-    for k in range(3):
-        a, b = xs[k], xs[k + 1]
-        right_border = line(_straight((a, Y_BORDER_R), (b, Y_BORDER_R)), border)
-        middle = line(_straight((a, Y_MIDDLE), (b, Y_MIDDLE)), dashed)
-        left_border = line(_straight((a, Y_BORDER_L), (b, Y_BORDER_L)), border)
-        lanelet(f"main_right_{k + 1}", middle, right_border, {**ROAD_TAGS, "speed_limit": "50"})
-        lanelet(f"main_left_{k + 1}", left_border, middle, {**ROAD_TAGS, "speed_limit": "50"})
-
-    # On-ramp: its bounds end on the very points where main_right_1 ends, so both precede main_right_2.
-    centre = ramp_centerline()
-    ramp_left = _offset(centre, LANE_WIDTH / 2)
-    ramp_right = _offset(centre, -LANE_WIDTH / 2)
-    ramp_left[-1], ramp_right[-1] = (X_MERGE, Y_MIDDLE), (X_MERGE, Y_BORDER_R)
-    lanelet("ramp", line(ramp_left, solid), line(ramp_right, border), {**ROAD_TAGS, "speed_limit": "50"})
-
-    # Crossing road, northbound (left bound on the west side), in three lanelets; the middle one crosses.
-    xl, xr = X_CROSSING - LANE_WIDTH / 2, X_CROSSING + LANE_WIDTH / 2
-    ys = [Y_CROSS_START, Y_BOX_S, Y_BOX_N, Y_CROSS_END]
-    for k in range(3):
-        a, b = ys[k], ys[k + 1]
-        kind = solid if k == 1 else border
-        left = line(_straight((xl, a), (xl, b)), kind)
-        right = line(_straight((xr, a), (xr, b)), kind)
-        lanelet(f"crossing_{k + 1}", left, right, {**ROAD_TAGS, "speed_limit": "30"})
-
-    # Pedestrians: a sidewalk on each side (own curb lines) and a crosswalk across the road.
-    walk = {"type": "lanelet", "subtype": "walkway", "location": "urban", "one_way": "no", "region": "de"}
-    for name, yc in (("sidewalk_south", Y_WALK_S), ("sidewalk_north", Y_WALK_N)):
-        left = line(_straight((X_WALK0, yc + SIDEWALK / 2), (X_WALK1, yc + SIDEWALK / 2)), curb, False)
-        right = line(_straight((X_WALK0, yc - SIDEWALK / 2), (X_WALK1, yc - SIDEWALK / 2)), curb, False)
-        lanelet(name, left, right, walk)
-    cw0, cw1 = X_CROSSWALK - CROSSWALK_WIDTH / 2, X_CROSSWALK + CROSSWALK_WIDTH / 2
-    y0, y1 = Y_WALK_S - SIDEWALK / 2, Y_WALK_N + SIDEWALK / 2
-    lanelet(
-        "crosswalk",
-        line(np.array([[cw0, y0], [cw0, y1]]), zebra, False),
-        line(np.array([[cw1, y0], [cw1, y1]]), zebra, False),
-        {**walk, "subtype": "crosswalk"},
-    )
-
+    builder = _MapBuilder()
+    _add_main_road(builder)
+    _add_ramp(builder)
+    _add_crossing_road(builder)
+    _add_walkways(builder)
     lmap = LaneletMap()
-    for ll in lanelets.values():
+    for ll in builder.lanelets.values():
         lmap.add(ll)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     write(str(path), lmap, UtmProjector(Origin(0.0, 0.0)))
-    return SynthMap(path, {name: ll.id for name, ll in lanelets.items()})
+    return SynthMap(path, {name: ll.id for name, ll in builder.lanelets.items()})
+
+
+class _MapBuilder:
+    """Creates lanelet2 points, line strings and named lanelets with consecutive ids (from 1)."""
+
+    def __init__(self) -> None:
+        self.counter = iter(range(1, 1_000_000))
+        self.shared: dict[tuple[float, float], Any] = {}  # coordinate -> Point3d
+        self.lanelets: dict[str, Any] = {}  # name -> Lanelet
+
+    def point(self, x: float, y: float, share: bool = True):
+        """A point; with ``share`` one object per coordinate, so bounds that meet there share it."""
+        from lanelet2.core import Point3d
+
+        key = (round(float(x), 6), round(float(y), 6))
+        if share and key in self.shared:
+            return self.shared[key]
+        p = Point3d(next(self.counter), key[0], key[1], 0.0)
+        if share:
+            self.shared[key] = p
+        return p
+
+    def line(self, xy: np.ndarray, tags: dict[str, str], shared_ends: bool = True):
+        """A line string through ``xy``; its end points are shared unless ``shared_ends`` is False."""
+        from lanelet2.core import AttributeMap, LineString3d
+
+        pts = [self.point(x, y, share=shared_ends and i in (0, len(xy) - 1)) for i, (x, y) in enumerate(xy)]
+        return LineString3d(next(self.counter), pts, AttributeMap(tags))
+
+    def lanelet(self, name: str, left, right, tags: dict[str, str]) -> None:
+        from lanelet2.core import AttributeMap, Lanelet
+
+        self.lanelets[name] = Lanelet(next(self.counter), left, right, AttributeMap({**tags, "name": name}))
+
+
+def _add_main_road(b: _MapBuilder) -> None:
+    """Three sections, each a right and a left lane sharing the dashed middle line."""
+    xs = [X_START, X_MERGE, X_SEG3, X_END]
+    for k in range(3):
+        x0, x1 = xs[k], xs[k + 1]
+        right_border = b.line(_straight((x0, Y_BORDER_R), (x1, Y_BORDER_R)), BORDER)
+        middle = b.line(_straight((x0, Y_MIDDLE), (x1, Y_MIDDLE)), DASHED)
+        left_border = b.line(_straight((x0, Y_BORDER_L), (x1, Y_BORDER_L)), BORDER)
+        b.lanelet(f"main_right_{k + 1}", middle, right_border, {**ROAD_TAGS, "speed_limit": "50"})
+        b.lanelet(f"main_left_{k + 1}", left_border, middle, {**ROAD_TAGS, "speed_limit": "50"})
+
+
+def _add_ramp(b: _MapBuilder) -> None:
+    """The on-ramp: its bounds end on the very points where main_right_1 ends, so both precede main_right_2."""
+    centre = ramp_centerline()
+    ramp_left = _offset(centre, LANE_WIDTH / 2)
+    ramp_right = _offset(centre, -LANE_WIDTH / 2)
+    ramp_left[-1], ramp_right[-1] = (X_MERGE, Y_MIDDLE), (X_MERGE, Y_BORDER_R)
+    b.lanelet(
+        "ramp", b.line(ramp_left, SOLID), b.line(ramp_right, BORDER), {**ROAD_TAGS, "speed_limit": "50"}
+    )
+
+
+def _add_crossing_road(b: _MapBuilder) -> None:
+    """The crossing road, northbound (left bound on the west side), in three lanelets; the middle one crosses."""
+    xl, xr = X_CROSSING - LANE_WIDTH / 2, X_CROSSING + LANE_WIDTH / 2
+    ys = [Y_CROSS_START, Y_BOX_S, Y_BOX_N, Y_CROSS_END]
+    for k in range(3):
+        y0, y1 = ys[k], ys[k + 1]
+        kind = SOLID if k == 1 else BORDER
+        left = b.line(_straight((xl, y0), (xl, y1)), kind)
+        right = b.line(_straight((xr, y0), (xr, y1)), kind)
+        b.lanelet(f"crossing_{k + 1}", left, right, {**ROAD_TAGS, "speed_limit": "30"})
+
+
+def _add_walkways(b: _MapBuilder) -> None:
+    """A sidewalk on each side of the main road (own curb lines) and a crosswalk across it."""
+    for name, yc in (("sidewalk_south", Y_WALK_S), ("sidewalk_north", Y_WALK_N)):
+        left = b.line(_straight((X_WALK0, yc + SIDEWALK / 2), (X_WALK1, yc + SIDEWALK / 2)), CURB, False)
+        right = b.line(_straight((X_WALK0, yc - SIDEWALK / 2), (X_WALK1, yc - SIDEWALK / 2)), CURB, False)
+        b.lanelet(name, left, right, WALK_TAGS)
+    cw0, cw1 = X_CROSSWALK - CROSSWALK_WIDTH / 2, X_CROSSWALK + CROSSWALK_WIDTH / 2
+    y0, y1 = Y_WALK_S - SIDEWALK / 2, Y_WALK_N + SIDEWALK / 2
+    b.lanelet(
+        "crosswalk",
+        b.line(np.array([[cw0, y0], [cw0, y1]]), ZEBRA, False),
+        b.line(np.array([[cw1, y0], [cw1, y1]]), ZEBRA, False),
+        {**WALK_TAGS, "subtype": "crosswalk"},
+    )

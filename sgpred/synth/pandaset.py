@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 import uuid as uuidlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +29,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sgpred.options import check_bool, check_float, check_int
+from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.tracks import wrap_angle
+
+STAGE = "synth-pandaset"
 
 # Column order and dtypes of a real PandaSet cuboid pickle (annotations/cuboids/NN.pkl.gz).
 CUBOID_DTYPES: dict[str, str] = {
@@ -192,188 +197,370 @@ def _counts(cfg: SynthConfig) -> dict[str, int]:
     return counts
 
 
+S_EGO0 = 170.0  # m, the ego's start along the reference line
+
+_Track = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # x, y, heading, vx, vy per frame
+
+
 def simulate_pandaset(cfg: SynthConfig = SynthConfig(), name: str = "001") -> SynthSequence:
-    """Simulate one sequence (deterministic for ``cfg``); nothing is written."""
+    """Simulate one sequence (deterministic for ``cfg``); nothing is written.
+
+    The steps draw from one generator in a fixed order (clock, moving traffic, parked cars, parking lot,
+    pedestrians, cones and signs, world transform, duplicate ids, annotation noise), so a seed gives the
+    same sequence every time.
+    """
     rng = np.random.default_rng([cfg.seed, int(name) if name.isdigit() else 0])
     n = cfg.n_frames
+    clock = _draw_clock(rng, n)
+    counts = _counts(cfg)
+    ref = _reference_line()
+    objects, ego_truth = _moving_traffic(rng, ref, counts, clock)
+    objects += _parked_cars(rng, ref, counts["parked"], n)
+    objects += _parking_lot(rng, ref, counts["lot"], n)
+    objects += _pedestrians(rng, ref, counts["pedestrians"], clock.t_rel)
+    objects += _cones_and_signs(rng, ref, counts, n)
+    ego = _transform_world(_RigidTransform.draw(rng), ego_truth, objects)
+    _assign_duplicate_uuids(rng, objects)
+    frames, truth_rows = _annotate_frames(objects, ego, cfg, rng)
+    return SynthSequence(
+        name, tuple(frames), _ego_poses(ego), clock.timestamps, _ego_gps(ego), _truth_table(truth_rows)
+    )
+
+
+@dataclass(frozen=True)
+class _Clock:
+    """Frame times: ``dts`` (n-1,) steps, ``t_rel`` (n,) seconds from the first frame, Unix ``timestamps``."""
+
+    dts: np.ndarray
+    t_rel: np.ndarray
+    timestamps: np.ndarray
+
+
+def _draw_clock(rng: np.random.Generator, n: int) -> _Clock:
+    """~10 Hz lidar frames with jitter, starting at a random time of a random day."""
     dts = np.clip(0.1 + rng.normal(0, 0.0015, n - 1), 0.095, 0.105)
     t_rel = np.concatenate([[0.0], np.cumsum(dts)])
     timestamps = 1557539924.49981 + 86400.0 * rng.integers(0, 400) + rng.uniform(0, 3600) + t_rel
-    counts = _counts(cfg)
-    ref = _reference_line()
+    return _Clock(dts, t_rel, timestamps)
+
+
+# --- moving traffic: IDM platoons, one per lane ----------------------------------------------------
+
+
+def _moving_traffic(
+    rng: np.random.Generator, ref: _Path, counts: dict[str, int], clock: _Clock
+) -> tuple[list[_Object], _Track]:
+    """The vehicles of the two lanes in the ego's direction and the oncoming lane, and the ego's track."""
     lanes = {
         0: ref.offset(-LANE_WIDTH / 2),
         1: ref.offset(LANE_WIDTH / 2),
         2: ref.offset(1.5 * LANE_WIDTH).reversed(),
     }
-    s_ego0 = 170.0
     objects: list[_Object] = []
-
-    # --- moving traffic: IDM platoons, one per lane ------------------------------------------------
-    def pick_vehicle() -> tuple[str, float, float, float]:
-        w = np.array([v[4] for v in _VEHICLES])
-        label, length, width, height, _ = _VEHICLES[rng.choice(len(_VEHICLES), p=w / w.sum())]
-        return label, length * rng.uniform(0.95, 1.05), width * rng.uniform(0.97, 1.03), height
-
     ego_truth = None
-    for lane_id in (0, 1, 2):
-        path = lanes[lane_id]
-        if lane_id == 0:
-            n_ahead, n_behind = counts["lane0_ahead"], counts["lane0_behind"]
-            ahead = _spread(rng, s_ego0 + 20.0, s_ego0 + 250.0, n_ahead)[::-1]
-            behind = _spread(rng, s_ego0 - 130.0, s_ego0 - 20.0, n_behind)[::-1]
-            s = np.array([*ahead, s_ego0, *behind])
-            ego_index = n_ahead
-        else:
-            k = counts["lane1" if lane_id == 1 else "oncoming"]
-            if k == 0:
-                continue
-            if lane_id == 1:
-                s = _spread(rng, s_ego0 - 110.0, s_ego0 + 250.0, k)[::-1]
-            else:  # the oncoming lane runs backwards: reference s in [s_ego0 - 60, s_ego0 + 300]
-                s = _spread(rng, path.s[-1] - s_ego0 - 300.0, path.s[-1] - s_ego0 + 60.0, k)[::-1]
-            ego_index = -1
-        kinds = [pick_vehicle() for _ in range(len(s))]
-        if ego_index >= 0:
-            kinds[ego_index] = ("ego", EGO_LENGTH, EGO_WIDTH, 1.8)
-        lengths = np.array([k[1] for k in kinds])
-        v_des = rng.uniform(11.0, 15.0, len(s))
-        v_des[0] = max(v_des[0], 12.0)
-        v = v_des * rng.uniform(0.75, 1.0, len(s))
-        s_hist, v_hist = np.empty((n, len(s))), np.empty((n, len(s)))
-        for f in range(n):
-            s_hist[f], v_hist[f] = s, v
-            if f == n - 1:
-                break
-            steps = max(1, math.ceil(dts[f] / 0.02))
-            h = dts[f] / steps
-            for sub in range(steps):
-                t = t_rel[f] + sub * h
-                vd = v_des.copy()
-                if lane_id == 0 and ego_index > 0 and 2.5 <= t <= 5.0:
-                    vd[ego_index - 1] = 0.35 * v_des[ego_index - 1]  # the ego's leader brakes; all react
-                a = _idm(s, v, lengths, vd)
-                a = np.clip(a, -MAX_BRAKE, None)  # IDM far above its desired speed asks for the impossible
-                a = np.maximum(a, -(v / h))  # no reversing
-                s = s + v * h + 0.5 * a * h * h
-                v = np.maximum(v + a * h, 0.0)
-        x, y, hd = path.at(s_hist)
-        vx, vy = v_hist * np.cos(hd), v_hist * np.sin(hd)
-        for i, (label, length, width, height) in enumerate(kinds):
-            if i == ego_index:
-                ego_truth = (x[:, i], y[:, i], hd[:, i], vx[:, i], vy[:, i])
-                continue
-            rider = "With Rider" if label == "Motorcycle" else math.nan
-            objects.append(_Object(_uuid(rng), label, length, width, height, x[:, i], y[:, i], hd[:, i],
-                                   vx[:, i], vy[:, i], rider=rider))  # fmt: skip
+    for lane_id, path in lanes.items():
+        lane_objects, ego = _lane_traffic(rng, lane_id, path, counts, clock)
+        objects += lane_objects
+        if ego is not None:
+            ego_truth = ego
     assert ego_truth is not None
+    return objects, ego_truth
 
-    # --- parked cars on the right edge, and a parking lot (grid) for high densities -----------------
-    def static(label: str, px: float, py: float, ph: float, size: tuple[float, float, float], **kw) -> None:
-        z = np.zeros(n)
-        objects.append(_Object(_uuid(rng), label, *size, z + px, z + py, z + ph, z.copy(), z.copy(), **kw))
 
+def _pick_vehicle(rng: np.random.Generator) -> tuple[str, float, float, float]:
+    """A vehicle kind drawn by its weight, with a slightly varied length and width."""
+    w = np.array([v[4] for v in _VEHICLES])
+    label, length, width, height, _ = _VEHICLES[rng.choice(len(_VEHICLES), p=w / w.sum())]
+    return label, length * rng.uniform(0.95, 1.05), width * rng.uniform(0.97, 1.03), height
+
+
+def _lane_start(
+    rng: np.random.Generator, lane_id: int, path: _Path, counts: dict[str, int]
+) -> tuple[np.ndarray, int] | None:
+    """Start positions (arc length, front to back) of a lane's vehicles and the ego's index (-1: not in
+    this lane); None for an empty lane. Lane 0 holds the ego."""
+    if lane_id == 0:
+        n_ahead, n_behind = counts["lane0_ahead"], counts["lane0_behind"]
+        ahead = _spread(rng, S_EGO0 + 20.0, S_EGO0 + 250.0, n_ahead)[::-1]
+        behind = _spread(rng, S_EGO0 - 130.0, S_EGO0 - 20.0, n_behind)[::-1]
+        return np.array([*ahead, S_EGO0, *behind]), n_ahead
+    k = counts["lane1" if lane_id == 1 else "oncoming"]
+    if k == 0:
+        return None
+    if lane_id == 1:
+        s = _spread(rng, S_EGO0 - 110.0, S_EGO0 + 250.0, k)[::-1]
+    else:  # the oncoming lane runs backwards: reference s in [S_EGO0 - 60, S_EGO0 + 300]
+        s = _spread(rng, path.s[-1] - S_EGO0 - 300.0, path.s[-1] - S_EGO0 + 60.0, k)[::-1]
+    return s, -1
+
+
+def _lane_traffic(
+    rng: np.random.Generator, lane_id: int, path: _Path, counts: dict[str, int], clock: _Clock
+) -> tuple[list[_Object], _Track | None]:
+    """One lane's platoon driven with IDM: its objects, and the ego's track if the ego drives in it."""
+    start = _lane_start(rng, lane_id, path, counts)
+    if start is None:
+        return [], None
+    s, ego_index = start
+    kinds = [_pick_vehicle(rng) for _ in range(len(s))]
+    if ego_index >= 0:
+        kinds[ego_index] = ("ego", EGO_LENGTH, EGO_WIDTH, 1.8)
+    lengths = np.array([k[1] for k in kinds])
+    v_des = rng.uniform(11.0, 15.0, len(s))
+    v_des[0] = max(v_des[0], 12.0)
+    v = v_des * rng.uniform(0.75, 1.0, len(s))
+    s_hist, v_hist = _drive_platoon(s, v, lengths, v_des, ego_index, clock)
+    x, y, hd = path.at(s_hist)
+    vx, vy = v_hist * np.cos(hd), v_hist * np.sin(hd)
+    objects: list[_Object] = []
+    ego = None
+    for i, (label, length, width, height) in enumerate(kinds):
+        if i == ego_index:
+            ego = (x[:, i], y[:, i], hd[:, i], vx[:, i], vy[:, i])
+            continue
+        rider = "With Rider" if label == "Motorcycle" else math.nan
+        objects.append(_Object(_uuid(rng), label, length, width, height, x[:, i], y[:, i], hd[:, i],
+                               vx[:, i], vy[:, i], rider=rider))  # fmt: skip
+    return objects, ego
+
+
+def _drive_platoon(
+    s: np.ndarray, v: np.ndarray, lengths: np.ndarray, v_des: np.ndarray, ego_index: int, clock: _Clock
+) -> tuple[np.ndarray, np.ndarray]:
+    """Integrate IDM in 20 ms sub-steps; (frames, vehicles) positions and speeds at the frame times.
+
+    With the ego in the lane (``ego_index`` > 0), its leader brakes from 2.5 s to 5 s and all behind react.
+    """
+    n = len(clock.t_rel)
+    s_hist, v_hist = np.empty((n, len(s))), np.empty((n, len(s)))
+    for f in range(n):
+        s_hist[f], v_hist[f] = s, v
+        if f == n - 1:
+            break
+        steps = max(1, math.ceil(clock.dts[f] / 0.02))
+        h = clock.dts[f] / steps
+        for sub in range(steps):
+            t = clock.t_rel[f] + sub * h
+            vd = v_des.copy()
+            if ego_index > 0 and 2.5 <= t <= 5.0:
+                vd[ego_index - 1] = 0.35 * v_des[ego_index - 1]  # the ego's leader brakes; all react
+            a = _idm(s, v, lengths, vd)
+            a = np.clip(a, -MAX_BRAKE, None)  # IDM far above its desired speed asks for the impossible
+            a = np.maximum(a, -(v / h))  # no reversing
+            s = s + v * h + 0.5 * a * h * h
+            v = np.maximum(v + a * h, 0.0)
+    return s_hist, v_hist
+
+
+# --- static objects and pedestrians ----------------------------------------------------------------
+
+
+def _static(
+    rng: np.random.Generator,
+    n: int,
+    label: str,
+    px: float,
+    py: float,
+    ph: float,
+    size: tuple[float, float, float],
+    **kw,
+) -> _Object:
+    """An object standing still at (px, py) with heading ph for all ``n`` frames."""
+    z = np.zeros(n)
+    return _Object(_uuid(rng), label, *size, z + px, z + py, z + ph, z.copy(), z.copy(), **kw)
+
+
+def _parked_cars(rng: np.random.Generator, ref: _Path, k: int, n: int) -> list[_Object]:
+    """``k`` cars and pickups parked along the right kerb, facing either way."""
+    objects = []
     kerb = ref.offset(-LANE_WIDTH - 1.8)
-    s_park = 60.0 + np.cumsum(rng.uniform(7.5, 11.0, counts["parked"]))
+    s_park = 60.0 + np.cumsum(rng.uniform(7.5, 11.0, k))
     for sp in s_park:
         label = "Car" if rng.random() < 0.8 else "Pickup Truck"
         px, py, ph = kerb.at(sp)
         size = (4.6 * rng.uniform(0.95, 1.05), 1.85, 1.6) if label == "Car" else (5.5, 2.0, 1.9)
-        static(label, float(px), float(py), float(ph) + rng.choice([0.0, math.pi]), size)
-    n_lot = counts["lot"]
+        objects.append(
+            _static(rng, n, label, float(px), float(py), float(ph) + rng.choice([0.0, math.pi]), size)
+        )
+    return objects
+
+
+def _parking_lot(rng: np.random.Generator, ref: _Path, n_lot: int, n: int) -> list[_Object]:
+    """``n_lot`` cars in rows of at most 40 beside the road (where high densities overflow to)."""
+    objects = []
     rows = max(1, math.ceil(n_lot / 40))
     for i in range(n_lot):
         r, c = divmod(i, math.ceil(n_lot / rows))
         lot_row = ref.offset(-LANE_WIDTH - 12.0 - 6.5 * r)
         px, py, ph = lot_row.at(40.0 + 3.0 * c)
-        static("Car", float(px), float(py), float(ph) + math.pi / 2, (4.5, 1.85, 1.6))
+        objects.append(
+            _static(rng, n, "Car", float(px), float(py), float(ph) + math.pi / 2, (4.5, 1.85, 1.6))
+        )
+    return objects
 
-    # --- pedestrians on the sidewalk (each on its own line, so none overlap) -----------------------
-    for i in range(counts["pedestrians"]):
+
+def _pedestrians(rng: np.random.Generator, ref: _Path, k: int, t_rel: np.ndarray) -> list[_Object]:
+    """``k`` pedestrians walking on the sidewalk, each on its own line so none overlap."""
+    objects = []
+    for i in range(k):
         walk = ref.offset(-LANE_WIDTH - 4.5 - 0.9 * i)
         speed = rng.uniform(1.0, 1.6) * rng.choice([-1.0, 1.0])
-        sp = s_ego0 + rng.uniform(-20.0, 80.0) + speed * t_rel
+        sp = S_EGO0 + rng.uniform(-20.0, 80.0) + speed * t_rel
         px, py, ph = walk.at(sp)
         ph = ph + (math.pi if speed < 0 else 0.0)
         vx, vy = abs(speed) * np.cos(ph), abs(speed) * np.sin(ph)
         objects.append(_Object(_uuid(rng), "Pedestrian", rng.uniform(0.5, 0.9), rng.uniform(0.5, 0.8), 1.7,
                                px, py, ph, vx, vy, pedestrian=True))  # fmt: skip
+    return objects
 
-    # --- cones and signs between the lane and the oncoming lane ------------------------------------
+
+def _cones_and_signs(rng: np.random.Generator, ref: _Path, counts: dict[str, int], n: int) -> list[_Object]:
+    """Cones between the lane and the oncoming lane, construction signs beside the road."""
+    objects = []
     median = ref.offset(LANE_WIDTH + 0.05)
     for i in range(counts["cones"]):
-        px, py, ph = median.at(s_ego0 + 30.0 + 5.0 * i)
-        static("Cones", float(px), float(py), float(ph), (0.4, 0.4, 0.7), static_class=True)
+        px, py, ph = median.at(S_EGO0 + 30.0 + 5.0 * i)
+        objects.append(
+            _static(rng, n, "Cones", float(px), float(py), float(ph), (0.4, 0.4, 0.7), static_class=True)
+        )
     for i in range(counts["signs"]):
-        px, py, ph = ref.offset(-LANE_WIDTH - 3.2).at(s_ego0 + 60.0 + 25.0 * i)
-        static("Construction Signs", float(px), float(py), float(ph), (0.3, 0.9, 1.5), static_class=True)
+        px, py, ph = ref.offset(-LANE_WIDTH - 3.2).at(S_EGO0 + 60.0 + 25.0 * i)
+        objects.append(
+            _static(
+                rng,
+                n,
+                "Construction Signs",
+                float(px),
+                float(py),
+                float(ph),
+                (0.3, 0.9, 1.5),
+                static_class=True,
+            )
+        )
+    return objects
 
-    # --- a random rigid transform of the world, so nothing depends on axis alignment ---------------
-    rot = rng.uniform(-math.pi, math.pi)
-    shift = rng.uniform(-50.0, 50.0, 2)
-    c, s_ = math.cos(rot), math.sin(rot)
 
-    def tf(x, y, h, vx, vy):
+# --- the world frame, annotations and ego records --------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _RigidTransform:
+    """A rotation by ``rot`` then a shift, so nothing depends on axis alignment."""
+
+    rot: float
+    shift: np.ndarray
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> _RigidTransform:
+        rot = rng.uniform(-math.pi, math.pi)
+        shift = rng.uniform(-50.0, 50.0, 2)
+        return cls(rot, shift)
+
+    def __call__(self, x, y, h, vx, vy):
+        c, s_ = math.cos(self.rot), math.sin(self.rot)
         return (
-            c * x - s_ * y + shift[0],
-            s_ * x + c * y + shift[1],
-            h + rot,
+            c * x - s_ * y + self.shift[0],
+            s_ * x + c * y + self.shift[1],
+            h + self.rot,
             c * vx - s_ * vy,
             s_ * vx + c * vy,
         )
 
+
+def _transform_world(tf: _RigidTransform, ego_truth: _Track, objects: list[_Object]) -> _Track:
+    """Move the ego and every object (in place) into the world frame; returns the ego's track."""
     ex, ey, eh, evx, evy = tf(*ego_truth)
     eh = np.asarray(wrap_angle(eh))
     for o in objects:
         o.x, o.y, o.heading, o.vx, o.vy = tf(o.x, o.y, o.heading, o.vx, o.vy)
         o.heading = np.asarray(wrap_angle(o.heading))
+    return ex, ey, eh, evx, evy
+
+
+def _assign_duplicate_uuids(rng: np.random.Generator, objects: list[_Object]) -> None:
+    """Moving objects and pedestrians get the uuid of their forward-lidar duplicate."""
+    for o in objects:
         if not o.static_class and not _is_parked(o):
             o.dup_uuid = _uuid(rng)
 
-    frames, truth_rows = [], []
-    half_fov = math.radians(cfg.forward_fov_deg) / 2
-    for f in range(n):
+
+def _annotate_frames(
+    objects: list[_Object], ego: _Track, cfg: SynthConfig, rng: np.random.Generator
+) -> tuple[list[pd.DataFrame], list[tuple]]:
+    """Each frame's cuboids (objects within range of the ego, duplicates in the forward lidar's view),
+    and the ground-truth rows (the ego's last in each frame)."""
+    ex, ey, eh, evx, evy = ego
+    frames: list[pd.DataFrame] = []
+    truth_rows: list[tuple] = []
+    for f in range(cfg.n_frames):
         rows_f: list[dict] = []
         for o in objects:
-            dx, dy = o.x[f] - ex[f], o.y[f] - ey[f]
-            dist = math.hypot(dx, dy)
-            if dist > cfg.annotate_range:
-                continue
-            bearing = math.remainder(math.atan2(dy, dx) - eh[f], 2 * math.pi)
-            in_fwd = bool(o.dup_uuid) and abs(bearing) <= half_fov and dist <= cfg.forward_range
-            speed = math.hypot(o.vx[f], o.vy[f])
-            base = _cuboid_row(o, f, speed, bearing, dist, rng, cfg.position_noise)
-            base["cuboids.sensor_id"] = 0 if in_fwd else -1
-            base["cuboids.sibling_id"] = o.dup_uuid if in_fwd else "-"
-            rows_f.append(base)
-            truth_rows.append((o.uuid, f, o.x[f], o.y[f], o.heading[f], o.vx[f], o.vy[f], speed, False, base["cuboids.sensor_id"]))  # fmt: skip
-            if in_fwd:
-                dup = dict(base)
-                off = rng.normal(0.0, 0.06, 2)
-                dup["uuid"], dup["cuboids.sensor_id"], dup["cuboids.sibling_id"] = o.dup_uuid, 1, o.uuid
-                dup["position.x"] += off[0]
-                dup["position.y"] += off[1]
-                dup["dimensions.x"] *= rng.uniform(0.97, 1.03)
-                dup["dimensions.y"] *= rng.uniform(0.97, 1.03)
-                dup["yaw"] = math.remainder(dup["yaw"] + rng.normal(0.0, 0.01), 2 * math.pi)
-                rows_f.append(dup)
-                truth_rows.append((o.dup_uuid, f, o.x[f], o.y[f], o.heading[f], o.vx[f], o.vy[f], speed, True, 1))  # fmt: skip
+            rows_f += _object_cuboids(o, f, ego, cfg, rng, truth_rows)
         frames.append(_frame_df(rows_f))
         truth_rows.append(
             ("ego", f, ex[f], ey[f], eh[f], evx[f], evy[f], math.hypot(evx[f], evy[f]), False, -1)
         )
+    return frames, truth_rows
 
-    truth = pd.DataFrame(
-        truth_rows,
-        columns=["uuid", "frame", "x", "y", "heading", "vx", "vy", "speed", "duplicate", "sensor_id"],
+
+def _object_cuboids(
+    o: _Object, f: int, ego: _Track, cfg: SynthConfig, rng: np.random.Generator, truth_rows: list[tuple]
+) -> list[dict]:
+    """The cuboid rows of ``o`` in frame ``f`` (none, one, or it and its duplicate); appends their truth."""
+    ex, ey, eh = ego[0], ego[1], ego[2]
+    dx, dy = o.x[f] - ex[f], o.y[f] - ey[f]
+    dist = math.hypot(dx, dy)
+    if dist > cfg.annotate_range:
+        return []
+    half_fov = math.radians(cfg.forward_fov_deg) / 2
+    bearing = math.remainder(math.atan2(dy, dx) - eh[f], 2 * math.pi)
+    in_fwd = bool(o.dup_uuid) and abs(bearing) <= half_fov and dist <= cfg.forward_range
+    speed = math.hypot(o.vx[f], o.vy[f])
+    base = _cuboid_row(o, f, speed, bearing, dist, rng, cfg.position_noise)
+    base["cuboids.sensor_id"] = 0 if in_fwd else -1
+    base["cuboids.sibling_id"] = o.dup_uuid if in_fwd else "-"
+    truth_rows.append((o.uuid, f, o.x[f], o.y[f], o.heading[f], o.vx[f], o.vy[f], speed, False, base["cuboids.sensor_id"]))  # fmt: skip
+    if not in_fwd:
+        return [base]
+    truth_rows.append((o.dup_uuid, f, o.x[f], o.y[f], o.heading[f], o.vx[f], o.vy[f], speed, True, 1))
+    return [base, _duplicate_row(base, o, rng)]
+
+
+def _duplicate_row(base: dict, o: _Object, rng: np.random.Generator) -> dict:
+    """The forward lidar's cuboid of ``o``: its own uuid, sibling ids both ways, a slightly offset box."""
+    dup = dict(base)
+    off = rng.normal(0.0, 0.06, 2)
+    dup["uuid"], dup["cuboids.sensor_id"], dup["cuboids.sibling_id"] = o.dup_uuid, 1, o.uuid
+    dup["position.x"] += off[0]
+    dup["position.y"] += off[1]
+    dup["dimensions.x"] *= rng.uniform(0.97, 1.03)
+    dup["dimensions.y"] *= rng.uniform(0.97, 1.03)
+    dup["yaw"] = math.remainder(dup["yaw"] + rng.normal(0.0, 0.01), 2 * math.pi)
+    return dup
+
+
+def _truth_table(rows: list[tuple]) -> pd.DataFrame:
+    return pd.DataFrame(
+        rows, columns=["uuid", "frame", "x", "y", "heading", "vx", "vy", "speed", "duplicate", "sensor_id"]
     )
+
+
+def _ego_poses(ego: _Track) -> list[dict]:
+    """lidar/poses.json entries; PandaSet's ego frame has +y forward, like the cuboids' yaw."""
+    ex, ey, eh = ego[0], ego[1], ego[2]
     poses = []
-    for f in range(n):
-        q = (eh[f] - math.pi / 2) / 2  # PandaSet's ego frame has +y forward, like the cuboids' yaw
+    for f in range(len(ex)):
+        q = (eh[f] - math.pi / 2) / 2
         poses.append({"position": {"x": float(ex[f]), "y": float(ey[f]), "z": 0.0},
                       "heading": {"w": math.cos(q), "x": 0.0, "y": 0.0, "z": math.sin(q)}})  # fmt: skip
+    return poses
+
+
+def _ego_gps(ego: _Track) -> list[dict]:
+    """meta/gps.json entries: the ego's position around GPS_ORIGIN and its velocity."""
+    ex, ey, _, evx, evy = ego
     lat0, lon0 = GPS_ORIGIN
-    gps = [
+    return [
         {
             "lat": lat0 + float(ey[f]) / 111_320.0,
             "long": lon0 + float(ex[f]) / (111_320.0 * math.cos(math.radians(lat0))),
@@ -381,9 +568,8 @@ def simulate_pandaset(cfg: SynthConfig = SynthConfig(), name: str = "001") -> Sy
             "xvel": float(evx[f]),
             "yvel": float(evy[f]),
         }
-        for f in range(n)
+        for f in range(len(ex))
     ]
-    return SynthSequence(name, tuple(frames), poses, timestamps, gps, truth)
 
 
 def _is_parked(o: _Object) -> bool:
@@ -444,9 +630,15 @@ def write_sequence(seq: SynthSequence, root: str | Path, *, gzip: bool = True) -
     return out
 
 
-def generate_sequences(out: str | Path, cfg: SynthConfig, n_sequences: int = 1) -> list[SynthSequence]:
-    """Simulate and write sequences ``001`` .. under ``out``; returns them (with their ground truth)."""
-    seqs = [simulate_pandaset(cfg, f"{i + 1:03d}") for i in range(n_sequences)]
+def generate_sequences(
+    out: str | Path, cfg: SynthConfig, n_sequences: int = 1, *, progress: ProgressCallback | None = None
+) -> list[SynthSequence]:
+    """Simulate and write sequences ``001`` .. under ``out``; returns them (with their ground truth).
+
+    ``progress`` hears of each sequence simulated (task "synth pandaset").
+    """
+    names = [f"{i + 1:03d}" for i in range(n_sequences)]
+    seqs = [simulate_pandaset(cfg, name) for name in tracked(names, progress, "synth pandaset", n_sequences)]
     for seq in seqs:
         write_sequence(seq, out, gzip=cfg.gzip)
     return seqs
@@ -473,3 +665,60 @@ def generate_pandaset(
                       position_noise=position_noise, gzip=gzip)  # fmt: skip
     generate_sequences(out, cfg, n_sequences)
     return Path(out)
+
+
+@dataclass(frozen=True)
+class StageOptions:
+    """The options of ``synth pandaset`` (``sgpred.api.synth("pandaset", ...)``), checked on creation.
+
+    ``frames`` per sequence (10 Hz); ``objects`` physical objects per sequence (None: about 32, from
+    ``density``, which scales the default mix; duplicates come on top); ``sequences`` to write (their
+    seeds differ); ``gzip``: ``NN.pkl.gz`` like the release, else ``NN.pkl``.
+    """
+
+    seed: int = 0
+    frames: int = 80
+    objects: int | None = None
+    density: float = 1.0
+    sequences: int = 1
+    gzip: bool = True
+
+    def __post_init__(self) -> None:
+        check_int("seed", self.seed)
+        check_int("frames", self.frames, minimum=2)
+        if self.objects is not None:
+            check_int("objects", self.objects, minimum=0)
+        object.__setattr__(self, "density", check_float("density", self.density, minimum=0.0))
+        check_int("sequences", self.sequences, minimum=1)
+        check_bool("gzip", self.gzip)
+
+    def config(self) -> SynthConfig:
+        return SynthConfig(
+            seed=self.seed, n_frames=self.frames, n_objects=self.objects, density=self.density, gzip=self.gzip
+        )
+
+
+def synth_stage(
+    out_dir: Path, options: StageOptions, *, force: bool = False, progress: ProgressCallback | None = None
+) -> StageResult:
+    """Write the sequences into ``out_dir`` (replaced whole; a folder that is not empty only with ``force``).
+
+    ``counts``: ``sequences``, ``frames`` (all sequences), ``cuboids`` and ``duplicates`` (forward-lidar
+    cuboids); ``info``: the ``seed``. There is no manifest: the folder is a raw dataset, like the release.
+    """
+    from sgpred.errors import OptionError
+    from sgpred.io import atomic_path
+
+    if out_dir.exists() and any(out_dir.iterdir()) and not force:
+        raise OptionError("force", f"is needed to replace {out_dir}: the folder is not empty")
+    start = time.perf_counter()
+    with atomic_path(out_dir) as tmp:
+        seqs = generate_sequences(tmp, options.config(), options.sequences, progress=progress)
+    counts = {
+        "sequences": options.sequences,
+        "frames": options.frames * options.sequences,
+        "cuboids": sum(len(f) for s in seqs for f in s.frames),
+        "duplicates": sum(int((f["cuboids.sensor_id"] == 1).sum()) for s in seqs for f in s.frames),
+    }
+    elapsed = time.perf_counter() - start
+    return StageResult(STAGE, "done", out_dir, counts=counts, elapsed_s=elapsed, info={"seed": options.seed})
