@@ -11,7 +11,9 @@ train (Single Step, no edge data, Recurrent5, a few epochs), eval (json, csv, ma
 real INTERACTION recordings in ../shared/data; convert, dedup and build-graphs on the real PandaSet frame;
 and the same chain on the generated data. ``compare`` checks that every file is the same, byte for byte,
 except for what records a clock: manifests' ``created`` / ``duration_s``, and timing columns or keys
-(``*time*``, ``*_per_s``, ``elapsed*``), which are dropped before comparing. Tensors are compared as
+(``*time*``, ``*_s`` such as ``elapsed_s`` or ``graphs_per_s``), which are dropped before comparing. Both sides
+run at the same absolute path (``--scratch``, then moved to OUT) and generated inputs get a fixed mtime, so
+that paths and input fingerprints recorded in the outputs repeat. Tensors are compared as
 tensors (``torch.equal``), so a different pickle layout of equal data does not count as a change.
 """
 
@@ -27,13 +29,15 @@ import sys
 from pathlib import Path
 
 SHARED = Path(os.environ.get("SGPRED_SHARED_DATA") or Path(__file__).resolve().parents[2] / "shared" / "data")
-CLOCK_KEYS = ("created", "duration_s")
+CLOCK_KEYS = ("created", "duration_s", "seconds", "wall")
+VOLATILE_CACHE_KEYS = ("key",)  # the eval cache keys entries by the run files' modification times
 
 
 def _sg(ws: Path, *args: str) -> None:
     cmd = [sys.executable, "-m", "sgpred", "-q", "-w", str(ws), "--seed", "0", *args]
     print("$", " ".join(cmd[2:]), flush=True)
-    subprocess.run(cmd, check=True, env={**os.environ, "SGPRED_NO_PROGRESS": "1"})
+    env = {**os.environ, "SGPRED_NO_PROGRESS": "1", "SOURCE_DATE_EPOCH": "1000000000"}
+    subprocess.run(cmd, check=True, env=env)
 
 
 def _chain(ws: Path, epochs: str = "3") -> None:
@@ -48,30 +52,49 @@ def _chain(ws: Path, epochs: str = "3") -> None:
         _sg(ws, "eval", *runs, "--report", fmt, "--out", str(ws / "reports" / f"table.{fmt}"))
 
 
-def run(out: Path) -> None:
-    out.mkdir(parents=True, exist_ok=True)
+def _pin_mtimes(folder: Path) -> None:
+    """Generated files get one fixed modification time, so that input fingerprints repeat across runs."""
+    for path in folder.rglob("*"):
+        os.utime(path, (1_000_000_000, 1_000_000_000))
+
+
+def run(out: Path, scratch: Path) -> None:
+    """Run the stages in ``scratch`` (the same absolute path for both sides), then move it to ``out``."""
+    import shutil
+
+    if scratch.exists():
+        shutil.rmtree(scratch)
+    _run_all(scratch)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    shutil.move(str(scratch), str(out))
+
+
+def _run_all(out: Path) -> None:
+    out.mkdir(parents=True)
     inter = out / "interaction"
     _sg(inter, "convert", "interaction", str(SHARED / "interaction"))
     _chain(inter)
-    _sg(inter, "render", "DR_USA_Intersection_EP0_000", "50", "--out", str(inter / "renders" / "f50.svg"))
+    _sg(inter, "render", "DR_USA_Intersection_EP0_000", "50", "--out", str(inter / "renders" / "f50.png"))
     panda = out / "pandaset"
     _sg(panda, "convert", "pandaset", str(SHARED / "pandaset"))
     _sg(panda, "dedup")
     _sg(panda, "build-graphs")
     synth_i = out / "synth-interaction"
     _sg(synth_i, "synth", "interaction", str(synth_i / "raw"), "--recordings", "4")
+    _pin_mtimes(synth_i / "raw")
     _sg(synth_i, "convert", "interaction", str(synth_i / "raw"))
     _chain(synth_i, epochs="2")
     synth_p = out / "synth-pandaset"
     _sg(synth_p, "synth", "pandaset", str(synth_p / "raw"), "--sequences", "4")
+    _pin_mtimes(synth_p / "raw")
     _sg(synth_p, "convert", "pandaset", str(synth_p / "raw"))
     _sg(synth_p, "dedup")
     _sg(synth_p, "build-graphs")
 
 
 def _is_clock(key: str) -> bool:
-    k = key.lower()
-    return k in CLOCK_KEYS or "time" in k or k.endswith("_per_s") or k.startswith("elapsed")
+    k = str(key).lower()
+    return k in CLOCK_KEYS or "time" in k or k.endswith("_s")
 
 
 def _scrub(obj):
@@ -86,7 +109,10 @@ def _normal(path: Path, root: Path):
     """A file's content with clock fields removed and the workspace root replaced by a placeholder."""
     data = path.read_bytes().replace(str(root).encode(), b"<ROOT>")
     if path.suffix == ".json":
-        return _scrub(json.loads(data))
+        obj = _scrub(json.loads(data))
+        if "cache" in path.relative_to(root).parts and isinstance(obj, dict):
+            obj = {k: v for k, v in obj.items() if k not in VOLATILE_CACHE_KEYS}
+        return obj
     if path.suffix == ".csv":
         rows = list(csv.reader(io.StringIO(data.decode())))
         if rows:
@@ -96,7 +122,7 @@ def _normal(path: Path, root: Path):
     if path.suffix == ".pt":
         import torch
 
-        return torch.load(io.BytesIO(path.read_bytes()), weights_only=True)
+        return _scrub(torch.load(io.BytesIO(path.read_bytes()), weights_only=True))
     return data
 
 
@@ -139,13 +165,15 @@ def main() -> int:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    sub.add_parser("run").add_argument("out", type=Path)
+    run_cmd = sub.add_parser("run")
+    run_cmd.add_argument("out", type=Path)
+    run_cmd.add_argument("--scratch", type=Path, default=Path("/tmp/sgpred-compare-work"))
     cmp = sub.add_parser("compare")
     cmp.add_argument("old", type=Path)
     cmp.add_argument("new", type=Path)
     args = parser.parse_args()
     if args.command == "run":
-        run(args.out)
+        run(args.out, args.scratch)
         return 0
     return compare(args.old, args.new)
 

@@ -48,6 +48,43 @@ __all__ = [
 WorkspaceLike = str | Path | Workspace | None
 
 
+# --- convert ---
+
+
+def convert(
+    dataset: str,
+    root: str | Path,
+    *,
+    workspace: WorkspaceLike = None,
+    out: str | Path | None = None,
+    force: bool = False,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+    **options: Any,
+) -> StageResult:
+    """Convert a dataset's raw files under ``root`` into the common track table (WORKSPACE/tracks or ``out``).
+
+    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset"); ``options``
+    are the fields of its adapter's options dataclass: INTERACTION ``maps`` (folder of ``<location>.osm``),
+    ``split`` (a validation list, or "auto"), ``no_split``; PandaSet ``max_range``, ``keep_static``,
+    ``filter_order``, ``cutoff_hz``, ``ego_length``, ``ego_width``. ``counts`` holds the rows, tracks and
+    scenes written and what was dropped; ``warnings`` the dropped rows, unknown types and missing maps.
+    """
+    from sgpred.datasets import get_adapter
+    from sgpred.datasets.convert import run_convert
+
+    return run_convert(
+        get_adapter(dataset),
+        root,
+        workspace=workspace,
+        options=options,
+        out=out,
+        force=force,
+        workers=workers,
+        progress=progress,
+    )
+
+
 # --- dedup ---
 
 
@@ -121,35 +158,6 @@ def build_graphs(
     return run_build_graphs(
         ws, params, tracks=tracks, out=out, force=force, workers=workers, progress=progress
     )
-
-
-# --- synth ---
-
-
-def synth(
-    dataset: str,
-    out: str | Path | None = None,
-    *,
-    workspace: WorkspaceLike = None,
-    seed: int = 0,
-    force: bool = False,
-    progress: ProgressCallback | None = None,
-    **options: Any,
-) -> StageResult:
-    """Generate a small dataset in the real ``dataset`` format ("interaction" or "pandaset") into ``out``
-    (default WORKSPACE/synth/<dataset>); the same ``seed`` and options give byte-identical files.
-
-    interaction: ``duration`` (s, 60), ``vehicles`` (24), ``pedestrians`` (4), ``recordings`` (1):
-    a Lanelet2 map plus ``vehicle_tracks_NNN.csv`` / ``pedestrian_tracks_NNN.csv``, written as a stage
-    output (skipped when up to date unless ``force``); ``counts``: vehicles, pedestrians, vehicle_rows,
-    pedestrian_rows, lanelets; ``info``: map, recordings, seed, lanelets.
-    pandaset: ``frames`` (80), ``objects`` (None: ~32), ``density`` (1.0), ``sequences`` (1),
-    ``gzip`` (True): sequences 001/, 002/, ... in PandaSet's layout; a folder that is not empty is
-    replaced only with ``force``; ``counts``: sequences, frames, cuboids, duplicates.
-    """
-    from sgpred.synth.stage import run_synth
-
-    return run_synth(dataset, out, workspace=workspace, seed=seed, force=force, progress=progress, **options)
 
 
 # --- train ---
@@ -321,38 +329,30 @@ def render(
     )
 
 
-# --- convert ---
+# --- synth ---
 
 
-def convert(
+def synth(
     dataset: str,
-    root: str | Path,
+    out: str | Path | None = None,
     *,
     workspace: WorkspaceLike = None,
-    out: str | Path | None = None,
+    seed: int = 0,
     force: bool = False,
-    workers: int = 1,
     progress: ProgressCallback | None = None,
     **options: Any,
 ) -> StageResult:
-    """Convert a dataset's raw files under ``root`` into the common track table (WORKSPACE/tracks or ``out``).
+    """Generate a small dataset in the real ``dataset`` format ("interaction" or "pandaset") into ``out``
+    (default WORKSPACE/synth/<dataset>); the same ``seed`` and options give byte-identical files.
 
-    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset"); ``options``
-    are the fields of its adapter's options dataclass: INTERACTION ``maps`` (folder of ``<location>.osm``),
-    ``split`` (a validation list, or "auto"), ``no_split``; PandaSet ``max_range``, ``keep_static``,
-    ``filter_order``, ``cutoff_hz``, ``ego_length``, ``ego_width``. ``counts`` holds the rows, tracks and
-    scenes written and what was dropped; ``warnings`` the dropped rows, unknown types and missing maps.
+    interaction: ``duration`` (s, 60), ``vehicles`` (24), ``pedestrians`` (4), ``recordings`` (1):
+    a Lanelet2 map plus ``vehicle_tracks_NNN.csv`` / ``pedestrian_tracks_NNN.csv``, written as a stage
+    output (skipped when up to date unless ``force``); ``counts``: vehicles, pedestrians, vehicle_rows,
+    pedestrian_rows, lanelets; ``info``: map, recordings, seed, lanelets.
+    pandaset: ``frames`` (80), ``objects`` (None: ~32), ``density`` (1.0), ``sequences`` (1),
+    ``gzip`` (True): sequences 001/, 002/, ... in PandaSet's layout; a folder that is not empty is
+    replaced only with ``force``; ``counts``: sequences, frames, cuboids, duplicates.
     """
-    from sgpred.datasets import get_adapter
-    from sgpred.datasets.convert import run_convert
+    from sgpred.synth.stage import run_synth
 
-    return run_convert(
-        get_adapter(dataset),
-        root,
-        workspace=workspace,
-        options=options,
-        out=out,
-        force=force,
-        workers=workers,
-        progress=progress,
-    )
+    return run_synth(dataset, out, workspace=workspace, seed=seed, force=force, progress=progress, **options)

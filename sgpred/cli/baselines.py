@@ -25,10 +25,12 @@ Per dataset, writes runs/baseline-zero-<dataset>/, runs/baseline-mean-<dataset>/
 The split is the one `sgpred train` makes with the same --seed, or a run's own with --like (folders then end in -like-<run>), so `sgpred eval` compares every model with the baselines on the very same nodes.
 """
 
-GraphsOpt = Annotated[Path, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")]
-RunsOpt = Annotated[Path, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
+GraphsOpt = Annotated[
+    Path | None, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")
+]
+RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
 DatasetOpt = Annotated[
-    list[str], typer.Option("--dataset", help="Only this dataset (repeatable)  [default: all]")
+    list[str] | None, typer.Option("--dataset", help="Only this dataset (repeatable)  [default: all]")
 ]
 TargetOpt = Annotated[
     str, typer.Option("--target", help="all | ego | auto (ego for PandaSet, all otherwise)")
@@ -38,9 +40,9 @@ EveryOpt = Annotated[
 ]
 FractionsOpt = Annotated[str, typer.Option("--fractions", help="Train,val,test shares (as train).")]
 LikeOpt = Annotated[
-    str, typer.Option("--like", help="Copy the split, dataset and target selection of this run.")
+    str | None, typer.Option("--like", help="Copy the split, dataset and target selection of this run.")
 ]
-SeedOpt = Annotated[int, typer.Option("--seed", help="Split seed (default: the global --seed).")]
+SeedOpt = Annotated[int | None, typer.Option("--seed", help="Split seed (default: the global --seed).")]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Refit even if the baselines are up to date.")]
 
 

@@ -29,15 +29,17 @@ markdown / csv / json are written to --out or WORKSPACE/reports/table1.<ext>.
 """
 
 RunNames = Annotated[
-    list[str], typer.Argument(help="Run names or folders  [default: every run in WORKSPACE/runs]")
+    list[str] | None, typer.Argument(help="Run names or folders  [default: every run in WORKSPACE/runs]")
 ]
 GraphsOpt = Annotated[
-    Path, typer.Option("--graphs", help="Graphs folder  [default: the graphs each run used]")
+    Path | None, typer.Option("--graphs", help="Graphs folder  [default: the graphs each run used]")
 ]
-RunsOpt = Annotated[Path, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
+RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
 SplitOpt = Annotated[str, typer.Option("--split", help="train | val | test")]
 ReportOpt = Annotated[str, typer.Option("--report", "-r", help="table | markdown | csv | json")]
-OutOpt = Annotated[Path, typer.Option("--out", "-o", help="Write the report here (table: also printed).")]
+OutOpt = Annotated[
+    Path | None, typer.Option("--out", "-o", help="Write the report here (table: also printed).")
+]
 ByTypeOpt = Annotated[bool, typer.Option("--by-type", help="Add rows per agent type and ego / others.")]
 ReferenceOpt = Annotated[
     str,
@@ -107,11 +109,11 @@ def _spinner(st: AppState) -> Iterator[ProgressCallback]:
     quiet = st.quiet or bool(os.environ.get("SGPRED_NO_PROGRESS")) or not error_console.is_terminal
     columns = (SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=error_console, transient=True, disable=quiet) as bar:
-        task = bar.add_task("eval", total=None)
+        spinner = bar.add_task("eval", total=None)
 
-        def report(name: str, done: int, total: int | None, status: str = "") -> None:
+        def report(task: str, done: int, total: int | None, status: str = "") -> None:
             if status:
-                bar.update(task, description=f"eval: {status}")
+                bar.update(spinner, description=f"eval: {status}")
 
         yield report
 

@@ -21,17 +21,21 @@ EPILOG = (
 
 SceneArg = Annotated[str, typer.Argument(help="Scene id (as in the graphs' index.parquet).")]
 FrameArg = Annotated[int, typer.Argument(help="Frame number to draw (ignored with --frames).")]
-FramesOpt = Annotated[str, typer.Option("--frames", help="Range A:B (inclusive): a GIF or a PNG folder.")]
-GraphsOpt = Annotated[Path, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")]
+FramesOpt = Annotated[
+    str | None, typer.Option("--frames", help="Range A:B (inclusive): a GIF or a PNG folder.")
+]
+GraphsOpt = Annotated[
+    Path | None, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")
+]
 TracksOpt = Annotated[
-    Path,
+    Path | None,
     typer.Option(
         "--tracks", "-t", help="Track folder, for box sizes and the map (default: the workspace's)."
     ),
 ]
-MapOpt = Annotated[Path, typer.Option("--map", help="Lanelet2 map to draw (overrides the scene's).")]
+MapOpt = Annotated[Path | None, typer.Option("--map", help="Lanelet2 map to draw (overrides the scene's).")]
 OutOpt = Annotated[
-    Path,
+    Path | None,
     typer.Option(
         "--out",
         "-o",
