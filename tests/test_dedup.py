@@ -207,3 +207,43 @@ def test_real_frame_agrees_with_sibling_pairs(pandaset_root):
         "pairs_conflicting_one_kept": 12,
         "pairs_not_conflicting": 0,
     }
+
+
+def test_options_are_checked_by_key():
+    from sgpred.cli import error_text
+    from sgpred.errors import OptionError
+
+    assert dd.DedupOptions(iou=1).iou == 1.0 and isinstance(dd.DedupOptions(iou=1).iou, float)
+    with pytest.raises(OptionError) as err:
+        dd.DedupOptions(iou=0.0)
+    assert error_text(err.value) == "--iou must be in (0, 1] (got 0.0)"
+    with pytest.raises(OptionError, match="at least 2") as err:
+        dd.DedupOptions(exact_max_nodes=1)
+    assert err.value.key == "exact_max_nodes"
+
+
+def test_api_dedup_done_then_skipped(synth_tracks, tmp_path):
+    from sgpred import api
+    from sgpred.tracks import read_tracks, write_scene, write_scenes_table
+
+    df, seq = synth_tracks
+    src = tmp_path / "ws" / "tracks"
+    write_scene(to_table(df), src)
+    scene = {"dataset": df.dataset.iloc[0], "scene": df.scene.iloc[0], "location": "", "map_path": None,
+             "source": "synth", "split": None, "tracks": int(df.track_id.nunique()), "rows": len(df),
+             "frames": int(df.frame.nunique())}  # fmt: skip
+    write_scenes_table([scene], src)
+    events = []
+    res = api.dedup(
+        workspace=tmp_path / "ws",
+        progress=lambda task, done, total, status="": events.append((task, done, total)),
+    )
+    assert res.status == "done" and res.stage == "dedup" and res.output == tmp_path / "ws" / "tracks-dedup"
+    dup = int(df["track_id"].isin(set(seq.truth.loc[seq.truth["duplicate"], "uuid"])).sum())
+    assert res.counts["removed"] == dup and res.counts["kept"] == len(df) - dup and res.counts["scenes"] == 1
+    assert res.info["sibling_pairs"]["pairs_conflicting_one_kept"] == dup
+    assert len(read_tracks(res.output)) == len(df) - dup and (res.output / "report.json").exists()
+    assert events[-1] == ("dedup", 1, 1)
+    again = api.dedup(workspace=tmp_path / "ws")
+    assert again.status == "skipped" and again.counts["removed"] == dup
+    assert api.dedup(workspace=tmp_path / "ws", iou=0.5).status == "done"

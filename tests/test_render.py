@@ -150,6 +150,39 @@ def test_cli(graphs_dir, tmp_path):
     assert (tmp_path / "ws" / "renders" / "toy_000_10-11.gif").stat().st_size > 0
 
 
+def test_api_render(graphs_dir, tmp_path):
+    from sgpred import api
+    from sgpred.errors import OptionError
+
+    ws = tmp_path / "ws"
+    one = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir)
+    assert one.status == "done" and one.output == ws / "renders" / "toy_000_11.png"
+    assert one.output.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and one.counts == {"frames": 1}
+    assert one.info["lanes"].endswith("toy_000.npz")
+    svg = api.render("toy_000", 12, workspace=ws, graphs=graphs_dir, out=tmp_path / "f.svg")
+    assert "<svg" in svg.output.read_text()
+    seen = []
+    gif = api.render(
+        "toy_000",
+        workspace=ws,
+        graphs=graphs_dir,
+        frames=(10, 12),
+        progress=lambda task, done, total, status="": seen.append((task, done, total)),
+    )
+    assert gif.output == ws / "renders" / "toy_000_10-12.gif" and gif.counts == {"frames": 3}
+    assert seen[-1] == ("render", 3, 3)
+    for kwargs, key in [
+        ({"fps": 0}, "fps"),
+        ({"out": tmp_path / "x.jpg"}, "out"),
+        ({"frames": "3:1"}, "frames"),
+    ]:
+        with pytest.raises(OptionError) as err:
+            api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, **kwargs)
+        assert err.value.key == key
+    with pytest.raises(OptionError):
+        api.render("toy_000", workspace=ws, graphs=graphs_dir)  # neither a frame nor a range
+
+
 @pytest.mark.realdata
 def test_real_map_frame(interaction_root, tmp_path):
     """A frame of a real recording over its map, with lon edges between vehicles on one lane."""

@@ -7,7 +7,6 @@ import os
 
 import numpy as np
 import pytest
-from relations_testkit import edge_set, make_lanes, matches, reference_relations
 
 from sgpred.lanes.graph import ConflictKind
 from sgpred.scene.relations import INT, LAT, LON, RelationIndex, RelationParams, find_relations
@@ -23,7 +22,8 @@ def edges_of(lanes, m, **params):
     }
 
 
-def paper_figure():
+@pytest.fixture
+def paper_figure(make_lanes, matches):
     """Lanes of the distance figure: L (left, ends), M (middle) and on-ramp R merging into C.
 
     Vehicle 1 on L, 2 on M beside and ahead of 1, 3 on R before the merge point p (the end of M and R),
@@ -51,8 +51,8 @@ def paper_figure():
     return lanes, m, dict(d12=d12, d2p=d2p, d3p=d3p, dp4=dp4, d24=d2p + dp4)
 
 
-def test_paper_distance_figure_has_exactly_the_six_edges():
-    lanes, m, d = paper_figure()
+def test_paper_distance_figure_has_exactly_the_six_edges(paper_figure):
+    lanes, m, d = paper_figure
     got = edges_of(lanes, m, max_distance=50.0)
     want = {
         (0, 1, LAT): d["d12"],
@@ -67,8 +67,8 @@ def test_paper_distance_figure_has_exactly_the_six_edges():
         assert got[k] == pytest.approx(v), k
 
 
-def test_merge_passed_is_lon_not_int():
-    lanes, _, _ = paper_figure()
+def test_merge_passed_is_lon_not_int(paper_figure, matches):
+    lanes, _, _ = paper_figure
     # 2 on M has passed the merge point (overshoot past M's end), 3 on R before it: lon 3 -> 2, no int
     m = matches([(1, 1, 61.0, 1.0), (2, 3, 55.0, 1.0)])
     got = edges_of(lanes, m, max_distance=50.0)
@@ -76,14 +76,14 @@ def test_merge_passed_is_lon_not_int():
     assert got == {(2, 1, LON): pytest.approx(ramp_len - 55.0 + 1.0)}
 
 
-def test_same_lane_follower_hears_leader_only():
+def test_same_lane_follower_hears_leader_only(make_lanes, matches):
     lanes = make_lanes([[(0, 0), (100, 0)]])
     got = edges_of(lanes, matches([(0, 0, 10.0, 1.0), (1, 0, 35.0, 1.0), (2, 0, 35.0, 1.0)]))
     # 0 -> 1 and 0 -> 2 (both ahead); 1 and 2 side by side at the same s: no lon either way
     assert got == {(0, 1, LON): 25.0, (0, 2, LON): 25.0}
 
 
-def test_successor_chain_and_max_distance_cut():
+def test_successor_chain_and_max_distance_cut(make_lanes, matches):
     lanes = make_lanes([[(0, 0), (30, 0)], [(30, 0), (60, 0)], [(60, 0), (90, 0)]], succ=[[1], [2], []])
     m = matches([(0, 0, 5.0, 1.0), (1, 1, 10.0, 1.0), (2, 2, 20.0, 1.0)])
     got = edges_of(lanes, m, max_distance=50.0)
@@ -92,7 +92,7 @@ def test_successor_chain_and_max_distance_cut():
     assert got == {(0, 1, LON): 35.0, (1, 2, LON): 40.0, (0, 2, LON): 75.0}
 
 
-def test_roundabout_cycle_is_bounded_by_distance():
+def test_roundabout_cycle_is_bounded_by_distance(make_lanes, matches):
     sq = [(0, 0), (20, 0), (20, 20), (0, 20)]
     lines = [[sq[k], sq[(k + 1) % 4]] for k in range(4)]  # a loop of 4 x 20 m
     lanes = make_lanes(lines, succ=[[1], [2], [3], [0]])
@@ -106,7 +106,7 @@ def test_roundabout_cycle_is_bounded_by_distance():
     assert len(got) == 6
 
 
-def test_crossing_int_only_before_either_reached_it():
+def test_crossing_int_only_before_either_reached_it(make_lanes, matches):
     lanes = make_lanes([[(0, 0), (100, 0)], [(50, -50), (50, 50)]], conflicts=[(0, 1, CROSSING, 50.0, 50.0)])
     got = edges_of(lanes, matches([(0, 0, 30.0, 1.0), (1, 1, 20.0, 1.0)]))
     assert got == {(0, 1, INT): 20.0, (1, 0, INT): 30.0}
@@ -114,7 +114,7 @@ def test_crossing_int_only_before_either_reached_it():
     assert edges_of(lanes, matches([(0, 0, 30.0, 1.0), (1, 1, 50.0, 1.0)])) == {}  # at the point: reached
 
 
-def test_crossing_on_a_later_lane_of_the_route():
+def test_crossing_on_a_later_lane_of_the_route(make_lanes, matches):
     lanes = make_lanes(
         [[(0, 0), (40, 0)], [(40, 0), (100, 0)], [(50, -50), (50, 50)]],
         succ=[[1], [], []],
@@ -124,7 +124,7 @@ def test_crossing_on_a_later_lane_of_the_route():
     assert got == {(0, 1, INT): 20.0, (1, 0, INT): 5.0}
 
 
-def test_crossing_just_after_a_fork_is_the_fork_not_a_conflict():
+def test_crossing_just_after_a_fork_is_the_fork_not_a_conflict(make_lanes, matches):
     # lane 0 forks into 1 (straight) and 2 (left); their centerlines touch 1 m after the fork
     lanes = make_lanes(
         [[(0, 0), (40, 0)], [(40, 0), (80, 0)], [(40, 0), (60, 20)]],
@@ -136,7 +136,7 @@ def test_crossing_just_after_a_fork_is_the_fork_not_a_conflict():
     assert edges_of(lanes, m, fork_tolerance=0.5)[(0, 1, INT)] == pytest.approx(31.0)
 
 
-def test_lat_after_following_successors_both_directions():
+def test_lat_after_following_successors_both_directions(make_lanes, matches):
     # left lane 0 -> 1, right lane 2 -> 3; 0|2 and 1|3 are neighbours
     lanes = make_lanes(
         [[(0, 3), (40, 3)], [(40, 3), (80, 3)], [(0, 0), (40, 0)], [(40, 0), (80, 0)]],
@@ -148,7 +148,7 @@ def test_lat_after_following_successors_both_directions():
     assert got == {(0, 1, LAT): pytest.approx(10.0), (1, 0, LAT): pytest.approx(-10.0)}
 
 
-def test_probability_product_and_most_probable_edge():
+def test_probability_product_and_most_probable_edge(make_lanes, matches):
     # 0 is ambiguous between two parallel lanes (0.7 / 0.3); 1 ahead on lane 0, 2 ahead on lane 1
     lanes = make_lanes([[(0, 0), (100, 0)], [(0, 3), (100, 3)]], left=[1, -1], right=[-1, 0])
     m = matches(
@@ -169,7 +169,7 @@ def test_probability_product_and_most_probable_edge():
     assert got[(0, 2, LAT)] == pytest.approx((0.35, 30.0))
 
 
-def test_tie_on_probability_takes_shortest_distance():
+def test_tie_on_probability_takes_shortest_distance(make_lanes, matches):
     # two separate parallel roads (not neighbours); both vehicles are ambiguous between them
     lanes = make_lanes([[(0, 0), (100, 0)], [(0, 20), (100, 20)]])
     m = matches([(0, 0, 10.0, 0.5), (0, 1, 20.0, 0.5), (1, 0, 50.0, 0.5), (1, 1, 50.0, 0.5)])
@@ -178,7 +178,9 @@ def test_tie_on_probability_takes_shortest_distance():
 
 
 @pytest.mark.parametrize("seed", range(int(os.environ.get("SGPRED_RELATION_SEEDS", 25))))
-def test_vectorised_equals_reference_on_random_graphs(seed):
+def test_vectorised_equals_reference_on_random_graphs(
+    seed, make_lanes, matches, edge_set, reference_relations
+):
     rng = np.random.default_rng(seed)
     n_lanes = int(rng.integers(4, 9))
     lines, succ = [], []
@@ -224,8 +226,8 @@ def test_vectorised_equals_reference_on_random_graphs(seed):
     assert fast == ref
 
 
-def test_batched_frames_equal_frame_by_frame():
-    lanes, m, _ = paper_figure()
+def test_batched_frames_equal_frame_by_frame(paper_figure, matches, edge_set):
+    lanes, m, _ = paper_figure
     index = RelationIndex(lanes, RelationParams())
     one = edge_set(find_relations(index, m))
     # three copies of the frame with agents renumbered 0..11 and grouped by frame
@@ -241,7 +243,7 @@ def test_batched_frames_equal_frame_by_frame():
     assert np.all(group[many.src] == group[many.dst])
 
 
-def test_work_grows_with_related_pairs_not_all_pairs():
+def test_work_grows_with_related_pairs_not_all_pairs(make_lanes, matches):
     # 2000 vehicles on 400 separate short roads: all pairs would be 4 million, related pairs are few
     n_roads = 400
     lines = [[(0, 10.0 * k), (100, 10.0 * k)] for k in range(n_roads)]

@@ -7,13 +7,8 @@ import shutil
 from pathlib import Path
 
 import pytest
-from cli_testkit import run_sgpred
 
 from sgpred.io import read_json, write_json
-
-
-def run_cli(args, capsys, monkeypatch) -> tuple[int, str, str]:
-    return run_sgpred(monkeypatch, capsys, *args)
 
 
 @pytest.fixture(scope="module")
@@ -50,17 +45,17 @@ def _one_error_line(code: int, err: str, expected_code: int = 1) -> str:
     return lines[0]
 
 
-def test_baselines_then_eval_all_formats(ws: Path, capsys, monkeypatch):
-    code, out, _ = run_cli(["-w", ws, "baselines"], capsys, monkeypatch)
+def test_baselines_then_eval_all_formats(ws: Path, sgpred_cli):
+    code, out, _ = sgpred_cli("-w", ws, "baselines")
     assert code == 0 and "Mean (train)" in out
     assert sorted(p.name for p in (ws / "runs").iterdir() if p.name.startswith("baseline-")) == [
         "baseline-mean-interaction",
         "baseline-mean-train-interaction",
         "baseline-zero-interaction",
     ]
-    code, out, _ = run_cli(["-w", ws, "baselines"], capsys, monkeypatch)
+    code, out, _ = sgpred_cli("-w", ws, "baselines")
     assert code == 0 and "skipped" in out
-    code, out, err = run_cli(["-w", ws, "eval", "--report", "table"], capsys, monkeypatch)
+    code, out, err = sgpred_cli("-w", ws, "eval", "--report", "table")
     assert code == 0, err
     lines = out.splitlines()
     assert lines[0].startswith("Table 1 (test split)")
@@ -76,7 +71,7 @@ def test_baselines_then_eval_all_formats(ws: Path, capsys, monkeypatch):
     assert "no stored baselines" not in err  # the stored ones match train's split
     rows = {}
     for fmt, ext in [("markdown", "md"), ("csv", "csv"), ("json", "json")]:
-        code, _, err = run_cli(["-w", ws, "eval", "--report", fmt], capsys, monkeypatch)
+        code, _, err = sgpred_cli("-w", ws, "eval", "--report", fmt)
         assert code == 0, err
         rows[fmt] = (ws / "reports" / f"table1.{ext}").read_text()
     data = json.loads(rows["json"])["rows"]
@@ -88,10 +83,10 @@ def test_baselines_then_eval_all_formats(ws: Path, capsys, monkeypatch):
     assert 0 < rec["n"] < zero["n"]  # no sample for the first frames of a scene: compared on its own nodes
 
 
-def test_eval_by_type_and_named_run_with_out(ws: Path, capsys, monkeypatch, tmp_path: Path):
+def test_eval_by_type_and_named_run_with_out(ws: Path, sgpred_cli, tmp_path: Path):
     out_file = tmp_path / "t.json"
-    code, out, err = run_cli(
-        ["-w", ws, "eval", "single", "--by-type", "--report", "json", "--out", out_file], capsys, monkeypatch
+    code, out, err = sgpred_cli(
+        "-w", ws, "eval", "single", "--by-type", "--report", "json", "--out", out_file
     )
     assert code == 0, err
     groups = {r["group"] for r in json.loads(out_file.read_text())["rows"]}
@@ -99,55 +94,55 @@ def test_eval_by_type_and_named_run_with_out(ws: Path, capsys, monkeypatch, tmp_
     assert "no stored baselines" in err  # none stored in this copy: fit in memory, and said so
 
 
-def test_run_without_checkpoint(ws: Path, capsys, monkeypatch):
+def test_run_without_checkpoint(ws: Path, sgpred_cli):
     (ws / "runs" / "recurrent3" / "best.pt").unlink()
     (ws / "reports").mkdir()
     (ws / "reports" / "table1.json").write_text("old")
-    code, _, err = run_cli(["-w", ws, "eval", "--report", "json"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", ws, "eval", "--report", "json")
     assert "checkpoint" in _one_error_line(code, err)
     assert (ws / "reports" / "table1.json").read_text() == "old"  # nothing half-written
 
 
-def test_graphs_with_another_feature_layout_or_version(ws: Path, capsys, monkeypatch):
+def test_graphs_with_another_feature_layout_or_version(ws: Path, sgpred_cli):
     from sgpred.synth.graphs import make_shard, write_graphs_folder
 
     shard = make_shard("scene00", 40, dataset="interaction")
     shard.node_features = [*shard.node_features[:-1], "speed_kmh"]
     other = write_graphs_folder(ws / "other-graphs", [shard])
-    code, _, err = run_cli(["-w", ws, "eval", "single", "--graphs", other], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", ws, "eval", "single", "--graphs", other)
     assert "node_features" in _one_error_line(code, err)
     manifest = read_json(ws / "graphs" / "manifest.json")
     manifest["info"]["format_version"] = 99
     write_json(ws / "graphs" / "manifest.json", manifest)
-    code, _, err = run_cli(["-w", ws, "eval"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", ws, "eval")
     assert "format" in _one_error_line(code, err)
 
 
-def test_empty_split(ws: Path, capsys, monkeypatch):
+def test_empty_split(ws: Path, sgpred_cli):
     split = read_json(ws / "runs" / "single" / "split.json")
     split["test"] = []
     write_json(ws / "runs" / "single" / "split.json", split)
-    code, _, err = run_cli(["-w", ws, "eval"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", ws, "eval")
     assert "empty" in _one_error_line(code, err)
 
 
-def test_no_runs_at_all_and_bad_options(tmp_path: Path, capsys, monkeypatch):
-    code, _, err = run_cli(["-w", tmp_path, "eval"], capsys, monkeypatch)
+def test_no_runs_at_all_and_bad_options(tmp_path: Path, sgpred_cli):
+    code, _, err = sgpred_cli("-w", tmp_path, "eval")
     assert "no runs" in _one_error_line(code, err)
-    code, _, err = run_cli(["-w", tmp_path, "eval", "nope"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", tmp_path, "eval", "nope")
     assert "no such run" in _one_error_line(code, err)
-    code, _, err = run_cli(["-w", tmp_path, "eval", "--report", "pdf"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", tmp_path, "eval", "--report", "pdf")
     assert "--report" in _one_error_line(code, err, expected_code=2)
-    code, _, err = run_cli(["-w", tmp_path, "baselines"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", tmp_path, "baselines")
     assert "build-graphs" in _one_error_line(code, err)
 
 
-def test_run_on_another_split_gets_its_own_baselines(ws: Path, capsys, monkeypatch):
-    assert run_cli(["-w", ws, "-q", "baselines"], capsys, monkeypatch)[0] == 0
+def test_run_on_another_split_gets_its_own_baselines(ws: Path, sgpred_cli):
+    assert sgpred_cli("-w", ws, "-q", "baselines")[0] == 0
     split = read_json(ws / "runs" / "single" / "split.json")
     split["test"], split["val"] = split["val"], split["test"]
     write_json(ws / "runs" / "single" / "split.json", split)
-    code, _, err = run_cli(["-w", ws, "eval", "--report", "json"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", ws, "eval", "--report", "json")
     assert code == 0, err
     assert "single: no stored baselines match" in " ".join(err.split())
     rows = json.loads((ws / "reports" / "table1.json").read_text())["rows"]
@@ -157,29 +152,29 @@ def test_run_on_another_split_gets_its_own_baselines(ws: Path, capsys, monkeypat
     assert by_model["Zero [fit for single]"]["l1"] != by_model["Zero [interaction]"]["l1"]  # another test set
 
 
-def test_second_eval_reuses_predictions_until_the_checkpoint_changes(ws: Path, capsys, monkeypatch):
+def test_second_eval_reuses_predictions_until_the_checkpoint_changes(ws: Path, sgpred_cli):
     import os
 
-    code, first, err = run_cli(["-w", ws, "eval", "--report", "json"], capsys, monkeypatch)
+    code, first, err = sgpred_cli("-w", ws, "eval", "--report", "json")
     assert code == 0, err
     table = ws / "reports" / "table1.json"
     rows = json.loads(table.read_text())["rows"]
     cached = sorted(p.name.split("-")[0] for p in (ws / "cache" / "eval").glob("*.test.parquet"))
     assert cached == ["recurrent3", "single"]
-    code, second, _ = run_cli(["-w", ws, "eval", "--report", "json"], capsys, monkeypatch)
+    code, second, _ = sgpred_cli("-w", ws, "eval", "--report", "json")
     assert re.search(r"runs taken from the cache\s*│\s*2", second)
     assert json.loads(table.read_text())["rows"] == rows
     best = ws / "runs" / "single" / "best.pt"
     os.utime(best, ns=(best.stat().st_atime_ns, best.stat().st_mtime_ns + 10**9))
-    code, third, _ = run_cli(["-w", ws, "eval", "--no-cache"], capsys, monkeypatch)
+    code, third, _ = sgpred_cli("-w", ws, "eval", "--no-cache")
     assert re.search(r"runs taken from the cache\s*│\s*0", third)
-    code, fourth, _ = run_cli(["-w", ws, "eval"], capsys, monkeypatch)
+    code, fourth, _ = sgpred_cli("-w", ws, "eval")
     assert re.search(r"runs taken from the cache\s*│\s*1", fourth)  # single's checkpoint changed
 
 
-def test_validation_l1_equals_the_training_loops(ws: Path, capsys, monkeypatch):
+def test_validation_l1_equals_the_training_loops(ws: Path, sgpred_cli):
     """Two independent aggregations of the same predictions: eval's sums and the training loop's."""
-    code, _, err = run_cli(["-w", ws, "eval", "--split", "val", "--report", "json"], capsys, monkeypatch)
+    code, _, err = sgpred_cli("-w", ws, "eval", "--split", "val", "--report", "json")
     assert code == 0, err
     rows = {r["run"]: r for r in json.loads((ws / "reports" / "table1.json").read_text())["rows"]}
     for run in ("single", "recurrent3"):
@@ -187,13 +182,13 @@ def test_validation_l1_equals_the_training_loops(ws: Path, capsys, monkeypatch):
         assert rows[run]["l1"] == pytest.approx(best, rel=1e-5)
 
 
-def test_stale_baselines_are_skipped_with_a_note(ws: Path, capsys, monkeypatch):
-    assert run_cli(["-w", ws, "-q", "baselines"], capsys, monkeypatch)[0] == 0
+def test_stale_baselines_are_skipped_with_a_note(ws: Path, sgpred_cli):
+    assert sgpred_cli("-w", ws, "-q", "baselines")[0] == 0
     for cfg_path in (ws / "runs").glob("baseline-*/config.json"):
         cfg = read_json(cfg_path)
         cfg["graphs"] = str(ws / "moved-away")
         write_json(cfg_path, cfg)
-    code, out, err = run_cli(["-w", ws, "eval"], capsys, monkeypatch)
+    code, out, err = sgpred_cli("-w", ws, "eval")
     assert code == 0, err
     assert "baseline-zero-interaction skipped" in " ".join(err.split())
     lines = out.splitlines()

@@ -11,15 +11,16 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
-from cli_testkit import run_sgpred
 
 from sgpred.io import read_json
 from sgpred.synth.pandaset import SynthConfig, generate_sequences
 from sgpred.tracks import read_scenes, read_tracks
 
 
-def sgpred(monkeypatch, capsys, *args: str) -> tuple[int, str, str]:
-    return run_sgpred(monkeypatch, capsys, "--quiet", *args)
+@pytest.fixture
+def sgpred(sgpred_cli):
+    """``sgpred(*args)``: ``sgpred --quiet ARGS`` -> (exit code, stdout, stderr)."""
+    return lambda *args: sgpred_cli("--quiet", *args)
 
 
 @pytest.fixture(scope="module")
@@ -29,25 +30,25 @@ def clean(tmp_path_factory) -> tuple[Path, list]:
     return root, seqs
 
 
-def test_synth_convert_dedup_round_trip(tmp_path, monkeypatch, capsys):
+def test_synth_convert_dedup_round_trip(tmp_path, sgpred):
     ws = tmp_path / "ws"
     data = tmp_path / "data"
-    code, out, err = sgpred(monkeypatch, capsys, "-w", str(ws), "--seed", "2", "synth", "pandaset", str(data),
+    code, out, err = sgpred("-w", str(ws), "--seed", "2", "synth", "pandaset", str(data),
                             "--frames", "30", "--sequences", "2")  # fmt: skip
     assert code == 0, err
     assert sorted(p.name for p in data.iterdir()) == ["001", "002"]
-    code, out, err = sgpred(monkeypatch, capsys, "-w", str(ws), "synth", "pandaset", str(data))
+    code, out, err = sgpred("-w", str(ws), "synth", "pandaset", str(data))
     assert code == 2 and "not empty" in err
 
-    code, out, err = sgpred(monkeypatch, capsys, "-w", str(ws), "convert", "pandaset", str(data))
+    code, out, err = sgpred("-w", str(ws), "convert", "pandaset", str(data))
     assert code == 0, err
     assert "convert pandaset" in out
     scenes = read_scenes(ws / "tracks")
     assert sorted(scenes["scene"]) == ["pandaset_001", "pandaset_002"]
-    code, out, _ = sgpred(monkeypatch, capsys, "-w", str(ws), "convert", "pandaset", str(data))
+    code, out, _ = sgpred("-w", str(ws), "convert", "pandaset", str(data))
     assert code == 0 and "skipped" in out
 
-    code, out, err = sgpred(monkeypatch, capsys, "-w", str(ws), "-j", "2", "dedup")
+    code, out, err = sgpred("-w", str(ws), "-j", "2", "dedup")
     assert code == 0, err
     before, after = read_tracks(ws / "tracks"), read_tracks(ws / "tracks-dedup")
     assert list(after.columns) == list(before.columns)
@@ -68,37 +69,35 @@ def test_synth_convert_dedup_round_trip(tmp_path, monkeypatch, capsys):
     assert ds["rows"].sum() == len(after)
     manifest = read_json(ws / "tracks-dedup" / "manifest.json")
     assert manifest["stage"] == "dedup" and manifest["counts"]["removed"] == t["removed"]
-    code, out, _ = sgpred(monkeypatch, capsys, "-w", str(ws), "dedup")
+    code, out, _ = sgpred("-w", str(ws), "dedup")
     assert "skipped" in out
-    code, out, _ = sgpred(monkeypatch, capsys, "-w", str(ws), "dedup", "--iou", "0.5")
+    code, out, _ = sgpred("-w", str(ws), "dedup", "--iou", "0.5")
     assert code == 0 and "skipped" not in out
 
 
-def test_out_and_other_dataset(clean, tmp_path, monkeypatch, capsys):
+def test_out_and_other_dataset(clean, tmp_path, sgpred):
     root, _ = clean
     ws = tmp_path / "ws"
     (ws / "tracks").mkdir(parents=True)
     (ws / "tracks" / "manifest.json").write_text(
         json.dumps({"stage": "convert", "version": "0", "params": {"dataset": "interaction"}, "inputs": {}})
     )
-    code, _, err = sgpred(monkeypatch, capsys, "-w", str(ws), "convert", "pandaset", str(root))
+    code, _, err = sgpred("-w", str(ws), "convert", "pandaset", str(root))
     assert code == 2 and "holds interaction tracks" in err and "--out" in err
     out = tmp_path / "tracks-pandaset"
-    code, _, err = sgpred(
-        monkeypatch, capsys, "-w", str(ws), "convert", "pandaset", str(root), "--out", str(out)
-    )
+    code, _, err = sgpred("-w", str(ws), "convert", "pandaset", str(root), "--out", str(out))
     assert code == 0, err
     assert (ws / "tracks" / "manifest.json").exists() and (out / "scenes.parquet").exists()
     dd = tmp_path / "dd"
-    code, _, err = sgpred(monkeypatch, capsys, "dedup", "--input", str(out), "--out", str(dd))
+    code, _, err = sgpred("dedup", "--input", str(out), "--out", str(dd))
     assert code == 0 and (dd / "report.json").exists(), err
 
 
-def test_options_are_used(clean, tmp_path, monkeypatch, capsys):
+def test_options_are_used(clean, tmp_path, sgpred):
     root, _ = clean
     a, b = tmp_path / "a", tmp_path / "b"
-    assert sgpred(monkeypatch, capsys, "convert", "pandaset", str(root / "001"), "-o", str(a))[0] == 0
-    code, _, err = sgpred(monkeypatch, capsys, "convert", "pandaset", str(root / "001"), "-o", str(b),
+    assert sgpred("convert", "pandaset", str(root / "001"), "-o", str(a))[0] == 0
+    code, _, err = sgpred("convert", "pandaset", str(root / "001"), "-o", str(b),
                           "--max-range", "inf", "--keep-static", "--filter-order", "3", "--cutoff-hz", "2",
                           "--ego-length", "4.8")  # fmt: skip
     assert code == 0, err
@@ -107,9 +106,7 @@ def test_options_are_used(clean, tmp_path, monkeypatch, capsys):
     params = read_json(b / "manifest.json")["params"]
     assert params["filter_order"] == 3 and params["cutoff_hz"] == 2.0 and params["keep_static"]
     assert set(tb.loc[tb["is_ego"], "length"]) == {4.8}
-    code, _, err = sgpred(
-        monkeypatch, capsys, "convert", "pandaset", str(root), "-o", str(b), "--cutoff-hz", "6"
-    )
+    code, _, err = sgpred("convert", "pandaset", str(root), "-o", str(b), "--cutoff-hz", "6")
     assert code == 2 and "half the frame rate" in err
 
 
@@ -156,16 +153,14 @@ def _break(seq: Path, case: str) -> Path:
         ("missing frame", "frame 12 missing"),
     ],
 )
-def test_bad_input_is_one_line_and_no_output(clean, tmp_path, monkeypatch, capsys, case, message):
+def test_bad_input_is_one_line_and_no_output(clean, tmp_path, sgpred, case, message):
     root, _ = clean
     data = tmp_path / "data"
     shutil.copytree(root, data)
     named = _break(data / "002", case)
     ws = tmp_path / "ws"
     workers = "2" if case == "nan box" else "1"  # one case through worker processes (spawn is slow)
-    code, out, err = sgpred(
-        monkeypatch, capsys, "-w", str(ws), "-j", workers, "convert", "pandaset", str(data)
-    )
+    code, out, err = sgpred("-w", str(ws), "-j", workers, "convert", "pandaset", str(data))
     assert code == 1
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: "), err
@@ -175,10 +170,10 @@ def test_bad_input_is_one_line_and_no_output(clean, tmp_path, monkeypatch, capsy
     assert not any(p.name.startswith(".tracks") for p in ws.iterdir()) if ws.exists() else True
 
 
-def test_dedup_without_input(tmp_path, monkeypatch, capsys):
-    code, _, err = sgpred(monkeypatch, capsys, "-w", str(tmp_path / "none"), "dedup")
+def test_dedup_without_input(tmp_path, sgpred):
+    code, _, err = sgpred("-w", str(tmp_path / "none"), "dedup")
     assert code == 1 and "run `sgpred convert" in err
-    code, _, err = sgpred(monkeypatch, capsys, "-w", str(tmp_path), "dedup", "--iou", "0")
+    code, _, err = sgpred("-w", str(tmp_path), "dedup", "--iou", "0")
     assert code == 2 and "--iou" in err
 
 
@@ -189,7 +184,7 @@ def test_cli_ego_defaults_match_the_library():
     assert (cli.EGO_LENGTH, cli.EGO_WIDTH) == (ps.EGO_LENGTH, ps.EGO_WIDTH)
 
 
-def test_help_has_examples(monkeypatch, capsys):
+def test_help_has_examples(sgpred):
     for args in (["convert", "pandaset"], ["dedup"], ["synth", "pandaset"]):
-        code, out, _ = sgpred(monkeypatch, capsys, *args, "--help")
+        code, out, _ = sgpred(*args, "--help")
         assert code == 0 and "Examples" in out

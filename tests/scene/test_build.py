@@ -11,7 +11,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch
-from relations_testkit import make_lanes
 
 from sgpred.scene.build import BuildParams, build_scene_graphs, labels, prepare_rows
 from sgpred.scene.reader import load_graphs
@@ -69,11 +68,12 @@ def test_label_is_speed_change_over_the_actual_time_difference():
     assert mask.sum() == 20 + 20 + 3
 
 
-def two_lane_road():
+@pytest.fixture
+def two_lane_road(make_lanes):
     return make_lanes([[(0, 0), (200, 0)], [(0, 3.5), (200, 3.5)]], left=[1, -1], right=[-1, 0])
 
 
-def test_scene_graphs_on_a_two_lane_road_and_shard_round_trip(tmp_path):
+def test_scene_graphs_on_a_two_lane_road_and_shard_round_trip(tmp_path, two_lane_road):
     f = np.arange(1, 21)
     df = pd.concat(
         [
@@ -85,7 +85,7 @@ def test_scene_graphs_on_a_two_lane_road_and_shard_round_trip(tmp_path):
         ignore_index=True,
     )
     params = BuildParams(node_features=("type", "speed", "heading", "lanes"))
-    shard, counts = build_scene_graphs(df, two_lane_road(), params, dataset="test", scene="s1")
+    shard, counts = build_scene_graphs(df, two_lane_road, params, dataset="test", scene="s1")
     assert shard.num_graphs == 20 and counts["graphs"] == 20
     assert counts["vehicles"] == 60 and counts["matched"] == 60 and counts["unmatched"] == 0
     g0 = shard.graph(0)
@@ -113,7 +113,7 @@ def test_scene_graphs_on_a_two_lane_road_and_shard_round_trip(tmp_path):
     assert torch.equal(back.edge_attr, shard.edge_attr) and torch.equal(back.y_mask, shard.y_mask)
 
 
-def test_single_participant_and_nan_heading_are_counted_not_fatal():
+def test_single_participant_and_nan_heading_are_counted_not_fatal(two_lane_road):
     df = pd.concat(
         [
             rows("a", np.arange(1, 6), x=10.0, y=0.0, speed=0.0),
@@ -121,7 +121,7 @@ def test_single_participant_and_nan_heading_are_counted_not_fatal():
         ],
         ignore_index=True,
     )
-    shard, counts = build_scene_graphs(df, two_lane_road(), BuildParams(), dataset="test", scene="s1")
+    shard, counts = build_scene_graphs(df, two_lane_road, BuildParams(), dataset="test", scene="s1")
     assert counts["single_participant_frames"] == 3
     assert counts["nan_heading"] == 2 and counts["matched"] == 5
     assert shard.num_graphs == 5 and len(shard.edge_attr) == 0  # b is unmatched: no edge with a
@@ -309,3 +309,76 @@ def test_real_recordings_matching_and_edge_counts(real_tracks, tmp_path):
     mean_nodes_per_graph = sum(v[2] for v in report.values()) / len(report)
     assert 1.0 < mean_edges_per_node < 4.0, report
     assert 3.0 < mean_nodes_per_graph < 10.0, report
+
+
+# ------------------------------------------------------------------------------------------- API
+
+
+def test_api_build_graphs_done_then_skipped(tmp_path):
+    from sgpred import api
+
+    f = np.arange(1, 31)
+    df = pd.concat(
+        [rows("a", f, x=f * 1.0, y=0.0, speed=10.0), rows("b", f, x=f * 1.0 + 15, y=0.0, speed=10.0)],
+        ignore_index=True,
+    )
+    write_tracks(tmp_path / "t", df, None, "")  # no map, no location: lanes inferred from the tracks
+    events = []
+    res = api.build_graphs(
+        workspace=tmp_path / "ws",
+        tracks=tmp_path / "t",
+        node_features="type, speed,heading",
+        progress=lambda task, done, total, status="": events.append((task, done, total)),
+    )
+    assert res.status == "done" and res.stage == "build-graphs"
+    assert res.output == tmp_path / "ws" / "graphs" and (res.output / "index.parquet").exists()
+    assert res.counts["scenes"] == 1 and res.counts["graphs"] == 30 and res.counts["nodes"] == 60
+    assert set(res.counts) >= {"edges", "edges_lon", "edges_lat", "edges_int", "labelled", "by_location"}
+    assert res.elapsed_s > 0 and events[0] == ("build-graphs", 0, 1) and events[-1] == ("build-graphs", 1, 1)
+    index, shards = load_graphs(res.output)
+    assert len(index) == 30 and next(iter(shards.values())).node_features[-2:] == [
+        "heading_sin",
+        "heading_cos",
+    ]
+    # the same options as a sequence: unchanged, so skipped, with the manifest's counts
+    again = api.build_graphs(
+        workspace=tmp_path / "ws", tracks=tmp_path / "t", node_features=["type", "speed", "heading"]
+    )
+    assert again.status == "skipped" and again.skipped and again.counts["graphs"] == 30 and not again.warnings
+    assert (
+        api.build_graphs(workspace=tmp_path / "ws", tracks=tmp_path / "t", node_features="type,speed").status
+        == "done"
+    )
+
+
+def test_build_params_are_checked_by_key_and_their_manifest_dict_is_unchanged():
+    from sgpred.cli import error_text
+    from sgpred.errors import OptionError
+
+    assert BuildParams().to_dict() == {
+        "max_distance": 50.0,
+        "lat_change_only": False,
+        "delta_frames": 10,
+        "node_features": ["type", "speed"],
+        "allow_missing_maps": False,
+        "fork_tolerance": 3.0,
+        "slack": 10.0,
+        "match_types": ["bicycle", "bus", "car", "motorcycle", "truck"],
+    }
+    assert BuildParams(max_distance=80, node_features="type,speed").to_dict()["max_distance"] == 80.0
+    assert BuildParams(node_features=" type , lanes").node_features == ("type", "lanes")
+    cases = {
+        "repeats a group: type,speed,type": dict(node_features="type,speed,type"),
+        "needs at least one group": dict(node_features=" , "),
+        "has an unknown group 'bogus'": dict(node_features=("type", "bogus")),
+        "must be positive": dict(max_distance=0.0),
+        "must be at least 1": dict(delta_frames=0),
+        "must be true or false": dict(lat_change_only=1),
+    }
+    for message, kwargs in cases.items():
+        with pytest.raises(OptionError, match=message) as err:
+            BuildParams(**kwargs)
+        assert err.value.key == next(iter(kwargs))
+    with pytest.raises(OptionError) as err:
+        BuildParams(node_features="type,type")
+    assert error_text(err.value) == "--node-features repeats a group: type,type"

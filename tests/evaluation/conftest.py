@@ -1,4 +1,5 @@
-"""Tiny hand-made graphs folders for the evaluation tests (imported by the test modules)."""
+"""The evaluation tests' fixtures: tiny hand-made graphs folders (``make_graphs``) and the label every node
+of them gets (``default_label``)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pandas as pd
+import pytest
 import torch
 
 from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION, GraphShard
@@ -26,16 +28,16 @@ NODE_FEATURES = [
 TYPES = ["car", "car", "pedestrian"]  # the three participants of every frame
 
 
-def default_label(scene: int, frame: int, node: int) -> float:
+def _default_label(scene: int, frame: int, node: int) -> float:
     return float(scene) + 0.5 * node - 0.25 * frame
 
 
-def make_graphs(
+def _make_graphs(
     root: Path,
     n_scenes: int = 6,
     frames: int = 4,
     dataset: str = "interaction",
-    label: Callable[[int, int, int], float] = default_label,
+    label: Callable[[int, int, int], float] = _default_label,
     node_features: list[str] | None = None,
     format_version: int = FORMAT_VERSION,
 ) -> Path:
@@ -100,4 +102,13 @@ def make_graphs(
     return root
 
 
-SPLIT = {"train": ["s0", "s1", "s2", "s3"], "val": ["s4"], "test": ["s5"]}
+@pytest.fixture(scope="session")
+def make_graphs() -> Callable[..., Path]:
+    """``make_graphs(root, n_scenes=6, frames=4, ...)`` writes a hand-made graphs folder at ``root``."""
+    return _make_graphs
+
+
+@pytest.fixture(scope="session")
+def default_label() -> Callable[[int, int, int], float]:
+    """``default_label(scene, frame, node)``: the label ``make_graphs`` gives a node by default."""
+    return _default_label

@@ -1,18 +1,20 @@
-"""Hand-built lane graphs and lane matches for the relation and graph-building tests, and a slow,
-obviously-correct reference implementation of the relations (loops over pairs, routes by brute force)."""
+"""The scene tests' fixtures: hand-built lane graphs (``make_lanes``) and lane matches (``matches``) for the
+relation and graph-building tests, and a slow, obviously-correct reference implementation of the relations
+(``reference_relations``: loops over pairs, routes by brute force) to compare ``edge_set``s with."""
 
 from __future__ import annotations
 
 import itertools
 
 import numpy as np
+import pytest
 
 from sgpred.lanes.graph import ConflictKind, LaneGraph, arc_lengths, csr
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import INT, LAT, LON, RelationParams, project_onto_lane
 
 
-def make_lanes(
+def _make_lanes(
     lines: list,
     succ: list[list[int]] | None = None,
     left: list[int] | None = None,
@@ -54,7 +56,7 @@ def make_lanes(
     )
 
 
-def matches(rows: list[tuple[int, int, float, float]]) -> LaneMatches:
+def _matches(rows: list[tuple[int, int, float, float]]) -> LaneMatches:
     """LaneMatches from (agent, lane, s, prob) rows."""
     rows = sorted(rows)
     arr = np.array(rows, dtype=np.float64).reshape(-1, 4)
@@ -70,7 +72,7 @@ def matches(rows: list[tuple[int, int, float, float]]) -> LaneMatches:
 # ------------------------------------------------------------------------------- reference (slow)
 
 
-def brute_routes(lanes: LaneGraph, bound: float) -> dict[tuple[int, int], float]:
+def _brute_routes(lanes: LaneGraph, bound: float) -> dict[tuple[int, int], float]:
     """Shortest route offset per (src, dst) by a depth-first search over walks with offset <= bound that
     only goes on from a lane when it reached it shorter than before (label correcting).
 
@@ -97,17 +99,17 @@ def brute_routes(lanes: LaneGraph, bound: float) -> dict[tuple[int, int], float]
     return best
 
 
-def route_offsets(routes: dict, a: int, b: int, with_trivial: bool = True) -> list[float]:
+def _route_offsets(routes: dict, a: int, b: int, with_trivial: bool = True) -> list[float]:
     out = [0.0] if (a == b and with_trivial) else []
     if (a, b) in routes:
         out.append(routes[(a, b)])
     return out
 
 
-def reference_relations(lanes: LaneGraph, m: LaneMatches, params: RelationParams) -> set[tuple]:
+def _reference_relations(lanes: LaneGraph, m: LaneMatches, params: RelationParams) -> set[tuple]:
     """{(i, j, type, prob, dist)} by the definitions, one loop per pair of matches, lanes and routes."""
     maxd = params.max_distance
-    routes = brute_routes(lanes, bound=float(lanes.lengths.max()) * 2 + 2 * maxd + 100.0)
+    routes = _brute_routes(lanes, bound=float(lanes.lengths.max()) * 2 + 2 * maxd + 100.0)
     L = lanes.num_lanes
     nbrs = []  # ordered neighbour pairs (x, n)
     for x in range(L):
@@ -146,7 +148,7 @@ def reference_relations(lanes: LaneGraph, m: LaneMatches, params: RelationParams
         p = float(m.prob[x] * m.prob[y])
         found: list[tuple[int, float]] = []
         # lon along successors
-        for D in route_offsets(routes, a, b):
+        for D in _route_offsets(routes, a, b):
             d = D + sj - si
             if 0 < d <= maxd:
                 found.append((LON, d))
@@ -154,8 +156,8 @@ def reference_relations(lanes: LaneGraph, m: LaneMatches, params: RelationParams
         for k, o, kind, cs, co in conflicts:
             if kind != ConflictKind.MERGE:
                 continue
-            for D1 in route_offsets(routes, a, k):
-                for D2 in route_offsets(routes, o, b):
+            for D1 in _route_offsets(routes, a, k):
+                for D2 in _route_offsets(routes, o, b):
                     if D2 + sj - co >= 0:
                         d = (D1 + cs - si) + (D2 + sj - co)
                         if 0 < d <= maxd:
@@ -163,19 +165,19 @@ def reference_relations(lanes: LaneGraph, m: LaneMatches, params: RelationParams
         # lat
         for x2 in range(L):
             if (x2, b) in nbrs:
-                for D in route_offsets(routes, a, x2):
+                for D in _route_offsets(routes, a, x2):
                     d = D + proj(b, x2, sj) - si
                     if abs(d) <= maxd:
                         found.append((LAT, d))
             if (x2, a) in nbrs:
-                for D in route_offsets(routes, b, x2, with_trivial=False):
+                for D in _route_offsets(routes, b, x2, with_trivial=False):
                     d = -(D + proj(a, x2, si) - sj)
                     if abs(d) <= maxd:
                         found.append((LAT, d))
         # int
         for k, o, _kind, cs, co in conflicts:
-            for D1 in route_offsets(routes, a, k):
-                for D2 in route_offsets(routes, b, o):
+            for D1 in _route_offsets(routes, a, k):
+                for D2 in _route_offsets(routes, b, o):
                     di, dj = D1 + cs - si, D2 + co - sj
                     if 0 < di <= maxd and 0 < dj <= maxd:
                         found.append((INT, di))
@@ -188,8 +190,35 @@ def reference_relations(lanes: LaneGraph, m: LaneMatches, params: RelationParams
     return out
 
 
-def edge_set(edges) -> set[tuple]:
+def _edge_set(edges) -> set[tuple]:
     return {
         (int(i), int(j), int(t), round(float(p), 9), round(float(d), 6))
         for i, j, t, p, d in zip(edges.src, edges.dst, edges.etype, edges.prob, edges.dist, strict=True)
     }
+
+
+# -------------------------------------------------------------------------------------------- fixtures
+
+
+@pytest.fixture(scope="session")
+def make_lanes():
+    """``make_lanes(lines, succ=None, left=None, right=None, conflicts=(), change=True)`` -> LaneGraph."""
+    return _make_lanes
+
+
+@pytest.fixture(scope="session")
+def matches():
+    """``matches([(agent, lane, s, prob), ...])`` -> LaneMatches."""
+    return _matches
+
+
+@pytest.fixture(scope="session")
+def reference_relations():
+    """``reference_relations(lanes, matches, params)`` -> {(i, j, type, prob, dist)}, by the definitions."""
+    return _reference_relations
+
+
+@pytest.fixture(scope="session")
+def edge_set():
+    """``edge_set(edges)`` -> {(i, j, type, prob, dist)}, rounded as ``reference_relations`` gives them."""
+    return _edge_set

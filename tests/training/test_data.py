@@ -9,7 +9,7 @@ import torch
 
 from sgpred.models import build_model, model_config
 from sgpred.synth.graphs import make_shard
-from sgpred.training import data
+from sgpred.training import slots
 from sgpred.training.data import FlatGraphs, make_samples
 
 
@@ -54,8 +54,8 @@ def _grads(model, pred: torch.Tensor, weight: torch.Tensor) -> list[torch.Tensor
 
 @pytest.fixture(params=["sorting", "tables"])
 def numbering(request, monkeypatch):
-    """Both ways a batch numbers its participants and their updates (sgpred.training.data.SORT_BELOW)."""
-    monkeypatch.setattr(data, "SORT_BELOW", 1 << 30 if request.param == "sorting" else 0)
+    """Both ways a batch numbers its participants and their updates (sgpred.training.slots.SORT_BELOW)."""
+    monkeypatch.setattr(slots, "SORT_BELOW", 1 << 30 if request.param == "sorting" else 0)
     return request.param
 
 
@@ -82,13 +82,13 @@ def test_dedup_batch_equals_per_sample_definition(samples, conv, numbering):
 
 @pytest.mark.parametrize("span", [8, 0])  # 0: every sample's track range counts as too wide
 def test_both_numberings_give_identical_batches(samples, monkeypatch, span):
-    monkeypatch.setattr(data, "DENSE_TRACK_SPAN", span)
+    monkeypatch.setattr(slots, "DENSE_TRACK_SPAN", span)
     gen = torch.Generator().manual_seed(5)
     for size in (1, 3, 17, len(samples)):
         rows = torch.randperm(len(samples), generator=gen)[:size]
-        monkeypatch.setattr(data, "SORT_BELOW", 1 << 30)
+        monkeypatch.setattr(slots, "SORT_BELOW", 1 << 30)
         a = samples.batch(rows)
-        monkeypatch.setattr(data, "SORT_BELOW", 0)
+        monkeypatch.setattr(slots, "SORT_BELOW", 0)
         b = samples.batch(rows)
         for f in dataclasses.fields(a):
             va, vb = getattr(a, f.name), getattr(b, f.name)
@@ -98,7 +98,7 @@ def test_both_numberings_give_identical_batches(samples, monkeypatch, span):
 def test_participants_are_numbered_in_sample_then_track_order(numbering):
     sample = torch.tensor([0, 0, 1, 1, 0, 2, 1, 0])
     track = torch.tensor([7, 5, 5, 9, 7, 3, 5, 6])
-    ids, count = data._participants(sample, track, 3, 10)
+    ids, count = slots.participants(sample, track, 3, 10)
     # pairs in order: (0,5) (0,6) (0,7) (1,5) (1,9) (2,3)
     assert count == 6 and ids.tolist() == [2, 0, 3, 4, 2, 5, 3, 1]
 

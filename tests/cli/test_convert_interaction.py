@@ -8,15 +8,11 @@ import sys
 from pathlib import Path
 
 import pytest
-from cli_testkit import run_sgpred
 
 from sgpred.tracks import read_scenes, read_tracks
 
 VEH = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"
 GOOD = [f"1,{f},{100 * f},car,{1000 + f},1000,10,0,0,4.5,1.8" for f in range(1, 6)]
-
-
-sgpred = run_sgpred
 
 
 def csv(root: Path, lines: list[str], header: str = VEH, name: str = "vehicle_tracks_000.csv") -> Path:
@@ -35,12 +31,10 @@ def csv(root: Path, lines: list[str], header: str = VEH, name: str = "vehicle_tr
         (VEH, [*GOOD, GOOD[0].replace(",1000,10", ",1001,10")], "duplicate rows for track '1' frame 1"),
     ],
 )
-def test_bad_input_is_one_line_exit_1_and_no_output(tmp_path, monkeypatch, capsys, header, lines, expect):
+def test_bad_input_is_one_line_exit_1_and_no_output(tmp_path, sgpred_cli, header, lines, expect):
     path = csv(tmp_path / "in", lines, header)
     out = tmp_path / "out" / "tracks"
-    code, _, err = sgpred(
-        monkeypatch, capsys, "convert", "interaction", str(tmp_path / "in"), "--out", str(out)
-    )
+    code, _, err = sgpred_cli("convert", "interaction", str(tmp_path / "in"), "--out", str(out))
     assert code == 1
     lines_err = [line for line in err.splitlines() if line.strip()]
     assert len(lines_err) <= 2, err  # the error (and at most the missing-map warning)
@@ -50,37 +44,31 @@ def test_bad_input_is_one_line_exit_1_and_no_output(tmp_path, monkeypatch, capsy
     assert not (tmp_path / "out").exists() or not list((tmp_path / "out").iterdir())
 
 
-def test_error_in_a_worker_process_is_reported_the_same_way(tmp_path, monkeypatch, capsys):
+def test_error_in_a_worker_process_is_reported_the_same_way(tmp_path, sgpred_cli):
     csv(tmp_path / "in", GOOD, name="vehicle_tracks_000.csv")
     bad = csv(tmp_path / "in", [*GOOD, GOOD[1]], name="vehicle_tracks_001.csv")
     bad.write_text(bad.read_text().replace("1,3,300,car,1003", "1,3,300,car,abc"))
     out = tmp_path / "out" / "tracks"
-    code, _, err = sgpred(
-        monkeypatch, capsys, "-j", "2", "convert", "interaction", str(tmp_path / "in"), "-o", str(out)
-    )
+    code, _, err = sgpred_cli("-j", "2", "convert", "interaction", str(tmp_path / "in"), "-o", str(out))
     assert code == 1 and f"error: {bad} [line 4, column x]: non-numeric value 'abc'" in err
     assert not out.exists() and not list((tmp_path / "out").iterdir())
 
 
-def test_folder_without_recordings_and_usage_errors(tmp_path, monkeypatch, capsys):
+def test_folder_without_recordings_and_usage_errors(tmp_path, sgpred_cli):
     (tmp_path / "empty").mkdir()
-    code, _, err = sgpred(monkeypatch, capsys, "convert", "interaction", str(tmp_path / "empty"))
+    code, _, err = sgpred_cli("convert", "interaction", str(tmp_path / "empty"))
     assert code == 1 and "no INTERACTION recordings" in err and str(tmp_path / "empty") in err
-    code, _, err = sgpred(
-        monkeypatch, capsys, "convert", "interaction", str(tmp_path), "--split", "x.txt", "--no-split"
-    )
-    assert code == 2 and "exclude each other" in err
-    code, _, err = sgpred(monkeypatch, capsys, "convert", "interaction", str(tmp_path), "--bogus")
+    code, _, err = sgpred_cli("convert", "interaction", str(tmp_path), "--split", "x.txt", "--no-split")
+    assert code == 2 and "--no-split cannot be combined with a split file" in err
+    code, _, err = sgpred_cli("convert", "interaction", str(tmp_path), "--bogus")
     assert code == 2 and "No such option" in err and "Traceback" not in err
 
 
-def test_recoverable_faults_are_counted_in_summary_and_manifest(tmp_path, monkeypatch, capsys):
+def test_recoverable_faults_are_counted_in_summary_and_manifest(tmp_path, sgpred_cli):
     lines = [*GOOD, GOOD[2], "1,9,900,car,,1000,10,0,0,4.5,1.8"]
     csv(tmp_path / "in", lines)
     ws = tmp_path / "ws"
-    code, out, err = sgpred(
-        monkeypatch, capsys, "-w", str(ws), "convert", "interaction", str(tmp_path / "in")
-    )
+    code, out, err = sgpred_cli("-w", str(ws), "convert", "interaction", str(tmp_path / "in"))
     assert code == 0, err
     assert "dropped 1 row(s): duplicate_row" in err and "dropped 1 row(s): nan_position" in err
     assert "no Lanelet2 map found for location 'DR_TEST'" in err
@@ -93,15 +81,13 @@ def test_recoverable_faults_are_counted_in_summary_and_manifest(tmp_path, monkey
     assert len(read_tracks(ws / "tracks")) == 5
 
 
-def test_synth_then_convert_skip_and_force(tmp_path, monkeypatch, capsys):
+def test_synth_then_convert_skip_and_force(tmp_path, sgpred_cli):
     ws = tmp_path / "ws"
-    code, out, err = sgpred(
-        monkeypatch, capsys, "-w", str(ws), "synth", "interaction", "--duration", "20", "--vehicles", "8"
-    )
+    code, out, err = sgpred_cli("-w", str(ws), "synth", "interaction", "--duration", "20", "--vehicles", "8")
     assert code == 0, err
     data = ws / "synth" / "interaction"
     assert (data / "maps" / "SYN_Merge_Crossing.osm").is_file()
-    code, out, err = sgpred(monkeypatch, capsys, "-w", str(ws), "convert", "interaction", str(data))
+    code, out, err = sgpred_cli("-w", str(ws), "convert", "interaction", str(data))
     assert code == 0, err
     manifest = json.loads((ws / "tracks" / "manifest.json").read_text())
     assert manifest["stage"] == "convert" and manifest["counts"]["maps_found"] == 1
@@ -109,22 +95,20 @@ def test_synth_then_convert_skip_and_force(tmp_path, monkeypatch, capsys):
     scenes = read_scenes(ws / "tracks")
     assert scenes.scene.tolist() == ["SYN_Merge_Crossing_000"]
     assert Path(scenes.map_path[0]) == (data / "maps" / "SYN_Merge_Crossing.osm").resolve()
-    code, out, _ = sgpred(monkeypatch, capsys, "-w", str(ws), "convert", "interaction", str(data))
+    code, out, _ = sgpred_cli("-w", str(ws), "convert", "interaction", str(data))
     assert code == 0 and "skipped" in out
-    code, out, _ = sgpred(monkeypatch, capsys, "-w", str(ws), "convert", "interaction", str(data), "--force")
+    code, out, _ = sgpred_cli("-w", str(ws), "convert", "interaction", str(data), "--force")
     assert code == 0 and "skipped" not in out and "rows out" in out
 
 
-def test_refuses_to_replace_a_folder_that_is_not_a_stage_output(tmp_path, monkeypatch, capsys):
+def test_refuses_to_replace_a_folder_that_is_not_a_stage_output(tmp_path, sgpred_cli):
     keep = tmp_path / "mine" / "notes.txt"
     keep.parent.mkdir()
     keep.write_text("precious")
-    code, _, err = sgpred(monkeypatch, capsys, "synth", "interaction", str(keep.parent))
+    code, _, err = sgpred_cli("synth", "interaction", str(keep.parent))
     assert code == 2 and "not an sgpred stage output" in err
     csv(tmp_path / "in", GOOD)
-    code, _, err = sgpred(
-        monkeypatch, capsys, "convert", "interaction", str(tmp_path / "in"), "-o", str(keep.parent)
-    )
+    code, _, err = sgpred_cli("convert", "interaction", str(tmp_path / "in"), "-o", str(keep.parent))
     assert code == 2 and keep.read_text() == "precious"
 
 

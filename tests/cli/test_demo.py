@@ -4,14 +4,19 @@ import json
 from pathlib import Path
 
 import pytest
-from cli_testkit import run_sgpred
 
 from sgpred.cli.demo import pipeline
 
 
-def run_cli(args, monkeypatch, capsys) -> None:
-    code, _, err = run_sgpred(monkeypatch, capsys, *args)
-    assert not code, f"sgpred {' '.join(map(str, args))} exited with {code}: {err}"
+@pytest.fixture
+def run_cli(sgpred_cli):
+    """``run_cli(args)``: ``sgpred ARGS``, which must succeed."""
+
+    def run(args) -> None:
+        code, _, err = sgpred_cli(*args)
+        assert not code, f"sgpred {' '.join(map(str, args))} exited with {code}: {err}"
+
+    return run
 
 
 def test_pipeline_steps_cover_every_stage(tmp_path: Path):
@@ -26,24 +31,18 @@ def test_pipeline_steps_cover_every_stage(tmp_path: Path):
 
 
 @pytest.mark.slow
-def test_single_step_beats_its_no_edge_ablation_on_synthetic_traffic(tmp_path: Path, monkeypatch, capsys):
+def test_single_step_beats_its_no_edge_ablation_on_synthetic_traffic(tmp_path: Path, run_cli):
     """IDM accelerations depend on the leader, which only the edges carry: edge data must help."""
     ws = tmp_path / "ws"
     g = ["-q", "--workspace", ws, "--seed", 0]
-    run_cli(
-        [*g, "synth", "interaction", tmp_path / "raw", "--recordings", 4, "--duration", 50],
-        monkeypatch,
-        capsys,
-    )
-    run_cli([*g, "convert", "interaction", tmp_path / "raw"], monkeypatch, capsys)
-    run_cli([*g, "build-graphs"], monkeypatch, capsys)
-    run_cli([*g, "baselines"], monkeypatch, capsys)
+    run_cli([*g, "synth", "interaction", tmp_path / "raw", "--recordings", 4, "--duration", 50])
+    run_cli([*g, "convert", "interaction", tmp_path / "raw"])
+    run_cli([*g, "build-graphs"])
+    run_cli([*g, "baselines"])
     for extra in ([], ["--no-edge-data"]):
-        run_cli(
-            [*g, "train", "--model", "single", "--epochs", 25, "--patience", 25, *extra], monkeypatch, capsys
-        )
+        run_cli([*g, "train", "--model", "single", "--epochs", 25, "--patience", 25, *extra])
     out = tmp_path / "table.json"
-    run_cli([*g, "eval", "--report", "json", "--out", out], monkeypatch, capsys)
+    run_cli([*g, "eval", "--report", "json", "--out", out])
     rows = {r["model"]: r for r in json.loads(out.read_text())["rows"] if r["group"] == "all"}
     with_edges, without = rows["Single Step"], rows["Single Step (no edge data)"]
     assert with_edges["n"] == without["n"] > 1000

@@ -9,7 +9,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 import pytest
 
-from sgpred.datasets import adapter
+from sgpred.datasets import get_adapter
 from sgpred.datasets import interaction as ia
 from sgpred.errors import DataError
 from sgpred.tracks import TRACK_COLUMNS, read_scene, read_scenes, read_tracks, write_scenes_table
@@ -58,7 +58,7 @@ def convert(root: Path, out: Path, **kw) -> tuple[ia.Plan, ia.Totals]:
 
 
 def test_registry_imports_the_adapter():
-    assert adapter("interaction") is ia
+    assert get_adapter("interaction") is ia.ADAPTER
 
 
 def test_vehicles_and_pedestrians_of_one_recording_are_one_scene(tmp_path):

@@ -212,7 +212,7 @@ def test_ego_target_predicts_only_the_ego(tmp_path):
 def test_bad_input_is_a_clear_error(graphs, tmp_path):
     with pytest.raises(UsageError, match="consecutive frames"):
         train(_cfg(model="recurrent", seq=200), graphs, tmp_path)
-    with pytest.raises(UsageError, match="--seq applies"):
+    with pytest.raises(UsageError, match="seq: applies"):
         _cfg(model="single", seq=5)
     with pytest.raises(DataError, match="build-graphs"):
         train(_cfg(), tmp_path / "nothing", tmp_path)
