@@ -8,6 +8,7 @@ Results always come back in input order, so a stage's output does not depend on 
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Protocol, TypeVar
@@ -44,8 +45,30 @@ class ProcessPoolEngine:
             yield from map(fn, items)
             return
         ctx = mp.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(self.workers, len(items)), mp_context=ctx) as pool:
+        pool = ProcessPoolExecutor(
+            max_workers=min(self.workers, len(items)), mp_context=ctx, initializer=_ignore_interrupts
+        )
+        try:
             yield from pool.map(fn, items)
+        except BaseException:  # Ctrl-C, an error in a unit, or the caller closing the generator
+            _stop(pool)
+            raise
+        pool.shutdown(wait=True)
+
+
+def _ignore_interrupts() -> None:
+    """In a worker: Ctrl-C is the parent's to handle (it stops the pool), so workers print no traceback."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the workers now, without waiting for their current unit."""
+    processes = list(getattr(pool, "_processes", {}).values())  # private, but the only handle on them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+    for process in processes:
+        process.join(timeout=5)
 
 
 _ENGINES: dict[str, Callable[[int], Any]] = {

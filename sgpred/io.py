@@ -1,36 +1,111 @@
-"""Atomic writes: an interrupted stage never leaves a half-written file that a later stage would read."""
+"""Atomic writes: an interrupted stage never leaves a half-written file that a later stage would read.
+
+``atomic_path`` builds an output under a temporary folder beside it, ``.<name>.tmp-<host>-<pid>-<random>``,
+and renames it into place. A process killed outright (kill -9, power loss) leaves that folder behind;
+the next atomic write into the same folder removes the temporary folders of processes of this host that
+are gone (once per folder and process), and says so in a warning on the ``sgpred`` logger.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
+import logging
 import os
+import re
 import shutil
+import socket
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+log = logging.getLogger("sgpred")
+
+# .<name>.tmp-<host tag>-<pid>-<random> (this module's) and .<name>.old-<pid> (sgpred 0.1's renames)
+_TEMP_NAME = re.compile(r"^\..+\.(?:tmp-(?P<host>[0-9a-f]{8})-(?P<pid>\d+)-[a-z0-9_]+|old-(?P<old>\d+))$")
+_swept: set[str] = set()
+
+
+def host_tag() -> str:
+    """A short tag of this machine's name, so that a workspace on a shared disk keeps other hosts' temps."""
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:8]
+
+
+def process_alive(pid: int) -> bool:
+    """Whether process ``pid`` exists on this machine (one of another user counts as alive)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temps(folder: str | Path) -> list[str]:
+    """Remove the temporary outputs in ``folder`` left by processes of this host that are gone.
+
+    Returns one message per removed folder (each also logged as a warning); a live process's temporary
+    folder, another host's, and names this module did not make are left alone.
+    """
+    try:
+        entries = list(os.scandir(folder))
+    except (FileNotFoundError, NotADirectoryError):
+        return []
+    messages = []
+    mine = host_tag()
+    for entry in entries:
+        match = _TEMP_NAME.match(entry.name)
+        if match is None or (match["host"] is not None and match["host"] != mine):
+            continue
+        pid = int(match["pid"] or match["old"])
+        if process_alive(pid):
+            continue
+        if entry.is_dir(follow_symlinks=False):
+            shutil.rmtree(entry.path, ignore_errors=True)
+        else:
+            with contextlib.suppress(OSError):
+                os.unlink(entry.path)
+        if not os.path.lexists(entry.path):
+            messages.append(f"removed stale temporary folder {entry.path} (process {pid} is gone)")
+    for message in messages:
+        log.warning(message)
+    return messages
+
+
+def sweep_once(folder: str | Path) -> list[str]:
+    """``remove_stale_temps(folder)`` the first time this process asks for ``folder``; later: nothing."""
+    key = os.path.abspath(folder)
+    if key in _swept:
+        return []
+    _swept.add(key)
+    return remove_stale_temps(folder)
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``, else delete it.
 
-    Works for files and folders (an existing folder at ``path`` is replaced).
+    Works for files and folders (an existing folder at ``path`` is replaced). Stale temporary outputs of
+    dead processes in the same folder are removed first (see the module docstring).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.tmp-", dir=path.parent))
+    sweep_once(path.parent)
+    prefix = f".{path.name}.tmp-{host_tag()}-{os.getpid()}-"
+    tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
     target = tmp / path.name
     try:
         yield target
         if not target.exists():
             raise FileNotFoundError(f"nothing was written to {target}")
         if path.is_dir() and target.is_dir():
-            old = path.parent / f".{path.name}.old-{os.getpid()}"
-            path.rename(old)
+            path.rename(tmp / ".previous")  # removed with the temporary folder below
             target.rename(path)
-            shutil.rmtree(old, ignore_errors=True)
         else:
             os.replace(target, path)
     finally:
@@ -45,3 +120,30 @@ def write_json(path: str | Path, obj: Any) -> None:
 
 def read_json(path: str | Path) -> Any:
     return json.loads(Path(path).read_text())
+
+
+def check_writable(path: str | Path, *, folder: bool) -> Path:
+    """Refuse, before any work, an output that cannot be written, with a DataError naming ``path``: a
+    file where a folder is expected (``folder``) or a folder where a file is, a parent that is a file, or
+    a parent folder in which nothing can be created (permissions, a read-only or special file system).
+
+    Nothing is left behind: the nearest existing parent is probed with a temporary folder that is removed
+    at once (the missing parents are made later, by :func:`atomic_path`).
+    """
+    from sgpred.errors import DataError
+
+    path = Path(path)
+    if folder and path.exists() and not path.is_dir():
+        raise DataError("is a file, not a folder; give a folder for this output", path=path)
+    if not folder and path.is_dir():
+        raise DataError("is a folder; give a file name for this output", path=path)
+    parent = path.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise DataError(f"cannot be written: {parent} is a file, not a folder", path=path)
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".sgpred-probe-", dir=parent))
+    except OSError as exc:
+        raise DataError(f"cannot be written: {exc.strerror or exc} in {parent}", path=path) from exc
+    return path

@@ -1,9 +1,16 @@
 """The workspace: where stages find each other's outputs, and the manifests that let a stage skip itself.
 
 Every stage output folder holds ``manifest.json``: stage name, sgpred version, parameters, the fingerprints
-of its inputs, counts, timing, and its own fingerprint (which the next stage records as its input). A
-stage whose inputs and parameters are unchanged skips itself; ``--force`` reruns it. Outputs are built in
-a temporary folder and renamed into place, so an interrupted stage leaves nothing half-written.
+of its inputs, counts, timing, its own fingerprint (which the next stage records as its input) and a record
+of its output files (``outputs``: relative name -> size and content hash, see :func:`content_hash`). A
+stage whose inputs and parameters are unchanged and whose output files are as written skips itself;
+``--force`` reruns it. Outputs are built in a temporary folder and renamed into place, so an interrupted
+stage leaves nothing half-written.
+
+Two processes writing the same output folder take turns: a ``Stage`` holds a lock on the file
+``.<folder>.lock`` beside the folder (the ``filelock`` package) from its skip check to the end of its write;
+the second process waits (saying so on the ``sgpred`` logger) or, after ``set_lock_wait(False)``, stops
+with a DataError. The lock file is removed when the lock is released.
 """
 
 from __future__ import annotations
@@ -11,20 +18,24 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import os
+import threading
 import time
 from collections.abc import Iterator, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from sgpred import __version__
 from sgpred.errors import DataError
-from sgpred.io import atomic_path, read_json, write_json
+from sgpred.io import atomic_path, read_json, sweep_once, write_json
 
 DEFAULT_WORKSPACE = "sgpred-work"
 ENV_WORKSPACE = "SGPRED_WORKSPACE"
 MANIFEST = "manifest.json"
+
+log = logging.getLogger("sgpred")
 
 
 @dataclass(frozen=True)
@@ -90,20 +101,30 @@ class Manifest:
     created: str = ""
     duration_s: float = 0.0
     fingerprint: str = ""
+    outputs: dict[str, dict[str, Any]] = field(default_factory=dict)  # empty: not recorded (sgpred 0.1)
 
     @classmethod
     def load(cls, folder: str | Path) -> Manifest | None:
+        """The manifest in ``folder`` (None when there is none); a DataError when it cannot be read."""
         path = Path(folder) / MANIFEST
         if not path.exists():
             return None
         try:
             data = read_json(path)
-            return cls(**data)
-        except (json.JSONDecodeError, TypeError) as exc:
-            raise DataError(f"unreadable manifest: {exc}", path=path) from exc
+            if not isinstance(data, dict) or not isinstance(data.get("outputs", {}), dict):
+                raise TypeError("not a manifest object")
+            known = {f.name for f in fields(cls)}  # keys of a newer sgpred are ignored
+            return cls(**{k: v for k, v in data.items() if k in known})
+        except (ValueError, TypeError, IsADirectoryError) as exc:
+            raise DataError(
+                f"unreadable manifest ({exc}); rerun its stage with --force to rebuild the folder", path=path
+            ) from exc
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        data = asdict(self)
+        if not self.outputs:
+            del data["outputs"]  # a manifest without a record reads as before
+        return data
 
 
 def _canonical(obj: Any) -> str:
@@ -131,6 +152,165 @@ def fingerprint(path: str | Path) -> str:
     return h.hexdigest()[:16]
 
 
+# --- the record of a stage's output files -------------------------------------------------------------
+
+FULL_HASH_BYTES = 1 << 20  # files up to 1 MiB are hashed whole
+EDGE_BYTES = 64 << 10  # larger ones by their first and last 64 KiB (their size is recorded besides)
+
+
+def content_hash(path: str | Path, size: int | None = None) -> str:
+    """A cheap content hash: SHA-256 of the whole file up to ``FULL_HASH_BYTES``, else of its first and
+    last ``EDGE_BYTES`` (a truncated, extended or rewritten file changes its size, head or tail)."""
+    size = os.path.getsize(path) if size is None else size
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        if size <= FULL_HASH_BYTES:
+            h.update(f.read())
+        else:
+            h.update(f.read(EDGE_BYTES))
+            f.seek(size - EDGE_BYTES)
+            h.update(f.read(EDGE_BYTES))
+    return h.hexdigest()[:32]
+
+
+def record_outputs(folder: str | Path) -> dict[str, dict[str, Any]]:
+    """``{relative name: {"size", "hash"}}`` of every file under ``folder`` but its manifest, sorted."""
+    folder = Path(folder)
+    out = {}
+    for p in sorted(folder.rglob("*")):
+        rel = p.relative_to(folder).as_posix()
+        if rel != MANIFEST and p.is_file():
+            size = p.stat().st_size
+            out[rel] = {"size": size, "hash": content_hash(p, size)}
+    return out
+
+
+def changed_output(folder: str | Path, outputs: Mapping[str, Any]) -> str | None:
+    """The first output of ``outputs`` (a manifest's record) that is missing or changed under ``folder``,
+    as a one-line note ending in "rebuilding"; None when all are as written."""
+    folder = Path(folder)
+    for rel, rec in outputs.items():
+        path = folder / rel
+        if not path.is_file():
+            return f"{path} is missing; rebuilding"
+        try:
+            size = path.stat().st_size
+            same = size == rec["size"] and content_hash(path, size) == rec["hash"]
+        except (OSError, KeyError, TypeError):
+            same = False
+        if not same:
+            return f"{path} changed since it was written; rebuilding"
+    return None
+
+
+# --- one writer per output folder -----------------------------------------------------------------------
+
+_held_locks: dict[str, list[Any]] = {}  # lock file -> [FileLock, holds]: reentrant within a process
+_guard = threading.Lock()
+_wait_for_locks = True
+
+
+def set_lock_wait(wait: bool) -> None:
+    """Whether a stage waits for another process writing its output folder (True) or raises a DataError."""
+    global _wait_for_locks
+    _wait_for_locks = bool(wait)
+
+
+def lock_file(out_dir: str | Path) -> Path:
+    """The lock file of an output folder: ``.<name>.lock`` beside it."""
+    out_dir = Path(out_dir)
+    return out_dir.parent / f".{out_dir.name}.lock"
+
+
+def _flock_holders(path: str) -> list[int]:
+    """The processes holding an flock on the file ``path`` (from /proc/locks; empty where there is none)."""
+    try:
+        st = os.stat(path)
+        table = Path("/proc/locks").read_text()
+    except OSError:
+        return []
+    dev = f"{os.major(st.st_dev):02x}:{os.minor(st.st_dev):02x}:{st.st_ino}"
+    pids = []
+    for line in table.splitlines():
+        parts = line.split()
+        if "->" not in parts and len(parts) >= 6 and parts[1] == "FLOCK" and parts[5] == dev:
+            pids.append(int(parts[4]))
+    return pids
+
+
+def _holds_current_file(path: str) -> bool:
+    """After flock: whether ``path`` still names the inode this process locked, not one its previous
+    holder removed (True where /proc/locks cannot tell)."""
+    if not os.path.exists(path):
+        return False
+    holders = _flock_holders(path)
+    return not holders or os.getpid() in holders
+
+
+def _take(key: str, out_dir: Path) -> Any:
+    """Acquire the FileLock of ``key``, waiting (with a message) or raising as ``set_lock_wait`` says."""
+    from filelock import FileLock, Timeout
+
+    said = False
+    while True:
+        lock = FileLock(key)
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            holders = [p for p in _flock_holders(key) if p != os.getpid()]
+            who = f" (pid {holders[0]})" if holders else ""
+            if not _wait_for_locks:
+                raise DataError(
+                    f"another sgpred{who} is writing this folder; try again when it ends", path=out_dir
+                ) from None
+            if not said:
+                log.warning(f"waiting for another sgpred writing {out_dir}{who}", extra={"sgpred_live": True})
+                said = True
+            lock.acquire()
+        if _holds_current_file(key):
+            return lock
+        lock.release()  # the holder removed the file while we waited: lock the new one
+
+
+def acquire_output(out_dir: str | Path) -> None:
+    """Take the lock of ``out_dir`` (reentrant within this process; see the module docstring)."""
+    key = os.path.abspath(lock_file(out_dir))
+    with _guard:
+        if key in _held_locks:
+            _held_locks[key][1] += 1
+            return
+    Path(key).parent.mkdir(parents=True, exist_ok=True)
+    lock = _take(key, Path(out_dir))
+    with _guard:
+        _held_locks[key] = [lock, 1]
+
+
+def release_output(out_dir: str | Path) -> None:
+    """Give back one hold of ``out_dir``'s lock; the last one removes the lock file and unlocks it."""
+    key = os.path.abspath(lock_file(out_dir))
+    with _guard:
+        held = _held_locks.get(key)
+        if held is None:
+            return
+        held[1] -= 1
+        if held[1] > 0:
+            return
+        del _held_locks[key]
+    with contextlib.suppress(OSError):
+        os.unlink(key)  # while still locked: a waiter on this inode sees it gone and locks a new file
+    held[0].release()
+
+
+@contextlib.contextmanager
+def output_lock(out_dir: str | Path) -> Iterator[None]:
+    """``acquire_output`` / ``release_output`` around a block (e.g. for a folder written file by file)."""
+    acquire_output(out_dir)
+    try:
+        yield
+    finally:
+        release_output(out_dir)
+
+
 @dataclass
 class StageRun:
     """Handed to the body of a stage: write outputs under ``path``; fill ``counts`` and ``info``."""
@@ -152,6 +332,11 @@ class Stage:
             with stage.writing() as run:
                 ...  # write into run.path, set run.counts
         stage.manifest  # the manifest now on disk
+
+    ``up_to_date()`` takes the folder's lock and keeps it when the stage must run, until ``writing()``
+    ends. An unreadable old manifest is an error of ``up_to_date()`` only, so a forced run (which goes
+    straight to ``writing()``) rebuilds the folder. ``notes`` collects the one-line notes worth showing
+    (stale temporary folders removed, an output that changed since it was written); each is also logged.
     """
 
     def __init__(self, out_dir: str | Path, name: str, params: Mapping[str, Any], inputs: Mapping[str, str]):
@@ -159,9 +344,35 @@ class Stage:
         self.name = name
         self.params = json.loads(_canonical(dict(params)))
         self.inputs = dict(inputs)
-        self.manifest: Manifest | None = Manifest.load(self.out_dir)
+        self.notes: list[str] = []
+        self._held = False
+        self._manifest_error: DataError | None = None
+        self.manifest: Manifest | None = self._read_manifest()
 
-    def up_to_date(self) -> bool:
+    def _read_manifest(self) -> Manifest | None:
+        try:
+            manifest = Manifest.load(self.out_dir)
+        except DataError as exc:
+            self._manifest_error = exc
+            return None
+        self._manifest_error = None
+        return manifest
+
+    def _lock(self) -> None:
+        if not self._held:
+            acquire_output(self.out_dir)
+            self._held = True
+
+    def _unlock(self) -> None:
+        if self._held:
+            self._held = False
+            release_output(self.out_dir)
+
+    def __del__(self) -> None:  # a stage checked but never written gives its lock back
+        with contextlib.suppress(Exception):
+            self._unlock()
+
+    def _matches(self) -> bool:
         m = self.manifest
         return (
             m is not None
@@ -171,27 +382,61 @@ class Stage:
             and _canonical(m.inputs) == _canonical(self.inputs)
         )
 
+    def _intact(self) -> bool:
+        """Whether the recorded output files are as written (a manifest without a record: yes)."""
+        assert self.manifest is not None
+        problem = changed_output(self.out_dir, self.manifest.outputs)
+        if problem is not None:
+            self.notes.append(problem)
+            log.warning(problem)
+        return problem is None
+
+    def up_to_date(self) -> bool:
+        """Whether the output is current: same stage, version, parameters and inputs, files as written."""
+        self._lock()
+        try:
+            self.notes += sweep_once(self.out_dir.parent)
+            self.manifest = self._read_manifest()  # again: another process may have written it meanwhile
+            if self._manifest_error is not None:
+                raise self._manifest_error
+            current = self._matches() and self._intact()
+        except BaseException:
+            self._unlock()
+            raise
+        if current:
+            self._unlock()
+        return current
+
     @contextlib.contextmanager
     def writing(self) -> Iterator[StageRun]:
         start = time.time()
-        with atomic_path(self.out_dir) as tmp:
-            tmp.mkdir(parents=True)
-            run = StageRun(tmp)
-            yield run
-            body = {"stage": self.name, "params": self.params, "inputs": self.inputs, "counts": run.counts}
-            manifest = Manifest(
-                stage=self.name,
-                version=__version__,
-                params=self.params,
-                inputs=self.inputs,
-                counts=json.loads(_canonical(run.counts)),
-                info=json.loads(_canonical(run.info)),
-                created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                duration_s=round(time.time() - start, 3),
-                fingerprint=hashlib.sha256(_canonical(body).encode()).hexdigest()[:16],
-            )
-            write_json(tmp / MANIFEST, manifest.to_dict())
-        self.manifest = manifest
+        self._lock()
+        try:
+            self.notes += sweep_once(self.out_dir.parent)
+            with atomic_path(self.out_dir) as tmp:
+                tmp.mkdir(parents=True)
+                run = StageRun(tmp)
+                yield run
+                manifest = self._new_manifest(run, start)
+                write_json(tmp / MANIFEST, manifest.to_dict())
+            self.manifest, self._manifest_error = manifest, None
+        finally:
+            self._unlock()
+
+    def _new_manifest(self, run: StageRun, start: float) -> Manifest:
+        body = {"stage": self.name, "params": self.params, "inputs": self.inputs, "counts": run.counts}
+        return Manifest(
+            stage=self.name,
+            version=__version__,
+            params=self.params,
+            inputs=self.inputs,
+            counts=json.loads(_canonical(run.counts)),
+            info=json.loads(_canonical(run.info)),
+            created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            duration_s=round(time.time() - start, 3),
+            fingerprint=hashlib.sha256(_canonical(body).encode()).hexdigest()[:16],
+            outputs=record_outputs(run.path),
+        )
 
 
 def require_stage_output(folder: str | Path, stage: str | tuple[str, ...], hint: str) -> Manifest:
@@ -229,3 +474,18 @@ def refuse_foreign_folder(out_dir: str | Path, *, dataset: str | None = None, fo
             f"{out_dir} holds {other} tracks; converting {dataset} would replace them. Choose another "
             f"out folder (e.g. WORKSPACE/tracks-{dataset}) or workspace, or force to replace them",
         )
+
+
+def check_output(stage: Stage) -> None:
+    """Before ``stage.up_to_date()`` and ``writing()`` (both lock and write beside the folder): refuse an
+    output folder that holds another stage's output or that cannot be written (a file, a parent that is
+    a file, no permission), in one line naming it."""
+    from sgpred.errors import UsageError
+    from sgpred.io import check_writable
+
+    if stage.manifest is not None and stage.manifest.stage != stage.name:
+        raise UsageError(
+            f"holds the output of {stage.manifest.stage}, not {stage.name}; choose another folder",
+            path=stage.out_dir,
+        )
+    check_writable(stage.out_dir, folder=True)

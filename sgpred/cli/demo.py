@@ -76,18 +76,24 @@ def demo_command(
     sequences: int = typer.Option(10, "--sequences", min=3, help="PandaSet-format sequences (scenes)."),
 ) -> None:
     """Run the demo's stage commands in-process, showing each, then eval over all runs."""
-    from sgpred.cli import app
+    from sgpred.cli import invoke
     from sgpred.cli._common import console, state
+    from sgpred.io import check_writable
     from sgpred.workspace import Workspace
 
     st = state(ctx)
-    ws = st.ws.root
+    ws = check_writable(st.ws.root, folder=True)  # a workspace that is a file: one line, before any stage
     for title, argv in pipeline(ws, seed=st.seed, epochs=epochs, recordings=recordings, sequences=sequences):
         console.rule(f"[bold]{title}")
         console.print(f"$ sgpred {' '.join(argv)}", style="dim", highlight=False)
-        app([*(["--quiet"] if st.quiet else []), *argv], standalone_mode=False, prog_name="sgpred")
+        if code := invoke(argv):  # the global flags are inherited; Ctrl-C and errors propagate
+            raise typer.Exit(code)
     console.rule("[bold]Table 1")
     runs = [
-        str(p) for work in ("interaction", "pandaset") for p in sorted(Workspace(ws / work).runs.iterdir())
+        str(p)
+        for work in ("interaction", "pandaset")
+        for p in sorted(Workspace(ws / work).runs.iterdir())
+        if not p.name.startswith(".")
     ]
-    app(["--workspace", str(ws), "eval", *runs, "--report", "markdown"], standalone_mode=False)
+    if code := invoke(["--workspace", str(ws), "eval", *runs, "--report", "markdown"]):
+        raise typer.Exit(code)

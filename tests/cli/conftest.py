@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from pathlib import Path
 
 import pytest
 
@@ -26,3 +27,15 @@ def sgpred_cli(monkeypatch, capsys) -> Callable[..., tuple[int, str, str]]:
         return code, captured.out, captured.err
 
     return run
+
+
+@pytest.fixture(scope="session")
+def synth_tracks(tmp_path_factory) -> Path:
+    """A workspace holding the converted tracks of one short synthetic INTERACTION recording (shared by
+    the tests: copy it before changing it)."""
+    from sgpred import api
+
+    ws = tmp_path_factory.mktemp("synth-tracks")
+    api.synth("interaction", ws / "raw", workspace=ws, duration=12.0, vehicles=6, pedestrians=1)
+    api.convert("interaction", ws / "raw", workspace=ws)
+    return ws
