@@ -35,6 +35,14 @@ SplitOption = Annotated[
     ),
 ]
 NoSplitOption = Annotated[bool, typer.Option("--no-split", help="Set no train/val split.")]
+TestScenarioOption = Annotated[
+    bool,
+    typer.Option(
+        "--include-test-scenario",
+        help="Also convert the devkit's synthetic .TestScenarioForScripts recording (left out by default: "
+        "it is not traffic).",
+    ),
+]
 
 
 def register(sub: typer.Typer, name: str) -> None:
@@ -48,6 +56,7 @@ def convert_interaction(
     maps: MapsOption = None,
     split: SplitOption = None,
     no_split: NoSplitOption = False,
+    include_test_scenario: TestScenarioOption = False,
     force: ForceOption = False,
 ) -> None:
     """Convert INTERACTION recordings (vehicles, pedestrians, v1.2 cases) to the track table."""
@@ -61,6 +70,7 @@ def convert_interaction(
         maps=maps,
         split="auto" if split is None else split,
         no_split=no_split,
+        include_test_scenario=include_test_scenario,
     )
 
 

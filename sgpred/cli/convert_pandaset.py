@@ -92,6 +92,7 @@ def summary_rows(result: Any, max_range: float) -> dict[str, Any]:
         "rows": counts["rows"],
         "cuboids read": counts["cuboids_in"],
         "static dropped": counts["dropped_static"],
+        "invalid dropped": counts.get("dropped_invalid", 0),
         f"beyond {max_range:g} m dropped": counts["dropped_range"],
         "velocity runs filtered": counts["filtered_runs"],
         "  too short: plain differences": counts["short_runs"],

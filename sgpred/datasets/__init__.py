@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 DATASETS: dict[str, str] = {
     "interaction": "sgpred.datasets.interaction:ADAPTER",
     "pandaset": "sgpred.datasets.pandaset:ADAPTER",
+    "argoverse2": "sgpred.datasets.argoverse2:ADAPTER",
 }
 
 

@@ -13,6 +13,7 @@ A new dataset is one module with an adapter object and one line in ``sgpred.data
 from __future__ import annotations
 
 import dataclasses
+import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,3 +115,17 @@ def check_path(key: str, value: Any, *, optional: bool = False) -> Path | None:
     if isinstance(value, str) and value:
         return Path(value)
     raise OptionError(key, f"must be a path, not {type(value).__name__} {value!r}")
+
+
+def walk_files(root: Path, match: Callable[[str], bool]) -> list[Path]:
+    """The files under folder ``root`` whose name ``match``es, sorted by path. Symlinked folders are
+    followed (``Path.rglob`` does not enter them in Python 3.11), except a link back to a folder on its own
+    walk path (a loop); a folder linked twice is walked twice."""
+    found: list[Path] = []
+    chains: dict[str, frozenset[str]] = {}  # walked folder -> real paths of it and its walked ancestors
+    for folder, dirs, files in os.walk(str(Path(root)), followlinks=True):
+        parent = chains.get(os.path.dirname(folder), frozenset())
+        chain = chains[folder] = parent | {os.path.realpath(folder)}
+        dirs[:] = [d for d in dirs if os.path.realpath(os.path.join(folder, d)) not in chain]
+        found.extend(Path(folder, name) for name in files if match(name))
+    return sorted(p for p in found if p.is_file())

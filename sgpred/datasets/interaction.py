@@ -14,8 +14,9 @@ split list) returns a ``Plan`` of ``Job``s; ``convert_job`` reads one job's CSVs
 column types), cleans them with vectorised numpy, and writes its scenes straight into the output folder:
 read -> drop faulty rows -> sort -> drop duplicate rows -> map agent types -> cut cases -> write.
 
-Row faults that lose nothing valid (NaN/empty positions or velocities, missing ids, exact duplicate
-rows) drop the row and are counted by reason; everything else (a missing column, a non-numeric value, an
+Row faults that lose nothing valid (NaN/empty positions or velocities, values beyond the physical
+bounds of ``sgpred.datasets.bounds``, missing ids, exact duplicate rows) drop the row and are counted by
+reason; everything else (a missing column, a non-numeric value, an
 empty file, conflicting duplicate (track, frame) rows, no recordings at all) is a ``DataError`` naming
 the file and the line or column.
 """
@@ -23,6 +24,7 @@ the file and the line or column.
 from __future__ import annotations
 
 import hashlib
+import os
 import re
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
@@ -36,8 +38,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
+from sgpred.datasets import bounds
 from sgpred.datasets import interaction_v12 as v12
-from sgpred.datasets.base import ConvertSummary, DatasetAdapter, check_path
+from sgpred.datasets.base import ConvertSummary, DatasetAdapter, check_path, walk_files
 from sgpred.datasets.interaction_csv import Layout, TrackFile, detect_layout, read_header, read_source
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool
@@ -71,25 +74,36 @@ class DropReason(StrEnum):
     MISSING_ID = "missing_id"  # empty track_id, frame_id, timestamp_ms or case_id
     NAN_POSITION = "nan_position"  # x or y empty / NaN / infinite
     NAN_VELOCITY = "nan_velocity"  # vx or vy empty / NaN / infinite
+    POSITION_OUT_OF_RANGE = bounds.POSITION_OUT_OF_RANGE  # |x| or |y| > bounds.MAX_ABS_POSITION
+    VELOCITY_OUT_OF_RANGE = bounds.VELOCITY_OUT_OF_RANGE  # hypot(vx, vy) > bounds.MAX_SPEED
+    BAD_SIZE = bounds.BAD_SIZE  # length or width given but infinite or not in (0, bounds.MAX_SIZE]
     DUPLICATE_ROW = "duplicate_row"  # an exact repeat of an earlier (track, frame) row
 
 
 _TRACK_FILE = re.compile(r"^(?:vehicle|pedestrian)_tracks_(\d+)$")
 _VAL_ENTRY = re.compile(r"^vehicle_tracks_(\d+)(?:\.csv)?$")
+_VAL_LIST = re.compile(r"validation-set-list.*\.txt\Z", re.S)
+
+# The official devkit's synthetic test recording (recorded_trackfiles/.TestScenarioForScripts/): not
+# traffic, left out unless asked for (``include_test_scenario``) or named as ROOT itself.
+TEST_SCENARIO = ".TestScenarioForScripts"
 
 
 @dataclass(frozen=True)
 class ConvertOptions:
     """Parameters of the conversion. ``maps``: folder of ``<location>.osm`` (default: a ``maps/`` folder
     beside the recordings); ``split``: the official validation list, or ``"auto"`` for one found under
-    the root; ``no_split``: set no train/val split."""
+    the root; ``no_split``: set no train/val split; ``include_test_scenario``: convert the devkit's
+    synthetic test recording (``TEST_SCENARIO``) too."""
 
     maps: Path | None = None
     split: Path | str = AUTO
     no_split: bool = False
+    include_test_scenario: bool = False
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "maps", check_path("maps", self.maps, optional=True))
+        check_bool("include_test_scenario", self.include_test_scenario)
         if not (isinstance(self.split, str) and self.split == AUTO):
             object.__setattr__(self, "split", check_path("split", self.split))
         check_bool("no_split", self.no_split)
@@ -182,18 +196,22 @@ def parse_validation_list(path: Path) -> frozenset[tuple[str, str]]:
 
 
 def find_map(location: str, near: Path, root: Path, maps_dir: Path | None) -> Path | None:
-    """``maps_dir/<location>.osm``, else ``maps/<location>.osm`` in a folder from ``near`` up to root's parent."""
+    """``maps_dir/<location>.osm``, else ``maps/<location>.osm`` in a folder from ``near`` up to root's parent.
+
+    The folders are walked as named (a symlinked location folder is looked up beside its link, not its
+    target); the path returned has its folders resolved.
+    """
     if not location:
         return None
     if maps_dir is not None:
         candidate = maps_dir / f"{location}.osm"
         return candidate.resolve() if candidate.is_file() else None
-    stop = root.resolve().parent
-    folder = near.resolve()
+    stop = Path(os.path.abspath(root)).parent
+    folder = Path(os.path.abspath(near))
     while True:
         candidate = folder / "maps" / f"{location}.osm"
         if candidate.is_file():
-            return candidate
+            return Path(os.path.realpath(folder)) / "maps" / f"{location}.osm"
         if folder == stop or folder.parent == folder:
             return None
         folder = folder.parent
@@ -217,8 +235,9 @@ class _MapLookup:
 
 
 def _track_csvs(root: Path) -> list[Path]:
-    """``root`` itself when it is a file, else every CSV under it; DataError when there is none."""
-    csvs = [root] if root.is_file() else sorted(p for p in root.rglob("*.csv") if p.is_file())
+    """``root`` itself when it is a file, else every CSV under it (symlinked folders followed); DataError
+    when there is none."""
+    csvs = [root] if root.is_file() else walk_files(root, lambda name: name.endswith(".csv"))
     if not csvs:
         raise DataError("no INTERACTION recordings (*.csv) found", path=root)
     return csvs
@@ -227,7 +246,7 @@ def _track_csvs(root: Path) -> list[Path]:
 def _split_file(root: Path, split: str | Path | None) -> Path | None:
     """The validation list to use: ``"auto"`` takes the first ``validation-set-list*.txt`` under root."""
     if split == AUTO:
-        lists = [] if root.is_file() else sorted(root.rglob("validation-set-list*.txt"))
+        lists = [] if root.is_file() else walk_files(root, lambda name: _VAL_LIST.match(name) is not None)
         return lists[0] if lists else None
     if split is None:
         return None
@@ -296,12 +315,18 @@ def _check_unique_scenes(jobs: Sequence[Job]) -> None:
 
 
 def discover(
-    root: str | Path, *, maps_dir: str | Path | None = None, split: str | Path | None = AUTO
+    root: str | Path,
+    *,
+    maps_dir: str | Path | None = None,
+    split: str | Path | None = AUTO,
+    include_test_scenario: bool = False,
 ) -> Plan:
     """Find every INTERACTION track file under ``root`` (or ``root`` itself when it is a file).
 
     ``split``: ``"auto"`` uses an official ``validation-set-list*.txt`` under ``root`` when there is one;
     a path uses that file; ``None`` sets no split (v1.2 files still take theirs from the file name).
+    The devkit's test recording (``TEST_SCENARIO``) is left out with a warning unless
+    ``include_test_scenario`` or ``root`` lies in its folder.
     """
     root = Path(root)
     if not root.exists():
@@ -309,19 +334,53 @@ def discover(
     maps_folder = None if maps_dir is None else Path(maps_dir)
     if maps_folder is not None and not maps_folder.is_dir():
         raise DataError("maps folder not found", path=maps_folder)
+    warnings: list[str] = []
     csvs = _track_csvs(root)
+    if not include_test_scenario and TEST_SCENARIO not in Path(os.path.abspath(root)).parts:
+        csvs = _leave_out_test_scenario(root, csvs, warnings)
     base = root.parent if root.is_file() else root
     split_file = _split_file(root, split)
     val = parse_validation_list(split_file) if split_file is not None else None
     recordings, singles = _group_files(csvs)
     maps = _MapLookup(base, maps_folder)
-    warnings: list[str] = []
     jobs = _recording_jobs(recordings, val, maps) + _v12_jobs(singles, maps, warnings)
     _check_unique_scenes(jobs)
+    warnings.extend(_missing_map_warnings(maps, base))
+    return Plan(root, tuple(jobs), {k: v for k, v in maps.found.items() if k}, split_file, tuple(warnings))
+
+
+def _leave_out_test_scenario(root: Path, csvs: list[Path], warnings: list[str]) -> list[Path]:
+    """``csvs`` less the files of the devkit's test recording (a warning says so); DataError when
+    nothing else is left."""
+    kept = [p for p in csvs if p.parent.name != TEST_SCENARIO]
+    if len(kept) < len(csvs):
+        warnings.append(
+            f"left out {len(csvs) - len(kept)} file(s) of {TEST_SCENARIO}, the devkit's synthetic test "
+            "recording (not traffic); convert with --include-test-scenario to keep it"
+        )
+    if not kept:
+        raise DataError(
+            f"no INTERACTION recordings (*.csv) found besides the devkit's {TEST_SCENARIO} "
+            "(convert with --include-test-scenario to convert it)",
+            path=root,
+        )
+    return kept
+
+
+def _missing_map_warnings(maps: _MapLookup, base: Path) -> list[str]:
+    """One warning per location without a map, saying where it was looked for and how to give one."""
+    warnings = []
     for location, path in sorted(maps.found.items()):
         if location and path is None:
-            warnings.append(f"no Lanelet2 map found for location {location!r} (build-graphs needs one)")
-    return Plan(root, tuple(jobs), {k: v for k, v in maps.found.items() if k}, split_file, tuple(warnings))
+            if maps.maps_dir is not None:
+                where = f"{maps.maps_dir / (location + '.osm')} does not exist"
+            else:
+                where = f"no maps/{location}.osm in the recordings' folder or above it, up to {base.parent}"
+            warnings.append(
+                f"no Lanelet2 map found for location {location!r} ({where}); build-graphs needs one: "
+                "give a maps folder (--maps), or build with --allow-missing-maps to infer lanes"
+            )
+    return warnings
 
 
 # ------------------------------------------------------------------------------------------------ reading
@@ -402,10 +461,14 @@ def _row_faults(table: pa.Table, group_keys: Sequence[str] = ()) -> np.ndarray:
     )
     for key in group_keys:
         missing |= ~_finite(table[key])
-    checks = [
+    x, y, vx, vy = (_floats(table[c]) for c in ("x", "y", "vx", "vy"))
+    checks = [  # in DropReason order
         missing,
-        ~(_finite(table["x"]) & _finite(table["y"])),
-        ~(_finite(table["vx"]) & _finite(table["vy"])),
+        ~(np.isfinite(x) & np.isfinite(y)),
+        ~(np.isfinite(vx) & np.isfinite(vy)),
+        ~bounds.position_in_range(x, y),
+        ~bounds.speed_in_range(vx, vy),
+        ~(bounds.size_ok(_floats(table["length"])) & bounds.size_ok(_floats(table["width"]))),
     ]
     for code in range(len(checks) - 1, -1, -1):  # the first listed reason wins
         reason[checks[code]] = code
@@ -732,10 +795,16 @@ class InteractionAdapter:
             "root": str(Path(root).resolve()),
             "maps": None if options.maps is None else str(options.maps.resolve()),
             "split": "none" if options.no_split else (AUTO if split == AUTO else str(Path(split).resolve())),
+            "include_test_scenario": options.include_test_scenario,
         }
 
     def discover(self, root: Path, options: ConvertOptions) -> Plan:
-        return discover(root, maps_dir=options.maps, split=options.split_list)
+        return discover(
+            root,
+            maps_dir=options.maps,
+            split=options.split_list,
+            include_test_scenario=options.include_test_scenario,
+        )
 
     def input_fingerprints(self, plan: Plan) -> dict[str, str]:
         return input_fingerprints(plan)

@@ -19,8 +19,10 @@ Conventions (checked on the real frame in tests):
 - Velocities are computed on whole tracks first; only then are objects farther than ``max_range`` from the
   ego (in that frame) dropped, so the cut does not shorten the filter's input.
 
-Bad input (no poses, an unreadable pickle or one that is not a DataFrame, missing columns, NaN boxes,
-frame counts that do not match the poses or timestamps) raises ``DataError`` naming the file.
+Bad input (no poses, an unreadable pickle or one that is not a DataFrame, missing columns, non-numeric
+boxes, frame counts that do not match the poses or timestamps) raises ``DataError`` naming the file. A box
+that is NaN, infinite or beyond the physical bounds of ``sgpred.datasets.bounds`` (and, after the
+velocities, a row faster than its speed bound) is dropped and counted by reason (``BOX_FAULTS``).
 """
 
 from __future__ import annotations
@@ -37,7 +39,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sgpred.datasets import bounds
 from sgpred.datasets.base import ConvertSummary, DatasetAdapter, UnitPlan
+from sgpred.datasets.bounds import DropTally
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.tracks import AgentType, MotionState, safe_scene_id, to_table, wrap_angle, write_scene
@@ -95,6 +99,10 @@ EGO_MOVING_SPEED = 0.3  # m/s; the ego's motion_state is "moving" at or above, "
 
 _FRAME_FILE = re.compile(r"^(\d+)\.pkl(\.gz)?$")
 
+# Why a cuboid was dropped (the first listed fault wins), as INTERACTION's reasons where they agree; after
+# the velocities, rows faster than sgpred.datasets.bounds.MAX_SPEED are dropped as velocity_out_of_range.
+BOX_FAULTS = ("nan_position", bounds.POSITION_OUT_OF_RANGE, bounds.BAD_SIZE, "nan_heading")
+
 
 @dataclass(frozen=True)
 class ConvertOptions:
@@ -137,6 +145,8 @@ class SequenceResult:
     short_runs: int = 0  # too short to filter: plain differences
     single_frame_runs: int = 0  # velocity 0
     unknown_labels: Counter[str] = field(default_factory=Counter)
+    dropped: dict[str, int] = field(default_factory=dict)  # faulty rows by reason (BOX_FAULTS, speed)
+    first_dropped: dict[str, str] = field(default_factory=dict)  # reason -> "file row N (uuid ...)"
 
 
 # --- discovery -------------------------------------------------------------------------------------
@@ -144,17 +154,37 @@ class SequenceResult:
 
 def find_sequences(root: str | Path) -> list[Path]:
     """Sequence folders under ``root`` (or ``root`` itself when it is one), sorted by name."""
+    return discover_sequences(root)[0]
+
+
+def discover_sequences(root: str | Path) -> tuple[list[Path], list[Path]]:
+    """(sequence folders, other folders) under ``root``, sorted by name: a sequence has
+    ``annotations/cuboids/`` (symlinked folders are followed); the other folders (hidden ones not
+    listed) are skipped.
+    ``root`` itself is the one sequence when it is one; DataError when there is none."""
     root = Path(root)
     if not root.exists():
         raise DataError("not found", path=root)
     if (root / "annotations" / "cuboids").is_dir():
-        return [root]
+        return [root], []
     if not root.is_dir():
         raise DataError("expected a PandaSet folder (sequences 001/, 002/, ...)", path=root)
-    seqs = sorted(d for d in root.iterdir() if d.is_dir() and (d / "annotations" / "cuboids").is_dir())
+    folders = sorted(d for d in root.iterdir() if d.is_dir())
+    seqs = [d for d in folders if (d / "annotations" / "cuboids").is_dir()]
     if not seqs:
         raise DataError("no PandaSet sequences here (folders with annotations/cuboids/)", path=root)
-    return seqs
+    return seqs, [d for d in folders if d not in seqs and not d.name.startswith(".")]
+
+
+def skipped_warning(skipped: Sequence[Path]) -> list[str]:
+    """The warning for folders beside the sequences that have no cuboid annotations (none: no warning)."""
+    if not skipped:
+        return []
+    names = ", ".join(d.name for d in skipped[:5]) + (", ..." if len(skipped) > 5 else "")
+    return [
+        f"skipped {len(skipped)} folder(s) in {skipped[0].parent} without annotations/cuboids/ "
+        f"(no labels to convert): {names}"
+    ]
 
 
 def frame_files(seq: Path) -> list[Path]:
@@ -206,6 +236,11 @@ def read_poses(seq: Path) -> np.ndarray:
         out[i] = (x, y, yaw_q + math.pi / 2)
     if not np.isfinite(out).all():
         raise DataError("non-finite ego pose", path=path, key=int(np.where(~np.isfinite(out).all(1))[0][0]))
+    far = ~bounds.position_in_range(out[:, 0], out[:, 1])
+    if far.any():
+        raise DataError(
+            f"ego pose beyond {bounds.MAX_ABS_POSITION:g} m", path=path, key=int(np.flatnonzero(far)[0])
+        )
     out[:, 2] = wrap_angle(out[:, 2])
     return out
 
@@ -229,8 +264,9 @@ def read_timestamps(seq: Path) -> np.ndarray:
     return t
 
 
-def read_cuboids(path: Path) -> pd.DataFrame:
-    """One frame's cuboid DataFrame, checked: required columns, numeric finite boxes, unique uuids."""
+def read_cuboids(path: Path, drops: DropTally | None = None) -> pd.DataFrame:
+    """One frame's cuboid DataFrame, checked: required columns, numeric boxes, unique uuids. Boxes that
+    are NaN, infinite or beyond the physical bounds (``box_faults``) are dropped, counted in ``drops``."""
     try:
         df = pd.read_pickle(path)
     except Exception as exc:  # noqa: BLE001  (any unpickling failure is bad input)
@@ -243,23 +279,43 @@ def read_cuboids(path: Path) -> pd.DataFrame:
     df = df.reset_index(drop=True)
     for c in BOX_COLUMNS:
         values = pd.to_numeric(df[c], errors="coerce").astype(np.float64)
-        bad = np.where(~np.isfinite(values.to_numpy()))[0]
+        bad = np.flatnonzero(values.isna().to_numpy() & df[c].notna().to_numpy())
         if bad.size:
             i = int(bad[0])
             raise DataError(
-                f"NaN or non-numeric {c} ({df[c].iloc[i]!r}; uuid {df['uuid'].iloc[i]})",
-                path=path,
-                key=f"row {i}",
+                f"non-numeric {c} ({df[c].iloc[i]!r}; uuid {df['uuid'].iloc[i]})", path=path, key=f"row {i}"
             )
         df[c] = values
-    if (df["dimensions.x"] <= 0).any() or (df["dimensions.y"] <= 0).any():
-        i = int(np.where((df["dimensions.x"] <= 0) | (df["dimensions.y"] <= 0))[0][0])
-        raise DataError(f"box with non-positive size (uuid {df['uuid'].iloc[i]})", path=path, key=f"row {i}")
+    fault = box_faults(df)
+    if (fault >= 0).any():
+        for code in np.unique(fault[fault >= 0]):
+            rows = np.flatnonzero(fault == code)
+            if drops is not None:
+                drops.add(
+                    BOX_FAULTS[code], len(rows), f"{path} row {rows[0]} (uuid {df['uuid'].iloc[rows[0]]})"
+                )
+        df = df[fault < 0].reset_index(drop=True)
     dup = df["uuid"].duplicated()
     if dup.any():
         i = int(np.where(dup)[0][0])
         raise DataError(f"uuid {df['uuid'].iloc[i]} twice in one frame", path=path, key=f"row {i}")
     return df
+
+
+def box_faults(df: pd.DataFrame) -> np.ndarray:
+    """(N,) int: index into BOX_FAULTS of each cuboid's first fault, -1 for a good one."""
+    x, y = df["position.x"].to_numpy(), df["position.y"].to_numpy()
+    dx, dy = df["dimensions.x"].to_numpy(), df["dimensions.y"].to_numpy()
+    checks = [  # in BOX_FAULTS order
+        ~(np.isfinite(x) & np.isfinite(y)),
+        ~bounds.position_in_range(x, y),
+        ~(np.isfinite(dx) & np.isfinite(dy) & bounds.size_ok(dx) & bounds.size_ok(dy)),
+        ~np.isfinite(df["yaw"].to_numpy()),
+    ]
+    fault: np.ndarray = np.full(len(df), -1, dtype=np.int64)
+    for code in range(len(checks) - 1, -1, -1):  # the first listed fault wins
+        fault[checks[code]] = code
+    return fault
 
 
 # --- velocity ---------------------------------------------------------------------------------------
@@ -300,8 +356,11 @@ def velocities(t: np.ndarray, xy: np.ndarray, order: int, cutoff_hz: float) -> t
 # --- one sequence -----------------------------------------------------------------------------------
 
 
-def read_sequence(seq: Path) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
-    """All cuboids of a sequence (with a ``frame`` column), the ego poses (F, 3) and timestamps (F,)."""
+def read_sequence(
+    seq: Path, drops: DropTally | None = None
+) -> tuple[pd.DataFrame, np.ndarray, np.ndarray, list[Path]]:
+    """All cuboids of a sequence (with a ``frame`` column; faulty boxes dropped into ``drops``), the ego
+    poses (F, 3), the timestamps (F,) and the cuboid files (F,)."""
     files = frame_files(seq)
     poses = read_poses(seq)
     t = read_timestamps(seq)
@@ -315,7 +374,7 @@ def read_sequence(seq: Path) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
         )
     frames = []
     for i, path in enumerate(files):
-        df = read_cuboids(path)
+        df = read_cuboids(path, drops)
         cols = [c for c in (*REQUIRED_COLUMNS, *OPTIONAL_COLUMNS) if c in df.columns]
         df = df[cols].copy()
         df["frame"] = i
@@ -324,7 +383,7 @@ def read_sequence(seq: Path) -> tuple[pd.DataFrame, np.ndarray, np.ndarray]:
     for c in OPTIONAL_COLUMNS:
         if c not in cub.columns:
             cub[c] = None
-    return cub, poses, t
+    return cub, poses, t, files
 
 
 def drop_static(cub: pd.DataFrame, keep_static: bool) -> tuple[pd.DataFrame, pd.Series, int]:
@@ -417,6 +476,17 @@ def add_velocities(df: pd.DataFrame, vel: np.ndarray) -> None:
     )
 
 
+def drop_fast(df: pd.DataFrame, files: Sequence[Path], drops: DropTally) -> pd.DataFrame:
+    """The rows at most sgpred.datasets.bounds.MAX_SPEED fast; the others are counted in ``drops``."""
+    fast = ~bounds.speed_in_range(df["vx"].to_numpy(), df["vy"].to_numpy())
+    if not fast.any():
+        return df
+    i = int(np.flatnonzero(fast)[0])
+    where = f"{files[int(df['frame'].iloc[i])]} (track {df['track_id'].iloc[i]})"
+    drops.add(bounds.VELOCITY_OUT_OF_RANGE, int(fast.sum()), where)
+    return df[~fast].reset_index(drop=True)
+
+
 def cut_range(df: pd.DataFrame, poses: np.ndarray, max_range: float) -> tuple[pd.DataFrame, int]:
     """The rows within ``max_range`` of the ego in the same frame (the ego itself is at distance 0), and
     how many were dropped."""
@@ -430,12 +500,14 @@ def cut_range(df: pd.DataFrame, poses: np.ndarray, max_range: float) -> tuple[pd
 def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, SequenceResult]:
     """One sequence as track rows (TRACK_COLUMNS order) and its counts; nothing is written.
 
-    read -> drop static -> object and ego rows -> velocities on whole tracks -> range cut -> timestamps.
+    read (faulty boxes dropped) -> drop static -> object and ego rows -> velocities on whole tracks ->
+    drop rows beyond the speed bound -> range cut -> timestamps.
     """
     seq = Path(seq)
-    cub, poses, t = read_sequence(seq)
+    drops = DropTally()
+    cub, poses, t, files = read_sequence(seq, drops)
     scene = safe_scene_id(DATASET, seq.name)
-    res = SequenceResult(scene={}, frames=len(t), cuboids_in=len(cub))
+    res = SequenceResult(scene={}, frames=len(t), cuboids_in=len(cub) + sum(drops.counts.values()))
     cub, labels, res.dropped_static = drop_static(cub, opts.keep_static)
     res.unknown_labels = unknown_labels(labels)
     obj = object_rows(cub, labels)
@@ -450,6 +522,8 @@ def convert_sequence(seq: Path, opts: ConvertOptions) -> tuple[pd.DataFrame, Seq
         kinds["single"],
     )
     add_velocities(df, vel)
+    df = drop_fast(df, files, drops)
+    res.dropped, res.first_dropped = dict(sorted(drops.counts.items())), dict(sorted(drops.first.items()))
     df, res.dropped_range = cut_range(df, poses, opts.max_range)
     df["timestamp_ms"] = np.rint(t[df["frame"].to_numpy()] * 1000.0).astype(np.int64)
     df["dataset"], df["scene"], df["location"] = DATASET, scene, ""
@@ -487,12 +561,16 @@ def convert_job(job: Job) -> SequenceResult:
 def totals(results: list[SequenceResult]) -> dict[str, Any]:
     """Counts over all sequences, for the manifest and the summary."""
     unknown: Counter = Counter()
+    dropped: Counter = Counter()
     for r in results:
         unknown.update(r.unknown_labels)
+        dropped.update(r.dropped)
     keys = ("frames", "tracks", "rows", "cuboids_in", "dropped_static", "dropped_range", "filtered_runs",
             "short_runs", "single_frame_runs")  # fmt: skip
     out = {"scenes": len(results), **{k: sum(getattr(r, k) for r in results) for k in keys}}
     out["unknown_labels"] = dict(sorted(unknown.items()))
+    out["dropped_invalid"] = sum(dropped.values())
+    out["dropped_by_reason"] = dict(sorted(dropped.items()))
     return out
 
 
@@ -539,8 +617,8 @@ class PandaSetAdapter:
         return params(root, options)
 
     def discover(self, root: Path, options: ConvertOptions) -> UnitPlan:
-        seqs = tuple(find_sequences(root))
-        return UnitPlan(Path(root), seqs, seqs)
+        seqs, skipped = discover_sequences(root)
+        return UnitPlan(Path(root), tuple(seqs), tuple(seqs), tuple(skipped_warning(skipped)))
 
     def input_fingerprints(self, plan: UnitPlan) -> dict[str, str]:
         return {"root": input_fingerprint(list(plan.units))}
@@ -555,7 +633,12 @@ class PandaSetAdapter:
         self, plan: UnitPlan, options: ConvertOptions, results: Sequence[SequenceResult]
     ) -> ConvertSummary:
         counts = totals(list(results))
-        return ConvertSummary(counts, {}, tuple(result_warnings(counts, options.filter_order)))
+        warnings = [
+            f"{r.scene['scene']}: {line}"
+            for r in results
+            for line in DropTally(Counter(r.dropped), r.first_dropped).warnings("row")
+        ]
+        return ConvertSummary(counts, {}, (*warnings, *result_warnings(counts, options.filter_order)))
 
 
 ADAPTER: DatasetAdapter[ConvertOptions, UnitPlan, Job, SequenceResult] = PandaSetAdapter()

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +79,7 @@ def _build(path: Path) -> tuple[LaneGraph, list[str]]:
     from lanelet2.routing import RoutingGraph
     from lanelet2.traffic_rules import Locations, Participants
 
+    check_osm(path)  # lanelet2 crashes (segfaults) on some broken maps instead of reporting them
     try:
         lmap, errors = lanelet2.io.loadRobust(str(path), UtmProjector(Origin(0, 0)))
     except RuntimeError as exc:
@@ -143,6 +145,94 @@ def _build(path: Path) -> tuple[LaneGraph, list[str]]:
         ),
         [str(e) for e in errors],
     )
+
+
+def check_osm(path: Path) -> None:
+    """DataError (one line naming the map and the element) for an OSM file that lanelet2 cannot load
+    safely: XML that does not parse; a node, way or relation without an integer id, or with the id of
+    another of its kind; a node without finite lat/lon; a way's node or a member that is not an integer
+    reference; a way's node that is not in the map; a lanelet without exactly one left and one right
+    bound, or whose bound is not a way of the map with at least two nodes. (With a deleted bound
+    lanelet2's RoutingGraph segfaults.) Members of other relations (areas, regulatory elements) that are
+    missing are left to lanelet2, which skips them and reports them in its list of errors."""
+    import xml.etree.ElementTree as ET
+
+    try:
+        root = ET.parse(path).getroot()
+    except ET.ParseError as exc:
+        raise DataError(f"not a readable lanelet2 map: not well-formed XML ({exc})", path=path) from None
+    if root.tag != "osm":
+        raise DataError(f"not a lanelet2 map: the root element is <{root.tag}>, not <osm>", path=path)
+    nodes = _osm_ids(root, "node", path)
+    for node in root.iter("node"):
+        for coord in ("lat", "lon"):
+            value = node.get(coord)
+            if not math.isfinite(_osm_float(value)):
+                given = "none given" if value is None else repr(value)
+                raise DataError(f"node {node.get('id')} has no finite {coord} ({given})", path=path)
+    ways = _osm_ids(root, "way", path)
+    way_nodes: dict[int, int] = {}
+    for way in root.iter("way"):
+        refs = [_osm_ref(nd.get("ref"), f"way {way.get('id')}", path) for nd in way.iter("nd")]
+        missing = [r for r in refs if r not in nodes]
+        if missing:
+            raise DataError(f"way {way.get('id')}: node {missing[0]} is not in the map", path=path)
+        way_nodes[int(way.get("id", ""))] = len(refs)
+    _osm_ids(root, "relation", path)
+    for rel in root.iter("relation"):
+        members = [(m.get("type"), m.get("role"), m.get("ref")) for m in rel.iter("member")]
+        for kind, _, ref in members:
+            if kind not in ("node", "way", "relation"):
+                raise DataError(f"relation {rel.get('id')}: member of type {kind!r}", path=path)
+            _osm_ref(ref, f"relation {rel.get('id')}", path)
+        tags = {t.get("k"): t.get("v") for t in rel.iter("tag")}
+        if tags.get("type") == "lanelet":
+            _check_lanelet(rel.get("id", ""), members, ways, way_nodes, path)
+
+
+def _check_lanelet(
+    lanelet: str, members: list[tuple], ways: set[int], way_nodes: dict[int, int], path: Path
+) -> None:
+    for side in ("left", "right"):
+        bounds = [(kind, int(ref)) for kind, role, ref in members if role == side]
+        if len(bounds) != 1:
+            raise DataError(f"lanelet {lanelet} has {len(bounds)} {side} bounds, not one", path=path)
+        kind, ref = bounds[0]
+        if kind != "way":
+            raise DataError(f"lanelet {lanelet}: its {side} bound {ref} is a {kind}, not a way", path=path)
+        if ref not in ways:
+            raise DataError(f"lanelet {lanelet}: its {side} bound, way {ref}, is not in the map", path=path)
+        if way_nodes[ref] < 2:
+            raise DataError(
+                f"lanelet {lanelet}: its {side} bound, way {ref}, has {way_nodes[ref]} node(s), not >= 2",
+                path=path,
+            )
+
+
+def _osm_ids(root, tag: str, path: Path) -> set[int]:
+    """The integer ids of the ``tag`` elements; DataError for one without an integer id or a repeated id."""
+    seen: set[int] = set()
+    for element in root.iter(tag):
+        i = _osm_ref(element.get("id"), f"a {tag}", path, what="an id")
+        if i in seen:
+            raise DataError(f"two {tag}s with id {i}", path=path)
+        seen.add(i)
+    return seen
+
+
+def _osm_ref(value: str | None, owner: str, path: Path, what: str = "a reference") -> int:
+    try:
+        return int(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        given = "none given" if value is None else repr(value)
+        raise DataError(f"{owner} has {what} that is not an integer ({given})", path=path) from None
+
+
+def _osm_float(value: str | None) -> float:
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def clean_polyline(line: np.ndarray, max_segment: float = MAX_SEGMENT) -> np.ndarray:

@@ -81,6 +81,29 @@ def test_recoverable_faults_are_counted_in_summary_and_manifest(tmp_path, sgpred
     assert len(read_tracks(ws / "tracks")) == 5
 
 
+def test_devkit_test_scenario_is_left_out_unless_asked_and_missing_maps_hint(tmp_path, sgpred_cli):
+    csv(tmp_path / "in", GOOD)
+    test_csv = csv(tmp_path / "in", GOOD).parent.parent / ".TestScenarioForScripts" / "vehicle_tracks_000.csv"
+    test_csv.parent.mkdir()
+    test_csv.write_text(
+        (tmp_path / "in" / "recorded_trackfiles" / "DR_TEST" / "vehicle_tracks_000.csv").read_text()
+    )
+    ws = tmp_path / "ws"
+    code, out, err = sgpred_cli("-w", str(ws), "convert", "interaction", str(tmp_path / "in"))
+    assert code == 0, err
+    assert (
+        "warning: left out 1 file(s) of .TestScenarioForScripts" in err and "--include-test-scenario" in err
+    )
+    assert "give a maps folder (--maps)" in err
+    assert read_scenes(ws / "tracks").scene.tolist() == ["DR_TEST_000"]
+    code, out, err = sgpred_cli("-w", str(ws), "convert", "interaction", str(tmp_path / "in"),
+                                "--include-test-scenario")  # fmt: skip
+    assert code == 0 and "left out" not in err
+    assert sorted(read_scenes(ws / "tracks").scene) == [".TestScenarioForScripts_000", "DR_TEST_000"]
+    params = json.loads((ws / "tracks" / "manifest.json").read_text())["params"]
+    assert params["include_test_scenario"] is True
+
+
 def test_synth_then_convert_skip_and_force(tmp_path, sgpred_cli):
     ws = tmp_path / "ws"
     code, out, err = sgpred_cli("-w", str(ws), "synth", "interaction", "--duration", "20", "--vehicles", "8")

@@ -127,8 +127,9 @@ def _break(seq: Path, case: str) -> Path:
     if case == "lacks columns":
         df.drop(columns=["yaw"]).to_pickle(cub / "07.pkl.gz")
         return cub / "07.pkl.gz"
-    if case == "nan box":
-        df.loc[3, "position.x"] = np.nan
+    if case == "non-numeric box":
+        df["position.x"] = df["position.x"].astype(object)
+        df.loc[3, "position.x"] = "n/a"
         df.to_pickle(cub / "07.pkl.gz")
         return cub / "07.pkl.gz"
     if case == "frame counts":
@@ -148,7 +149,7 @@ def _break(seq: Path, case: str) -> Path:
         ("not a dataframe", "pickle holds a dict, not a pandas DataFrame"),
         ("garbage pickle", "not a readable pickle"),
         ("lacks columns", "lacks column(s) yaw"),
-        ("nan box", "[row 3]: NaN or non-numeric position.x"),
+        ("non-numeric box", "[row 3]: non-numeric position.x ('n/a'"),
         ("frame counts", "29 poses but 30 cuboid frames"),
         ("missing frame", "frame 12 missing"),
     ],
@@ -159,7 +160,7 @@ def test_bad_input_is_one_line_and_no_output(clean, tmp_path, sgpred, case, mess
     shutil.copytree(root, data)
     named = _break(data / "002", case)
     ws = tmp_path / "ws"
-    workers = "2" if case == "nan box" else "1"  # one case through worker processes (spawn is slow)
+    workers = "2" if case == "non-numeric box" else "1"  # one case through worker processes (spawn is slow)
     code, out, err = sgpred("-w", str(ws), "-j", workers, "convert", "pandaset", str(data))
     assert code == 1
     lines = err.strip().splitlines()
@@ -168,6 +169,25 @@ def test_bad_input_is_one_line_and_no_output(clean, tmp_path, sgpred, case, mess
     assert "Traceback" not in err
     assert not (ws / "tracks").exists()
     assert not any(p.name.startswith(".tracks") for p in ws.iterdir()) if ws.exists() else True
+
+
+def test_nan_box_is_dropped_and_a_folder_without_labels_skipped_with_warnings(clean, tmp_path, sgpred_cli):
+    root, _ = clean
+    data = tmp_path / "data"
+    shutil.copytree(root, data)
+    frame = data / "002" / "annotations" / "cuboids" / "07.pkl.gz"
+    df = pd.read_pickle(frame)
+    df.loc[3, "position.x"] = np.nan
+    df.to_pickle(frame)
+    (data / "003" / "lidar").mkdir(parents=True)  # a sequence without annotations
+    ws = tmp_path / "ws"
+    code, out, err = sgpred_cli("-w", str(ws), "convert", "pandaset", str(data))
+    assert code == 0, err
+    assert f"warning: pandaset_002: dropped 1 row(s): nan_position (first at {frame} row 3" in err
+    assert f"warning: skipped 1 folder(s) in {data} without annotations/cuboids/" in err and ": 003" in err
+    counts = read_json(ws / "tracks" / "manifest.json")["counts"]
+    assert counts["dropped_invalid"] == 1 and counts["dropped_by_reason"] == {"nan_position": 1}
+    assert "invalid dropped" in out
 
 
 def test_dedup_without_input(tmp_path, sgpred):

@@ -32,15 +32,17 @@ def pandaset_raw(tmp_path_factory):
     return root
 
 
-def test_registry_lists_both_datasets_and_names_the_known_ones():
-    assert dataset_names() == ("interaction", "pandaset") == tuple(DATASETS)
+def test_registry_lists_every_dataset_and_names_the_known_ones():
+    assert dataset_names() == ("interaction", "pandaset", "argoverse2") == tuple(DATASETS)
     for name in dataset_names():
         adapter = get_adapter(name)
         assert adapter.name == name and callable(adapter.convert_unit)
         assert adapter.convert_unit.__module__ == f"sgpred.datasets.{name}"  # top-level: picklable
-    with pytest.raises(UsageError, match="unknown dataset 'argoverse'; known: interaction, pandaset"):
+    with pytest.raises(
+        UsageError, match="unknown dataset 'argoverse'; known: argoverse2, interaction, pandaset"
+    ):
         get_adapter("argoverse")
-    with pytest.raises(UsageError, match="known: interaction, pandaset"):
+    with pytest.raises(UsageError, match="known: argoverse2, interaction, pandaset"):
         api.convert("nope", "anywhere")
 
 

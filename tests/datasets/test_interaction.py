@@ -11,7 +11,7 @@ import pytest
 
 from sgpred.datasets import get_adapter
 from sgpred.datasets import interaction as ia
-from sgpred.errors import DataError
+from sgpred.errors import DataError, OptionError
 from sgpred.tracks import TRACK_COLUMNS, read_scene, read_scenes, read_tracks, write_scenes_table
 
 VEH = "track_id,frame_id,timestamp_ms,agent_type,x,y,vx,vy,psi_rad,length,width"
@@ -239,13 +239,93 @@ def test_missing_map_is_a_warning(tmp_path):
     )
 
 
+def test_rows_beyond_the_physical_bounds_are_dropped_and_counted(tmp_path):
+    lines = veh_lines(1, range(1, 11))
+    lines[1] = lines[1].replace(",1000.5,", ",1e308,")  # y absurd
+    lines[2] = lines[2].replace(",1000.5,", ",-2e7,")  # y beyond 1e7 m
+    lines[3] = lines[3].replace(",10.0,0,", ",151,0,")  # 151 m/s
+    lines[4] = lines[4].replace(",4.5,1.8", ",0,1.8")  # zero length
+    lines[5] = lines[5].replace(",4.5,1.8", ",4.5,inf")  # infinite width
+    lines[6] = lines[6].replace(",4.5,1.8", ",51,1.8")  # 51 m long
+    lines[7] = lines[7].replace(",1000.5,", ",inf,")  # not finite: nan_position as before
+    path = write(tmp_path / "in" / "LOC" / "vehicle_tracks_000.csv", VEH, lines)
+    peds = ["P1,1,100,pedestrian/bicycle,1000,1000,1,0", "P1,2,200,pedestrian/bicycle,1000.1,1e9,1,0"]
+    write(tmp_path / "in" / "LOC" / "pedestrian_tracks_000.csv", PED, peds)
+    _, totals = convert(tmp_path / "in", tmp_path / "out")
+    assert dict(totals.dropped) == {
+        "position_out_of_range": 3, "velocity_out_of_range": 1, "bad_size": 3, "nan_position": 1
+    }  # fmt: skip
+    df = read_tracks(tmp_path / "out")
+    assert sorted(zip(df.track_id, df.frame, strict=True)) == [("1", 1), ("1", 9), ("1", 10), ("P1", 1)]
+    assert df.loc[df.track_id == "P1", "length"].isna().all()  # no size given is not a bad size
+    (result,) = [ia.convert_job(j) for j in ia.with_out(ia.discover(tmp_path / "in").jobs, tmp_path / "o2")]
+    assert result.first_dropped["position_out_of_range"] == f"{path} line 3"
+    assert "dropped 3 row(s): bad_size (first at" in "\n".join(ia.result_warnings(result))
+
+
+def test_v12_rows_beyond_the_bounds_are_dropped(tmp_path):
+    lines = [f"1.0,{line}" for line in veh_lines(1, range(1, 4))]
+    lines[1] = lines[1].replace(",10.0,0,", ",0,-200,")
+    write(tmp_path / "in" / "DR_X_val.csv", V12, lines)
+    _, totals = convert(tmp_path / "in", tmp_path / "out")
+    assert dict(totals.dropped) == {"velocity_out_of_range": 1} and totals.rows_out == 2
+
+
+def test_symlinked_folders_are_followed_and_maps_found_beside_the_links(tmp_path):
+    elsewhere = recording(tmp_path / "elsewhere", location="DR_LINKED")  # the real folder
+    (elsewhere.parent / "validation-set-list.txt").write_text("DR_LINKED\nvehicle_tracks_000\n")
+    root = tmp_path / "root"
+    (root / "maps").mkdir(parents=True)
+    (root / "maps" / "DR_LINKED.osm").write_text("<osm/>")
+    (root / "recorded_trackfiles").symlink_to(elsewhere.parent, target_is_directory=True)
+    (elsewhere / "loop").symlink_to(elsewhere.parent, target_is_directory=True)  # a cycle: walked once
+    plan = ia.discover(root)
+    assert [job.scene for job in plan.jobs] == ["DR_LINKED_000"]
+    assert plan.files == [root / "recorded_trackfiles" / "DR_LINKED" / "vehicle_tracks_000.csv"]
+    assert plan.maps == {"DR_LINKED": str((root / "maps" / "DR_LINKED.osm").resolve())}
+    assert plan.split_file is not None and plan.jobs[0].split == "val"
+    assert not plan.warnings
+
+
+def test_the_devkit_test_scenario_is_left_out_unless_asked(tmp_path):
+    recording(tmp_path / "in")
+    test_folder = recording(tmp_path / "in", location=ia.TEST_SCENARIO)
+    plan = ia.discover(tmp_path / "in")
+    assert [job.scene for job in plan.jobs] == ["DR_TEST_000"]
+    assert any("left out 1 file(s) of .TestScenarioForScripts" in w for w in plan.warnings)
+    plan = ia.discover(tmp_path / "in", include_test_scenario=True)
+    assert sorted(job.location for job in plan.jobs) == [ia.TEST_SCENARIO, "DR_TEST"]
+    plan = ia.discover(test_folder)  # named as ROOT: converted
+    assert [job.location for job in plan.jobs] == [ia.TEST_SCENARIO]
+    assert not any("left out" in w for w in plan.warnings)
+    (tmp_path / "in" / "recorded_trackfiles" / "DR_TEST" / "vehicle_tracks_000.csv").unlink()
+    with pytest.raises(DataError, match="besides the devkit's .TestScenarioForScripts .*--include-test"):
+        ia.discover(tmp_path / "in")
+    with pytest.raises(OptionError, match="include_test_scenario"):
+        ia.ConvertOptions(include_test_scenario=1)  # type: ignore[arg-type]
+
+
+def test_missing_map_warning_says_where_and_how_to_give_one(tmp_path):
+    folder = recording(tmp_path / "in")
+    (tmp_path / "in" / "maps").mkdir()
+    (tmp_path / "in" / "maps" / "DR_TEST.osm").write_text("<osm/>")
+    assert ia.discover(tmp_path / "in").maps["DR_TEST"] is not None  # the dataset's own layout
+    plan = ia.discover(folder / "vehicle_tracks_000.csv")  # one file: its map is not beside it
+    (warning,) = plan.warnings
+    assert warning.startswith("no Lanelet2 map found for location 'DR_TEST'")
+    assert f"up to {folder.parent}" in warning and "give a maps folder (--maps)" in warning
+    (tmp_path / "other").mkdir()
+    (warning,) = ia.discover(folder, maps_dir=tmp_path / "other").warnings
+    assert f"{tmp_path / 'other' / 'DR_TEST.osm'} does not exist" in warning and "--maps" in warning
+
+
 # ----------------------------------------------------------------------------------------- real data
 
 
 @pytest.fixture(scope="module")
 def real(interaction_root, tmp_path_factory):
     out = tmp_path_factory.mktemp("real") / "tracks"
-    plan, totals = convert(interaction_root, out)
+    plan, totals = convert(interaction_root, out, include_test_scenario=True)
     return interaction_root, plan, totals, out
 
 
@@ -292,3 +372,11 @@ def test_real_pedestrians_v12_maps_and_split(real):
     assert rec.map_path.notna().all() and all(Path(p).is_file() for p in rec.map_path)
     per_loc = totals.counts()["per_location"]
     assert per_loc["DR_USA_Roundabout_FT"]["scenes"] == 2
+
+
+@pytest.mark.realdata
+def test_real_test_scenario_is_left_out_by_default(interaction_root):
+    plan = ia.discover(interaction_root)
+    assert ia.TEST_SCENARIO not in {job.location for job in plan.jobs} and len(plan.jobs) == 6
+    assert ia.TEST_SCENARIO not in plan.maps
+    assert sum("left out 1 file(s)" in w for w in plan.warnings) == 1

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pandas as pd
 import pytest
 
 from sgpred.datasets import pandaset as ps
@@ -159,6 +160,73 @@ def test_find_sequences(tmp_path, synth):
     assert ps.find_sequences(path) == [path]
     with pytest.raises(DataError, match="no PandaSet sequences"):
         ps.find_sequences(tmp_path)
+
+
+def test_faulty_boxes_and_speeds_are_dropped_and_counted(tmp_path):
+    seq = write_sequence(simulate_pandaset(SynthConfig(seed=2, n_frames=12)), tmp_path)
+    _, clean = ps.convert_sequence(seq, ps.ConvertOptions(max_range=math.inf, keep_static=True))
+    frame = seq / "annotations" / "cuboids" / "03.pkl.gz"
+    df = pd.read_pickle(frame)
+    faults = [("position.x", np.nan), ("position.y", 1e308), ("dimensions.x", 0.0), ("dimensions.y", 60.0),
+              ("yaw", np.inf), ("position.x", -2e7)]  # fmt: skip
+    for i, (column, value) in enumerate(faults):
+        df.loc[i, column] = value
+    df.to_pickle(frame)
+    hop = seq / "annotations" / "cuboids" / "07.pkl.gz"  # one object jumps 1 km: > 150 m/s
+    df7 = pd.read_pickle(hop)
+    df7.loc[0, "position.x"] += 1000.0
+    df7.to_pickle(hop)
+    out, res = ps.convert_sequence(seq, ps.ConvertOptions(max_range=math.inf, keep_static=True))
+    assert res.cuboids_in == clean.cuboids_in
+    boxes = dict(res.dropped)
+    fast = boxes.pop("velocity_out_of_range")
+    assert boxes == {"nan_position": 1, "position_out_of_range": 2, "bad_size": 2, "nan_heading": 1}
+    assert 1 <= fast <= 12 and len(out) == clean.rows - 6 - fast
+    assert res.first_dropped["bad_size"] == f"{frame} row 2 (uuid {df['uuid'].iloc[2]})"
+    assert res.first_dropped["velocity_out_of_range"].endswith(f".pkl.gz (track {df7['uuid'].iloc[0]})")
+    assert np.isfinite(out[["x", "y", "vx", "vy", "length", "width", "heading"]].to_numpy()).all()
+    assert out["speed"].max() <= 150.0
+    summary = ps.ADAPTER.summarize(ps.ADAPTER.discover(seq, ps.ConvertOptions()), ps.ConvertOptions(), [res])
+    assert summary.counts["dropped_invalid"] == 6 + fast
+    assert f"pandaset_001: dropped 2 row(s): bad_size (first at {frame} row 2" in "\n".join(summary.warnings)
+
+
+def test_non_numeric_box_and_far_ego_pose_are_errors(tmp_path):
+    seq = write_sequence(simulate_pandaset(SynthConfig(seed=2, n_frames=12)), tmp_path)
+    frame = seq / "annotations" / "cuboids" / "04.pkl.gz"
+    df = pd.read_pickle(frame)
+    df["position.x"] = df["position.x"].astype(object)
+    df.loc[2, "position.x"] = "abc"
+    df.to_pickle(frame)
+    with pytest.raises(DataError, match="non-numeric position.x") as err:
+        ps.convert_sequence(seq, ps.ConvertOptions())
+    assert err.value.key == "row 2" and err.value.path == str(frame)
+    import json
+
+    poses_file = seq / "lidar" / "poses.json"
+    poses = json.loads(poses_file.read_text())
+    poses[5]["position"]["x"] = 3e7
+    poses_file.write_text(json.dumps(poses))
+    with pytest.raises(DataError, match="ego pose beyond 1e.07 m") as err:
+        ps.read_poses(seq)
+    assert err.value.key == 5
+
+
+def test_folders_without_annotations_are_skipped_with_a_warning(tmp_path, synth):
+    path, _ = synth
+    root = tmp_path / "root"
+    root.mkdir()
+    (root / "001").symlink_to(path, target_is_directory=True)  # symlinked sequences are found
+    (root / "002" / "lidar").mkdir(parents=True)
+    (root / "003").mkdir()
+    (root / ".cache").mkdir()
+    assert ps.discover_sequences(root) == ([root / "001"], [root / "002", root / "003"])
+    plan = ps.ADAPTER.discover(root, ps.ConvertOptions())
+    assert plan.units == (root / "001",)
+    assert plan.warnings == (
+        f"skipped 2 folder(s) in {root} without annotations/cuboids/ (no labels to convert): 002, 003",
+    )
+    assert ps.ADAPTER.discover(path, ps.ConvertOptions()).warnings == ()
 
 
 def test_real_frame(pandaset_root):

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -10,7 +13,12 @@ import pytest
 
 from sgpred.errors import DataError
 from sgpred.lanes.graph import ConflictKind, LaneGraph
-from sgpred.lanes.lanelet2_map import CODE_VERSION, load_lanelet2_map, load_lanelet2_map_with_errors
+from sgpred.lanes.lanelet2_map import (
+    CODE_VERSION,
+    check_osm,
+    load_lanelet2_map,
+    load_lanelet2_map_with_errors,
+)
 
 X0, Y0 = 1000.0, 1000.0  # keep the toy map where the INTERACTION maps are (UTM with origin 0, 0)
 
@@ -256,3 +264,103 @@ def test_fork_touching_again_is_not_a_crossing():
     lanes, kinds, s, _ = graph.conflicts(0)
     assert list(lanes) == [2] and kinds[0] == ConflictKind.CROSSING
     assert s[0] == pytest.approx(7.5, abs=1e-6)
+
+
+# ------------------------------------------------------------------------------------------ broken maps
+
+
+def _without_way(text: str, way: int) -> str:
+    return re.sub(rf'\s*<way id="{way}".*?</way>', "", text, flags=re.S)
+
+
+# Damage done to the synthetic map (lanelet 31 = main_right_1: left bound way 20, right bound way 10),
+# each of which makes lanelet2 segfault (or silently misplace a point), and the error that names it.
+DAMAGE = {
+    "deleted bound way": (lambda t: _without_way(t, 20), "lanelet 31: its left bound, way 20, is not in the map"),
+    "deleted node": (lambda t: re.sub(r'\s*<node id="11" [^>]*/>', "", t), "way 20: node 11 is not in the map"),
+    "no left bound": (
+        lambda t: t.replace('<member type="way" ref="20" role="left" />', ""), "lanelet 31 has 0 left bounds"
+    ),
+    "bound is a node": (
+        lambda t: t.replace('<member type="way" ref="20" role="left" />', '<member type="node" ref="11" role="left" />'),
+        "lanelet 31: its left bound 11 is a node, not a way",
+    ),
+    "empty bound": (
+        lambda t: re.sub(r'(<way id="20"[^>]*>)(.*?)(<tag)', r"\1\3", t, count=1, flags=re.S),
+        "lanelet 31: its left bound, way 20, has 0 node(s)",
+    ),
+    "two ways, one id": (lambda t: t.replace('<way id="20"', '<way id="10"', 1), "two ways with id 10"),
+    "reference not a number": (
+        lambda t: t.replace('<nd ref="11" />', '<nd ref="x11" />', 1),
+        "way 20 has a reference that is not an integer ('x11')",
+    ),
+    "node without lat": (
+        lambda t: re.sub(r'(<node id="11" [^>]*) lat="[^"]*"', r"\1", t), "node 11 has no finite lat (none given)"
+    ),
+    "not well-formed": (lambda t: t[: len(t) // 2], "not a readable lanelet2 map: not well-formed XML"),
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def synth_map_text(tmp_path_factory) -> str:
+    from sgpred.synth.interaction_map import write_map
+
+    synth = write_map(tmp_path_factory.mktemp("synmap") / "syn.osm")
+    assert synth.lanelets["main_right_1"] == 31
+    text = synth.path.read_text()
+    assert '<member type="way" ref="20" role="left" />' in text
+    return text
+
+
+@pytest.mark.parametrize("damage", sorted(DAMAGE))
+def test_broken_maps_are_one_data_error_naming_map_and_element(tmp_path, synth_map_text, damage):
+    edit, message = DAMAGE[damage]
+    path = tmp_path / "broken.osm"
+    path.write_text(edit(synth_map_text))
+    with pytest.raises(DataError) as err:
+        check_osm(path)
+    assert message in err.value.message and err.value.path == str(path)
+    assert "\n" not in str(err.value)
+
+
+def test_tolerated_map_errors_stay_tolerated(tmp_path, synth_map_text):
+    """A regulatory element that refers to a missing way: lanelet2 skips it and reports it."""
+    extra = (
+        '<relation id="99999" visible="true" version="1"><member type="way" ref="888888" role="refers" />'
+        '<tag k="type" v="regulatory_element" /><tag k="subtype" v="right_of_way" /></relation>\n</osm>'
+    )
+    path = tmp_path / "tolerated.osm"
+    path.write_text(synth_map_text.replace("</osm>", extra))
+    check_osm(path)
+    graph, errors = load_lanelet2_map_with_errors(path)
+    assert graph.num_lanes == 10 and any("888888" in e for e in errors)
+
+
+def test_a_deleted_bound_way_does_not_crash_the_loader(tmp_path, synth_map_text):
+    """Before the check, lanelet2's RoutingGraph segfaulted here (exit -11): run it in a subprocess."""
+    path = tmp_path / "SYN.osm"
+    path.write_text(_without_way(synth_map_text, 20))
+    code = (
+        "import sys\nfrom sgpred.errors import DataError\nfrom sgpred.lanes.lanelet2_map import load_lanelet2_map\n"
+        f"try:\n    load_lanelet2_map({str(path)!r})\nexcept DataError as exc:\n    print(exc)\n    sys.exit(3)\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 3, r.stderr
+    assert r.stdout.strip() == f"{path}: lanelet 31: its left bound, way 20, is not in the map"
+
+
+def test_build_graphs_refuses_a_broken_map_or_infers_lanes(tmp_path):
+    from sgpred import api
+
+    raw, ws = tmp_path / "raw", tmp_path / "ws"
+    api.synth("interaction", raw, recordings=1, duration=5, seed=0)
+    map_file = raw / "maps" / "SYN_Merge_Crossing.osm"
+    map_file.write_text(_without_way(map_file.read_text(), 20))
+    api.convert("interaction", raw, workspace=ws)
+    with pytest.raises(DataError) as err:
+        api.build_graphs(workspace=ws)
+    assert str(map_file) in str(err.value) and "lanelet 31: its left bound, way 20" in str(err.value)
+    assert not (ws / "graphs").exists() and not [p for p in ws.iterdir() if p.name.startswith(".graphs")]
+    result = api.build_graphs(workspace=ws, allow_missing_maps=True)
+    assert result.status == "done" and result.counts["graphs"] > 0
+    assert any("lanelet 31" in w and "lanes inferred from the tracks" in w for w in result.warnings)

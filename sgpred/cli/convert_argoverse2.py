@@ -1,0 +1,76 @@
+"""`sgpred convert argoverse2 ROOT`: Argoverse 2 motion-forecasting scenarios into the common track table."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from sgpred.cli.convert import ForceOption, OutOption, run_command
+
+EPILOG = (
+    "Examples:\n\n"
+    "  sgpred convert argoverse2 ~/data/av2/motion-forecasting\n\n"
+    "  sgpred -j 8 convert argoverse2 ~/data/av2/motion-forecasting/val --out sgpred-work/tracks-av2\n\n"
+    "Every scenario_<id>.parquet under ROOT is one scene; its map is the log_map_archive_<id>.json beside\n"
+    "it and its split the folder that holds the scenario folder (train/, val/, test/). See\n"
+    "docs/argoverse2.md."
+)
+
+RootArgument = Annotated[
+    Path,
+    typer.Argument(help="Argoverse 2 folder (train/, val/, test/ or scenario folders) or one scenario file."),
+]
+KeepStaticOption = Annotated[
+    bool,
+    typer.Option(
+        "--keep-static",
+        help="Keep static, background, construction and unknown objects (as agent_type other).",
+    ),
+]
+
+
+def register(sub: typer.Typer, name: str) -> None:
+    sub.command(name, epilog=EPILOG)(convert_argoverse2)
+
+
+def convert_argoverse2(
+    ctx: typer.Context,
+    root: RootArgument,
+    out: OutOption = None,
+    keep_static: KeepStaticOption = False,
+    force: ForceOption = False,
+) -> None:
+    """Convert Argoverse 2 scenarios (tracks, their maps and splits) to the track table."""
+    run_command(
+        ctx,
+        "argoverse2",
+        root,
+        out=out,
+        force=force,
+        summary_rows=summary_rows,
+        keep_static=keep_static,
+    )
+
+
+def summary_rows(result: Any, verbose: bool) -> dict[str, Any]:
+    """The summary table: scenes, tracks and rows, drops by reason, maps, splits, agent types (-v)."""
+    c = result.counts
+    rows: dict[str, Any] = {
+        "output": str(result.output),
+        "scenes": c["scenes"],
+        "tracks": c["tracks"],
+        "rows read": c["rows_in"],
+        "rows written": c["rows_out"],
+    }
+    for reason, n in c["rows_dropped_by_reason"].items():
+        rows[f"  dropped: {reason}"] = n
+    rows["maps found / missing"] = f"{c['maps_found']} / {c['maps_missing']}"
+    rows["splits"] = ", ".join(f"{k} {v}" for k, v in c["splits"].items())
+    if verbose:
+        for kind, n in c["agent_types"].items():
+            rows[f"  agent_type {kind}"] = n
+        for kind, n in c["track_categories"].items():
+            rows[f"  tracks {kind}"] = n
+    return rows
