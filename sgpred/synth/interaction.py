@@ -192,10 +192,11 @@ def synth_stage(
     ``counts`` are the manifest's (track and row totals, lanelets); ``info`` holds the ``map`` path, the
     number of ``recordings``, the ``seed`` and the ``lanelets`` (name -> id).
     """
-    from sgpred.workspace import Stage, refuse_foreign_folder
+    from sgpred.workspace import Stage, check_output, refuse_foreign_folder
 
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, options.params(), inputs={})
+    check_output(stage)
     info = {
         "map": out_dir / "maps" / f"{geo.LOCATION}.osm",
         "recordings": options.recordings,

@@ -707,8 +707,9 @@ def synth_stage(
     cuboids); ``info``: the ``seed``. There is no manifest: the folder is a raw dataset, like the release.
     """
     from sgpred.errors import OptionError
-    from sgpred.io import atomic_path
+    from sgpred.io import atomic_path, check_writable
 
+    check_writable(out_dir, folder=True)
     if out_dir.exists() and any(out_dir.iterdir()) and not force:
         raise OptionError("force", f"is needed to replace {out_dir}: the folder is not empty")
     start = time.perf_counter()

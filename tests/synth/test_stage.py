@@ -14,6 +14,7 @@ from sgpred.workspace import MANIFEST, Workspace
 TINY = {
     "interaction": {"duration": 8.0, "vehicles": 3, "pedestrians": 1, "recordings": 2},
     "pandaset": {"frames": 4, "sequences": 2},
+    "argoverse2": {"scenarios": 3, "vehicles": 3},
 }
 
 
@@ -46,7 +47,7 @@ def test_same_seed_same_bytes(dataset: str, tmp_path: Path) -> None:
     assert a.stage == f"synth-{dataset}" and a.counts == b.counts and a.elapsed_s >= 0
     files = _files(a.output)
     assert len(files) > 4 and files == _files(b.output) != _files(c.output)
-    assert events[0][1] == 0 and events[-1][1:] == (2, 2)
+    assert events[0][1] == 0 and events[-1][1] == events[-1][2] == (3 if dataset == "argoverse2" else 2)
 
 
 def test_interaction_counts_and_skip(tmp_path: Path) -> None:
@@ -109,3 +110,29 @@ def test_bad_options_name_their_key(dataset: str, options: dict, key: str, tmp_p
         api.synth(dataset, tmp_path / "out", **options)
     assert exc.value.key == key
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("dataset", DATASETS)
+def test_an_output_that_cannot_be_written_is_one_data_error(dataset: str, tmp_path: Path) -> None:
+    from sgpred.errors import DataError
+
+    (tmp_path / "afile").write_text("keep")
+    for out in (tmp_path / "afile", tmp_path / "afile" / "raw"):
+        with pytest.raises(DataError) as exc:
+            api.synth(dataset, out, **TINY[dataset])
+        assert exc.value.path == str(out) and "file, not a folder" in str(exc.value)
+    with pytest.raises(DataError) as exc:  # the workspace itself is a file
+        api.synth(dataset, workspace=tmp_path / "afile", **TINY[dataset])
+    assert exc.value.path == str(tmp_path / "afile" / "synth" / dataset)
+    assert (tmp_path / "afile").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]  # nothing else, no temporary folder
+
+
+def test_interaction_refuses_another_stages_output(tmp_path: Path) -> None:
+    from sgpred.workspace import Stage
+
+    with Stage(tmp_path / "tracks", "convert", {}, inputs={}).writing() as run:
+        (run.path / "scenes.parquet").write_text("")
+    with pytest.raises(UsageError, match="holds the output of convert"):
+        api.synth("interaction", tmp_path / "tracks", **TINY["interaction"])
+    assert (tmp_path / "tracks" / "scenes.parquet").exists()
