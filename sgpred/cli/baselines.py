@@ -39,6 +39,9 @@ EveryOpt = Annotated[
     int, typer.Option("--every", min=1, help="Keep every K-th target frame (as train --every).")
 ]
 FractionsOpt = Annotated[str, typer.Option("--fractions", help="Train,val,test shares (as train).")]
+SplitByOpt = Annotated[
+    str, typer.Option("--split-by", help="scene | time (as train; folders then end in -time)")
+]
 LikeOpt = Annotated[
     str | None, typer.Option("--like", help="Copy the split, dataset and target selection of this run.")
 ]
@@ -58,12 +61,13 @@ def baselines_command(
     target: TargetOpt = "auto",
     every: EveryOpt = 1,
     fractions: FractionsOpt = "0.7,0.15,0.15",
+    split_by: SplitByOpt = "scene",
     like: LikeOpt = None,
     seed: SeedOpt = None,
     force: ForceOpt = False,
 ) -> None:
     from sgpred import api
-    from sgpred.cli._common import console, progress_callback, skipped, state, summary, warn
+    from sgpred.cli._common import console, progress_callback, record_result, skipped, state, summary, warn
 
     st = state(ctx)
     with progress_callback(st) as progress:
@@ -76,6 +80,7 @@ def baselines_command(
             every=every,
             fractions=fractions,
             like=like,
+            split_by=split_by,
             seed=st.seed if seed is None else seed,
             force=force,
             progress=progress,
@@ -89,6 +94,7 @@ def baselines_command(
     console.print(
         f"{result.counts['folders']} baseline folder(s) in {result.output}; next: `sgpred eval --report table`"
     )
+    record_result(result)  # for --json and -v
 
 
 def _set_rows(entry: BaselineSet) -> dict[str, str]:

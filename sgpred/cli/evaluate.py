@@ -25,7 +25,9 @@ Examples:
 
 L1 and MSE (m/s², m²/s⁴) over the predicted nodes, FDE_3 = |a - a_label| * 3² / 2 (m), node counts, and the improvement over the better of Zero and Mean (train), computed on each model's own nodes. Mean (the test labels' mean, as the paper) is shown, flagged, and never the reference.
 
-markdown / csv / json are written to --out or WORKSPACE/reports/table1.<ext>.
+markdown / csv / json are written to --out or WORKSPACE/reports/table1.<ext>; --out - writes the report (any format) to standard output and nothing else there.
+
+Unfinished (interrupted) runs are left out, with a note, unless --include-unfinished (their rows are then marked).
 """
 
 RunNames = Annotated[
@@ -38,7 +40,14 @@ RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [defa
 SplitOpt = Annotated[str, typer.Option("--split", help="train | val | test")]
 ReportOpt = Annotated[str, typer.Option("--report", "-r", help="table | markdown | csv | json")]
 OutOpt = Annotated[
-    Path | None, typer.Option("--out", "-o", help="Write the report here (table: also printed).")
+    Path | None,
+    typer.Option("--out", "-o", help="Write the report here (table: also printed); - = standard output."),
+]
+UnfinishedOpt = Annotated[
+    bool,
+    typer.Option(
+        "--include-unfinished", help="Also score interrupted runs (their best.pt so far; rows marked)."
+    ),
 ]
 ByTypeOpt = Annotated[bool, typer.Option("--by-type", help="Add rows per agent type and ego / others.")]
 ReferenceOpt = Annotated[
@@ -47,7 +56,7 @@ ReferenceOpt = Annotated[
         "--reference", help="Improvement over: auto (better of zero, mean-train) | zero | mean-train"
     ),
 ]
-DeviceOpt = Annotated[str, typer.Option("--device", help="auto | cpu | cuda")]
+DeviceOpt = Annotated[str, typer.Option("--device", help="auto (CUDA when available, as train) | cpu | cuda")]
 NoCacheOpt = Annotated[
     bool,
     typer.Option(
@@ -70,13 +79,16 @@ def eval_command(
     out: OutOpt = None,
     by_type: ByTypeOpt = False,
     reference: ReferenceOpt = "auto",
-    device: DeviceOpt = "cpu",
+    device: DeviceOpt = "auto",
     no_cache: NoCacheOpt = False,
+    include_unfinished: UnfinishedOpt = False,
 ) -> None:
     from sgpred import api
-    from sgpred.cli._common import state
+    from sgpred.cli._common import record_result, reserve_stdout, state
 
     st = state(ctx)
+    if out is not None and str(out) == "-":
+        reserve_stdout("--out -")  # the report alone on stdout; refused beside --json
     with _spinner(st) as progress:
         result = api.evaluate(
             run or (),
@@ -90,8 +102,17 @@ def eval_command(
             reference=reference,
             device=device,
             cache=not no_cache,
+            include_unfinished=include_unfinished,
             progress=progress,
         )
+    if result.info["stdout"]:  # --out -: standard output holds the report alone; notes go to stderr
+        from sgpred.cli._common import warn
+
+        typer.echo(result.info["text"], nl=False)
+        for message in result.warnings:
+            warn(message)
+        record_result(result)
+        return
     typer.echo(result.info["table"], nl=False)
     _show(result, split)
 

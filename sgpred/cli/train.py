@@ -23,8 +23,11 @@ Examples:
 
   sgpred train --config my.toml --lr 3e-4 --name my-run
 
+  sgpred train --split-by time --fractions 0.6,0.2,0.2   (a single recording)
+
 Each run is a folder runs/<name>/ (config, split, best.pt/last.pt, metrics.csv/json, loss.png).
-An interrupted run continues with --resume; a finished run with the same config is skipped.
+An interrupted run continues with --resume; a finished run with the same config is skipped; --resume
+with a larger --epochs extends a finished one.
 """
 
 CHUNK_HELP = (
@@ -90,7 +93,27 @@ Name = Annotated[
 ]
 Graphs = Annotated[Path | None, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")]
 Runs = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-Resume = Annotated[bool, typer.Option("--resume", help="Continue an interrupted run from its last.pt.")]
+Fractions = Annotated[
+    str | None, typer.Option("--fractions", help="Train,val,test shares  [default: 0.7,0.15,0.15]")
+]
+SplitBy = Annotated[
+    str | None,
+    typer.Option(
+        "--split-by",
+        help="scene (whole scenes per split) | time (blocks of frames of every scene, gaps between; "
+        "weaker, for a single recording)  [default: scene]",
+    ),
+]
+Log = Annotated[
+    str | None,
+    typer.Option("--log", help="tensorboard: event files beside metrics.csv (needs sgpred[tensorboard])"),
+]
+Resume = Annotated[
+    bool,
+    typer.Option(
+        "--resume", help="Continue an interrupted run from its last.pt (or extend one to a larger --epochs)."
+    ),
+]
 Force = Annotated[
     bool, typer.Option("--force", help="Retrain even if a finished run with this config exists.")
 ]
@@ -116,9 +139,12 @@ def train_command(
     every: Every = None,
     target: Target = None,
     dataset: Dataset = None,
+    fractions: Fractions = None,
+    split_by: SplitBy = None,
     device: Device = None,
     threads: Threads = None,
     seed: Seed = None,
+    log: Log = None,
     config: Config = None,
     name: Name = None,
     graphs: Graphs = None,
@@ -128,29 +154,40 @@ def train_command(
 ) -> None:
     from sgpred.cli._common import state
 
+    given = dict(locals())  # the options as parsed, by TrainConfig field name
     st = state(ctx)
-    options = dict(
-        model=model,
-        seq=seq,
-        stride=stride,
-        edge_data=False if no_edge_data else None,
-        steps=steps,
-        conv=conv,
-        batch_size=batch_size,
-        batch_chunk=batch_chunk,
-        epochs=epochs,
-        lr=lr,
-        patience=patience,
-        every=every,
-        target=target,
-        dataset=dataset,
-        device=device,
-        threads=threads,
-        seed=st.seed if seed is None else seed,  # the global --seed beats the config file's
-        name=name,
-    )
+    options = {key: given[key] for key in TRAIN_OPTIONS}
+    options["edge_data"] = False if no_edge_data else None
+    options["seed"] = st.seed if seed is None else seed  # the global --seed beats the config file's
+    if fractions is not None:
+        from sgpred.training.splits import parse_fractions
+
+        options["fractions"] = parse_fractions(fractions)
     paths = dict(workspace=st.workspace, graphs=graphs, runs=runs, config_file=config)
     _show(_run(st, paths, options, resume=resume, force=force))
+
+
+# The options passed on to sgpred.api.train as they are (edge_data, seed, fractions are converted).
+TRAIN_OPTIONS = (
+    "model",
+    "seq",
+    "stride",
+    "steps",
+    "conv",
+    "batch_size",
+    "batch_chunk",
+    "epochs",
+    "lr",
+    "patience",
+    "every",
+    "target",
+    "dataset",
+    "split_by",
+    "device",
+    "threads",
+    "log",
+    "name",
+)
 
 
 def _run(
@@ -183,7 +220,7 @@ def _run(
 
 def _show(result: StageResult) -> None:
     """The summary table (after a note when the run was already finished)."""
-    from sgpred.cli._common import console, summary
+    from sgpred.cli._common import console, record_result, summary
 
     s = result.counts
     if result.skipped:
@@ -205,3 +242,4 @@ def _show(result: StageResult) -> None:
             "device": s.get("device", ""),
         },
     )
+    record_result(result)  # for --json and -v

@@ -104,23 +104,26 @@ def is_baseline(run_dir: str | Path) -> bool:
         return False
 
 
-def target_nodes(graphs_dir: str | Path, scenes: Sequence[str], *, target: str, every: int) -> pd.DataFrame:
-    """The labelled target nodes of ``scenes``: KEY_COLUMNS + agent_type, is_ego, label (one row per node).
+def target_nodes(
+    graphs_dir: str | Path, scenes: Sequence[str], *, target: str, every: int, part: str = "given"
+) -> pd.DataFrame:
+    """The labelled target nodes of ``scenes`` (scene ids or blocks ``scene@first:last``): KEY_COLUMNS +
+    agent_type, is_ego, label (one row per node). ``part``: the split's name, for errors.
 
     The selection is the training code's (``sgpred.training.data.make_samples`` with one graph per sample):
     ``target`` all / ego (already resolved, not auto) and frame thinning ``every``. A model with a longer
     sequence predicts a subset of these nodes (frames without enough history have no sample).
     """
-    from sgpred.scene.reader import open_graphs
+    from sgpred.scene.reader import open_graphs, parse_part
     from sgpred.training.data import agent_type_names, load_flat, make_samples
 
     folder = open_graphs(graphs_dir)
     known = set(folder.index["scene"])
-    missing = [s for s in scenes if s not in known]
+    missing = [s for s in scenes if parse_part(s, known)[0] not in known]
     if missing:
         raise DataError(f"scene {missing[0]!r} of the split is not in these graphs", path=folder.root)
     if not scenes:
-        raise DataError("the split has no scenes", path=folder.root)
+        raise DataError(f"the {part} split has no scenes", path=folder.root)
     flat = load_flat(folder, list(scenes))
     samples = make_samples(flat, seq=1, every=every, target=target)
     gids = samples.seq[:, -1]
@@ -167,7 +170,9 @@ def predict_baseline(
     key = (str(graphs.resolve()), tuple(parts[split]), str(config["target"]), int(config["every"]))
     memo = {} if memo is None else memo
     if key not in memo:
-        memo[key] = target_nodes(graphs, parts[split], target=config["target"], every=int(config["every"]))
+        memo[key] = target_nodes(
+            graphs, parts[split], target=config["target"], every=int(config["every"]), part=split
+        )
     return apply_constant(memo[key], config["constant"])
 
 
@@ -180,6 +185,10 @@ class Selection:
     target: str
     every: int
     source: str  # where the split came from: "seed <n>" or "run <name>"
+
+    def nodes(self, graphs_dir: str | Path, part: str) -> pd.DataFrame:
+        """The target nodes of one part of the split (``target_nodes``)."""
+        return target_nodes(graphs_dir, self.split[part], target=self.target, every=self.every, part=part)
 
     def identity(self) -> tuple[str, str, str, int]:
         """What must agree for a model and a baseline to score the same nodes (val does not matter)."""
@@ -195,18 +204,23 @@ def default_selections(
     target: str = "auto",
     every: int = 1,
     datasets: Sequence[str] | None = None,
+    split_by: str = "scene",
 ) -> list[Selection]:
-    """One selection per dataset, made exactly as ``sgpred train`` makes its run's (same make_split)."""
+    """One selection per dataset, made exactly as ``sgpred train`` makes its run's (same make_split).
+
+    ``split_by="time"``: the blocks a run with a window of up to TIME_SPLIT_WINDOW frames gets."""
     from sgpred.scene.reader import open_graphs, select_dataset
     from sgpred.training.data import resolve_target
-    from sgpred.training.splits import make_split
+    from sgpred.training.splits import make_split, time_gap
 
     folder = open_graphs(graphs_dir)
+    gap = time_gap(1, folder.label_horizon) if split_by == "time" else 0
+    source = f"seed {seed}" if split_by == "scene" else f"{split_by} split"
     out = []
     for dataset in datasets or folder.datasets:
         part = select_dataset(folder, dataset)
-        split = make_split(part.index, seed, list(fractions))
-        out.append(Selection(dataset, split, resolve_target(target, [dataset]), every, f"seed {seed}"))
+        split = make_split(part.index, seed, list(fractions), by=split_by, gap=gap)
+        out.append(Selection(dataset, split, resolve_target(target, [dataset]), every, source))
     return out
 
 
@@ -308,8 +322,8 @@ def _fit_and_write(
     graphs_dir: Path, selection: Selection, stages: Mapping[str, Stage], inputs: Mapping[str, str], seed: int
 ) -> list[BaselineOutcome]:
     """Fit the constants on the selection's train and test nodes and write each baseline's folder."""
-    train = target_nodes(graphs_dir, selection.split["train"], target=selection.target, every=selection.every)
-    test = target_nodes(graphs_dir, selection.split["test"], target=selection.target, every=selection.every)
+    train = selection.nodes(graphs_dir, "train")
+    test = selection.nodes(graphs_dir, "test")
     consts = constants(train, test)
     counts = {
         "train_nodes": len(train),

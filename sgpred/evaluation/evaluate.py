@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, OptionError, SgpredError
+from sgpred.errors import DataError, OptionError, SgpredError, UsageError
 from sgpred.evaluation import cache
 from sgpred.evaluation.baselines import (
     BASELINE_PREFIX,
@@ -43,7 +43,6 @@ from sgpred.evaluation.baselines import (
     is_baseline,
     predict_baseline,
     selection_of_run,
-    target_nodes,
 )
 from sgpred.evaluation.report import RunResult, display_model_name
 from sgpred.results import ProgressCallback, no_progress
@@ -130,16 +129,48 @@ def _split_runs(runs_dir: Path, names: Sequence[str]) -> tuple[list[Path], list[
     return base_dirs, [p for p in dirs if not is_baseline(p)]
 
 
+def unfinished_epochs(run_dir: Path, config: dict[str, Any]) -> str | None:
+    """None for a finished run; else what it got to, e.g. "epoch 3 of at most 200" (interrupted)."""
+    from sgpred.training.run_folder import run_summary
+
+    summary = run_summary(run_dir)
+    if summary.get("finished"):
+        return None
+    return f"epoch {summary.get('epochs_run', 0)} of at most {config['train'].get('epochs', '?')}"
+
+
+def _leave_out_unfinished(
+    model_dirs: list[Path], configs: dict[Path, dict[str, Any]], named: bool, ev: Evaluation
+) -> list[Path]:
+    """The finished runs (unfinished ones: a note; named, an error); marks for the included ones."""
+    keep = []
+    for path in model_dirs:
+        where = unfinished_epochs(path, configs[path])
+        if where is None:
+            keep.append(path)
+            continue
+        hint = "score its best.pt so far with `sgpred eval --include-unfinished`"
+        if named:
+            raise UsageError(
+                f"run is unfinished ({where}); resume it with `sgpred train --resume` or {hint}", path=path
+            )
+        ev.notes.append(f"{path.name} left out: unfinished ({where}); {hint}")
+    return keep
+
+
 def _model_configs(model_dirs: Sequence[Path]) -> dict[Path, dict[str, Any]]:
-    """Each model run's config, after the cheap checks (config, checkpoint) that precede any slow prediction."""
-    configs = {p: load_run_config(p) for p in model_dirs}
+    """Each model run's config (a cheap check that precedes any slow prediction)."""
+    return {p: load_run_config(p) for p in model_dirs}
+
+
+def _check_checkpoints(model_dirs: Sequence[Path]) -> None:
+    """Refuse a run to score that has no best.pt (before any slow prediction)."""
     for p in model_dirs:
         if not (p / "best.pt").exists():
             raise DataError(
                 "run has no checkpoint (best.pt); train or `sgpred train --resume` it, or name the runs to evaluate",
                 path=p,
             )
-    return configs
 
 
 def _norm_keys(df: pd.DataFrame) -> pd.DataFrame:
@@ -159,13 +190,8 @@ def _same_nodes(preds: pd.DataFrame, nodes: pd.DataFrame) -> bool:
 
 
 def _fit_set(graphs: Path, sel: Selection, split: str, run_name: str) -> _BaselineSet:
-    train = target_nodes(graphs, sel.split["train"], target=sel.target, every=sel.every)
-    test = target_nodes(graphs, sel.split["test"], target=sel.target, every=sel.every)
-    nodes = (
-        test
-        if split == "test"
-        else target_nodes(graphs, sel.split[split], target=sel.target, every=sel.every)
-    )
+    train, test = sel.nodes(graphs, "train"), sel.nodes(graphs, "test")
+    nodes = test if split == "test" else sel.nodes(graphs, split)
     consts = constants(train, test)
     results = {
         b.key: RunResult(
@@ -260,9 +286,12 @@ def _score_model(
         preds, seconds, wall = score(predict, path)
         if key is not None and cache_dir is not None:
             cache.save(cache_dir, path, score.split, key, preds, {"seconds": seconds, "wall": wall})
+    name = display_model_name(config["train"])
+    if unfinished_epochs(path, config) is not None:  # included with include_unfinished: marked
+        name = f"{name[:-1]}, unfinished)" if name.endswith(")") else f"{name} (unfinished)"
     return RunResult(
         path.name,
-        display_model_name(config["train"]),
+        name,
         "model",
         preds,
         seconds,
@@ -314,24 +343,29 @@ def evaluate(
     predict: Predictor | None = None,
     progress: ProgressCallback | None = None,
     cache_dir: str | Path | None = None,
+    include_unfinished: bool = False,
 ) -> Evaluation:
     """Score the named runs (default: every run in ``runs_dir``) and their baselines on ``split``.
 
     ``cache_dir``: keep each model run's predictions there (sgpred.evaluation.cache) and reuse them
     while the checkpoint, config, split and graphs are unchanged. ``progress`` hears of each run as
-    its prediction starts (task "eval", status "predicting <run>").
+    its prediction starts (task "eval", status "predicting <run>"). An unfinished (interrupted) run is
+    left out with a note (an error when named) unless ``include_unfinished``; then its row is marked.
     """
     check_split(split)
     runs_dir = Path(runs_dir)
+    ev = Evaluation([], split)
     base_dirs, model_dirs = _split_runs(runs_dir, names)
     configs = _model_configs(model_dirs)
+    if not include_unfinished:
+        model_dirs = _leave_out_unfinished(model_dirs, configs, bool(names), ev)
+    _check_checkpoints(model_dirs)
     if predict is None:
         from sgpred.training.predict import predict_run
 
         predict = predict_run
     graphs = None if graphs_dir is None else Path(graphs_dir)
     cache_path = None if cache_dir is None else Path(cache_dir)
-    ev = Evaluation([], split)
     score = _Scorer(graphs, split, device, progress or no_progress, len(base_dirs) + len(model_dirs))
     sets = _score_stored_baselines(base_dirs, score, ev)
     for path in model_dirs:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import OptionError
-from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.options import check_bool, check_choice, check_int, check_str
 from sgpred.results import ProgressCallback, StageResult, tracked
 
 if TYPE_CHECKING:
@@ -48,10 +48,12 @@ class BaselinesOptions:
     fractions: tuple[float, ...] | str = (0.7, 0.15, 0.15)  # or text: "0.7,0.15,0.15"
     like: str | None = None
     seed: int = 0
+    split_by: str = "scene"  # or "time", as train --split-by (folders then end in -time)
 
     def validate(self) -> BaselinesOptions:
         """These options, checked, with ``fractions`` as three floats (when no ``like``)."""
         from sgpred.training.data import resolve_target
+        from sgpred.training.splits import SPLIT_BY, parse_fractions
 
         resolve_target(self.target, [])  # the training code's check of a target
         check_int("every", self.every, minimum=1)
@@ -61,24 +63,13 @@ class BaselinesOptions:
         if self.like is not None:
             check_str("like", self.like)
             return self
-        return replace(self, fractions=parse_fractions(self.fractions))
-
-
-def parse_fractions(fractions: Sequence[float] | str) -> tuple[float, float, float]:
-    """Train, val and test shares: three numbers, or text such as "0.7,0.15,0.15"."""
-    if isinstance(fractions, str):
-        wrong = OptionError("fractions", f"must be three numbers like 0.7,0.15,0.15, not {fractions!r}")
-        try:
-            values = [float(x) for x in fractions.split(",")]
-        except ValueError as exc:
-            raise wrong from exc
-        if len(values) != 3:
-            raise wrong
-        return values[0], values[1], values[2]
-    if len(fractions) != 3:
-        raise OptionError("fractions", f"must be three numbers (train, val, test), not {fractions!r}")
-    a, b, c = (check_float("fractions", value) for value in fractions)
-    return a, b, c
+        check_choice("split_by", self.split_by, SPLIT_BY)
+        fractions = parse_fractions(self.fractions)
+        if fractions[2] == 0:
+            raise OptionError(
+                "fractions", f"{fractions} leave the test split empty; the baselines are scored on it"
+            )
+        return replace(self, fractions=tuple(fractions))
 
 
 @dataclass(frozen=True)
@@ -106,15 +97,17 @@ def _selections(options: BaselinesOptions, graphs_dir: Path, runs_dir: Path) -> 
     if options.like:
         run_dir = Path(options.like) if Path(options.like).is_dir() else runs_dir / options.like
         return [selection_of_run(run_dir)], f"like-{run_dir.name}"
+    assert not isinstance(options.fractions, str)  # validated: three floats already
     selections = default_selections(
         graphs_dir,
         seed=options.seed,
-        fractions=list(parse_fractions(options.fractions)),  # validated: three floats already
+        fractions=list(options.fractions),
         target=options.target,
         every=options.every,
         datasets=list(options.datasets),
+        split_by=options.split_by,
     )
-    return selections, ""
+    return selections, "" if options.split_by == "scene" else options.split_by
 
 
 def fit_baselines(
@@ -167,19 +160,23 @@ class EvalOptions:
     """What eval scores and how it reports, validated by ``validate``.
 
     ``reference``: the improvement is over auto (the better of Zero and Mean (train)), zero or
-    mean-train; ``cache``: reuse a model's predictions while its checkpoint, split and graphs are unchanged.
+    mean-train; ``cache``: reuse a model's predictions while its checkpoint, split and graphs are unchanged;
+    ``device``: auto (CUDA when torch sees one, as train's), cpu or cuda; ``include_unfinished``: score
+    interrupted runs too (their rows marked "unfinished"), else they are left out with a note.
     """
 
     split: str = "test"
     report: str = "table"
     by_type: bool = False
     reference: str = "auto"
-    device: str = "cpu"
+    device: str = "auto"
     cache: bool = True
+    include_unfinished: bool = False
 
     def validate(self) -> EvalOptions:
         from sgpred.evaluation.evaluate import check_split
         from sgpred.evaluation.report import FORMATTERS
+        from sgpred.training.config import DEVICES
 
         check_choice("report", self.report, FORMATTERS)
         if self.reference not in EVAL_REFERENCES:
@@ -187,14 +184,21 @@ class EvalOptions:
         check_split(self.split)
         check_bool("by_type", self.by_type)
         check_bool("cache", self.cache)
-        check_str("device", self.device)
+        check_bool("include_unfinished", self.include_unfinished)
+        check_choice("device", self.device, DEVICES)
         return self
 
 
+STDOUT = "-"  # ``out`` that means: no file, the caller prints ``info["text"]`` (standard output)
+
+
 def _report_file(out: str | Path | None, reports_dir: Path, report: str) -> Path | None:
-    """``out``, else ``reports/table1.<ext>`` for a file format; None: the table is only returned."""
+    """``out``, else ``reports/table1.<ext>`` for a file format; None: the report is only returned
+    (the plain table without ``out``, or any format with ``out`` "-")."""
     from sgpred.evaluation.report import EXTENSIONS
 
+    if out is not None and str(out) == STDOUT:
+        return None
     if out is not None or report == "table":
         return None if out is None else Path(out)
     return reports_dir / f"table1.{EXTENSIONS[report]}"
@@ -228,12 +232,13 @@ def run_eval(
     WORKSPACE/runs) and their baselines on each run's graphs (or ``graphs``), and write the report.
 
     ``info``: ``text`` the report in ``options.report``'s format, ``table`` the plain-text table, ``rows``
-    the rows as plain dicts, ``report_path`` the file written (None when none), ``evaluation`` the
-    ``Evaluation``. ``warnings``: eval's notes (baselines fit in memory, stale baselines skipped).
+    the rows as plain dicts, ``report_path`` the file written (None when none; ``out`` "-" writes none:
+    ``info["stdout"]`` is then True and the caller prints ``text``), ``evaluation`` the ``Evaluation``. ``warnings``: eval's notes (baselines fit in memory, stale baselines skipped).
     """
     from sgpred.evaluation.evaluate import evaluate
     from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, rows_as_dicts
     from sgpred.io import atomic_path
+    from sgpred.training.loop import pick_device
 
     t0 = time.perf_counter()
     options.validate()
@@ -243,9 +248,10 @@ def run_eval(
         names,
         graphs_dir=graphs,
         split=options.split,
-        device=options.device,
+        device=pick_device(options.device).type,  # "auto" resolved: the cache key names the device used
         progress=progress,
         cache_dir=ws.root / "cache" / "eval" if options.cache else None,
+        include_unfinished=options.include_unfinished,
     )
     rows = build_rows(ev.results, by_type=options.by_type, reference=options.reference)
     gps = ev.graphs_per_second()
@@ -261,6 +267,7 @@ def run_eval(
         "table": format_table(rows, split=split, reference=reference, by_type=by_type),
         "rows": rows_as_dicts(rows),
         "report_path": target,
+        "stdout": out is not None and str(out) == STDOUT,
         "evaluation": ev,
     }
     output = target if target is not None else runs_dir

@@ -19,6 +19,9 @@ Read one graph, one scene, or all of them::
     data = shard.graph(int(row.graph))            # one graph, a torch_geometric Data
     shards = folder.shards()                      # scene -> GraphShard, every scene of the index
 
+A split may also name a *block* of a scene's frames, ``"<scene>@<first>:<last>"`` (frames first..last,
+inclusive; what ``sgpred train --split-by time`` stores): ``folder.part(entry)`` reads a scene or a block.
+
 ``read_scene_shard(dir, scene)`` reads one scene of a build-graphs folder or of a bare folder of shards (what
 ``sgpred render`` uses); ``load_graphs(dir, scenes=None)`` returns ``(index, scene -> GraphShard)`` in one call. Edges point from
 the participant that hears to the one it hears (see sgpred.scene.tensors): a torch_geometric layer must
@@ -27,6 +30,7 @@ use ``flow="target_to_source"`` or flip ``edge_index``.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -40,6 +44,27 @@ from sgpred.scene.tensors import GraphShard, check_layout
 from sgpred.workspace import require_stage_output
 
 INDEX_COLUMNS = ("dataset", "scene", "frame")
+DEFAULT_LABEL_HORIZON = 10  # frames; BuildParams.delta_frames when a manifest does not record it
+_BLOCK = re.compile(r"^(?P<scene>.+)@(?P<first>-?\d+):(?P<last>-?\d+)$")
+
+
+def block_id(scene: str, first: int, last: int) -> str:
+    """The split entry for frames ``first``..``last`` (inclusive) of ``scene``."""
+    return f"{scene}@{int(first)}:{int(last)}"
+
+
+def parse_part(entry: str, scenes: Iterable[str] | None = None) -> tuple[str, tuple[int, int] | None]:
+    """(scene, (first, last) or None) of a split entry: a scene id, or a block ``scene@first:last``.
+
+    ``scenes``: the known scene ids; an entry that is one of them is a whole scene even if it looks
+    like a block."""
+    known = None if scenes is None else set(scenes)
+    if known is not None and entry in known:
+        return entry, None
+    match = _BLOCK.match(entry)
+    if match is None or (known is not None and match["scene"] not in known):
+        return entry, None
+    return match["scene"], (int(match["first"]), int(match["last"]))
 
 
 @dataclass(frozen=True)
@@ -52,6 +77,7 @@ class GraphsFolder:
     node_features: list[str]
     edge_features: list[str]
     index: pd.DataFrame
+    label_horizon: int = DEFAULT_LABEL_HORIZON  # frames between the two speeds of a label
 
     @property
     def datasets(self) -> list[str]:
@@ -88,6 +114,12 @@ class GraphsFolder:
         check_shard(shard, path)
         return shard
 
+    def part(self, entry: str) -> GraphShard:
+        """The shard of a split entry: a whole scene, or a block ``scene@first:last`` of its frames."""
+        scene, frames = parse_part(entry, self.index["scene"].unique())
+        shard = self.shard(scene)
+        return shard if frames is None else frame_block(shard, *frames)
+
     def shards(self, scenes: Iterable[str] | None = None) -> dict[str, GraphShard]:
         """scene -> GraphShard for ``scenes`` (in this order), or every scene of the index."""
         if scenes is None:
@@ -113,6 +145,7 @@ def open_graphs(root: str | Path) -> GraphsFolder:
     missing = [c for c in INDEX_COLUMNS if c not in index.columns]
     if missing:
         raise SchemaError(f"graph index lacks columns {missing}", path=index_path)
+    horizon = (manifest.params or {}).get("delta_frames", DEFAULT_LABEL_HORIZON)
     return GraphsFolder(
         root=root,
         fingerprint=manifest.fingerprint,
@@ -120,6 +153,7 @@ def open_graphs(root: str | Path) -> GraphsFolder:
         node_features=list(info["node_features"]),
         edge_features=list(info["edge_features"]),
         index=index,
+        label_horizon=horizon if isinstance(horizon, int) and horizon > 0 else DEFAULT_LABEL_HORIZON,
     )
 
 
@@ -195,10 +229,35 @@ def select_dataset(folder: GraphsFolder, dataset: str | None) -> GraphsFolder:
     return replace(folder, index=folder.index[folder.index["dataset"] == dataset].reset_index(drop=True))
 
 
+def frame_block(shard: GraphShard, first: int, last: int) -> GraphShard:
+    """The graphs of ``shard`` whose frame lies in ``first``..``last`` (inclusive), offsets rebuilt."""
+    keep = (shard.frame >= first) & (shard.frame <= last)
+    nodes = shard.node_ptr[1:] - shard.node_ptr[:-1]
+    edges = shard.edge_ptr[1:] - shard.edge_ptr[:-1]
+    node_keep = torch.repeat_interleave(keep, nodes)
+    edge_keep = torch.repeat_interleave(keep, edges)
+    zero = torch.zeros(1, dtype=torch.int64)
+    per_node = {
+        name: getattr(shard, name)[node_keep]
+        for name in ("x", "y", "y_mask", "track", "agent_type", "is_ego", "pos", "heading", "speed")
+    }
+    return replace(
+        shard,
+        frame=shard.frame[keep],
+        timestamp_ms=shard.timestamp_ms[keep],
+        node_ptr=torch.cat([zero, torch.cumsum(nodes[keep], 0)]),
+        edge_ptr=torch.cat([zero, torch.cumsum(edges[keep], 0)]),
+        edge_index=shard.edge_index[:, edge_keep],
+        edge_attr=shard.edge_attr[edge_keep],
+        **per_node,
+    )
+
+
 def select_scenes(folder: GraphsFolder, scenes: list[str], *, source: str | Path = "<split>") -> list[str]:
-    """``scenes`` in order, after checking that the folder's index has them all."""
+    """``scenes`` (scene ids or blocks ``scene@first:last``) in order, after checking that the folder's
+    index has them all."""
     have = set(folder.index["scene"].unique())
-    missing = [s for s in scenes if s not in have]
+    missing = [s for s in scenes if parse_part(s, have)[0] not in have]
     if missing:
         raise DataError(
             f"{len(missing)} scene(s) of the split are not in the graphs at {folder.root} (e.g. {missing[0]!r})",

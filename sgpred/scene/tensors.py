@@ -99,12 +99,15 @@ class GraphShard:
 
     @classmethod
     def load(cls, path: str | Path) -> GraphShard:
+        """Read a shard with torch's safe loader; anything else is one SchemaError naming the file."""
         try:
             data = torch.load(path, weights_only=True, map_location="cpu")
-        except Exception as exc:  # corrupt or foreign file
-            raise SchemaError(f"not a graph shard: {exc}", path=path) from exc
+        except Exception as exc:  # corrupt, foreign, or holding code: never torch's multi-line advice
+            raise SchemaError(
+                f"not a sgpred shard ({torch_load_problem(exc)}); {REBUILD}", path=path
+            ) from exc
         if not isinstance(data, dict):
-            raise SchemaError("not a graph shard (expected a dict of tensors)", path=path)
+            raise SchemaError(f"not a sgpred shard (expected a dict of tensors); {REBUILD}", path=path)
         return cls.from_dict(data, source=path)
 
     def node_slice(self, g: int) -> slice:
@@ -130,6 +133,21 @@ class GraphShard:
             pos=self.pos[ns],
             frame=int(self.frame[g]),
         )
+
+
+REBUILD = "rebuild with `sgpred build-graphs --force`"
+
+
+def torch_load_problem(exc: BaseException) -> str:
+    """Why ``torch.load(weights_only=True)`` refused a file, in a few words (torch's own text is many
+    lines that advise ``weights_only=False``, which would run whatever code the file holds)."""
+    import pickle
+
+    if isinstance(exc, pickle.UnpicklingError):
+        return "not a torch file of tensors and plain values: it may hold code or classes"
+    if isinstance(exc, OSError):
+        return f"cannot be read: {exc.strerror or type(exc).__name__}"
+    return "a damaged or truncated torch file"
 
 
 def check_layout(info: dict[str, Any], *, source: str | Path) -> None:

@@ -51,6 +51,7 @@ def auto_batch_chunk(seq: int, stride: int = 1, every: int = 1) -> int:
 DEFAULT_SEQ = 5
 DEVICES = ("auto", "cpu", "cuda")
 TARGETS = ("auto", "all", "ego")
+LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
 
 
 @dataclass(frozen=True)
@@ -88,6 +89,8 @@ class TrainConfig:
     threads: int = 0
     eval_batch_size: int = 512  # graphs per evaluation batch
     name: str | None = None
+    split_by: str = "scene"  # "time": blocks of frames of every scene (sgpred.training.splits)
+    log: str | None = None  # "tensorboard": event files beside metrics.csv (recorded, not in the identity)
 
     def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
         """Validated (OptionError naming the key) with the derived fields filled.
@@ -118,22 +121,36 @@ class TrainConfig:
             name += f"-{self.target}"
         if self.dataset:  # an explicit --dataset (a workspace with several datasets)
             name += f"-{self.dataset}"
+        if self.split_by != "scene":
+            name += f"-{self.split_by}"
         return name
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """The fields as plain values; the LATER_FIELDS only where they differ from their defaults."""
+        out = asdict(self)
+        for key, default in LATER_FIELDS.items():
+            if out[key] == default:
+                del out[key]
+        return out
 
 
 # Fields that do not change what is learned (they are recorded, but a run may resume with other values).
-RUNTIME_FIELDS = frozenset({"device", "threads", "eval_batch_size", "name"})
+RUNTIME_FIELDS = frozenset({"device", "threads", "eval_batch_size", "name", "log"})
+# Fields added after runs existed, with their defaults: left out of to_dict() (config.json, identity)
+# while at the default, so that the runs made before them keep their config and identity.
+LATER_FIELDS: dict[str, Any] = {"split_by": "scene", "log": None}
 
 
 def identity(config: dict[str, Any]) -> str:
     """A short hash of the fields that define what a run learns (for skip / resume checks).
 
-    ``batch_chunk`` is left out when it resolves to 1 (plain shuffling), so runs made before the
-    option existed keep their identity."""
+    ``batch_chunk`` is left out when it resolves to 1 (plain shuffling), and the LATER_FIELDS at their
+    defaults, so runs made before these options existed keep their identity. ``epochs`` is part of it;
+    ``grown_epochs`` tells a run that differs only by a larger maximum."""
     body = {k: v for k, v in config.items() if k not in RUNTIME_FIELDS}
+    for key, default in LATER_FIELDS.items():
+        if key in body and body[key] == default:
+            del body[key]
     if "batch_chunk" in body:
         chunk = body.pop("batch_chunk")
         if chunk is None:
@@ -143,6 +160,15 @@ def identity(config: dict[str, Any]) -> str:
         if chunk != 1:
             body["batch_chunk"] = chunk
     return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def grown_epochs(config: dict[str, Any], old: dict[str, Any]) -> bool:
+    """Whether ``config`` (what ``identity`` hashes) is the run of config.json ``old`` with only a larger
+    maximum of epochs: the identity it would have with the old maximum is the old identity."""
+    epochs = old.get("train", {}).get("epochs") if isinstance(old.get("train"), dict) else None
+    if isinstance(epochs, bool) or not isinstance(epochs, int) or not epochs < config.get("epochs", 0):
+        return False
+    return identity({**config, "epochs": epochs}) == old.get("identity")
 
 
 # Integer fields and their least value; the optional ones may also be None (derived).
@@ -170,7 +196,7 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
 
     Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
     from sgpred.models import CONV_KINDS, MODEL_KINDS
-    from sgpred.training.splits import check_fractions
+    from sgpred.training.splits import SPLIT_BY, check_fractions
 
     def at(key: str) -> str | Path | None:
         return origins.get(key)
@@ -196,6 +222,9 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
         if getattr(cfg, key) is not None:
             check_str(key, getattr(cfg, key), path=at(key))
     check_fractions(cfg.fractions, path=at("fractions"))
+    check_choice("split_by", cfg.split_by, SPLIT_BY, path=at("split_by"))
+    if cfg.log is not None:
+        check_choice("log", cfg.log, LOGS, path=at("log"))
 
 
 def read_config_file(path: str | Path) -> dict[str, Any]:

@@ -284,8 +284,10 @@ def resolve_target(target: str, datasets: list[str]) -> str:
 
 
 def load_flat(folder: GraphsFolder, scenes: list[str]) -> FlatGraphs:
-    """Load the shards of ``scenes`` (in this order) and concatenate them."""
-    return FlatGraphs.concat([folder.shard(scene) for scene in scenes])
+    """Load the shards of ``scenes`` (in this order; scene ids or blocks ``scene@first:last`` of a time
+    split, see sgpred.scene.reader) and concatenate them. A block is its own entry of ``scenes``, so
+    sample windows and ``every`` never reach across its ends."""
+    return FlatGraphs.concat([folder.part(scene) for scene in scenes])
 
 
 def make_samples(

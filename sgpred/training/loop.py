@@ -32,6 +32,8 @@ from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
 from sgpred.training.data import Samples, load_flat, make_samples, resolve_target
 from sgpred.training.run_folder import (
+    EventLog,
+    check_event_log,
     check_existing,
     finished_summary,
     plot_loss,
@@ -41,7 +43,8 @@ from sgpred.training.run_folder import (
     write_metrics,
 )
 from sgpred.training.sampler import EpochSampler
-from sgpred.training.splits import make_split, split_method
+from sgpred.training.splits import make_split, split_method, time_gap
+from sgpred.workspace import output_lock
 
 CHECKPOINT_FORMAT = 1
 
@@ -171,15 +174,21 @@ def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
         torch.save(payload, tmp)
 
 
+RETRAIN = "retrain with `sgpred train --force`"
+
+
 def load_checkpoint(path: Path) -> dict[str, Any]:
+    """A best.pt / last.pt, read with torch's safe loader; anything else is one DataError naming it."""
+    from sgpred.scene.tensors import torch_load_problem
+
     if not path.exists():
         raise DataError("run has no checkpoint; train it first (`sgpred train`)", path=path)
     try:
         data = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as exc:
-        raise DataError(f"unreadable checkpoint: {exc}", path=path) from exc
+    except Exception as exc:  # never torch's multi-line advice to load with weights_only=False
+        raise DataError(f"not a sgpred checkpoint ({torch_load_problem(exc)}); {RETRAIN}", path=path) from exc
     if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-        raise DataError("not an sgpred checkpoint of this version", path=path)
+        raise DataError(f"not an sgpred checkpoint of this version; {RETRAIN}", path=path)
     return data
 
 
@@ -199,11 +208,19 @@ class Callbacks:
     on_epoch: Callable[[dict], None] | None = None  # the metrics row
 
 
-def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dict]:
-    """Open the graphs, choose the dataset, target and split; returns (folder, split, resolved config)."""
+def sample_window(cfg: TrainConfig) -> int:
+    """Frames one sample spans: (seq - 1) * stride + 1."""
+    return (int(cfg.seq or 1) - 1) * cfg.stride + 1
+
+
+def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dict, dict]:
+    """Open the graphs, choose the dataset, target and split; returns (folder, split, resolved config,
+    what the identity hashes)."""
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
     target = resolve_target(cfg.target, folder.datasets)
-    split = make_split(folder.index, cfg.seed, cfg.fractions)
+    gap = time_gap(sample_window(cfg), folder.label_horizon) if cfg.split_by == "time" else 0
+    split = make_split(folder.index, cfg.seed, cfg.fractions, by=cfg.split_by, gap=gap)
+    method = split_method(folder.index, cfg.split_by)
     mcfg = model_config(
         cfg.model,
         len(folder.node_features),
@@ -226,19 +243,20 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
             "fingerprint": folder.fingerprint,
             **folder.layout(),
         },
-        "split_method": split_method(folder.index),
+        "split_method": method,
         "split": {
-            "method": split_method(folder.index),
+            "method": method,
             "seed": cfg.seed,
             "fractions": cfg.fractions,
             "scenes": {k: len(v) for k, v in split.items()},
+            **({"gap_frames": gap} if cfg.split_by == "time" else {}),
         },
         "sgpred_version": __version__,
     }
     ident = dict(resolved["train"])
     ident.update(graphs_fingerprint=folder.fingerprint, layout=folder.layout(), split=split)
     resolved["identity"] = identity(ident)
-    return folder, split, resolved
+    return folder, split, resolved, ident
 
 
 def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target: str, split: str) -> Samples:
@@ -335,11 +353,30 @@ def train(
     """Train (or resume, or skip) the run ``runs_dir/<name>``; see the module docstring."""
     cb = callbacks or Callbacks()
     cfg = cfg.resolved()
-    folder, split, resolved = prepare(cfg, Path(graphs_dir))
+    if cfg.log is not None:
+        check_event_log(cfg.log)  # before anything is written
+    folder, split, resolved, ident = prepare(cfg, Path(graphs_dir))
     name = cfg.name or cfg.default_name()
     resolved["train"]["name"] = name
     run_dir = Path(runs_dir) / name
-    start = check_existing(run_dir, resolved, resume=resume, force=force)
+    with output_lock(run_dir):  # one writer per run folder: a second process waits (or fails, --no-wait)
+        return _train_run(cfg, folder, split, resolved, ident, run_dir, resume=resume, force=force, cb=cb)
+
+
+def _train_run(
+    cfg: TrainConfig,
+    folder: GraphsFolder,
+    split: dict[str, list[str]],
+    resolved: dict[str, Any],
+    ident: dict[str, Any],
+    run_dir: Path,
+    *,
+    resume: bool,
+    force: bool,
+    cb: Callbacks,
+) -> TrainResult:
+    """Start, resume or skip the run in ``run_dir`` (its lock held) and train it to its end."""
+    start = check_existing(run_dir, resolved, resume=resume, force=force, ident=ident)
     if start == "skipped":
         return TrainResult(run_dir, "skipped", finished_summary(run_dir))
 
@@ -442,12 +479,17 @@ def _run_epochs(run: Training, cb: Callbacks) -> None:
             }
         )
     run.t_run = time.perf_counter()
-    while run.state.epoch < run.cfg.epochs and run.state.since_best < run.cfg.patience:
-        row = _epoch(run, cb)
-        improved = run.state.record(row)
-        _checkpoint(run, improved)
-        if cb.on_epoch:
-            cb.on_epoch(row)
+    log = EventLog(run.run_dir, run.cfg.log, first_epoch=run.state.epoch + 1)
+    try:
+        while run.state.epoch < run.cfg.epochs and run.state.since_best < run.cfg.patience:
+            row = _epoch(run, cb)
+            improved = run.state.record(row)
+            _checkpoint(run, improved)
+            log.epoch(row)
+            if cb.on_epoch:
+                cb.on_epoch(row)
+    finally:
+        log.close()
 
 
 def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:

@@ -10,6 +10,7 @@
     metrics.json    the same rows plus a summary (best epoch, finished, stop reason)
     loss.png        train and validation L1 per epoch
     manifest.json   written when the run finishes (stage "train")
+    events.out.tfevents.*   with ``--log tensorboard``: the metrics rows as TensorBoard scalars
 
 A run is identified by config.json's ``identity`` (sgpred.training.config.identity: what it learns, the
 graphs and the split), not by a workspace ``Stage`` manifest: an unfinished run must stay in place to
@@ -24,38 +25,72 @@ from pathlib import Path
 from typing import Any, Literal
 
 from sgpred import __version__
-from sgpred.errors import UsageError
+from sgpred.errors import OptionError, UsageError
 from sgpred.io import atomic_path, read_json, write_json
-from sgpred.workspace import Manifest
+from sgpred.workspace import Manifest, changed_output, log, record_outputs
 
 METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "graphs_per_s")
 
 RunStart = Literal["new", "resume", "skipped"]
 
 
-def check_existing(run_dir: Path, resolved: dict, *, resume: bool, force: bool) -> RunStart:
-    """-> "new", "resume" or "skipped"; UsageError when the folder holds something else."""
+def run_summary(run_dir: Path) -> dict[str, Any]:
+    """metrics.json's summary ({} when there is none): finished, stop_reason, epochs_run, ..."""
+    path = run_dir / "metrics.json"
+    if not path.exists():
+        return {}
+    summary = read_json(path).get("summary", {})
+    return summary if isinstance(summary, dict) else {}
+
+
+def check_existing(
+    run_dir: Path, resolved: dict, *, resume: bool, force: bool, ident: dict | None = None
+) -> RunStart:
+    """-> "new", "resume" or "skipped"; UsageError when the folder holds something else.
+
+    ``ident``: what ``resolved["identity"]`` hashes; with it, a run that differs only by a larger
+    maximum of epochs (``grown_epochs``) continues with ``resume`` (an early-stopped one is skipped:
+    more epochs would change nothing)."""
+    from sgpred.training.config import grown_epochs
+
     cfg_path = run_dir / "config.json"
     if force or not cfg_path.exists():
         if resume and not force:
             raise UsageError(f"nothing to resume: {run_dir} has no run")
         return "new"
     old = read_json(cfg_path)
-    same = old.get("identity") == resolved["identity"]
-    metrics = run_dir / "metrics.json"
-    finished = metrics.exists() and read_json(metrics).get("summary", {}).get("finished", False)
-    if not same:
+    summary = run_summary(run_dir)
+    if "train" in old and not summary.get("finished") and not (run_dir / "last.pt").exists():
+        return "new"  # a run stopped before its first epoch ended: nothing in it to keep
+    if old.get("identity") != resolved["identity"]:
+        if ident is None or not grown_epochs(ident, old):
+            raise UsageError(
+                f"{run_dir} holds a run with another configuration or other graphs; "
+                "use --force to overwrite it or --name for a new run"
+            )
+        if summary.get("finished") and summary.get("stop_reason") == "early stop":
+            return "skipped"
+        if resume:
+            return "resume"
         raise UsageError(
-            f"{run_dir} holds a run with another configuration or other graphs; "
-            "use --force to overwrite it or --name for a new run"
+            f"{run_dir} holds a run of at most {old['train']['epochs']} epochs; extend it to "
+            f"{ident['epochs']} with --resume, or restart with --force"
         )
-    if finished:
-        return "skipped"
-    if not (run_dir / "last.pt").exists():
-        return "new"
+    if summary.get("finished", False):
+        return "new" if _damaged(run_dir) else "skipped"
     if resume:
         return "resume"
     raise UsageError(f"{run_dir} holds an interrupted run; continue it with --resume or restart with --force")
+
+
+def _damaged(run_dir: Path) -> bool:
+    """Whether a finished run's files changed since its manifest recorded them (then it is retrained;
+    runs written before the record existed are trusted as before)."""
+    manifest = Manifest.load(run_dir)
+    problem = None if manifest is None else changed_output(run_dir, manifest.outputs)
+    if problem is not None:
+        log.warning(problem)
+    return problem is not None
 
 
 def finished_summary(run_dir: Path) -> dict[str, Any]:
@@ -88,10 +123,13 @@ def write_metrics(run_dir: Path, history: list[dict], summary: dict) -> None:
 
 
 def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
+    """loss.png: train and validation L1 per epoch (integer epoch ticks), the best epoch, and a dashed
+    line at each epoch whose learning rate is lower than the one before (labelled with the new rate)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     fig, ax = plt.subplots(figsize=(6, 4))
     epochs = [r["epoch"] for r in history]
@@ -100,6 +138,17 @@ def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
     if history:
         best = min(history, key=lambda r: r["val_l1"])
         ax.axvline(best["epoch"], color="grey", linestyle=":", label=f"best (epoch {best['epoch']})")
+    rates = [(r["epoch"], r.get("lr")) for r in history]
+    drops = [
+        (e, lr)
+        for (_, old), (e, lr) in zip(rates, rates[1:], strict=False)
+        if old is not None and lr is not None and lr < old
+    ]
+    for k, (epoch, lr) in enumerate(drops):
+        ax.axvline(epoch, color="#9467bd", linestyle="--", linewidth=0.8, label="lr drop" if k == 0 else None)
+        ax.annotate(f"lr {lr:.0e}", (epoch, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2),
+                    textcoords="offset points", va="top", rotation=90, fontsize=7, color="#9467bd")  # fmt: skip
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("epoch")
     ax.set_ylabel("L1 (m/s²)")
     ax.set_title(title)
@@ -108,6 +157,51 @@ def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
     with atomic_path(run_dir / "loss.png") as tmp:
         fig.savefig(tmp, format="png", dpi=100)
     plt.close(fig)
+
+
+def check_event_log(kind: str) -> None:
+    """Refuse (before anything is written) an experiment log whose package is not installed."""
+    if kind == "tensorboard":
+        try:
+            import torch.utils.tensorboard  # noqa: F401
+        except ImportError as exc:
+            raise OptionError(
+                "log", "tensorboard needs the tensorboard package: pip install 'sgpred[tensorboard]'"
+            ) from exc
+
+
+class EventLog:
+    """The experiment log of ``--log`` (None: none): each epoch's metrics row as TensorBoard scalars
+    in event files beside metrics.csv (step = epoch), flushed every epoch so a kill keeps them.
+
+    ``first_epoch``: the epoch this process trains first; a resumed run's later event file drops what
+    an earlier one logged from there on (a killed run may have logged an epoch last.pt does not hold)."""
+
+    SCALARS = {
+        "train_l1": "loss/train_l1",
+        "val_l1": "loss/val_l1",
+        "lr": "lr",
+        "graphs_per_s": "graphs_per_s",
+    }
+
+    def __init__(self, run_dir: Path, kind: str | None, *, first_epoch: int = 1):
+        self.writer = None
+        if kind == "tensorboard":
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(log_dir=str(run_dir), purge_step=first_epoch)
+
+    def epoch(self, row: dict[str, Any]) -> None:
+        if self.writer is None:
+            return
+        for key, tag in self.SCALARS.items():
+            self.writer.add_scalar(tag, row[key], global_step=row["epoch"])
+        self.writer.add_scalar("time_s", row["time_s"], global_step=row["epoch"])
+        self.writer.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
 
 
 def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
@@ -122,5 +216,6 @@ def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
         created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         duration_s=round(summary.get("wall_s", 0.0), 3),
         fingerprint=resolved["identity"],
+        outputs=record_outputs(run_dir),
     )
     write_json(run_dir / "manifest.json", manifest.to_dict())

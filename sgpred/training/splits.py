@@ -12,7 +12,16 @@ Rules (``make_split``):
    3000-frame recording): walking the shuffled scenes, a scene joins the split being filled while that
    brings its graph count closer to its target (and always when the split is still empty).
 
-Every split must hold at least one scene: too few scenes is a DataError, never a silent empty split.
+Every split must hold at least one scene: too few scenes is a DataError naming the split that cannot be
+filled, never a silent empty split.
+
+``by="time"`` (``sgpred train --split-by time``, for a single recording or a handful) is the weaker
+protocol: ``make_time_split`` cuts *every* scene into contiguous train, val and test blocks of frames, in
+this order, with ``gap`` frames left out between two blocks (``time_gap``: at least the longest sample
+window plus the label horizon, so no sample or label of one block reads a frame of the next). The
+split then lists blocks ``"<scene>@<first>:<last>"`` (sgpred.scene.reader) instead of scene ids; the
+official split column is not used. Frames of one recording are correlated, so its scores are
+optimistic next to a split by scene.
 """
 
 from __future__ import annotations
@@ -28,6 +37,34 @@ from sgpred.errors import DataError, OptionError
 from sgpred.options import check_float
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
+SPLIT_BY: tuple[str, ...] = ("scene", "time")
+# The longest sample window a time split leaves room for by default (frames): the paper's longest model,
+# Recurrent15. Every run (and the baselines) with a window up to this gets the same blocks; a longer
+# window widens the gaps, so its split (and the baselines eval fits for it) differs.
+TIME_SPLIT_WINDOW = 15
+
+
+def time_gap(window: int, label_horizon: int) -> int:
+    """Frames left out between two blocks of a time split: the longest window (at least
+    TIME_SPLIT_WINDOW) plus the label horizon (frames between the two speeds of a label)."""
+    return max(TIME_SPLIT_WINDOW, int(window)) + int(label_horizon)
+
+
+def parse_fractions(fractions: Sequence[float] | str, *, path: str | Path | None = None) -> list[float]:
+    """Train, val and test shares, checked (``check_fractions``): three numbers, or text such as
+    "0.7,0.15,0.15" (what ``--fractions`` of train and baselines take)."""
+    if isinstance(fractions, str):
+        wrong = OptionError(
+            "fractions", f"must be three numbers like 0.7,0.15,0.15, not {fractions!r}", path=path
+        )
+        try:
+            values = [float(x) for x in fractions.split(",")]
+        except ValueError as exc:
+            raise wrong from exc
+        if len(values) != 3:
+            raise wrong
+        fractions = values
+    return list(check_fractions(fractions, path=path))
 
 
 def check_fractions(fractions: Any, *, path: str | Path | None = None) -> tuple[float, float, float]:
@@ -87,21 +124,33 @@ def _fill(scenes: list[str], weights: dict[str, int], targets: list[float]) -> l
     return groups
 
 
-def split_method(index_df: pd.DataFrame) -> str:
-    """``official`` when rule 1 applies, else ``seeded``."""
+def split_method(index_df: pd.DataFrame, by: str = "scene") -> str:
+    """``time`` for a time split; ``official`` when rule 1 applies, else ``seeded``."""
+    if by == "time":
+        return "time"
     if "split" not in index_df.columns:
         return "seeded"
     return "official" if index_df["split"].isin(["val", "test"]).any() else "seeded"
 
 
 def make_split(
-    index_df: pd.DataFrame, seed: int, fractions: Sequence[float] = (0.7, 0.15, 0.15)
+    index_df: pd.DataFrame,
+    seed: int,
+    fractions: Sequence[float] = (0.7, 0.15, 0.15),
+    *,
+    by: str = "scene",
+    gap: int = 0,
 ) -> dict[str, list[str]]:
     """Scene ids per split: ``{"train": [...], "val": [...], "test": [...]}`` (sorted, disjoint).
 
     ``index_df``: the graphs' index.parquet (columns scene, optionally labelled, split, dataset).
-    Deterministic for a given ``seed``; see the module docstring for the rules.
+    Deterministic for a given ``seed``; see the module docstring for the rules. ``by="time"``: blocks
+    of every scene instead (``make_time_split``, ``gap`` frames between them; ``seed`` is not used).
     """
+    if by == "time":
+        return make_time_split(index_df, fractions, gap)
+    if by != "scene":
+        raise OptionError("split_by", f"must be one of {', '.join(SPLIT_BY)}, not {by!r}")
     f_train, f_val, f_test = check_fractions(fractions)
     table = _scene_table(index_df)
     weights = table["graphs"].to_dict()
@@ -133,11 +182,63 @@ def make_split(
         else:
             (val, train), test = groups, []
         out = {"train": sorted(train), "val": sorted(val), "test": sorted(test)}
-    n = len(table)
-    for name in SPLITS:
-        if not out[name] and not (name == "test" and f_test == 0):
+    n, wanted = len(table), [name for name, f in zip(SPLITS, (f_train, f_val, f_test), strict=True) if f > 0]
+    for name in wanted:
+        if not out[name]:
             raise DataError(
-                f"the {name} split is empty: {n} scene(s) are too few for a scene-level "
-                f"train/val/test split (each split needs at least one whole scene)"
+                f"the {name} split cannot be filled: {n} scene(s) are too few for a split by scene into "
+                f"{'/'.join(wanted)} (each needs at least one whole scene); cut each recording into "
+                "blocks of frames instead (`sgpred train --split-by time`)"
             )
+    return out
+
+
+def _blocks(frames: np.ndarray, fractions: Sequence[float], gap: int) -> list[tuple[int, int] | None]:
+    """(first, last) frame of each split's block of one scene (None where its share is 0)."""
+    first, last = int(frames[0]), int(frames[-1])
+    shares = [f for f in fractions if f > 0]
+    usable = last - first + 1 - gap * (len(shares) - 1)
+    lengths = [int(round(usable * f / sum(shares))) for f in shares[:-1]]
+    lengths.append(usable - sum(lengths))
+    out: list[tuple[int, int] | None] = []
+    start = first
+    for f in fractions:
+        if f <= 0:
+            out.append(None)
+            continue
+        length = lengths[len([b for b in out if b is not None])]
+        out.append((start, start + length - 1))
+        start += length + gap
+    return out
+
+
+def make_time_split(
+    index_df: pd.DataFrame, fractions: Sequence[float] = (0.7, 0.15, 0.15), gap: int = 0
+) -> dict[str, list[str]]:
+    """Blocks ``scene@first:last`` per split: every scene's frames cut into contiguous train, val and
+    test blocks (in time order, by ``fractions`` of its frame span), ``gap`` frames apart.
+
+    A scene too short to give every split a block with at least one labelled graph is a DataError
+    naming the scene and the split."""
+    from sgpred.scene.reader import block_id
+
+    shares = check_fractions(fractions)
+    if isinstance(gap, bool) or not isinstance(gap, int | np.integer) or gap < 0:
+        raise OptionError("gap", f"must be a non-negative integer, got {gap!r}")
+    _scene_table(index_df)  # the index's checks: not empty, scene ids unique across datasets
+    labelled = index_df["labelled"] > 0 if "labelled" in index_df.columns else pd.Series(True, index_df.index)
+    out: dict[str, list[str]] = {name: [] for name in SPLITS}
+    for scene, rows in index_df.groupby("scene", sort=True):
+        frames = np.sort(rows["frame"].to_numpy())
+        have = np.sort(rows.loc[labelled[rows.index], "frame"].to_numpy())
+        for name, block in zip(SPLITS, _blocks(frames, shares, gap), strict=True):
+            if block is None:
+                continue
+            inside = (have >= block[0]) & (have <= block[1])
+            if block[1] < block[0] or not inside.any():
+                raise DataError(
+                    f"the {name} split cannot be filled: scene {scene!r} ({len(frames)} frames) is too "
+                    f"short for a time split with {gap} frames between its blocks"
+                )
+            out[name].append(block_id(str(scene), *block))
     return out

@@ -2,8 +2,9 @@
 -> a ``StageResult``, with the loop's hooks reported to a ``ProgressCallback``.
 
 Progress: the task ``train <run name>`` counts epochs (done = epochs finished, total = the maximum; status
-"N train / M val samples" at the start, then "train L1 ...  val L1 ...  lr ..."), the task ``batches``
-counts the batches of the current epoch.
+"N train / M val samples" at the start, then after each epoch
+"train L1 0.5123  val L1 0.4987  lr 1.0e-03  time 12.3 s", the epoch's wall time last), the task
+``batches`` counts the batches of the current epoch.
 """
 
 from __future__ import annotations
@@ -36,7 +37,10 @@ def progress_callbacks(progress: ProgressCallback) -> Callbacks:
 
     def on_epoch(row: dict) -> None:
         progress(BATCH_TASK, 0, seen["batches"])
-        status = f"train L1 {row['train_l1']:.4f}  val L1 {row['val_l1']:.4f}  lr {row['lr']:.1e}"
+        status = (
+            f"train L1 {row['train_l1']:.4f}  val L1 {row['val_l1']:.4f}  lr {row['lr']:.1e}  "
+            f"time {row['time_s']:.1f} s"
+        )
         progress(seen["task"], row["epoch"], seen["epochs"], status)
 
     return Callbacks(on_start=on_start, on_batch=on_batch, on_epoch=on_epoch)

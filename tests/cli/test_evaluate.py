@@ -195,3 +195,57 @@ def test_stale_baselines_are_skipped_with_a_note(ws: Path, sgpred_cli):
     single = next(line for line in lines if line.startswith("Single Step "))
     assert "%" in single  # still compared, with baselines fit on its split
     assert any(line.startswith("Zero ") for line in lines)
+
+
+@pytest.mark.parametrize("fmt", ["table", "markdown", "csv", "json"])
+def test_out_dash_writes_the_report_alone_to_standard_output(
+    ws: Path, sgpred_cli, tmp_path, monkeypatch, fmt
+):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = sgpred_cli("-w", ws, "eval", "--report", fmt, "--out", "-")
+    assert code == 0, err
+    assert not (tmp_path / "-").exists() and not (ws / "reports").exists()
+    if fmt == "json":
+        assert [r["model"] for r in json.loads(out)["rows"]][:2] == ["Single Step", "Recurrent3"]
+    elif fmt == "csv":
+        assert [r["model"] for r in csv.DictReader(out.splitlines())][:2] == ["Single Step", "Recurrent3"]
+    else:
+        assert out.splitlines()[0].lstrip("*").startswith("Table 1 (test split)")
+        assert "evaluation graphs/s" not in out  # no summary: standard output is the report
+    assert "no stored baselines" in err  # the notes go to standard error
+
+
+class _Payload:
+    """A class instance pickled into a checkpoint: torch's safe loader refuses it."""
+
+
+def test_a_checkpoint_holding_a_class_is_one_line_naming_it(ws: Path, sgpred_cli):
+    import torch
+
+    best = ws / "runs" / "single" / "best.pt"
+    torch.save({"format": 1, "model": _Payload()}, best)
+    code, _, err = sgpred_cli("-w", ws, "eval", "single", "--no-cache")
+    line = _one_error_line(code, err)
+    assert line.startswith(f"error: {best}: not a sgpred checkpoint") and "weights_only" not in err
+
+
+def test_an_interrupted_run_is_left_out_and_marked_when_included(ws: Path, sgpred_cli):
+    metrics = read_json(ws / "runs" / "recurrent3" / "metrics.json")
+    metrics["summary"] = {"finished": False, "epochs_run": 1}
+    write_json(ws / "runs" / "recurrent3" / "metrics.json", metrics)
+    code, out, err = sgpred_cli("-w", ws, "eval")
+    assert code == 0, err
+    assert "recurrent3 left out: unfinished (epoch 1 of at most 1)" in " ".join(err.split())
+    assert "Recurrent3" not in out
+    code, out, err = sgpred_cli("-w", ws, "eval", "--include-unfinished")
+    assert code == 0, err
+    assert any(line.startswith("Recurrent3 (unfinished) ") for line in out.splitlines())
+    code, _, err = sgpred_cli("-w", ws, "eval", "recurrent3")
+    assert "--include-unfinished" in _one_error_line(code, err, expected_code=2)
+
+
+def test_out_dash_beside_json_is_a_usage_error(ws: Path, sgpred_cli, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = sgpred_cli("--json", "-w", ws, "eval", "--report", "json", "--out", "-")
+    assert code == 2 and "--json and --out - both write to standard output" in (out + err)
+    assert "Traceback" not in err and not (tmp_path / "-").exists()

@@ -78,3 +78,34 @@ def test_base_config_then_file_then_options(tmp_path: Path):
     path.write_text("lr = 0.01\n")
     cfg = build_config(path, base=TrainConfig(model="recurrent", lr=0.5, epochs=7), epochs=None, seq=3)
     assert (cfg.model, cfg.lr, cfg.epochs, cfg.seq) == ("recurrent", 0.01, 7, 3)
+
+
+def test_later_options_keep_the_config_and_identity_of_default_runs():
+    """split_by and log are left out of config.json (to_dict) at their defaults; log never counts."""
+    base = build_config()
+    assert "split_by" not in base.to_dict() and "log" not in base.to_dict()
+    logged = build_config(log="tensorboard")
+    assert logged.to_dict()["log"] == "tensorboard"
+    assert identity(logged.to_dict()) == identity(base.to_dict()) == "b6dff5e39814d356"
+    assert logged.default_name() == "single"
+    by_time = build_config(split_by="time")
+    assert identity(by_time.to_dict()) != identity(base.to_dict()) and by_time.default_name() == "single-time"
+    for key, value in [("split_by", "frame"), ("log", "wandb"), ("log", True)]:
+        with pytest.raises(OptionError) as err:
+            build_config(**{key: value})
+        assert err.value.key == key
+
+
+def test_grown_epochs_recognises_a_run_that_differs_only_by_its_maximum():
+    from sgpred.training.config import grown_epochs
+
+    def run(**options):
+        body = build_config(**options).to_dict()
+        return body, {"train": body, "identity": identity(body)}
+
+    old_body, old = run(epochs=10)
+    assert grown_epochs(run(epochs=20)[0], old)
+    assert not grown_epochs(run(epochs=5)[0], old)  # fewer epochs: another run
+    assert not grown_epochs(run(epochs=10)[0], old)  # the same run
+    assert not grown_epochs(run(epochs=20, lr=0.01)[0], old)  # something else changed too
+    assert not grown_epochs(run(epochs=20)[0], {"train": {"epochs": True}, "identity": old["identity"]})

@@ -261,3 +261,117 @@ def test_cli_error_is_one_line(graphs, tmp_path):
     )
     assert out.returncode == 2
     assert "Traceback" not in out.stderr and "consecutive frames" in out.stderr
+
+
+class _Payload:
+    """A class instance pickled into a file: torch's safe loader refuses it."""
+
+
+def _state(run_dir: Path, name: str = "last.pt") -> dict:
+    return torch.load(run_dir / name, weights_only=True)["model"]
+
+
+def test_a_finished_run_extends_to_more_epochs_as_if_trained_so(graphs, tmp_path):
+    whole = train(_cfg(name="whole", epochs=4), graphs, tmp_path)
+    first = train(_cfg(name="grow", epochs=2), graphs, tmp_path)
+    assert first.summary["finished"]
+    with pytest.raises(UsageError, match="at most 2 epochs; extend it to 4 with --resume"):
+        train(_cfg(name="grow", epochs=4), graphs, tmp_path)
+    grown = train(_cfg(name="grow", epochs=4), graphs, tmp_path, resume=True)
+    assert grown.status == "resumed" and grown.summary["epochs_run"] == 4
+    assert _metrics(grown.run_dir) == _metrics(whole.run_dir)
+    wa, wb = _state(whole.run_dir), _state(grown.run_dir)
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    config = load_run_config(grown.run_dir)
+    assert config["train"]["epochs"] == 4 and config["identity"] == load_run_config(whole.run_dir)["identity"]
+    assert train(_cfg(name="grow", epochs=4), graphs, tmp_path).status == "skipped"
+    with pytest.raises(UsageError, match="another configuration"):  # fewer epochs: another run
+        train(_cfg(name="grow", epochs=3), graphs, tmp_path, resume=True)
+
+
+def test_an_early_stopped_run_is_skipped_when_only_its_maximum_grows(graphs, tmp_path):
+    res = train(_cfg(name="early", epochs=30, patience=1, lr=0.5), graphs, tmp_path)
+    assert res.summary["stop_reason"] == "early stop" and res.summary["epochs_run"] < 30
+    again = train(_cfg(name="early", epochs=60, patience=1, lr=0.5), graphs, tmp_path, resume=True)
+    assert again.status == "skipped" and again.summary == res.summary
+
+
+def test_a_run_stopped_before_its_first_epoch_leaves_nothing_that_blocks_another(graphs, tmp_path):
+    class Interrupt(Exception):
+        pass
+
+    def stop(info):
+        raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(_cfg(name="r"), graphs, tmp_path, callbacks=Callbacks(on_start=stop))
+    assert (tmp_path / "r" / "config.json").exists() and not (tmp_path / "r" / "last.pt").exists()
+    assert train(_cfg(name="r", lr=1e-2, epochs=1), graphs, tmp_path).status == "trained"
+
+
+def test_a_time_split_trains_a_single_recording_without_leakage(tmp_path):
+    from sgpred.scene.reader import parse_part
+
+    one = make_graphs_folder(tmp_path / "one", scenes=1, frames=240, seed=2)
+    res = train(_cfg(model="recurrent", seq=3, stride=2, epochs=1, split_by="time"), one, tmp_path / "runs")
+    assert res.run_dir.name == "recurrent3-stride2-bs16-time"
+    config = load_run_config(res.run_dir)
+    assert config["split"]["method"] == "time" and config["split"]["gap_frames"] == 15 + 10
+    split = json.loads((res.run_dir / "split.json").read_text())
+    blocks = {k: parse_part(v[0])[1] for k, v in split.items()}
+    assert blocks["train"][1] + 25 < blocks["val"][0] and blocks["val"][1] + 25 < blocks["test"][0]
+    for part in ("val", "test"):
+        df = predict_run(res.run_dir, split=part)
+        first, last = blocks[part]
+        # predicted frames lie in the block, with the window's history (2 * 2 frames) inside it too
+        assert df["frame"].min() >= first + 4 and df["frame"].max() <= last
+        assert set(df["scene"]) == {"scene00"}
+
+
+def test_tensorboard_log_beside_the_metrics_without_changing_the_run(graphs, tmp_path):
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    plain = train(_cfg(name="plain", epochs=2), graphs, tmp_path)
+    logged = train(_cfg(name="logged", epochs=2, log="tensorboard"), graphs, tmp_path)
+    assert load_run_config(plain.run_dir)["identity"] == load_run_config(logged.run_dir)["identity"]
+    assert _metrics(plain.run_dir) == _metrics(logged.run_dir)
+    (events,) = logged.run_dir.glob("events.out.tfevents.*")
+    acc = EventAccumulator(str(events))
+    acc.Reload()
+    assert {"loss/train_l1", "loss/val_l1", "lr", "graphs_per_s"} <= set(acc.Tags()["scalars"])
+    val = [(e.step, e.value) for e in acc.Scalars("loss/val_l1")]
+    assert val == [(r["epoch"], pytest.approx(r["val_l1"], rel=1e-6)) for r in _metrics(logged.run_dir)]
+    assert not list(plain.run_dir.glob("events.out.tfevents.*"))
+
+
+def test_tensorboard_log_without_the_package_is_refused_before_anything_is_written(
+    graphs, tmp_path, monkeypatch
+):
+    from sgpred.errors import OptionError
+
+    monkeypatch.setitem(sys.modules, "torch.utils.tensorboard", None)  # import raises ImportError
+    with pytest.raises(OptionError, match=r"sgpred\[tensorboard\]") as err:
+        train(_cfg(log="tensorboard"), graphs, tmp_path / "runs")
+    assert err.value.key == "log" and not (tmp_path / "runs").exists()
+
+
+def test_a_shard_or_checkpoint_holding_a_class_is_one_line_naming_the_file(tmp_path):
+    graphs = make_graphs_folder(tmp_path / "g", scenes=3, frames=30)
+    shards = sorted((graphs / "shards").glob("*.pt"))
+    for shard in shards:
+        torch.save({"format_version": 1, "x": _Payload()}, shard)
+    with pytest.raises(SchemaError) as err:
+        train(_cfg(epochs=1), graphs, tmp_path / "runs")
+    text = str(err.value)
+    assert Path(err.value.path) in shards and text.startswith(f"{err.value.path}: not a sgpred shard")
+    assert "rebuild with `sgpred build-graphs --force`" in text
+    assert "\n" not in text and "weights_only" not in text
+    good = make_graphs_folder(tmp_path / "g2", scenes=3, frames=30)
+    res = train(_cfg(epochs=1), good, tmp_path / "runs")
+    torch.save({"format": 1, "model": _Payload()}, res.run_dir / "best.pt")
+    with pytest.raises(DataError) as err:
+        predict_run(res.run_dir)
+    text = str(err.value)
+    assert text.startswith(f"{res.run_dir / 'best.pt'}: not a sgpred checkpoint") and "\n" not in text
+    assert "weights_only" not in text and "train --force" in text
