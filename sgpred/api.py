@@ -40,6 +40,7 @@ __all__ = [
     "convert",
     "dedup",
     "evaluate",
+    "export",
     "render",
     "synth",
     "train",
@@ -218,6 +219,7 @@ def baselines(
     fractions: Sequence[float] | str = (0.7, 0.15, 0.15),
     like: str | Path | None = None,
     seed: int = 0,
+    split_by: str = "scene",
     force: bool = False,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
@@ -229,7 +231,8 @@ def baselines(
     one ``train`` makes with the same ``seed`` and ``fractions`` (three numbers, or text such as
     "0.7,0.15,0.15"), ``target`` (all / ego / auto) and
     ``every`` as train's; or, with ``like`` (a run name or folder), that run's own split and selection
-    (folders then end in ``-like-<run>``). Skipped while up to date unless ``force``. ``counts``:
+    (folders then end in ``-like-<run>``); ``split_by="time"``: train's ``--split-by time`` blocks
+    (folders end in ``-time``). Skipped while up to date unless ``force``. ``counts``:
     datasets, folders, written; ``info["sets"]``: per dataset its selection, constants and node counts;
     ``warnings``: model runs that no stored baseline set matches.
     """
@@ -242,6 +245,7 @@ def baselines(
         fractions=fractions if isinstance(fractions, str) else tuple(fractions),
         like=None if like is None else str(like),
         seed=seed,
+        split_by=split_by,
     )
     return fit_baselines(
         Workspace.of(workspace), options, graphs=graphs, runs=runs, force=force, progress=progress
@@ -262,8 +266,9 @@ def evaluate(
     out: str | Path | None = None,
     by_type: bool = False,
     reference: str = "auto",
-    device: str = "cpu",
+    device: str = "auto",
     cache: bool = True,
+    include_unfinished: bool = False,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Score model runs and baselines on one split, as the paper's Table 1 (the ``eval`` stage).
@@ -273,14 +278,22 @@ def evaluate(
     the very same nodes (stored ones, else fit in memory, with a warning). ``report``: table, markdown,
     csv or json, written to ``out`` or WORKSPACE/reports/table1.<ext> (a table only to ``out``);
     ``by_type``: rows per agent type and ego / others; ``reference``: auto (the better of Zero and
-    Mean (train)), zero or mean-train; ``cache``: reuse predictions in WORKSPACE/cache/eval.
+    Mean (train)), zero or mean-train; ``cache``: reuse predictions in WORKSPACE/cache/eval; ``device``:
+    auto (CUDA when available), cpu or cuda; ``include_unfinished``: score interrupted runs too (marked
+    "unfinished"; else left out with a note); ``out="-"``: no file (``info["stdout"]``, print ``text``).
     ``info["text"]``: the report; ``info["rows"]``: its rows as dicts; ``info["table"]``: the plain
     table; ``counts``: models, baselines, graphs, prediction_s, cached, graphs_per_s (and _wall).
     """
     from sgpred.evaluation.stage import EvalOptions, run_eval
 
     options = EvalOptions(
-        split=split, report=report, by_type=by_type, reference=reference, device=device, cache=cache
+        split=split,
+        report=report,
+        by_type=by_type,
+        reference=reference,
+        device=device,
+        cache=cache,
+        include_unfinished=include_unfinished,
     )
     names = [str(r) for r in runs]
     return run_eval(
@@ -302,6 +315,8 @@ def render(
     map_file: str | Path | None = None,
     out: str | Path | None = None,
     fps: float = 10.0,
+    edges: str | Sequence[str] | None = None,
+    labels: bool = True,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
@@ -310,8 +325,10 @@ def render(
     One ``frame`` of ``scene`` as .png / .svg, or ``frames`` (``"A:B"`` or (A, B), inclusive) as a .gif
     (``fps`` frames per second) or a folder of PNGs, to ``out`` (default WORKSPACE/renders/). Lanes:
     ``map_file``, else the graphs' per-scene lanes, else the scene's Lanelet2 map (from ``tracks``,
-    default the workspace's), else lanes inferred from the tracks. ``output``: the file or folder
-    written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
+    default the workspace's), else lanes inferred from the tracks. ``edges``: the relation types to
+    draw ("lon,int" or a sequence; default all); ``labels=False``: no distance labels (by default a
+    label is drawn where it overlaps nothing). ``output``: the file or folder written;
+    ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
     """
     from sgpred.render import render_scene
 
@@ -325,6 +342,8 @@ def render(
         map_file=map_file,
         out=out,
         fps=fps,
+        edges=edges,
+        labels=labels,
         progress=progress,
     )
 
@@ -356,3 +375,31 @@ def synth(
     from sgpred.synth.stage import run_synth
 
     return run_synth(dataset, out, workspace=workspace, seed=seed, force=force, progress=progress, **options)
+
+
+# --- export ---
+
+
+def export(
+    scene: str,
+    frame: int | None = None,
+    *,
+    workspace: WorkspaceLike = None,
+    frames: str | tuple[int, int] | None = None,
+    graphs: str | Path | None = None,
+    format: str | None = None,
+    out: str | Path | None = None,
+) -> StageResult:
+    """Write a scene graph for other tools: graph ``frame`` of ``scene`` (or ``frames`` "A:B", inclusive,
+    as one disjoint union) as a networkx MultiDiGraph with one typed edge per relation, in GraphML or
+    node-link JSON (``format``, default from ``out``'s suffix, else graphml).
+
+    ``out``: the file (default WORKSPACE/exports/<scene>_<frame>.graphml), or "-" for no file and the
+    text in ``info["text"]``. ``counts``: graphs, nodes, edges, edges_lon / _lat / _int. For the graph
+    itself, ``sgpred.export.graph_to_networkx(shard, g)``; the attributes are listed in ``sgpred.export``.
+    """
+    from sgpred.export import export_scene
+
+    return export_scene(
+        Workspace.of(workspace), scene, frame, frames=frames, graphs=graphs, format=format, out=out
+    )

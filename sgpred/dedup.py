@@ -55,7 +55,7 @@ from sgpred.tracks import (
     write_scene,
     write_scenes_table,
 )
-from sgpred.workspace import Stage, Workspace, fingerprint
+from sgpred.workspace import Stage, Workspace, check_output, fingerprint, refuse_foreign_folder
 
 
 @dataclass(frozen=True)
@@ -524,6 +524,7 @@ def dedup_folders(ws: Workspace, input: str | Path | None, out: str | Path | Non
         raise DataError("no track table here; run `sgpred convert ...` first (or give --input)", path=in_dir)
     if in_dir.resolve() == out_dir.resolve():
         raise OptionError("out", "must differ from the input folder")
+    refuse_foreign_folder(out_dir)  # the output folder is replaced whole: never a user's folder
     return in_dir, out_dir
 
 
@@ -574,6 +575,7 @@ def run_dedup(
     in_dir, out_dir = dedup_folders(ws, input, out)
     scenes = read_scenes(in_dir)
     stage = Stage(out_dir, STAGE, asdict(opts), inputs={"tracks": fingerprint(in_dir)})
+    check_output(stage)
     info: dict[str, Any] = {"input": str(in_dir.resolve())}
     if not force and stage.up_to_date():
         counts = stage.manifest.counts if stage.manifest is not None else {}

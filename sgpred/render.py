@@ -19,6 +19,7 @@ here prints; errors are DataError / OptionError (by option key).
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -26,8 +27,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sgpred.errors import DataError, OptionError
+from sgpred.io import check_writable
 from sgpred.lanes.graph import LaneGraph
-from sgpred.options import check_float, check_int
+from sgpred.options import check_bool, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.reader import read_scene_shard
 from sgpred.scene.tensors import EDGE_TYPES, GraphShard
@@ -58,6 +60,8 @@ DEFAULT_SIZE = {  # (length, width) in m where the track table does not say
     "other": (1.0, 1.0),
 }
 MARGIN = 12.0  # m around the participants
+LABEL_BOX = {"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.75}
+LABEL_PLACES = (0.5, 0.38, 0.62, 0.27, 0.73, 0.18, 0.82)  # where on its arc an edge label may go (apex first)
 
 
 @dataclass
@@ -68,19 +72,37 @@ class SceneView:
     lanes: LaneGraph | None = None
     lanes_source: str = "none"
     sizes: dict[str, tuple[float, float]] = field(default_factory=dict)  # track id -> (length, width)
+    source: Path | None = None  # the graphs folder the shard came from (named in errors)
 
     def graph_of_frame(self, frame: int) -> int:
+        """The graph of ``frame``; a DataError naming the graphs folder and the frames that exist."""
         hits = np.flatnonzero(self.shard.frame.numpy() == frame)
         if len(hits) == 0:
-            frames = self.shard.frame.numpy()
             raise DataError(
-                f"scene {self.shard.scene!r} has no graph for frame {frame} "
-                f"(graphs exist for frames {int(frames.min())}..{int(frames.max())}, {len(frames)} in all)"
-                if len(frames)
-                else f"scene {self.shard.scene!r} has no graphs",
-                key=f"frame {frame}",
+                self._missing(f"no graph for frame {frame}"), path=self.source, key=f"frame {frame}"
             )
         return int(hits[0])
+
+    def graphs_in(self, first: int, last: int) -> list[int]:
+        """The graphs of frames first..last (inclusive); a DataError as :meth:`graph_of_frame`'s."""
+        frames = self.shard.frame.numpy()
+        graphs = [int(g) for g in np.flatnonzero((frames >= first) & (frames <= last))]
+        if not graphs:
+            raise DataError(
+                self._missing(f"no graph in frames {first}..{last}"),
+                path=self.source,
+                key=f"frames {first}:{last}",
+            )
+        return graphs
+
+    def _missing(self, what: str) -> str:
+        frames = self.shard.frame.numpy()
+        if not len(frames):
+            return f"scene {self.shard.scene!r} has no graphs"
+        return (
+            f"scene {self.shard.scene!r} has {what} (graphs exist for frames "
+            f"{int(frames.min())}..{int(frames.max())}, {len(frames)} in all)"
+        )
 
 
 def load_scene_view(
@@ -95,7 +117,7 @@ def load_scene_view(
     """The shard of ``scene`` and its lanes and box sizes (see the module docstring for the lane order)."""
     graphs_dir = Path(graphs_dir)
     shard = read_scene_shard(graphs_dir, scene)
-    view = SceneView(shard=shard)
+    view = SceneView(shard=shard, source=graphs_dir)
     tracks = None
     scene_row = None
     if tracks_dir is not None and (Path(tracks_dir) / "scenes.parquet").exists():
@@ -111,16 +133,16 @@ def load_scene_view(
     if lanes is not None:
         view.lanes, view.lanes_source = lanes, "given"
     elif map_path is not None:
-        from sgpred.lanes.lanelet2_map import load_lanelet2_map
+        from sgpred.lanes import load_map
 
-        view.lanes, view.lanes_source = load_lanelet2_map(map_path, cache_dir), str(map_path)
+        view.lanes, view.lanes_source = load_map(map_path, cache_dir), str(map_path)
     elif (graphs_dir / "lanes" / f"{scene}.npz").exists():
         path = graphs_dir / "lanes" / f"{scene}.npz"
         view.lanes, view.lanes_source = LaneGraph.load(path), str(path)
     elif scene_row is not None and isinstance(scene_row.get("map_path"), str) and scene_row["map_path"]:
-        from sgpred.lanes.lanelet2_map import load_lanelet2_map
+        from sgpred.lanes import load_map
 
-        view.lanes = load_lanelet2_map(scene_row["map_path"], cache_dir)
+        view.lanes = load_map(scene_row["map_path"], cache_dir)
         view.lanes_source = scene_row["map_path"]
     elif tracks is not None:
         from sgpred.lanes.inferred import infer_lanes
@@ -146,6 +168,38 @@ def parse_frames(spec: str | tuple[int, int]) -> tuple[int, int]:
     return a, b
 
 
+def parse_edge_types(spec: str | Sequence[str] | None) -> tuple[str, ...]:
+    """The relation types to draw: ``"lon,int"`` or ("lon", "int") -> in EDGE_TYPES order; None -> all.
+    An unknown or missing type is an OptionError (key ``edges``)."""
+    if spec is None:
+        return EDGE_TYPES
+    if isinstance(spec, str):
+        names = [t.strip() for t in spec.split(",") if t.strip()]
+    elif isinstance(spec, Sequence) and all(isinstance(t, str) for t in spec):
+        names = [t.strip() for t in spec]
+    else:
+        raise OptionError("edges", f"wants relation types such as 'lon,int', got {spec!r}")
+    unknown = [t for t in names if t not in EDGE_TYPES]
+    if unknown:
+        raise OptionError("edges", f"unknown relation type {unknown[0]!r} (types: {', '.join(EDGE_TYPES)})")
+    if not names:
+        raise OptionError("edges", f"names no relation type (types: {', '.join(EDGE_TYPES)})")
+    return tuple(t for t in EDGE_TYPES if t in names)
+
+
+@dataclass(frozen=True)
+class DrawOptions:
+    """What a drawing shows: the relation types ``edges`` (in EDGE_TYPES order) and, with ``labels``,
+    each edge's distance label (placed where it overlaps nothing, else left out)."""
+
+    edges: tuple[str, ...] = EDGE_TYPES
+    labels: bool = True
+
+    @classmethod
+    def of(cls, edges: str | Sequence[str] | None = None, labels: bool = True) -> DrawOptions:
+        return cls(parse_edge_types(edges), check_bool("labels", labels))
+
+
 def check_out(out: str | Path, several: bool) -> Path:
     """``out`` if it suits what is drawn: one frame as .png / .svg, several as a .gif or a folder."""
     out = Path(out)
@@ -169,8 +223,10 @@ def _extent(view: SceneView, graphs: list[int]) -> tuple[float, float, float, fl
     return mid[0] - span / 2, mid[0] + span / 2, mid[1] - span / 2, mid[1] + span / 2
 
 
-def draw_background(ax, view: SceneView, extent: tuple[float, float, float, float]) -> None:
-    """What stays the same across frames: view limits, lanes, axis labels, legend."""
+def draw_background(
+    ax, view: SceneView, extent: tuple[float, float, float, float], edge_types: Sequence[str] = EDGE_TYPES
+) -> None:
+    """What stays the same across frames: view limits, lanes, axis labels, legend (of ``edge_types``)."""
     from matplotlib.lines import Line2D
 
     x0, x1, y0, y1 = extent
@@ -178,35 +234,95 @@ def draw_background(ax, view: SceneView, extent: tuple[float, float, float, floa
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.set_facecolor("white")
+    ax.set_title(" ", fontsize=9)  # room for the frame's title, so that the layout does not move
     if view.lanes is not None:
         _draw_lanes(ax, view.lanes, extent)
     ax.tick_params(labelsize=7)
     ax.set_xlabel("x (m)", fontsize=8)
     ax.set_ylabel("y (m)", fontsize=8)
-    legend = [Line2D([0], [0], color=c, linewidth=2, label=t) for t, c in EDGE_COLOURS.items()]
+    legend = [Line2D([0], [0], color=EDGE_COLOURS[t], linewidth=2, label=t) for t in edge_types]
     ax.legend(handles=legend, loc="upper right", fontsize=7, framealpha=0.8, title="edge e_ij: i hears j",
               title_fontsize=7)  # fmt: skip
 
 
 def draw_graph(
-    ax, view: SceneView, g: int, extent: tuple[float, float, float, float], label_boxes: bool = True
+    ax,
+    view: SceneView,
+    g: int,
+    extent: tuple[float, float, float, float],
+    options: DrawOptions = DrawOptions(),
 ) -> list:
-    """Draw graph g's participants and edges (over :func:`draw_background`); returns the artists added,
-    so that an animation can remove them before the next frame."""
+    """Draw graph g's participants and edges (over :func:`draw_background`, after the figure's layout
+    is final: labels are placed in display pixels); returns the artists added, so that an animation
+    can remove them before the next frame."""
     x0, x1, _, _ = extent
     shard = view.shard
     pos = shard.pos[shard.node_slice(g)].numpy().astype(np.float64)
     font = max(5.0, min(8.0, 600.0 / (x1 - x0)))
-    artists = _draw_participants(ax, view, g, pos, font)
-    edges = _EdgeTable.of(shard, g)
-    artists += _draw_edges(ax, edges, pos, font, label_boxes)
-    ax.set_title(_title(shard, g, len(pos), edges), fontsize=9)
+    placer = _LabelPlacer(ax)
+    artists = _draw_participants(ax, view, g, pos, font, placer)
+    edges = _EdgeTable.of(shard, g, options.edges)
+    artists += _draw_edges(ax, edges, pos)
+    if options.labels and len(edges):
+        artists += _draw_edge_labels(ax, edges, pos, font, placer)
+    ax.set_title(_title(shard, g, len(pos), edges, options.edges), fontsize=9)
     return artists
 
 
-def _draw_participants(ax, view: SceneView, g: int, pos: np.ndarray, font: float) -> list:
+class _LabelPlacer:
+    """Greedy label placement in display pixels: a label goes to the first of its candidate places where
+    it overlaps nothing taken before (participants, track ids, other labels), else it is left out."""
+
+    def __init__(self, ax):
+        self.ax = ax
+        self.renderer = ax.figure.canvas.get_renderer()
+        self.taken: list[np.ndarray] = []  # (x0, y0, x1, y1) in pixels
+        self.left_out = 0
+
+    def take_points(self, points: np.ndarray) -> None:
+        """Mark the pixel bounding box of data ``points`` (a participant's box corners) as taken."""
+        px = self.ax.transData.transform(points)
+        self.taken.append(np.concatenate([px.min(axis=0), px.max(axis=0)]))
+
+    def _pad(self, text) -> float:
+        """The white box's pad around ``text`` in pixels (LABEL_BOX: 0.1 of the font size), plus 1.5 px."""
+        return 0.1 * text.get_fontsize() * self.ax.figure.dpi / 72 + 1.5
+
+    def take_text(self, text) -> None:
+        """Mark ``text`` (with its box) as taken."""
+        b, pad = text.get_window_extent(self.renderer), self._pad(text)
+        self.taken.append(np.array([b.x0 - pad, b.y0 - pad, b.x1 + pad, b.y1 + pad]))
+
+    def place(self, text, candidates: np.ndarray) -> bool:
+        """Move ``text`` (centred) to the first free place of ``candidates`` (data coordinates, in order
+        of preference) and take it; False, and the text hidden, when every place overlaps."""
+        b, pad = text.get_window_extent(self.renderer), self._pad(text)
+        half = np.array([b.width / 2 + pad, b.height / 2 + pad])
+        centres = self.ax.transData.transform(candidates)
+        taken = np.array(self.taken).reshape(-1, 4)
+        for k, c in enumerate(centres):
+            box = np.concatenate([c - half, c + half])
+            hit = (
+                (taken[:, 0] < box[2])
+                & (taken[:, 2] > box[0])
+                & (taken[:, 1] < box[3])
+                & (taken[:, 3] > box[1])
+            )
+            if not hit.any():
+                text.set_position(candidates[k])
+                self.taken.append(box)
+                return True
+        text.set_visible(False)
+        self.left_out += 1
+        return False
+
+
+def _draw_participants(
+    ax, view: SceneView, g: int, pos: np.ndarray, font: float, placer: _LabelPlacer
+) -> list:
     """Each node of graph g as an oriented box coloured by class (the ego outlined), its front edge
-    drawn thick where the heading is known, and its track id above it."""
+    drawn thick where the heading is known, and its track id above it (boxes and ids are kept free of
+    edge labels)."""
     from matplotlib.patches import Polygon
 
     shard = view.shard
@@ -232,6 +348,7 @@ def _draw_participants(ax, view: SceneView, g: int, pos: np.ndarray, font: float
             )
         )
         artists.append(box)
+        placer.take_points(corners)
         if np.isfinite(heading[i]):  # the front edge, drawn thick, shows the heading
             artists += ax.plot(
                 *corners[:2].T, color="#222222", linewidth=2.2, solid_capstyle="butt", zorder=4
@@ -243,63 +360,78 @@ def _draw_participants(ax, view: SceneView, g: int, pos: np.ndarray, font: float
             textcoords="offset points",
             ha="center",
             fontsize=font,
-            zorder=6,
+            zorder=8,
+            bbox=LABEL_BOX,
         )
+        placer.take_text(label)
         artists.append(label)
     return artists
 
 
 @dataclass(frozen=True)
 class _EdgeTable:
-    """Graph g's edges as drawn: (i, j) pairs, type one-hot, probability and distance per edge."""
+    """Graph g's edges as drawn: (i, j) pairs, type index (into EDGE_TYPES), probability and distance."""
 
     index: np.ndarray  # (2, E) local node indices, i hears j
-    onehot: np.ndarray  # (E, 3) in EDGE_TYPES order
+    kind: np.ndarray  # (E,) index into EDGE_TYPES
     prob: np.ndarray
     dist: np.ndarray
 
     @classmethod
-    def of(cls, shard: GraphShard, g: int) -> _EdgeTable:
+    def of(cls, shard: GraphShard, g: int, types: Sequence[str] = EDGE_TYPES) -> _EdgeTable:
+        """Graph g's edges of the relation ``types``."""
         es = shard.edge_slice(g)
         index = shard.edge_index[:, es].numpy()
         attr = shard.edge_attr[es].numpy().astype(np.float64)
         names = list(shard.edge_features)
         onehot = attr[:, [names.index(t) for t in EDGE_TYPES]] if len(attr) else np.zeros((0, 3))
+        kind = np.argmax(onehot, axis=1)
         prob = attr[:, names.index("prob")] if "prob" in names else np.ones(len(attr))
         dist = attr[:, names.index("dist")] if "dist" in names else np.full(len(attr), np.nan)
-        return cls(index, onehot, prob, dist)
+        keep = np.isin(kind, [EDGE_TYPES.index(t) for t in types])
+        return cls(index[:, keep], kind[keep], prob[keep], dist[keep])
 
     def __len__(self) -> int:
         return len(self.prob)
 
-    def type_counts(self) -> dict[str, int]:
-        """Edges per type (empty when the graph has none)."""
+    def type_counts(self, types: Sequence[str] = EDGE_TYPES) -> dict[str, int]:
+        """Edges per type of ``types`` (empty when the graph has none)."""
         if not len(self):
             return {}
-        kinds = np.argmax(self.onehot, axis=1)
-        return {t: int((kinds == n).sum()) for n, t in enumerate(EDGE_TYPES)}
+        return {t: int((self.kind == EDGE_TYPES.index(t)).sum()) for t in types}
+
+    def arcs(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(start, end, rad) per edge: the ends beside the box centres, and matplotlib's arc3 bend, larger
+        when e_ji exists too and for each further relation type of the same pair (so no two coincide)."""
+        i, j = self.index
+        gap = pos[j] - pos[i]
+        norm = np.linalg.norm(gap, axis=1, keepdims=True)
+        unit = np.divide(gap, norm, out=np.zeros_like(gap), where=norm > 0)
+        cut = np.minimum(2.0, 0.3 * norm)  # cheaper than shrinkA/B
+        pairs = {(int(a), int(b)) for a, b in self.index.T}
+        rad = np.array([0.18 if (int(b), int(a)) in pairs else 0.06 for a, b in self.index.T])
+        seen: dict[tuple[int, int], int] = {}
+        for k, (a, b) in enumerate(self.index.T):
+            n = seen.get((int(a), int(b)), 0)
+            seen[(int(a), int(b))] = n + 1
+            rad[k] += 0.12 * n
+        return pos[i] + unit * cut, pos[j] - unit * cut, rad
 
 
-def _draw_edges(ax, edges: _EdgeTable, pos: np.ndarray, font: float, label_boxes: bool) -> list:
-    """Each edge e_ij as an arrow from i to j coloured by type, labelled at its apex with its distance."""
+def _draw_edges(ax, edges: _EdgeTable, pos: np.ndarray) -> list:
+    """Each edge e_ij as an arrow from i to j coloured by type, more opaque the more probable."""
     from matplotlib.patches import FancyArrowPatch
 
     artists: list = []
-    pairs = {(int(a), int(b)) for a, b in edges.index.T}
-    for k, (i, j) in enumerate(edges.index.T):
-        colour = EDGE_COLOURS[EDGE_TYPES[int(np.argmax(edges.onehot[k]))]]
-        rad = 0.18 if (int(j), int(i)) in pairs else 0.06  # keep e_ij and e_ji apart
-        gap = pos[j] - pos[i]
-        norm = float(np.linalg.norm(gap))
-        unit = gap / norm if norm > 0 else np.zeros(2)
-        cut = min(2.0, 0.3 * norm)  # start and end beside the box centres (cheaper than shrinkA/B)
+    start, end, rad = edges.arcs(pos)
+    for k in range(len(edges)):
         arrow = FancyArrowPatch(
-            pos[i] + unit * cut,
-            pos[j] - unit * cut,
-            connectionstyle=f"arc3,rad={rad}",
+            (float(start[k, 0]), float(start[k, 1])),
+            (float(end[k, 0]), float(end[k, 1])),
+            connectionstyle=f"arc3,rad={rad[k]}",
             arrowstyle="-|>",
             mutation_scale=9,
-            color=colour,
+            color=EDGE_COLOURS[EDGE_TYPES[int(edges.kind[k])]],
             linewidth=1.2,
             alpha=0.35 + 0.65 * float(np.clip(edges.prob[k], 0, 1)),
             shrinkA=0,
@@ -307,26 +439,36 @@ def _draw_edges(ax, edges: _EdgeTable, pos: np.ndarray, font: float, label_boxes
             zorder=5,
         )
         artists.append(ax.add_artist(arrow))
-        mid = 0.5 * (pos[i] + pos[j])
-        d = pos[j] - pos[i]
-        label_at = mid + 0.5 * rad * np.array([d[1], -d[0]])  # the arc's apex (matplotlib's arc3)
-        bbox = (
-            {"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.7}
-            if label_boxes
-            else None
+    return artists
+
+
+def _draw_edge_labels(ax, edges: _EdgeTable, pos: np.ndarray, font: float, placer: _LabelPlacer) -> list:
+    """Each edge's distance label on its arc, with a white box: the most probable and shortest edges
+    first, each at the first place along its arc (apex first) that overlaps nothing drawn before;
+    labels with no free place are left out, and a note in the corner says how many."""
+    start, end, rad = edges.arcs(pos)
+    d = end - start
+    control = 0.5 * (start + end) + rad[:, None] * np.stack([d[:, 1], -d[:, 0]], axis=1)  # arc3's
+    t = np.array(LABEL_PLACES)[:, None]
+    artists: list = []
+    for k in np.lexsort((np.abs(edges.dist), -edges.prob)):
+        along = (1 - t) ** 2 * start[k] + 2 * t * (1 - t) * control[k] + t**2 * end[k]  # Bezier points
+        text = ax.text(
+            *along[0],
+            _edge_label(float(edges.dist[k]), float(edges.prob[k])),
+            color=EDGE_COLOURS[EDGE_TYPES[int(edges.kind[k])]],
+            fontsize=font - 1,
+            ha="center",
+            va="center",
+            zorder=7,
+            bbox=LABEL_BOX,
         )
-        text = _edge_label(float(edges.dist[k]), float(edges.prob[k]))
+        placer.place(text, along)
+        artists.append(text)
+    if placer.left_out:
+        note = f"{placer.left_out} of {len(edges)} edge labels left out where they would overlap"
         artists.append(
-            ax.text(
-                *label_at,
-                text,
-                color=colour,
-                fontsize=font - 1,
-                ha="center",
-                va="center",
-                zorder=7,
-                bbox=bbox,
-            )
+            ax.text(0.01, 0.01, note, transform=ax.transAxes, fontsize=6, color="#555555", zorder=9)
         )
     return artists
 
@@ -339,11 +481,12 @@ def _edge_label(dist: float, prob: float) -> str:
     return text
 
 
-def _title(shard: GraphShard, g: int, nodes: int, edges: _EdgeTable) -> str:
-    """Scene, frame, node and edge counts (and edges per type) of graph g."""
-    title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {nodes} nodes, {len(edges)} edges"
-    counts = edges.type_counts()
-    if counts:
+def _title(shard: GraphShard, g: int, nodes: int, edges: _EdgeTable, types: Sequence[str]) -> str:
+    """Scene, frame, node and edge counts (and edges per type drawn) of graph g."""
+    shown = "" if tuple(types) == EDGE_TYPES else " " + "/".join(types)
+    title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {nodes} nodes, {len(edges)}{shown} edges"
+    counts = edges.type_counts(types)
+    if counts and len(types) > 1:
         title += "  (" + ", ".join(f"{t} {c}" for t, c in counts.items()) + ")"
     return title
 
@@ -410,7 +553,7 @@ def _figure():
     return fig, ax
 
 
-def render_frame(view: SceneView, frame: int, out: str | Path) -> Path:
+def render_frame(view: SceneView, frame: int, out: str | Path, options: DrawOptions = DrawOptions()) -> Path:
     """Write one frame as PNG or SVG (by the file's suffix)."""
     out = check_out(out, several=False)
     g = view.graph_of_frame(frame)
@@ -421,29 +564,14 @@ def render_frame(view: SceneView, frame: int, out: str | Path) -> Path:
     fig, ax = _figure()
     try:
         extent = _extent(view, [g])
-        draw_background(ax, view, extent)
-        draw_graph(ax, view, g, extent)
-        fig.tight_layout()
+        draw_background(ax, view, extent, options.edges)
+        fig.tight_layout()  # before the graph: its labels are placed in the final pixels
+        draw_graph(ax, view, g, extent, options)
         with atomic_path(out) as tmp:
             fig.savefig(tmp, format=out.suffix.lower()[1:])
     finally:
         plt.close(fig)
     return out
-
-
-def _graphs_in(view: SceneView, first: int, last: int) -> list[int]:
-    """The graphs of frames first..last (inclusive); a DataError when there is none."""
-    frames = view.shard.frame.numpy()
-    graphs = [int(g) for g in np.flatnonzero((frames >= first) & (frames <= last))]
-    if not graphs:
-        raise DataError(
-            f"scene {view.shard.scene!r} has no graph in frames {first}..{last} "
-            f"(graphs exist for frames {int(frames.min())}..{int(frames.max())})"
-            if len(frames)
-            else f"scene {view.shard.scene!r} has no graphs",
-            key=f"frames {first}:{last}",
-        )
-    return graphs
 
 
 def _gif_frame(fig):
@@ -462,13 +590,14 @@ def render_frames(
     out: str | Path,
     fps: float = 10.0,
     progress: ProgressCallback | None = None,
+    options: DrawOptions = DrawOptions(),
 ) -> tuple[Path, int]:
     """Frames first..last (those with a graph) as an animated GIF (``out`` ends in .gif) or as PNGs in
     the folder ``out``. One fixed view for all frames. Returns (output, frames written); ``progress``
-    hears of each frame drawn (task "render")."""
+    hears of each frame drawn (task "render"), then of the GIF being written."""
     out = Path(out)
     frames = view.shard.frame.numpy()
-    graphs = _graphs_in(view, first, last)
+    graphs = view.graphs_in(first, last)
     extent = _extent(view, graphs)
     import matplotlib.pyplot as plt
 
@@ -482,10 +611,10 @@ def render_frames(
         with atomic_path(out) as tmp:
             if not gif:
                 tmp.mkdir(parents=True)
-            draw_background(ax, view, extent)  # once: lanes do not move
+            draw_background(ax, view, extent, options.edges)  # once: lanes do not move
             fig.tight_layout()
             for g in tracked(graphs, progress, "render", len(graphs)):
-                artists = draw_graph(ax, view, g, extent, label_boxes=not gif)  # boxes: slow to draw
+                artists = draw_graph(ax, view, g, extent, options)
                 if gif:
                     images.append(_gif_frame(fig))
                 else:
@@ -493,6 +622,8 @@ def render_frames(
                 for artist in artists:
                     artist.remove()
             if gif:
+                if progress is not None:
+                    progress("render", len(graphs), len(graphs), f"writing {out.name}")
                 images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
                                duration=int(round(1000 / fps)), loop=0)  # fmt: skip
     finally:
@@ -511,37 +642,40 @@ def render_scene(
     map_file: str | Path | None = None,
     out: str | Path | None = None,
     fps: float = 10.0,
+    edges: str | Sequence[str] | None = None,
+    labels: bool = True,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """The render stage: one frame of ``scene`` as PNG / SVG, or ``frames`` (``"A:B"`` or (A, B),
     inclusive) as a GIF or a PNG folder, into ``out`` (default WORKSPACE/renders/<scene>_<frame>.png or
     <scene>_<A>-<B>.gif). ``graphs`` default WORKSPACE/graphs, ``tracks`` (box sizes, the scene's map)
-    the workspace's latest tracks, ``map_file`` a Lanelet2 map that overrides the scene's.
+    the workspace's latest tracks, ``map_file`` a Lanelet2 map that overrides the scene's; ``edges`` the
+    relation types to draw ("lon,int", default all), ``labels`` False: no distance labels on the edges.
 
     ``counts["frames"]``: frames drawn; ``info["lanes"]``: where the lanes came from.
     """
     t0 = time.perf_counter()
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs
     tracks_dir = Path(tracks) if tracks is not None else ws.latest_tracks()
-    if not fps > 0:
-        raise OptionError("fps", f"must be > 0 (got {fps})")
-    check_float("fps", fps)
+    fps = check_float("fps", fps, positive=True)
+    options = DrawOptions.of(edges, labels)
     if frames is None and frame is None:
         raise OptionError("frame", "is needed when no frames range is given")
-    if out is not None:  # refuse before the slow loading
-        check_out(out, several=frames is not None)
     span = parse_frames(frames) if frames is not None else None
+    if span is None:
+        target = Path(out) if out is not None else ws.renders / f"{scene}_{frame}.png"
+    else:
+        target = Path(out) if out is not None else ws.renders / f"{scene}_{span[0]}-{span[1]}.gif"
+    check_out(target, several=span is not None)  # refuse before the slow loading
+    check_writable(target, folder=span is not None and target.suffix.lower() != ".gif")
     view = load_scene_view(
         graphs_dir, scene, tracks_dir=tracks_dir, map_path=map_file, cache_dir=ws.lanes_cache
     )
     if span is None:
         assert frame is not None  # refused above
-        target = Path(out) if out is not None else ws.renders / f"{scene}_{frame}.png"
-        path, n = render_frame(view, frame, target), 1
+        path, n = render_frame(view, check_int("frame", frame), target, options), 1
     else:
-        a, b = span
-        target = Path(out) if out is not None else ws.renders / f"{scene}_{a}-{b}.gif"
-        path, n = render_frames(view, a, b, target, fps=fps, progress=progress)
+        path, n = render_frames(view, *span, target, fps=fps, progress=progress, options=options)
     return StageResult(
         "render", "done", path, {"frames": n}, (), time.perf_counter() - t0, {"lanes": view.lanes_source}
     )

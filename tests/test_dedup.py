@@ -247,3 +247,29 @@ def test_api_dedup_done_then_skipped(synth_tracks, tmp_path):
     again = api.dedup(workspace=tmp_path / "ws")
     assert again.status == "skipped" and again.counts["removed"] == dup
     assert api.dedup(workspace=tmp_path / "ws", iou=0.5).status == "done"
+
+
+def test_api_dedup_refuses_outputs_it_must_not_or_cannot_write(synth_tracks, tmp_path):
+    from sgpred import api
+    from sgpred.errors import DataError, UsageError
+    from sgpred.tracks import write_scene, write_scenes_table
+
+    df, _ = synth_tracks
+    src = tmp_path / "tracks"
+    write_scene(to_table(df), src)
+    scene = {"dataset": df.dataset.iloc[0], "scene": df.scene.iloc[0], "location": "", "map_path": None,
+             "source": "synth", "split": None, "tracks": int(df.track_id.nunique()), "rows": len(df),
+             "frames": int(df.frame.nunique())}  # fmt: skip
+    write_scenes_table([scene], src)
+    (tmp_path / "afile").write_text("keep")
+    for out in (tmp_path / "afile", tmp_path / "afile" / "dedup"):
+        with pytest.raises(DataError) as err:
+            api.dedup(workspace=tmp_path / "ws", input=src, out=out)
+        assert err.value.path == str(out) and "file, not a folder" in str(err.value)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("mine")
+    with pytest.raises(UsageError, match="not an sgpred stage output"):
+        api.dedup(workspace=tmp_path / "ws", input=src, out=mine)
+    assert (mine / "notes.txt").read_text() == "mine" and (tmp_path / "afile").read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "mine", "tracks"]

@@ -224,3 +224,123 @@ def test_real_map_frame(interaction_root, tmp_path):
     view = load_scene_view(d, "ft_300", lanes=lanes)
     out = render_frame(view, 300, Path(os.environ.get("SGPRED_RENDER_OUT", tmp_path)) / "ft.png")
     assert out.stat().st_size > 20_000
+
+
+def test_missing_frame_names_the_graphs_folder(graphs_dir, tmp_path):
+    from sgpred import api
+
+    for kwargs in ({"frame": 99}, {"frames": "50:60"}):
+        with pytest.raises(DataError) as err:
+            api.render("toy_000", workspace=tmp_path / "ws", graphs=graphs_dir, **kwargs)
+        assert err.value.path == str(graphs_dir) and "frames 10..12" in str(err.value)
+        assert str(err.value).startswith(f"{graphs_dir} [frame") and "\n" not in str(err.value)
+
+
+def dense_shard(n: int = 14) -> GraphShard:
+    """One frame: n cars in a tight cluster, every ordered pair related by lon and by int."""
+    shard = make_shard(n_frames=1)
+    rng = np.random.default_rng(0)
+    pos = rng.uniform(0, 25, size=(n, 2))
+    pairs = [(i, j) for i in range(n) for j in range(n) if i != j]
+    edges = [p for p in pairs for _ in range(2)]
+    attrs = [[1, 0, 0, 0.6, 10.0 + k] if k % 2 == 0 else [0, 0, 1, 0.4, 20.0 + k] for k in range(len(edges))]
+    shard.track_ids = [str(k) for k in range(n)]
+    shard.node_ptr, shard.edge_ptr = torch.tensor([0, n]), torch.tensor([0, len(edges)])
+    shard.x, shard.y, shard.y_mask = torch.zeros(n, 2), torch.zeros(n), torch.ones(n, dtype=torch.bool)
+    shard.edge_index = torch.tensor(edges).T.contiguous()
+    shard.edge_attr = torch.tensor(attrs, dtype=torch.float32)
+    shard.track, shard.agent_type = torch.arange(n), torch.full((n,), AGENT_TYPES.index("car"))
+    shard.is_ego, shard.speed = torch.zeros(n, dtype=torch.bool), torch.zeros(n)
+    shard.pos, shard.heading = torch.tensor(pos, dtype=torch.float32), torch.zeros(n)
+    return shard
+
+
+def _drawn_texts(options=None):
+    """Draw the dense frame; (visible edge-label boxes in pixels, all texts, artists)."""
+    from sgpred.render import DrawOptions, SceneView, _extent, _figure, draw_background, draw_graph
+
+    view = SceneView(shard=dense_shard())
+    fig, ax = _figure()
+    extent = _extent(view, [0])
+    draw_background(ax, view, extent)
+    fig.tight_layout()
+    artists = draw_graph(ax, view, 0, extent, options or DrawOptions())
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    texts = [a for a in artists if hasattr(a, "get_text") and a.get_visible()]
+    boxes = [t.get_bbox_patch().get_window_extent(renderer) for t in texts if t.get_bbox_patch() is not None]
+    return boxes, texts, fig
+
+
+def test_dense_frame_labels_do_not_overlap():
+    import matplotlib.pyplot as plt
+
+    boxes, texts, fig = _drawn_texts()
+    plt.close(fig)
+    assert len(boxes) > 20  # track ids and many edge labels, each on a box
+    for a in range(len(boxes)):
+        for b in range(a):
+            assert not boxes[a].overlaps(boxes[b]), (texts[a].get_text(), texts[b].get_text())
+    note = [t.get_text() for t in texts if "left out" in t.get_text()]
+    assert note and note[0].endswith(f"of {14 * 13 * 2} edge labels left out where they would overlap")
+
+
+def test_edges_and_no_labels(graphs_dir, tmp_path):
+    from sgpred import api
+    from sgpred.errors import OptionError
+    from sgpred.render import DrawOptions
+
+    ws = tmp_path / "ws"
+    lon = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, edges="lon", out=tmp_path / "lon.svg")
+    text = lon.output.read_text()
+    assert "15.0" in text and "12.3 (0.50)" not in text and "8.0 (0.80)" not in text
+    both = api.render(
+        "toy_000", 11, workspace=ws, graphs=graphs_dir, edges=["int", "lat"], out=tmp_path / "li.svg"
+    )
+    text = both.output.read_text()
+    assert "12.3 (0.50)" in text and "8.0 (0.80)" in text and "15.0" not in text
+    bare = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, labels=False, out=tmp_path / "bare.svg")
+    text = bare.output.read_text()
+    assert "12.3" not in text and "15.0" not in text and "ego 1" in text  # track ids stay
+    for edges in ("lon,foo", "", ("lon", 3), 7):
+        with pytest.raises(OptionError) as err:
+            api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, edges=edges)
+        assert err.value.key == "edges"
+    with pytest.raises(OptionError) as err:
+        api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, labels="no")
+    assert err.value.key == "labels"
+    _, texts, fig = _drawn_texts(DrawOptions(edges=("lat",)))
+    assert [t.get_text() for t in texts] == [str(k) for k in range(14)]  # the toy has no lat edge
+    assert not list(tmp_path.glob("*.png"))
+
+
+def test_gif_labels_have_boxes_and_progress(graphs_dir, tmp_path, monkeypatch):
+    import sgpred.render as render
+
+    boxed = []
+    gif_frame = render._gif_frame
+
+    def spy(fig):
+        edge_texts = [t for t in fig.axes[0].texts if t.get_text()[:1].isdigit() and "(" in t.get_text()]
+        boxed.append(bool(edge_texts) and all(t.get_bbox_patch() is not None for t in edge_texts))
+        return gif_frame(fig)
+
+    monkeypatch.setattr(render, "_gif_frame", spy)
+    seen = []
+    view = load_scene_view(graphs_dir, "toy_000")
+    render.render_frames(view, 10, 12, tmp_path / "a.gif", progress=lambda *event: seen.append(event))
+    assert boxed == [True, True, True]
+    assert [e[1] for e in seen[:4]] == [0, 1, 2, 3] and seen[-1] == ("render", 3, 3, "writing a.gif")
+
+
+def test_odd_output_paths(graphs_dir, tmp_path):
+    from sgpred import api
+
+    (tmp_path / "afile").write_text("")
+    (tmp_path / "adir.png").mkdir()
+    for out, frames in ((tmp_path / "afile" / "x.png", None), (tmp_path / "adir.png", None),
+                        (tmp_path / "afile", "10:11"), (tmp_path / "afile" / "a.gif", "10:11")):  # fmt: skip
+        with pytest.raises(DataError) as err:
+            api.render("toy_000", 11, workspace=tmp_path / "ws", graphs=graphs_dir, out=out, frames=frames)
+        assert err.value.path == str(out)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir.png", "afile", "graphs"]

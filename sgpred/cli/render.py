@@ -10,17 +10,24 @@ import typer
 EPILOG = (
     "Examples:\n\n"
     "  sgpred render DR_USA_Roundabout_FT_000 120\n\n"
-    "  sgpred render DR_USA_Roundabout_FT_000 120 --out ft.svg\n\n"
-    "  sgpred render DR_USA_Roundabout_FT_000 0 --frames 100:160 --out ft.gif\n\n"
-    "  sgpred render pandaset_001 10 --frames 0:79 --out frames/\n\n"
+    "  sgpred render DR_USA_Roundabout_FT_000 120 --out ft.svg --edges lon,lat\n\n"
+    "  sgpred render DR_USA_Roundabout_FT_000 --frames 100:160 --out ft.gif --no-labels\n\n"
+    "  sgpred render pandaset_001 --frames 0:79 --out frames/\n\n"
     "Draws lane bounds and centerlines, participants as oriented boxes with their track ids, and each\n"
     "edge e_ij as an arrow from i (who hears) to j, coloured by type (lon blue, lat green, int red),\n"
-    "labelled with its distance in m (and its probability when below 1). Lanes: --map, else the graphs'\n"
+    "labelled with its distance in m (and its probability when below 1) where the label overlaps\n"
+    "nothing (a note counts those left out). Lanes: --map, else the graphs'\n"
     "per-scene lanes, else the scene's Lanelet2 map, else lanes inferred from the tracks. See docs/lanes.md."
 )
 
-SceneArg = Annotated[str, typer.Argument(help="Scene id (as in the graphs' index.parquet).")]
-FrameArg = Annotated[int, typer.Argument(help="Frame number to draw (ignored with --frames).")]
+SceneArg = Annotated[
+    str,
+    typer.Argument(metavar="SCENE", help="Scene id (as in the graphs' index.parquet).", show_default=False),
+]
+FrameArg = Annotated[
+    int | None,
+    typer.Argument(metavar="FRAME", help="Frame number to draw (or --frames).", show_default=False),
+]
 FramesOpt = Annotated[
     str | None, typer.Option("--frames", help="Range A:B (inclusive): a GIF or a PNG folder.")
 ]
@@ -43,6 +50,13 @@ OutOpt = Annotated[
     ),
 ]
 FpsOpt = Annotated[float, typer.Option("--fps", help="GIF frames per second (10 = real time).")]
+EdgesOpt = Annotated[
+    str | None,
+    typer.Option("--edges", metavar="TYPES", help="Relation types to draw, e.g. lon,int (default: all)."),
+]
+LabelsOpt = Annotated[
+    bool, typer.Option("--labels/--no-labels", help="Distance labels on the edges (track ids stay).")
+]
 
 
 def register(app: typer.Typer, name: str) -> None:
@@ -52,18 +66,23 @@ def register(app: typer.Typer, name: str) -> None:
 def render(
     ctx: typer.Context,
     scene: SceneArg,
-    frame: FrameArg,
+    frame: FrameArg = None,
     frames: FramesOpt = None,
     graphs: GraphsOpt = None,
     tracks: TracksOpt = None,
     map_file: MapOpt = None,
     out: OutOpt = None,
     fps: FpsOpt = 10.0,
+    edges: EdgesOpt = None,
+    labels: LabelsOpt = True,
 ) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
     from sgpred import api
-    from sgpred.cli._common import console, progress_callback, state
+    from sgpred.cli._common import console, progress_callback, record_result, state
+    from sgpred.errors import UsageError
 
+    if frame is None and frames is None:
+        raise UsageError("render needs a FRAME or --frames A:B")
     st = state(ctx)
     with progress_callback(st) as progress:
         result = api.render(
@@ -76,6 +95,8 @@ def render(
             map_file=map_file,
             out=out,
             fps=fps,
+            edges=edges,
+            labels=labels,
             progress=progress,
         )
     lanes = result.info["lanes"]
@@ -83,3 +104,4 @@ def render(
         console.print(f"render: {result.output} (lanes: {lanes})")
     else:
         console.print(f"render: {result.output} ({result.counts['frames']} frames; lanes: {lanes})")
+    record_result(result)  # for --json and -v

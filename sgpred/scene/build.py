@@ -155,12 +155,12 @@ _INDEXES: dict[tuple, tuple[RelationIndex, Any]] = {}
 
 
 def _map_lanes(path: Path, cache_dir: Path | None) -> LaneGraph:
-    from sgpred.lanes.lanelet2_map import load_lanelet2_map
+    from sgpred.lanes import load_map
 
     st = path.stat()
     key = ("map", str(path), st.st_size, st.st_mtime_ns)
     if key not in _LANES:
-        lanes = load_lanelet2_map(path, cache_dir=cache_dir)
+        lanes = load_map(path, cache_dir=cache_dir)
         if lanes.num_lanes == 0:
             raise DataError("map has no vehicle lanes", path=path)
         _LANES[key] = lanes

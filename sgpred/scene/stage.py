@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from sgpred.errors import DataError, OptionError
+from sgpred.io import check_writable
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.build import (
     BuildParams,
@@ -25,7 +26,7 @@ from sgpred.scene.build import (
     totals,
     write_index,
 )
-from sgpred.workspace import Stage, Workspace, fingerprint
+from sgpred.workspace import Stage, Workspace, check_output, fingerprint, refuse_foreign_folder
 
 STAGE = "build-graphs"
 
@@ -47,6 +48,7 @@ def graph_folders(ws: Workspace, tracks: str | Path | None, out: str | Path | No
         raise DataError("no track table here; run `sgpred convert ...` first (or give --tracks)", path=in_dir)
     if in_dir.resolve() == out_dir.resolve():
         raise OptionError("out", "must differ from the tracks folder")
+    refuse_foreign_folder(out_dir)  # the output folder is replaced whole: never a user's folder
     return in_dir, out_dir
 
 
@@ -96,9 +98,12 @@ def run_build_graphs(
     skip, the manifest's); ``warnings`` the scenes' notes and the problem counts (``PROBLEMS``).
     """
     in_dir, out_dir = graph_folders(ws, tracks, out)
+    if not ws.lanes_cache.is_dir():  # the lanes cache is written too (e.g. a workspace that is a file)
+        check_writable(ws.lanes_cache, folder=True)
     probe = scene_jobs(in_dir, out_dir / "shards", ws.lanes_cache, params)
     inputs = {"tracks": fingerprint(in_dir), "maps": map_fingerprints(probe)}
     stage = Stage(out_dir, STAGE, params.to_dict(), inputs=inputs)
+    check_output(stage)
     if not force and stage.up_to_date():
         counts = stage.manifest.counts if stage.manifest is not None else {}
         return StageResult(STAGE, "skipped", out_dir, counts=counts, info={"input": str(in_dir.resolve())})

@@ -48,3 +48,17 @@ def test_single_step_beats_its_no_edge_ablation_on_synthetic_traffic(tmp_path: P
     assert with_edges["n"] == without["n"] > 1000
     assert with_edges["l1"] < 0.95 * without["l1"], (with_edges, without)
     assert with_edges["l1"] < rows["Zero"]["l1"]
+
+
+def test_a_workspace_that_is_a_file_is_one_line_and_exit_1(sgpred_cli, tmp_path: Path):
+    (tmp_path / "afile").write_text("keep")
+    code, out, err = sgpred_cli("-w", tmp_path / "afile", "demo", "--epochs", 1)
+    assert (
+        code == 1
+        and err.strip()
+        == f"error: {tmp_path / 'afile'}: is a file, not a folder; give a folder for this output"
+    )
+    assert "Traceback" not in err and "generate" not in out  # refused before the first stage
+    assert (
+        sorted(p.name for p in tmp_path.iterdir()) == ["afile"] and (tmp_path / "afile").read_text() == "keep"
+    )
