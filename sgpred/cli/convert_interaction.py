@@ -18,7 +18,10 @@ EPILOG = (
 )
 
 RootArgument = Annotated[
-    Path, typer.Argument(help="INTERACTION folder (or one track CSV) to read, searched recursively.")
+    Path,
+    typer.Argument(
+        help="INTERACTION folder, zip archive, or one track file (.csv, .csv.gz, .csv.zst), searched recursively."
+    ),
 ]
 MapsOption = Annotated[
     Path | None,

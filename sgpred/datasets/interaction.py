@@ -9,6 +9,9 @@ Two layouts, told apart by the header (never by the file name; see ``interaction
 2. v1.2 multi-agent files (``case_id,track_id,...``): one scene per case, ``<file stem>_case<N>``; their
    naming, reader and case cutting are ``interaction_v12``.
 
+ROOT is a folder, a zip archive of one (read in place: ``sgpred.datasets.sources``) or one track file;
+track files may be gzip- or zstd-compressed (``.csv.gz``, ``.csv.zst``) and read as their plain twins.
+
 The work is split in two so that it parallelises over recordings: ``discover`` (cheap: headers, maps,
 split list) returns a ``Plan`` of ``Job``s; ``convert_job`` reads one job's CSVs with pyarrow (explicit
 column types), cleans them with vectorised numpy, and writes its scenes straight into the output folder:
@@ -38,10 +41,18 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 
-from sgpred.datasets import bounds
+from sgpred.datasets import bounds, sources
 from sgpred.datasets import interaction_v12 as v12
 from sgpred.datasets.base import ConvertSummary, DatasetAdapter, check_path, walk_files
-from sgpred.datasets.interaction_csv import Layout, TrackFile, detect_layout, read_header, read_source
+from sgpred.datasets.interaction_csv import (
+    Layout,
+    TrackFile,
+    csv_stem,
+    detect_layout,
+    is_csv_name,
+    read_header,
+    read_source,
+)
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool
 from sgpred.tracks import TRACK_SCHEMA, AgentType, Split, safe_scene_id, wrap_angle, write_scene
@@ -52,6 +63,8 @@ AUTO = "auto"
 # Below this speed (m/s) the velocity direction is noise: a track without psi_rad (pedestrians) keeps the
 # heading it last had while moving (leading slow rows take the first moving heading).
 HEADING_MIN_SPEED = 0.1
+
+TRACK_CODE = "track_code"  # a working column: track_id as an integer in text order (``with_track_codes``)
 
 # Raw agent_type (lower-cased) -> AgentType. Anything else becomes ``other`` and is counted.
 AGENT_TYPE_MAP: dict[str, AgentType] = {
@@ -88,21 +101,26 @@ _VAL_LIST = re.compile(r"validation-set-list.*\.txt\Z", re.S)
 # traffic, left out unless asked for (``include_test_scenario``) or named as ROOT itself.
 TEST_SCENARIO = ".TestScenarioForScripts"
 
+RECORDING_NAMES = "*.csv, *.csv.gz, *.csv.zst"  # what ROOT is searched for (``interaction_csv.CSV_SUFFIXES``)
+
 
 @dataclass(frozen=True)
 class ConvertOptions:
     """Parameters of the conversion. ``maps``: folder of ``<location>.osm`` (default: a ``maps/`` folder
     beside the recordings); ``split``: the official validation list, or ``"auto"`` for one found under
     the root; ``no_split``: set no train/val split; ``include_test_scenario``: convert the devkit's
-    synthetic test recording (``TEST_SCENARIO``) too."""
+    synthetic test recording (``TEST_SCENARIO``) too; ``cache``: the folder that maps found inside a zip
+    archive are extracted into, under ``maps/`` (the convert stage sets the workspace's ``cache/``)."""
 
     maps: Path | None = None
     split: Path | str = AUTO
     no_split: bool = False
     include_test_scenario: bool = False
+    cache: Path | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "maps", check_path("maps", self.maps, optional=True))
+        object.__setattr__(self, "cache", check_path("cache", self.cache, optional=True))
         check_bool("include_test_scenario", self.include_test_scenario)
         if not (isinstance(self.split, str) and self.split == AUTO):
             object.__setattr__(self, "split", check_path("split", self.split))
@@ -160,6 +178,7 @@ class Plan:
     maps: dict[str, str | None]  # location -> map path (None when not found)
     split_file: Path | None
     warnings: tuple[str, ...] = ()
+    map_members: dict[str, Path] = field(default_factory=dict)  # location -> archive member its map is from
 
     @property
     def files(self) -> list[Path]:
@@ -181,7 +200,8 @@ def parse_validation_list(path: Path) -> frozenset[tuple[str, str]]:
     """The official list: a location line, then its ``vehicle_tracks_NNN`` lines -> {(location, NNN)}."""
     entries: set[tuple[str, str]] = set()
     location = None
-    for n, line in enumerate(Path(path).read_text().splitlines(), start=1):
+    text = sources.read_bytes(Path(path)).decode("utf-8", errors="replace")
+    for n, line in enumerate(text.splitlines(), start=1):
         line = line.strip()
         if not line:
             continue
@@ -199,7 +219,8 @@ def find_map(location: str, near: Path, root: Path, maps_dir: Path | None) -> Pa
     """``maps_dir/<location>.osm``, else ``maps/<location>.osm`` in a folder from ``near`` up to root's parent.
 
     The folders are walked as named (a symlinked location folder is looked up beside its link, not its
-    target); the path returned has its folders resolved.
+    target); the path returned has its folders resolved. Inside a zip archive the walk goes through the
+    archive's folders to the archive's own folder, and may return a member (``sources.member_of``).
     """
     if not location:
         return None
@@ -210,7 +231,7 @@ def find_map(location: str, near: Path, root: Path, maps_dir: Path | None) -> Pa
     folder = Path(os.path.abspath(near))
     while True:
         candidate = folder / "maps" / f"{location}.osm"
-        if candidate.is_file():
+        if sources.is_source_file(candidate):
             return Path(os.path.realpath(folder)) / "maps" / f"{location}.osm"
         if folder == stop or folder.parent == folder:
             return None
@@ -218,11 +239,15 @@ def find_map(location: str, near: Path, root: Path, maps_dir: Path | None) -> Pa
 
 
 class _MapLookup:
-    """``find_map`` remembered per location: the first folder that asks for a location decides its map."""
+    """``find_map`` remembered per location: the first folder that asks for a location decides its map.
 
-    def __init__(self, base: Path, maps_dir: Path | None):
-        self.base, self.maps_dir = base, maps_dir
+    A map inside a zip archive is extracted to ``cache/maps/`` (lanelet2 reads maps by path) and
+    remembered in ``members``."""
+
+    def __init__(self, base: Path, maps_dir: Path | None, cache: Path | None = None):
+        self.base, self.maps_dir, self.cache = base, maps_dir, cache
         self.found: dict[str, str | None] = {}
+        self.members: dict[str, Path] = {}
 
     def exists(self, location: str, near: Path) -> bool:
         return find_map(location, near, self.base, self.maps_dir) is not None
@@ -230,28 +255,50 @@ class _MapLookup:
     def __call__(self, location: str, near: Path) -> str | None:
         if location not in self.found:
             path = find_map(location, near, self.base, self.maps_dir)
+            if path is not None and sources.member_of(path) is not None:
+                self.members[location] = path
+                path = sources.extract(path, _cache_folder(self.cache) / "maps").resolve()
             self.found[location] = None if path is None else str(path)
         return self.found[location]
 
 
+def _cache_folder(cache: Path | None) -> Path:
+    """``cache``, else the default workspace's ``cache/`` (when discover is called without the stage)."""
+    if cache is not None:
+        return cache
+    from sgpred.workspace import Workspace
+
+    return Workspace.resolve().root / "cache"
+
+
+def _walk(root: Path, match: Callable[[str], bool]) -> list[Path]:
+    """The files whose name ``match``es under a folder (symlinked folders followed) or in a zip archive."""
+    return sources.walk_archive(root, match) if sources.is_archive(root) else walk_files(root, match)
+
+
 def _track_csvs(root: Path) -> list[Path]:
-    """``root`` itself when it is a file, else every CSV under it (symlinked folders followed); DataError
-    when there is none."""
-    csvs = [root] if root.is_file() else walk_files(root, lambda name: name.endswith(".csv"))
+    """``root`` itself when it is a track file, else every track file under it or in it (an archive);
+    DataError when there is none."""
+    csvs = [root] if _is_single_file(root) else _walk(root, is_csv_name)
     if not csvs:
-        raise DataError("no INTERACTION recordings (*.csv) found", path=root)
+        raise DataError(f"no INTERACTION recordings ({RECORDING_NAMES}) found", path=root)
     return csvs
+
+
+def _is_single_file(root: Path) -> bool:
+    """ROOT names one track file (not a folder, not an archive)."""
+    return root.is_file() and not sources.is_archive(root)
 
 
 def _split_file(root: Path, split: str | Path | None) -> Path | None:
     """The validation list to use: ``"auto"`` takes the first ``validation-set-list*.txt`` under root."""
     if split == AUTO:
-        lists = [] if root.is_file() else walk_files(root, lambda name: _VAL_LIST.match(name) is not None)
+        lists = [] if _is_single_file(root) else _walk(root, lambda name: _VAL_LIST.match(name) is not None)
         return lists[0] if lists else None
     if split is None:
         return None
     split_file = Path(split)
-    if not split_file.is_file():
+    if not sources.is_source_file(split_file):
         raise DataError("split list not found", path=split_file)
     return split_file
 
@@ -265,8 +312,9 @@ def _group_files(csvs: Sequence[Path]) -> tuple[dict[tuple[Path, str], dict[Layo
         if layout is Layout.MULTI_AGENT:
             singles.append(TrackFile(path, layout))
             continue
-        m = _TRACK_FILE.match(path.stem)
-        key = (path.parent, m.group(1) if m else path.stem)
+        stem = csv_stem(path)
+        m = _TRACK_FILE.match(stem)
+        key = (path.parent, m.group(1) if m else stem)
         slot = recordings.setdefault(key, {})
         if layout in slot:
             raise DataError(f"two {layout} files for one recording (also {slot[layout]})", path=path)
@@ -320,13 +368,16 @@ def discover(
     maps_dir: str | Path | None = None,
     split: str | Path | None = AUTO,
     include_test_scenario: bool = False,
+    cache: str | Path | None = None,
 ) -> Plan:
-    """Find every INTERACTION track file under ``root`` (or ``root`` itself when it is a file).
+    """Find every INTERACTION track file under ``root`` (a folder or a zip archive of one), or ``root``
+    itself when it is a track file.
 
     ``split``: ``"auto"`` uses an official ``validation-set-list*.txt`` under ``root`` when there is one;
     a path uses that file; ``None`` sets no split (v1.2 files still take theirs from the file name).
     The devkit's test recording (``TEST_SCENARIO``) is left out with a warning unless
-    ``include_test_scenario`` or ``root`` lies in its folder.
+    ``include_test_scenario`` or ``root`` lies in its folder. Maps found inside an archive are extracted
+    to ``cache/maps/`` (default: the default workspace's ``cache/``).
     """
     root = Path(root)
     if not root.exists():
@@ -338,15 +389,16 @@ def discover(
     csvs = _track_csvs(root)
     if not include_test_scenario and TEST_SCENARIO not in Path(os.path.abspath(root)).parts:
         csvs = _leave_out_test_scenario(root, csvs, warnings)
-    base = root.parent if root.is_file() else root
+    base = root.parent if _is_single_file(root) else root
     split_file = _split_file(root, split)
     val = parse_validation_list(split_file) if split_file is not None else None
     recordings, singles = _group_files(csvs)
-    maps = _MapLookup(base, maps_folder)
+    maps = _MapLookup(base, maps_folder, None if cache is None else Path(cache))
     jobs = _recording_jobs(recordings, val, maps) + _v12_jobs(singles, maps, warnings)
     _check_unique_scenes(jobs)
     warnings.extend(_missing_map_warnings(maps, base))
-    return Plan(root, tuple(jobs), {k: v for k, v in maps.found.items() if k}, split_file, tuple(warnings))
+    found = {k: v for k, v in maps.found.items() if k}
+    return Plan(root, tuple(jobs), found, split_file, tuple(warnings), dict(maps.members))
 
 
 def _leave_out_test_scenario(root: Path, csvs: list[Path], warnings: list[str]) -> list[Path]:
@@ -360,7 +412,7 @@ def _leave_out_test_scenario(root: Path, csvs: list[Path], warnings: list[str]) 
         )
     if not kept:
         raise DataError(
-            f"no INTERACTION recordings (*.csv) found besides the devkit's {TEST_SCENARIO} "
+            f"no INTERACTION recordings ({RECORDING_NAMES}) found besides the devkit's {TEST_SCENARIO} "
             "(convert with --include-test-scenario to convert it)",
             path=root,
         )
@@ -442,7 +494,18 @@ def _bools(col: pa.ChunkedArray) -> np.ndarray:
 
 def _repeat(values: Sequence[str], counts: Sequence[int] | np.ndarray) -> pa.Array:
     """A string array holding ``values[k]`` ``counts[k]`` times, without building Python lists of rows."""
+    if len(values) == 1:
+        return _constant(values[0], int(counts[0]))
     return pa.array(list(values), pa.string()).take(pa.array(np.repeat(np.arange(len(values)), counts)))
+
+
+def _constant(value: str, n: int) -> pa.Array:
+    """``n`` times ``value`` as a string array, built from its buffers (``pa.repeat`` is far slower)."""
+    data = value.encode()
+    if n * len(data) >= 2**31 - 1:  # beyond 32-bit offsets
+        return pa.array([value], pa.string()).take(pa.array(np.zeros(n, dtype=np.int32)))
+    offsets: np.ndarray = np.arange(n + 1, dtype=np.int32) * len(data)
+    return pa.StringArray.from_buffers(n, pa.py_buffer(offsets), pa.py_buffer(data * n))
 
 
 def _floats(col: pa.ChunkedArray) -> np.ndarray:
@@ -483,8 +546,10 @@ def _heading(psi: np.ndarray, vx: np.ndarray, vy: np.ndarray, starts: np.ndarray
     track that never moves.
     """
     n = len(psi)
-    moving_dir = np.arctan2(vy, vx)
     known = np.isfinite(psi)
+    if known.all():  # vehicles: psi_rad everywhere
+        return np.asarray(wrap_angle(psi))
+    moving_dir = np.arctan2(vy, vx)
     heading = np.where(known, psi, moving_dir)
     valid = known | (np.hypot(vx, vy) >= HEADING_MIN_SPEED)
     if not valid.all():
@@ -499,16 +564,20 @@ def _heading(psi: np.ndarray, vx: np.ndarray, vy: np.ndarray, starts: np.ndarray
     return np.asarray(wrap_angle(heading))
 
 
-def _sort_order(table: pa.Table, group_keys: Sequence[str] = ()) -> np.ndarray:
-    """(N,) row order by (group keys,) track_id as text, frame_id: the order write_scene stores.
-
-    Sorts integer ranks of the distinct ids with numpy instead of comparing strings row by row.
-    """
+def with_track_codes(table: pa.Table) -> pa.Table:
+    """The table with ``TRACK_CODE`` (int64): the rank of each row's track_id among the distinct ids in
+    text order. Sorting and comparing ids is then integer work, after one dictionary encoding per job."""
     enc = table["track_id"].combine_chunks().dictionary_encode()
     names = enc.dictionary.to_numpy(zero_copy_only=False).astype(str)
     rank: np.ndarray = np.empty(len(names), dtype=np.int64)
     rank[np.argsort(names, kind="stable")] = np.arange(len(names))
-    keys = [table["frame_id"].to_numpy(), rank[enc.indices.to_numpy()]]
+    return table.append_column(TRACK_CODE, pa.array(rank[enc.indices.to_numpy()]))
+
+
+def _sort_order(table: pa.Table, group_keys: Sequence[str] = ()) -> np.ndarray:
+    """(N,) row order by (group keys,) track_id as text, frame_id: the order write_scene stores
+    (``TRACK_CODE`` is the text order of the ids)."""
+    keys = [table["frame_id"].to_numpy(), table[TRACK_CODE].to_numpy()]
     keys.extend(table[key].to_numpy() for key in group_keys)
     return np.lexsort(keys)
 
@@ -519,7 +588,7 @@ def _duplicates(table: pa.Table, path_of: list[str], group_keys: Sequence[str] =
     Conflicting repeats (other values differ) are a DataError: there is no way to tell which one is right.
     """
     n = table.num_rows
-    codes = table["track_id"].combine_chunks().dictionary_encode().indices.to_numpy()
+    codes = table[TRACK_CODE].to_numpy()
     frame = table["frame_id"].to_numpy()
     same = np.zeros(n, dtype=bool)
     same[1:] = (codes[1:] == codes[:-1]) & (frame[1:] == frame[:-1])
@@ -584,17 +653,18 @@ def drop_duplicate_rows(table: pa.Table, group_keys: Sequence[str], drops: Drops
     return table.filter(pa.array(~dup))
 
 
-def map_agent_types(table: pa.Table) -> tuple[pa.ChunkedArray, Counter[str]]:
+def map_agent_types(table: pa.Table) -> tuple[pa.Array, Counter[str]]:
     """Each row's AgentType value (AGENT_TYPE_MAP, case and spaces ignored; ``other`` for anything else)
-    and the count of each unknown raw type."""
-    raw_types = pc.utf8_lower(pc.utf8_trim_whitespace(table["agent_type"]))
-    known = pc.is_in(raw_types, value_set=pa.array(list(AGENT_TYPE_MAP)))
-    unknown = Counter(pc.filter(raw_types, pc.invert(known)).to_pylist())
-    agent_type = pc.if_else(known, raw_types, AgentType.OTHER.value)
-    for raw, mapped in AGENT_TYPE_MAP.items():
-        if raw != mapped:
-            agent_type = pc.if_else(pc.equal(agent_type, raw), mapped.value, agent_type)
-    return agent_type, unknown
+    and the count of each unknown raw type. Maps the few distinct raw names, not the rows."""
+    enc = table["agent_type"].combine_chunks().dictionary_encode()
+    raw_names = pc.utf8_lower(pc.utf8_trim_whitespace(enc.dictionary)).to_pylist()
+    mapped = [AGENT_TYPE_MAP.get(raw, AgentType.OTHER).value for raw in raw_names]
+    per_name = np.bincount(enc.indices.to_numpy(), minlength=len(raw_names))
+    unknown: Counter[str] = Counter()
+    for raw, n in zip(raw_names, per_name, strict=True):
+        if raw not in AGENT_TYPE_MAP and n:
+            unknown[raw] += int(n)
+    return pa.array(mapped, pa.string()).take(enc.indices), unknown
 
 
 # ------------------------------------------------------------------------------------------------ convert
@@ -602,7 +672,7 @@ def map_agent_types(table: pa.Table) -> tuple[pa.ChunkedArray, Counter[str]]:
 
 def _track_starts(table: pa.Table, cuts: np.ndarray) -> np.ndarray:
     """(N,) bool: the first row of each track (a track never spans two scenes)."""
-    codes = table["track_id"].combine_chunks().dictionary_encode().indices.to_numpy()
+    codes = table[TRACK_CODE].to_numpy()
     new_track: np.ndarray = np.ones(len(codes), dtype=bool)
     new_track[1:] = codes[1:] != codes[:-1]
     new_track[cuts[:-1]] = True
@@ -615,7 +685,7 @@ def track_table(
     scene_ids: list[str],
     cuts: np.ndarray,
     new_track: np.ndarray,
-    agent_type: pa.ChunkedArray,
+    agent_type: pa.Array,
 ) -> pa.Table:
     """The cleaned, sorted rows in TRACK_SCHEMA (headings filled in, speed from the velocity)."""
     vx, vy = _floats(table["vx"]), _floats(table["vy"])
@@ -680,7 +750,7 @@ def convert_job(job: Job) -> JobResult:
         raise ValueError("job.out is not set")
     reader = reader_for(job)
     paths = [str(f.path) for f in job.files]
-    table = reader.read(job.files)
+    table = with_track_codes(reader.read(job.files))
     rows_in = table.num_rows
     drops = Drops(paths)
     table = drop_faulty_rows(table, reader.group_keys, drops)
@@ -753,21 +823,28 @@ def with_out(jobs: Sequence[Job], out: Path) -> list[Job]:
 
 def input_fingerprints(plan: Plan) -> dict[str, str]:
     """Fingerprints of exactly the files a plan reads (recordings, maps, split list), not all of ROOT."""
-    from sgpred.workspace import fingerprint
 
     def combined(paths: Sequence[Path]) -> str:
         h = hashlib.sha256()
         for p in sorted(set(paths)):
-            h.update(f"{p.resolve()}\0{fingerprint(p)}\n".encode())
+            h.update(f"{p.resolve()}\0{_fingerprint(p)}\n".encode())
         return h.hexdigest()[:16]
 
     inputs = {"recordings": combined(plan.files)}
-    map_files = [Path(p) for p in plan.maps.values() if p]
+    map_files = [plan.map_members.get(loc, Path(p)) for loc, p in plan.maps.items() if p]
     if map_files:
         inputs["maps"] = combined(map_files)
     if plan.split_file is not None:
-        inputs["split"] = fingerprint(plan.split_file)
+        inputs["split"] = _fingerprint(plan.split_file)
     return inputs
+
+
+def _fingerprint(path: Path) -> str:
+    """An archive member's from the zip directory (name, size, CRC), a file's from name, size and mtime."""
+    from sgpred.workspace import fingerprint
+
+    member = sources.member_fingerprint(path)
+    return fingerprint(path) if member is None else member
 
 
 def result_warnings(result: JobResult) -> Iterator[str]:
@@ -789,14 +866,19 @@ class InteractionAdapter:
     convert_unit = staticmethod(convert_job)
 
     def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
+        """The parameters; for an archive also the cache its maps are extracted to (their paths are in
+        scenes.parquet)."""
         split = options.split
-        return {
+        params = {
             "dataset": DATASET,
             "root": str(Path(root).resolve()),
             "maps": None if options.maps is None else str(options.maps.resolve()),
             "split": "none" if options.no_split else (AUTO if split == AUTO else str(Path(split).resolve())),
             "include_test_scenario": options.include_test_scenario,
         }
+        if sources.is_archive(Path(root)) and options.maps is None:
+            params["cache"] = str(_cache_folder(options.cache).resolve())
+        return params
 
     def discover(self, root: Path, options: ConvertOptions) -> Plan:
         return discover(
@@ -804,6 +886,7 @@ class InteractionAdapter:
             maps_dir=options.maps,
             split=options.split_list,
             include_test_scenario=options.include_test_scenario,
+            cache=options.cache,
         )
 
     def input_fingerprints(self, plan: Plan) -> dict[str, str]:

@@ -1,6 +1,8 @@
 """INTERACTION track CSVs as typed Arrow tables: the layouts, told apart by the header, and the reader.
 
-Every reading error is a ``DataError`` naming the file and, where it can be found, the line and column.
+A track file is ``*.csv``, ``*.csv.gz`` or ``*.csv.zst`` (read as its decompressed twin), on disk or in a
+zip archive (``sgpred.datasets.sources``). Every reading error is a ``DataError`` naming the file and,
+where it can be found, the line and column (lines of the decompressed text).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.csv as pacsv
 
+from sgpred.datasets import sources
 from sgpred.errors import DataError
 
 
@@ -47,17 +50,28 @@ NULL_VALUES = ["", "NaN", "nan", "NAN", "NA", "N/A", "null", "NULL", "None"]
 BOX_COLUMNS = ("psi_rad", "length", "width")
 
 
+# The names of track files: plain or compressed CSV.
+CSV_SUFFIXES = (".csv", *(f".csv{suffix}" for suffix in sources.CODECS))
+
+
 @dataclass(frozen=True)
 class TrackFile:
     path: Path
     layout: Layout
 
 
+def is_csv_name(name: str) -> bool:
+    return name.endswith(CSV_SUFFIXES)
+
+
+def csv_stem(path: Path) -> str:
+    """The name less ``.csv`` and a compression suffix: ``vehicle_tracks_000`` for ``….csv.gz``."""
+    return sources.strip_suffixes(path, ".csv")
+
+
 def read_header(path: Path) -> list[str]:
     """The column names of a CSV (first line); DataError for an empty file."""
-    with open(path, "rb") as fh:
-        first = fh.readline()
-    names = first.decode("utf-8-sig", errors="replace").strip()
+    names = sources.first_line(path).decode("utf-8-sig", errors="replace").strip()
     if not names:
         raise DataError("empty file (no header line)", path=path, key="line 1")
     return [n.strip() for n in names.split(",")]
@@ -89,16 +103,16 @@ def _find_line(path: Path, column: str, value: str) -> int | None:
     opts = pacsv.ConvertOptions(
         include_columns=[column], column_types={column: pa.string()}, strings_can_be_null=False
     )
-    col = pacsv.read_csv(path, convert_options=opts)[column]
+    with sources.open_input(path) as stream:
+        col = pacsv.read_csv(stream, convert_options=opts)[column]
     hits = np.flatnonzero(pc.equal(pc.utf8_trim_whitespace(col), value).to_numpy(zero_copy_only=False))
     return int(hits[0]) + 2 if len(hits) else None
 
 
 def _find_text_line(path: Path, text: str) -> int | None:
-    with open(path, "rb") as fh:
-        for n, line in enumerate(fh, start=1):
-            if line.rstrip(b"\r\n").decode("utf-8", errors="replace") == text.rstrip("\r\n"):
-                return n
+    for n, line in enumerate(sources.read_bytes(path).split(b"\n"), start=1):
+        if line.rstrip(b"\r").decode("utf-8", errors="replace") == text.rstrip("\r\n"):
+            return n
     return None
 
 
@@ -132,7 +146,6 @@ def read_track_csv(path: Path, layout: Layout) -> pa.Table:
 
     Adds ``line`` (int64, the file line of each row, 1 = header) so that later checks can name rows.
     """
-    header = read_header(path)
     wanted = list(LAYOUT_COLUMNS[layout])
     opts = pacsv.ConvertOptions(
         column_types={c: COLUMN_TYPES[c] for c in wanted},
@@ -141,9 +154,12 @@ def read_track_csv(path: Path, layout: Layout) -> pa.Table:
         strings_can_be_null=False,
     )
     try:
-        table = pacsv.read_csv(path, convert_options=opts)
+        with sources.open_input(path) as stream:
+            table = pacsv.read_csv(stream, convert_options=opts)
     except pa.ArrowInvalid as exc:
-        raise _csv_error(exc, path, header) from None
+        raise _csv_error(exc, path, read_header(path)) from None
+    except OSError as exc:  # damaged compressed data
+        raise DataError(f"unreadable file: {exc}", path=path) from None
     if table.num_rows == 0:
         raise DataError("empty file (a header but no rows)", path=path, key="line 2")
     return table.append_column("line", pa.array(np.arange(2, table.num_rows + 2, dtype=np.int64)))

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from sgpred.datasets.interaction_csv import Layout, TrackFile, read_source
+from sgpred.datasets.interaction_csv import Layout, TrackFile, csv_stem, read_source
 from sgpred.errors import DataError
 from sgpred.tracks import Split, safe_scene_id
 
@@ -44,7 +44,7 @@ class V12Name:
 def name_v12_file(path: Path, has_map: Callable[[str], bool]) -> V12Name:
     """Scene prefix, split and location of a v1.2 file; the stem less its split suffix is the location
     when a map of that name exists (``has_map``) or it looks like one (``DR_...``)."""
-    stem = path.stem
+    stem = csv_stem(path)
     m = _V12_SUFFIX.search(stem)
     split = _V12_SPLIT.get(m.group(1)) if m else None
     guess = stem[: m.start()] if m else stem

@@ -153,3 +153,37 @@ def test_help_does_not_import_heavy_libraries():
     assert res.returncode == 0, res.stderr
     assert "HEAVY []" in res.stdout, res.stdout[-500:]
     assert "sgpred convert interaction" in res.stdout  # the examples are shown
+
+
+def test_a_zip_archive_and_gzip_files_convert_in_place(tmp_path, sgpred_cli):
+    import gzip
+    import zipfile
+
+    archive = tmp_path / "INTERACTION-Dataset-DR-v1_1.zip"
+    top = "INTERACTION-Dataset-DR-v1_1"
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
+        zf.writestr(
+            f"{top}/recorded_trackfiles/DR_TEST/vehicle_tracks_000.csv", "\n".join([VEH, *GOOD]) + "\n"
+        )
+        zf.writestr(f"{top}/maps/DR_TEST.osm", "<osm/>")
+    ws = tmp_path / "ws"
+    code, out, err = sgpred_cli("-w", str(ws), "convert", "interaction", str(archive))
+    assert code == 0, err
+    assert "no Lanelet2 map" not in err and "maps found / missing" in out
+    scenes = read_scenes(ws / "tracks")
+    (map_copy,) = (ws / "cache" / "maps").rglob("DR_TEST.osm")
+    assert scenes.map_path.tolist() == [str(map_copy.resolve())]
+    assert scenes.source[0] == str(
+        archive / top / "recorded_trackfiles" / "DR_TEST" / "vehicle_tracks_000.csv"
+    )
+    assert len(read_tracks(ws / "tracks")) == len(GOOD)
+    code, out, _ = sgpred_cli("-w", str(ws), "convert", "interaction", str(archive))
+    assert code == 0 and "skipped" in out
+
+    gz = tmp_path / "in" / "DR_TEST" / "vehicle_tracks_000.csv.gz"
+    gz.parent.mkdir(parents=True)
+    gz.write_bytes(gzip.compress("\n".join([VEH, *GOOD, "2,1,100,car,1000,x1,1,0,0,4,2"]).encode()))
+    code, _, err = sgpred_cli(
+        "-w", str(ws), "convert", "interaction", str(tmp_path / "in"), "-o", str(tmp_path / "o")
+    )
+    assert code == 1 and f"error: {gz} [line 7, column y]: non-numeric value 'x1'" in err

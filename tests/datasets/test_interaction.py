@@ -319,6 +319,157 @@ def test_missing_map_warning_says_where_and_how_to_give_one(tmp_path):
     assert f"{tmp_path / 'other' / 'DR_TEST.osm'} does not exist" in warning and "--maps" in warning
 
 
+# ------------------------------------------------------------------------------- compressed, archives
+
+
+def compress(src: Path, dest: Path, codec: str = "gzip") -> Path:
+    """``src`` written to ``dest`` through pyarrow's codec (gzip, zstd)."""
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with pa.CompressedOutputStream(str(dest), codec) as out:
+        out.write(src.read_bytes())
+    return dest
+
+
+def scene_bytes(out: Path) -> dict[str, bytes]:
+    """Every scene file of a track folder: relative path -> bytes."""
+    return {p.relative_to(out).as_posix(): p.read_bytes() for p in sorted(out.rglob("part-0.parquet"))}
+
+
+CODECS = ["gzip", pytest.param("zstd", marks=pytest.mark.skipif(
+    not pa.Codec.is_available("zstd"), reason="this pyarrow has no zstd codec"))]  # fmt: skip
+
+
+@pytest.mark.parametrize("codec", CODECS)
+def test_compressed_files_convert_to_the_same_bytes_as_their_plain_twins(tmp_path, codec):
+    peds = [f"P1,{f},{100 * f},pedestrian/bicycle,1010,{995 + 0.12 * f:.3f},0,1.2" for f in range(2, 7)]
+    folder = recording(tmp_path / "plain", peds=peds)
+    v12 = write(
+        tmp_path / "plain" / "DR_X_val.csv", V12, [f"3.0,{line}" for line in veh_lines(1, range(1, 4))]
+    )
+    suffix = {"gzip": ".gz", "zstd": ".zst"}[codec]
+    packed = tmp_path / "packed" / "recorded_trackfiles" / "DR_TEST"
+    for src in [*folder.iterdir(), v12]:
+        dest = packed / src.name if src.parent == folder else tmp_path / "packed" / src.name
+        compress(src, dest.with_name(dest.name + suffix), codec)
+    plan_a, totals_a = convert(tmp_path / "plain", tmp_path / "a")
+    plan_b, totals_b = convert(tmp_path / "packed", tmp_path / "b")
+    assert [j.scene for j in plan_b.jobs] == [j.scene for j in plan_a.jobs] == ["DR_TEST_000", "DR_X_val"]
+    assert all(str(p).endswith(suffix) for p in plan_b.files) and len(plan_b.files) == 3
+    assert (
+        scene_bytes(tmp_path / "a") == scene_bytes(tmp_path / "b") and len(scene_bytes(tmp_path / "a")) == 2
+    )
+    assert totals_a.counts() == totals_b.counts()
+
+
+@pytest.mark.parametrize(
+    ("lines", "message", "key"),
+    [
+        (
+            ["1,1,100,car,1,2,3,0,0,4,1", "1,2,200,car,abc,2,3,0,0,4,1"],
+            "non-numeric value 'abc'",
+            "line 3, column x",
+        ),
+        (["1,1,100,car,1,2,3,0,0,4,1", "1,2,200,car,1,2"], "row has 6 fields", "line 3"),
+        (["1,1,100,car,1,2,3,0,0,4,1", "1,1,100,car,1,2.5,3,0,0,4,1"], "disagree in y", "line 3"),
+    ],
+)
+def test_errors_in_a_gzip_file_name_it_and_the_line(tmp_path, lines, message, key):
+    plain = write(tmp_path / "plain" / "vehicle_tracks_000.csv", VEH, lines)
+    path = compress(plain, tmp_path / "in" / "LOC" / "vehicle_tracks_000.csv.gz")
+    with pytest.raises(DataError) as err:
+        convert(tmp_path / "in", tmp_path / "out")
+    assert message in err.value.message and err.value.key == key and err.value.path == str(path)
+
+
+def test_damaged_gzip_is_one_data_error(tmp_path):
+    plain = write(tmp_path / "plain" / "vehicle_tracks_000.csv", VEH, veh_lines(1, range(1, 200)))
+    data = compress(plain, tmp_path / "x.gz").read_bytes()
+    path = tmp_path / "in" / "LOC" / "vehicle_tracks_000.csv.gz"
+    path.parent.mkdir(parents=True)
+    path.write_bytes(data[: len(data) // 2])  # the header reads, the rest is cut off
+    with pytest.raises(DataError, match="unreadable file") as err:
+        convert(tmp_path / "in", tmp_path / "out")
+    assert err.value.path == str(path) and "\n" not in str(err.value)
+    path.write_bytes(b"not gzip at all\n")
+    with pytest.raises(DataError, match="unreadable file") as err:
+        ia.discover(tmp_path / "in")
+    assert err.value.path == str(path)
+
+
+def zip_folder(root: Path, archive: Path) -> Path:
+    """``root`` zipped as distributed (``root.name/`` inside), with macOS debris that must be ignored."""
+    import zipfile
+
+    with zipfile.ZipFile(archive, "w", zipfile.ZIP_DEFLATED) as zf:
+        for p in sorted(root.rglob("*")):
+            zf.write(p, p.relative_to(root.parent).as_posix())
+        zf.writestr(f"__MACOSX/{root.name}/recorded_trackfiles/DR_TEST/._vehicle_tracks_000.csv", b"\0junk")
+    return archive
+
+
+def dataset_zip(tmp_path: Path, top: str = "INTERACTION-Dataset-DR-v1_1") -> tuple[Path, Path]:
+    """A tiny dataset as a folder and as the zip of it: two recordings, pedestrians, a map, the
+    validation list."""
+    root = tmp_path / "folder" / top
+    peds = [f"P1,{f},{100 * f},pedestrian/bicycle,1010,{995 + 0.12 * f:.3f},0,1.2" for f in range(2, 7)]
+    recording(root, number="000", peds=peds)
+    recording(root, number="001")
+    (root / "maps").mkdir()
+    (root / "maps" / "DR_TEST.osm").write_text("<osm/>")
+    (root / "recorded_trackfiles" / "validation-set-list.txt").write_text("DR_TEST\nvehicle_tracks_001\n")
+    return root, zip_folder(root, tmp_path / f"{top}.zip")
+
+
+def test_a_zip_archive_is_read_in_place_like_its_folder(tmp_path):
+    root, archive = dataset_zip(tmp_path)
+    cache = tmp_path / "cache"
+    plan_a, totals_a = convert(root, tmp_path / "a")
+    plan_b, totals_b = convert(archive, tmp_path / "b", cache=cache)
+    inside = archive / root.name / "recorded_trackfiles" / "DR_TEST"
+    assert plan_b.files == [inside / "vehicle_tracks_000.csv", inside / "pedestrian_tracks_000.csv",
+                            inside / "vehicle_tracks_001.csv"]  # fmt: skip
+    assert (
+        scene_bytes(tmp_path / "a") == scene_bytes(tmp_path / "b") and totals_a.counts() == totals_b.counts()
+    )
+    scenes = read_scenes(tmp_path / "b").set_index("scene")
+    assert scenes.split.to_dict() == {"DR_TEST_000": "train", "DR_TEST_001": "val"}
+    (map_copy,) = [p for p in cache.rglob("*") if p.is_file()]  # the map, and nothing else
+    assert map_copy.name == "DR_TEST.osm" and map_copy.read_text() == "<osm/>"
+    assert scenes.map_path.tolist() == [str(map_copy.resolve())] * 2
+    assert plan_b.map_members == {"DR_TEST": archive / root.name / "maps" / "DR_TEST.osm"}
+    assert not any(p.suffix == ".csv" for p in tmp_path.rglob("*") if "folder" not in p.parts)
+
+
+def test_a_v12_archive_finds_its_maps_beside_the_split_folders(tmp_path):
+    root = tmp_path / "folder" / "INTERACTION-Dataset-DR-multi-v1_2"
+    write(root / "train" / "DR_TEST_train.csv", V12, [f"1.0,{line}" for line in veh_lines(1, range(1, 4))])
+    (root / "maps").mkdir()
+    (root / "maps" / "DR_TEST.osm").write_text("<osm/>")
+    archive = zip_folder(root, tmp_path / "multi.zip")
+    plan = ia.discover(archive, cache=tmp_path / "cache")
+    (job,) = plan.jobs
+    assert (job.scene, job.location, job.split) == ("DR_TEST_train", "DR_TEST", "train")
+    assert job.map_path is not None and Path(job.map_path).read_text() == "<osm/>" and not plan.warnings
+
+
+def test_a_recording_both_plain_and_compressed_is_an_error(tmp_path):
+    plain = write(tmp_path / "in" / "LOC" / "vehicle_tracks_000.csv", VEH, veh_lines(1, range(1, 4)))
+    compress(plain, plain.with_name(plain.name + ".gz"))
+    with pytest.raises(DataError, match="two vehicle files for one recording"):
+        ia.discover(tmp_path / "in")
+
+
+def test_archive_fingerprints_follow_the_members(tmp_path):
+    root, archive = dataset_zip(tmp_path)
+    first = ia.input_fingerprints(ia.discover(archive, cache=tmp_path / "cache"))
+    assert set(first) == {"recordings", "maps", "split"}
+    zip_folder(root, archive)  # a new archive file with the same members: the same inputs
+    assert ia.input_fingerprints(ia.discover(archive, cache=tmp_path / "cache")) == first
+    write(root / "recorded_trackfiles" / "DR_TEST" / "vehicle_tracks_001.csv", VEH, veh_lines(3, range(1, 4)))
+    again = ia.input_fingerprints(ia.discover(zip_folder(root, archive), cache=tmp_path / "cache"))
+    assert again["recordings"] != first["recordings"] and again["maps"] == first["maps"]
+
+
 # ----------------------------------------------------------------------------------------- real data
 
 
@@ -380,3 +531,18 @@ def test_real_test_scenario_is_left_out_by_default(interaction_root):
     assert ia.TEST_SCENARIO not in {job.location for job in plan.jobs} and len(plan.jobs) == 6
     assert ia.TEST_SCENARIO not in plan.maps
     assert sum("left out 1 file(s)" in w for w in plan.warnings) == 1
+
+
+@pytest.mark.realdata
+def test_real_gzip_recording_gives_the_rows_of_its_plain_twin(shared_data, tmp_path):
+    name = "DR_USA_Intersection_EP0/vehicle_tracks_000.csv"
+    packed = shared_data / "interaction-full" / "recorded_trackfiles" / f"{name}.gz"
+    if not packed.is_file():
+        pytest.skip(f"{packed} not available")
+    plan_gz, totals_gz = convert(packed, tmp_path / "gz", split=None)
+    _, totals_csv = convert(
+        shared_data / "interaction" / "recorded_trackfiles" / name, tmp_path / "csv", split=None
+    )
+    assert [j.scene for j in plan_gz.jobs] == ["DR_USA_Intersection_EP0_000"]
+    assert totals_gz.rows_out == totals_csv.rows_out == totals_gz.rows_in > 10_000
+    assert scene_bytes(tmp_path / "gz") == scene_bytes(tmp_path / "csv")
