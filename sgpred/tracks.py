@@ -9,12 +9,18 @@ Layout of a track folder (``convert`` and ``dedup`` write one each)::
 
 One row per (scene, track, frame). The schema version is stored in the Parquet metadata under
 ``sgpred.schema_version``; readers refuse other versions.
+
+Every file has TRACK_SCHEMA's columns. EXTENSION_SCHEMA's columns (Argoverse 2's ``observed`` and
+``track_category``) are optional: a file has them only when its dataset gives them (``to_table`` leaves
+out an extension column that is absent or all null, so the other datasets' files are what they were),
+and the readers add them as nulls to a file without them. ``TRACK_COLUMNS`` is both, as read.
 """
 
 from __future__ import annotations
 
+import contextlib
 import re
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from enum import StrEnum
 from pathlib import Path
 
@@ -55,6 +61,19 @@ class MotionState(StrEnum):
     MOVING = "moving"
 
 
+class TrackCategory(StrEnum):
+    """Argoverse 2's ``object_category``: the focal track (the one the benchmark predicts), the other
+    scored tracks, the unscored ones, and fragments (short tracks); null when a dataset does not say."""
+
+    FOCAL = "focal"
+    SCORED = "scored"
+    UNSCORED = "unscored"
+    FRAGMENT = "fragment"
+
+
+TRACK_CATEGORIES: tuple[str, ...] = tuple(c.value for c in TrackCategory)
+
+
 class Split(StrEnum):
     TRAIN = "train"
     VAL = "val"
@@ -87,7 +106,15 @@ TRACK_SCHEMA = pa.schema(
         pa.field("sibling_id", pa.string()),  # PandaSet: uuid of the other lidar's cuboid of this object
     ]
 )
-TRACK_COLUMNS: tuple[str, ...] = tuple(TRACK_SCHEMA.names)
+# Optional columns a dataset may add; written only when a table carries them (see the module docstring).
+EXTENSION_SCHEMA = pa.schema(
+    [
+        pa.field("observed", pa.bool_()),  # Argoverse 2: the row lies in the observed part (timesteps 0-49)
+        pa.field("track_category", pa.string()),  # Argoverse 2: one of TRACK_CATEGORIES
+    ]
+)
+EXTENSION_COLUMNS: tuple[str, ...] = tuple(EXTENSION_SCHEMA.names)
+TRACK_COLUMNS: tuple[str, ...] = (*TRACK_SCHEMA.names, *EXTENSION_COLUMNS)
 OPTIONAL_COLUMNS: frozenset[str] = frozenset({"length", "width", "motion_state", "sensor_id", "sibling_id"})
 PARTITION_COLUMNS = ("dataset", "scene")
 
@@ -121,8 +148,9 @@ def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
 
 
 def to_table(df: pd.DataFrame, *, source: str | Path = "<tracks>") -> pa.Table:
-    """Cast a DataFrame to TRACK_SCHEMA (missing optional columns become nulls) and validate it."""
-    missing = [c for c in TRACK_COLUMNS if c not in df.columns and c not in OPTIONAL_COLUMNS]
+    """Cast a DataFrame to TRACK_SCHEMA (missing optional columns become nulls) plus the extension columns
+    it carries with a value (EXTENSION_SCHEMA), and validate it."""
+    missing = [c for c in TRACK_SCHEMA.names if c not in df.columns and c not in OPTIONAL_COLUMNS]
     if missing:
         raise SchemaError(f"track table lacks columns {missing}", path=source)
     df = df.copy()
@@ -132,11 +160,25 @@ def to_table(df: pd.DataFrame, *, source: str | Path = "<tracks>") -> pa.Table:
     bad = ~df["agent_type"].isin(AGENT_TYPES)
     if bad.any():
         raise SchemaError(f"unknown agent_type {df.loc[bad, 'agent_type'].iloc[0]!r}", path=source)
+    schema = table_schema(df, source)
     try:
-        table = pa.Table.from_pandas(df[list(TRACK_COLUMNS)], schema=TRACK_SCHEMA, preserve_index=False)
+        table = pa.Table.from_pandas(df[schema.names], schema=schema, preserve_index=False)
     except (pa.ArrowInvalid, pa.ArrowTypeError, ValueError) as exc:
         raise SchemaError(f"track table does not fit the schema: {exc}", path=source) from exc
     return table
+
+
+def table_schema(df: pd.DataFrame, source: str | Path) -> pa.Schema:
+    """TRACK_SCHEMA, plus the extension columns ``df`` has with at least one value (checked)."""
+    extensions = [c for c in EXTENSION_COLUMNS if c in df.columns and df[c].notna().any()]
+    if not extensions:
+        return TRACK_SCHEMA
+    if "track_category" in extensions:
+        category = df["track_category"]
+        bad = category.notna() & ~category.isin(TRACK_CATEGORIES)
+        if bad.any():
+            raise SchemaError(f"unknown track_category {category[bad].iloc[0]!r}", path=source)
+    return pa.schema([*TRACK_SCHEMA, *(EXTENSION_SCHEMA.field(c) for c in extensions)])
 
 
 def write_scene(table: pa.Table, root: str | Path, *, presorted: bool = False) -> Path:
@@ -172,7 +214,18 @@ def read_scenes(root: str | Path) -> pd.DataFrame:
     path = Path(root) / "scenes.parquet"
     if not path.exists():
         raise DataError("not a track folder (no scenes.parquet); run `sgpred convert` first", path=root)
-    return pq.read_table(path).to_pandas()
+    with unreadable_parquet(path):
+        return pq.read_table(path).to_pandas()
+
+
+@contextlib.contextmanager
+def unreadable_parquet(path: Path) -> Iterator[None]:
+    """A damaged Parquet file (truncated, overwritten) as one DataError naming it, not pyarrow's text."""
+    try:
+        yield
+    except (pa.ArrowException, OSError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise DataError(f"unreadable track file ({first}); convert again with --force", path=path) from exc
 
 
 def scene_file(root: str | Path, dataset: str, scene: str) -> Path:
@@ -182,14 +235,25 @@ def scene_file(root: str | Path, dataset: str, scene: str) -> Path:
 def read_scene(
     root: str | Path, dataset: str, scene: str, columns: Sequence[str] | None = None
 ) -> pd.DataFrame:
-    """Read one scene without touching the others. Adds back ``dataset`` and ``scene`` columns."""
+    """Read one scene without touching the others. Adds back ``dataset`` and ``scene`` columns, and the
+    extension columns (requested, or all) as nulls when the file has none."""
     path = scene_file(root, dataset, scene)
     if not path.exists():
         raise DataError(f"scene {scene!r} of dataset {dataset!r} not found", path=root)
-    pf = pq.ParquetFile(path)
-    _check_version(pf.schema_arrow.metadata, path)
-    cols = None if columns is None else [c for c in columns if c not in PARTITION_COLUMNS]
-    df = pf.read(columns=cols).to_pandas()
+    with unreadable_parquet(path):
+        pf = pq.ParquetFile(path)
+        _check_version(pf.schema_arrow.metadata, path)
+        have = set(pf.schema_arrow.names)
+        wanted = TRACK_COLUMNS if columns is None else columns
+        absent = [c for c in wanted if c in EXTENSION_COLUMNS and c not in have]
+        cols = (
+            None
+            if columns is None
+            else [c for c in columns if c not in PARTITION_COLUMNS and c not in absent]
+        )
+        df = pf.read(columns=cols).to_pandas()
+    for c in absent:
+        df[c] = None
     if columns is None or "dataset" in columns:
         df.insert(0, "dataset", dataset)
     if columns is None or "scene" in columns:

@@ -33,7 +33,8 @@ DatasetOpt = Annotated[
     list[str] | None, typer.Option("--dataset", help="Only this dataset (repeatable)  [default: all]")
 ]
 TargetOpt = Annotated[
-    str, typer.Option("--target", help="all | ego | auto (ego for PandaSet, all otherwise)")
+    str,
+    typer.Option("--target", help="all | ego | focal | scored | auto (ego for PandaSet, all otherwise)"),
 ]
 EveryOpt = Annotated[
     int, typer.Option("--every", min=1, help="Keep every K-th target frame (as train --every).")

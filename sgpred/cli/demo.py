@@ -1,8 +1,9 @@
-"""`sgpred demo`: the whole pipeline on generated INTERACTION- and PandaSet-format data, then Table 1.
+"""`sgpred demo`: the whole pipeline on generated INTERACTION-, PandaSet- and Argoverse 2-format data, then
+Table 1.
 
-It runs the same stage commands a user types, in-process, into two workspaces under the global
-workspace (``<ws>/interaction`` and ``<ws>/pandaset``: one track table per dataset), so every artifact can
-be inspected afterwards and a rerun skips the stages whose inputs did not change.
+It runs the same stage commands a user types, in-process, into three workspaces under the global
+workspace (``<ws>/interaction``, ``<ws>/pandaset`` and ``<ws>/argoverse2``: one track table per dataset),
+so every artifact can be inspected afterwards and a rerun skips the stages whose inputs did not change.
 """
 
 from __future__ import annotations
@@ -15,7 +16,8 @@ HELP = """Run the whole pipeline on generated data and print the paper's Table 1
 
 Generate (synth), convert, dedup (PandaSet), build-graphs, baselines, train Single Step, Single Step
 without edge data and Recurrent5, then eval, for an INTERACTION-format scenario (Lanelet2 map, IDM
-traffic) and a PandaSet-format one (cuboids with the two lidars' duplicates). A few minutes on 2 cores.
+traffic) and a PandaSet-format one (cuboids with the two lidars' duplicates); Single Step and Recurrent5
+on Argoverse 2-format scenarios (vector maps, an intersection). A few minutes on 2 cores.
 
 Examples:
 
@@ -36,13 +38,15 @@ MODELS: tuple[tuple[str, ...], ...] = (
     ("--model", "single", "--no-edge-data"),
     ("--model", "recurrent", "--seq", "5"),
 )
+AV2_MODELS: tuple[tuple[str, ...], ...] = (MODELS[0], MODELS[2])  # a small third part: no ablation
+WORKSPACES = ("interaction", "pandaset", "argoverse2")
 
 
 def pipeline(
-    ws: Path, *, seed: int, epochs: int, recordings: int, sequences: int
+    ws: Path, *, seed: int, epochs: int, recordings: int, sequences: int, scenarios: int = 8
 ) -> list[tuple[str, list[str]]]:
     """The stage command lines of the demo, as (title, argv) pairs, global options included."""
-    inter, panda = ws / "interaction", ws / "pandaset"
+    inter, panda, av2 = (ws / name for name in WORKSPACES)
     steps: list[tuple[str, list[str]]] = []
 
     def stage(title: str, work: Path, *args: str) -> None:
@@ -61,10 +65,14 @@ def pipeline(
     stage("PandaSet: generate", panda, "synth", "pandaset", str(panda / "raw"), "--sequences", str(sequences))
     stage("PandaSet: convert", panda, "convert", "pandaset", str(panda / "raw"))
     stage("PandaSet: dedup", panda, "dedup")
-    for label, work in (("INTERACTION", inter), ("PandaSet", panda)):
+    raw = str(av2 / "raw")
+    stage("Argoverse 2: generate", av2, "synth", "argoverse2", raw, "--scenarios", str(scenarios))
+    stage("Argoverse 2: convert", av2, "convert", "argoverse2", raw)
+    parts = (("INTERACTION", inter, MODELS), ("PandaSet", panda, MODELS), ("Argoverse 2", av2, AV2_MODELS))
+    for label, work, models in parts:
         stage(f"{label}: build-graphs", work, "build-graphs")
         stage(f"{label}: baselines", work, "baselines")
-        for model in MODELS:
+        for model in models:
             stage(f"{label}: train {' '.join(model[1:])}", work, "train", *model, "--epochs", str(epochs))
     return steps
 
@@ -74,6 +82,7 @@ def demo_command(
     epochs: int = typer.Option(30, "--epochs", min=1, help="Training epochs per model (the paper: 200)."),
     recordings: int = typer.Option(6, "--recordings", min=3, help="INTERACTION-format recordings (scenes)."),
     sequences: int = typer.Option(10, "--sequences", min=3, help="PandaSet-format sequences (scenes)."),
+    scenarios: int = typer.Option(8, "--scenarios", min=3, help="Argoverse 2-format scenarios (scenes)."),
 ) -> None:
     """Run the demo's stage commands in-process, showing each, then eval over all runs."""
     from sgpred.cli import invoke
@@ -83,7 +92,10 @@ def demo_command(
 
     st = state(ctx)
     ws = check_writable(st.ws.root, folder=True)  # a workspace that is a file: one line, before any stage
-    for title, argv in pipeline(ws, seed=st.seed, epochs=epochs, recordings=recordings, sequences=sequences):
+    steps = pipeline(
+        ws, seed=st.seed, epochs=epochs, recordings=recordings, sequences=sequences, scenarios=scenarios
+    )
+    for title, argv in steps:
         console.rule(f"[bold]{title}")
         console.print(f"$ sgpred {' '.join(argv)}", style="dim", highlight=False)
         if code := invoke(argv):  # the global flags are inherited; Ctrl-C and errors propagate
@@ -91,7 +103,7 @@ def demo_command(
     console.rule("[bold]Table 1")
     runs = [
         str(p)
-        for work in ("interaction", "pandaset")
+        for work in WORKSPACES
         for p in sorted(Workspace(ws / work).runs.iterdir())
         if not p.name.startswith(".")
     ]

@@ -77,7 +77,12 @@ Patience = Annotated[
 ]
 Every = Annotated[int | None, typer.Option("--every", help="Keep every K-th target frame  [default: 1]")]
 Target = Annotated[
-    str | None, typer.Option("--target", help="all | ego | auto (ego for PandaSet, all otherwise)")
+    str | None,
+    typer.Option(
+        "--target",
+        help="all | ego | focal | scored | auto (ego for PandaSet, all otherwise); focal and scored: "
+        "Argoverse 2's focal track and its scored tracks (the focal one included)",
+    ),
 ]
 Dataset = Annotated[
     str | None, typer.Option("--dataset", help="Train on this dataset's graphs (needed when several).")

@@ -17,8 +17,9 @@ Per row (AV2 columns -> the track table, see ``docs/argoverse2.md``):
 - ``position_x/y``, ``heading`` (wrapped into (-pi, pi]), ``velocity_x/y`` -> ``x, y, heading, vx, vy``;
   ``speed = hypot(vx, vy)``; AV2 has no box sizes (``length``/``width`` null) and no motion state;
 - ``observed`` and ``track_category`` (``fragment``, ``unscored``, ``scored``, ``focal`` from
-  ``object_category``) are built as extra columns (``EXTRA_COLUMNS``); ``sgpred.tracks.to_table`` keeps
-  only TRACK_SCHEMA's columns, so they reach the files once the schema has them.
+  ``object_category``) are the track table's optional extension columns (``EXTRA_COLUMNS``,
+  ``sgpred.tracks.EXTENSION_SCHEMA``): build-graphs turns the category into each node's target role,
+  which ``train --target focal|scored`` selects.
 
 The scene's ``location`` is the city, ``map_path`` the scenario folder's ``log_map_archive_*.json`` and
 ``split`` the name of the folder that holds the scenario folder (``train``/``val``/``test``, else null).
@@ -69,7 +70,7 @@ OBJECT_TYPES: dict[str, str] = {
 STATIC_TYPES: frozenset[str] = frozenset({"static", "background", "construction", "unknown"})
 # AV2 TrackCategory (object_category) -> track_category.
 TRACK_CATEGORIES: dict[int, str] = {0: "fragment", 1: "unscored", 2: "scored", 3: "focal"}
-EXTRA_COLUMNS = ("observed", "track_category")  # built here; stored once TRACK_SCHEMA has them
+EXTRA_COLUMNS = ("observed", "track_category")  # the track table's extension columns (sgpred.tracks)
 
 NUMERIC_COLUMNS = (
     "timestep",
@@ -459,7 +460,12 @@ class Argoverse2Adapter:
     convert_unit = staticmethod(convert_job)
 
     def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
-        return {"dataset": DATASET, "root": str(Path(root).resolve()), "keep_static": options.keep_static}
+        return {
+            "dataset": DATASET,
+            "root": str(Path(root).resolve()),
+            "keep_static": options.keep_static,
+            "columns": list(EXTRA_COLUMNS),  # stored since they joined the track table: older folders rebuild
+        }
 
     def discover(self, root: Path, options: ConvertOptions) -> UnitPlan:
         scenarios = find_scenarios(root)

@@ -111,7 +111,7 @@ def target_nodes(
     agent_type, is_ego, label (one row per node). ``part``: the split's name, for errors.
 
     The selection is the training code's (``sgpred.training.data.make_samples`` with one graph per sample):
-    ``target`` all / ego (already resolved, not auto) and frame thinning ``every``. A model with a longer
+    ``target`` all / ego / focal / scored (already resolved, not auto) and frame thinning ``every``. A model with a longer
     sequence predicts a subset of these nodes (frames without enough history have no sample).
     """
     from sgpred.scene.reader import open_graphs, parse_part
@@ -178,7 +178,7 @@ def predict_baseline(
 
 @dataclass(frozen=True)
 class Selection:
-    """Which nodes a run predicts: its dataset, scene split, resolved target (all / ego), frame thinning."""
+    """Which nodes a run predicts: its dataset, scene split, resolved target (all / ego / focal / scored), frame thinning."""
 
     dataset: str
     split: dict[str, list[str]]

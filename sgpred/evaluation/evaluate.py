@@ -5,7 +5,7 @@ A model run is scored by ``sgpred.training.predict.predict_run``, a baseline by
 compared with the stored baselines of its dataset only when
 
 1. their selection is the same: scene split (train and test parts; Mean (train) is fit on the train
-   part), resolved target (all / ego) and frame thinning, and
+   part), resolved target (all / ego / focal / scored) and frame thinning, and
 2. every node the model predicts is one of the baselines' nodes with the same label (same graphs). A
    model may predict a *subset*: a recurrent model has no sample for the first frames of a recording.
 

@@ -27,7 +27,7 @@ import pandas as pd
 from sgpred.evaluation.baselines import BY_KEY, apply_constant
 from sgpred.evaluation.metrics import ALL, MetricAccumulator, Metrics
 
-DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet"}
+DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet", "argoverse2": "Argoverse 2"}
 REFERENCES = ("auto", "zero", "mean-train", "mean")
 AUTO_REFERENCE = ("zero", "mean-train")
 PEEK_NOTE = (

@@ -10,6 +10,10 @@ Pedestrians and INTERACTION's mixed ``pedestrian_bicycle`` are nodes without lan
 holds vehicle lanes, and a pedestrian crossing them has no lane-based relation. Participants with a NaN
 heading are not matched either (counted in ``nan_heading``).
 
+Target roles: tracks with a ``track_category`` (Argoverse 2) give each node its role, focal, scored or
+none (``target_role``, what ``train --target focal|scored`` selects); shards of tracks without one have
+no ``target_role`` tensor.
+
 Label: a_i(t) = (v_i(t + delta) - v_i(t)) / dt with the future row of the same track at frame
 t + ``delta_frames`` and dt from the two timestamps; no such row (or dt <= 0, or a NaN speed) masks the
 node (``y_mask`` False, ``y`` 0).
@@ -31,7 +35,7 @@ from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
-from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
+from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, scene_file
 
 MATCH_TYPES: frozenset[str] = VEHICLE_TYPES | {"bicycle"}
@@ -50,7 +54,12 @@ NODE_FEATURE_GROUPS: dict[str, tuple[str, ...]] = {
 }
 DEFAULT_NODE_FEATURES: tuple[str, ...] = ("type", "speed")
 COLUMNS = ["track_id", "frame", "timestamp_ms", "agent_type", "x", "y", "heading", "vx", "vy", "speed",
-           "length", "width", "is_ego"]  # fmt: skip
+           "length", "width", "is_ego", "track_category"]  # fmt: skip
+# track_category -> target_role (sgpred.scene.tensors.TARGET_ROLES); other categories are 0 (none)
+ROLE_OF_CATEGORY: dict[str, int] = {
+    "scored": TARGET_ROLES.index("scored"),
+    "focal": TARGET_ROLES.index("focal"),
+}
 
 
 def node_feature_names(groups: tuple[str, ...] | list[str]) -> list[str]:
@@ -297,6 +306,14 @@ def node_features(df: pd.DataFrame, names: list[str], lane_count: np.ndarray) ->
     return np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0).astype(np.float32)
 
 
+def target_roles(df: pd.DataFrame) -> np.ndarray | None:
+    """(N,) int8 target role of each row from ``track_category`` (ROLE_OF_CATEGORY), or None when the
+    rows have no category (the other datasets: their shards then have no ``target_role``)."""
+    if "track_category" not in df.columns or not df["track_category"].notna().any():
+        return None
+    return df["track_category"].map(ROLE_OF_CATEGORY).fillna(0).to_numpy(np.int8)
+
+
 def match_rows(match_index, xy: np.ndarray, heading: np.ndarray) -> LaneMatches:
     """Lane matches of many rows at once (in chunks); ``agent`` indexes the given rows."""
     parts = []
@@ -449,6 +466,7 @@ def build_scene_graphs(
     names = node_feature_names(params.node_features)
     x = node_features(df, names, lane_count)
     ts = df["timestamp_ms"].to_numpy(np.int64)
+    roles = target_roles(df)
 
     shard = GraphShard(
         dataset=dataset,
@@ -473,6 +491,7 @@ def build_scene_graphs(
         pos=_tensor(np.nan_to_num(xy).astype(np.float32)),
         heading=_tensor(np.nan_to_num(heading).astype(np.float32)),
         speed=_tensor(np.nan_to_num(df["speed"].to_numpy(np.float64)).astype(np.float32)),
+        target_role=None if roles is None else _tensor(roles),
     )
     return shard, counts
 

@@ -189,6 +189,8 @@ def check_shard(shard: GraphShard, path: str | Path) -> None:
         raise SchemaError("shard offsets do not match its number of graphs", path=path)
     if shard.x.shape[0] != n or shard.y.shape[0] != n or shard.track.shape[0] != n:
         raise SchemaError(f"shard node tensors do not have node_ptr[-1] = {n} rows", path=path)
+    if shard.target_role is not None and shard.target_role.shape != (n,):
+        raise SchemaError(f"shard target_role does not have node_ptr[-1] = {n} rows", path=path)
     if shard.edge_index.shape != (2, m) or shard.edge_attr.shape[0] != m:
         raise SchemaError(f"shard edge tensors do not have edge_ptr[-1] = {m} columns", path=path)
     if m:
@@ -241,6 +243,8 @@ def frame_block(shard: GraphShard, first: int, last: int) -> GraphShard:
         name: getattr(shard, name)[node_keep]
         for name in ("x", "y", "y_mask", "track", "agent_type", "is_ego", "pos", "heading", "speed")
     }
+    if shard.target_role is not None:
+        per_node["target_role"] = shard.target_role[node_keep]
     return replace(
         shard,
         frame=shard.frame[keep],

@@ -17,6 +17,9 @@ Conventions
 - ``y`` is a_i(t) = (v_i(t + delta) - v_i(t)) / delta (m/s^2, delta = 1 s); ``y_mask`` is False where
   the participant has no speed delta later (the label is then 0 and must not be used).
 - ``track`` indexes ``track_ids`` (scene-local), so nodes of one participant align across frames.
+- ``target_role`` (optional, int8): TARGET_ROLES' index of each node's role in a benchmark, 0 none,
+  1 scored, 2 focal (Argoverse 2's track categories). Only shards of tracks with a ``track_category``
+  have it, so the other datasets' shards are what they were; a reader treats a missing one as zeros.
 """
 
 from __future__ import annotations
@@ -32,6 +35,8 @@ from sgpred.errors import SchemaError
 FORMAT_VERSION = 1
 EDGE_TYPES: tuple[str, ...] = ("lon", "lat", "int")
 EDGE_FEATURES: tuple[str, ...] = ("lon", "lat", "int", "prob", "dist")
+TARGET_ROLES: tuple[str, ...] = ("none", "scored", "focal")  # target_role codes
+OPTIONAL_FIELDS: frozenset[str] = frozenset({"target_role"})  # left out of a shard while None
 
 
 @dataclass
@@ -46,6 +51,7 @@ class GraphShard:
     - ``y``: (N,) float32 label (m/s^2); ``y_mask``: (N,) bool
     - ``track``: (N,) int64 into ``track_ids``; ``agent_type``: (N,) int64 into sgpred.tracks.AGENT_TYPES
     - ``is_ego``: (N,) bool; ``pos``: (N, 2) float32 (m); ``heading``: (N,) float32; ``speed``: (N,) float32
+    - ``target_role``: (N,) int8 into TARGET_ROLES, or None (no roles: every node 0)
     """
 
     dataset: str
@@ -68,6 +74,7 @@ class GraphShard:
     pos: torch.Tensor
     heading: torch.Tensor
     speed: torch.Tensor
+    target_role: torch.Tensor | None = None
 
     @property
     def num_graphs(self) -> int:
@@ -75,7 +82,13 @@ class GraphShard:
 
     def to_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"format_version": FORMAT_VERSION}
-        out.update({f.name: getattr(self, f.name) for f in fields(self)})
+        out.update(
+            {
+                f.name: getattr(self, f.name)
+                for f in fields(self)
+                if not (f.name in OPTIONAL_FIELDS and getattr(self, f.name) is None)
+            }
+        )
         return out
 
     @classmethod
@@ -85,10 +98,10 @@ class GraphShard:
             raise SchemaError(
                 f"graph shard format {version} (this sgpred reads {FORMAT_VERSION})", path=source
             )
-        missing = [f.name for f in fields(cls) if f.name not in data]
+        missing = [f.name for f in fields(cls) if f.name not in data and f.name not in OPTIONAL_FIELDS]
         if missing:
             raise SchemaError(f"graph shard lacks {missing}", path=source)
-        return cls(**{f.name: data[f.name] for f in fields(cls)})
+        return cls(**{f.name: data[f.name] for f in fields(cls) if f.name in data})
 
     def save(self, path: str | Path) -> None:
         """Write atomically (temporary name, then rename)."""
@@ -131,8 +144,15 @@ class GraphShard:
             agent_type=self.agent_type[ns],
             is_ego=self.is_ego[ns],
             pos=self.pos[ns],
+            target_role=self.roles()[ns],
             frame=int(self.frame[g]),
         )
+
+    def roles(self) -> torch.Tensor:
+        """(N,) int8 target roles (TARGET_ROLES); zeros when the shard has none."""
+        if self.target_role is not None:
+            return self.target_role
+        return torch.zeros(len(self.y), dtype=torch.int8)
 
 
 REBUILD = "rebuild with `sgpred build-graphs --force`"

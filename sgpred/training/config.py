@@ -50,7 +50,9 @@ def auto_batch_chunk(seq: int, stride: int = 1, every: int = 1) -> int:
 
 DEFAULT_SEQ = 5
 DEVICES = ("auto", "cpu", "cuda")
-TARGETS = ("auto", "all", "ego")
+# auto: ego for PandaSet, all otherwise; focal / scored: Argoverse 2's focal track / scored tracks
+# (focal included), from the graphs' target roles (sgpred.training.data.target_mask)
+TARGETS = ("auto", "all", "ego", "focal", "scored")
 LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
 
 
@@ -248,9 +250,8 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
         data["edge_data"] = not check_bool("no_edge_data", data.pop("no_edge_data"), path=path)
     unknown = sorted(set(data) - OPTION_NAMES)
     if unknown:
-        raise DataError(
-            f"unknown option(s) {unknown}; known: {sorted(OPTION_NAMES)}", path=path, key=unknown[0]
-        )
+        known = sorted(OPTION_NAMES)
+        raise OptionError(unknown[0], f"unknown option(s) {unknown}; known: {known}", path=path)
     return data
 
 

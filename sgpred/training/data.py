@@ -20,11 +20,14 @@ import torch
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_choice
 from sgpred.scene.reader import GraphsFolder
-from sgpred.scene.tensors import GraphShard
+from sgpred.scene.tensors import TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES
+from sgpred.training.config import TARGETS
 from sgpred.training.slots import recurrent_slots
 
-TARGETS = ("auto", "all", "ego")
+# The nodes each target trains and scores on, among the labelled ones (target_role: TARGET_ROLES codes):
+# all; the ego; Argoverse 2's focal track; its scored tracks (the focal track is scored too).
+ROLE_TARGETS: dict[str, int] = {"focal": TARGET_ROLES.index("focal"), "scored": TARGET_ROLES.index("scored")}
 
 
 @dataclass
@@ -51,6 +54,7 @@ class FlatGraphs:
     track: torch.Tensor  # (N,) global
     agent_type: torch.Tensor
     is_ego: torch.Tensor
+    target_role: torch.Tensor  # (N,) int8, TARGET_ROLES codes (0 where a shard has none)
 
     @property
     def num_graphs(self) -> int:
@@ -104,6 +108,7 @@ class FlatGraphs:
             track=cat(tracks).long(),
             agent_type=cat([s.agent_type for s in shards]).long(),
             is_ego=cat([s.is_ego for s in shards]).bool(),
+            target_role=cat([s.roles() for s in shards]).to(torch.int8),
         )
 
     def to(self, device: torch.device | str) -> FlatGraphs:
@@ -205,7 +210,7 @@ class Samples:
 
     flat: FlatGraphs
     seq: torch.Tensor
-    target_mask: torch.Tensor  # (N,) bool over flat nodes: labelled and of the trained kind (all / ego)
+    target_mask: torch.Tensor  # (N,) bool over flat nodes: labelled and of the trained kind (target_mask)
 
     def __len__(self) -> int:
         return self.seq.shape[0]
@@ -276,11 +281,27 @@ class Samples:
 
 
 def resolve_target(target: str, datasets: list[str]) -> str:
-    """``auto`` -> ``ego`` for PandaSet graphs, ``all`` otherwise."""
+    """``auto`` -> ``ego`` for PandaSet graphs, ``all`` otherwise (Argoverse 2 too: the paper's protocol;
+    ``focal`` is the AV2 benchmark's choice)."""
     check_choice("target", target, TARGETS)
     if target != "auto":
         return target
     return "ego" if datasets and all(d.lower().startswith("pandaset") for d in datasets) else "all"
+
+
+def target_mask(flat: FlatGraphs, target: str) -> torch.Tensor:
+    """(N,) bool: the labelled nodes of ``target`` (all / ego / focal / scored, resolved)."""
+    mask = flat.y_mask.clone()
+    if target == "ego":
+        mask &= flat.is_ego
+    elif target in ROLE_TARGETS:
+        if not bool((flat.target_role > 0).any()):
+            raise DataError(
+                f"target {target} needs graphs with target roles (Argoverse 2 tracks' track_category); "
+                f"these have none (datasets {', '.join(sorted(set(flat.datasets)))})"
+            )
+        mask &= flat.target_role >= ROLE_TARGETS[target]
+    return mask
 
 
 def load_flat(folder: GraphsFolder, scenes: list[str]) -> FlatGraphs:
@@ -302,9 +323,7 @@ def make_samples(
     for key, value in (("seq", seq), ("stride", stride), ("every", every)):
         if value < 1:  # the config checked their types; callers may pass numpy integers
             raise OptionError(key, f"must be at least 1, got {value}")
-    mask = flat.y_mask.clone()
-    if target == "ego":
-        mask &= flat.is_ego
+    mask = target_mask(flat, target)
     counts = flat.node_ptr[1:] - flat.node_ptr[:-1]
     gid_of_node = torch.repeat_interleave(torch.arange(flat.num_graphs), counts)
     labelled = torch.zeros(flat.num_graphs, dtype=torch.int64).index_add_(0, gid_of_node, mask.long())

@@ -25,9 +25,39 @@ def test_pipeline_steps_cover_every_stage(tmp_path: Path):
     for stage in ("synth", "convert", "dedup", "build-graphs", "baselines", "train"):
         assert stage in commands
     trains = [" ".join(argv[5:]) for _, argv in steps if argv[4] == "train"]
-    assert sum("--no-edge-data" in t for t in trains) == 2
-    assert sum("--seq 5" in t for t in trains) == 2
+    assert sum("--no-edge-data" in t for t in trains) == 2  # INTERACTION and PandaSet only
+    assert sum("--seq 5" in t for t in trains) == 3
     assert all(argv[:2] == ["--workspace", str(tmp_path / argv[1].rsplit("/", 1)[-1])] for _, argv in steps)
+
+
+def test_the_argoverse2_part_is_small(tmp_path: Path):
+    """A third workspace: synth (8 scenarios by default), convert, build-graphs, baselines, Single Step
+    and Recurrent5 with the demo's epochs."""
+    steps = pipeline(tmp_path, seed=0, epochs=3, recordings=3, sequences=3)
+    av2 = [argv[4:] for title, argv in steps if argv[1] == str(tmp_path / "argoverse2")]
+    assert [a[0] for a in av2] == ["synth", "convert", "build-graphs", "baselines", "train", "train"]
+    assert av2[0][:2] == ["synth", "argoverse2"] and av2[0][-2:] == ["--scenarios", "8"]
+    assert av2[-2][-2:] == av2[-1][-2:] == ["--epochs", "3"] and "--seq" in av2[-1]
+    assert all(title.startswith("Argoverse 2: ") for title, argv in steps if argv[1].endswith("argoverse2"))
+    other = pipeline(tmp_path, seed=0, epochs=3, recordings=3, sequences=3, scenarios=5)
+    assert [a for _, a in other if a[4] == "synth"][-1][-1] == "5"
+
+
+@pytest.mark.slow
+def test_the_argoverse2_steps_end_in_an_argoverse2_block(tmp_path: Path, run_cli):
+    """The demo's Argoverse 2 commands (1 epoch, 4 scenarios) and its eval: the report names the dataset."""
+    steps = pipeline(tmp_path, seed=0, epochs=1, recordings=3, sequences=3, scenarios=4)
+    for _, argv in steps:
+        if argv[1] == str(tmp_path / "argoverse2"):
+            run_cli(["-q", *argv])
+    out = tmp_path / "table.json"
+    runs = sorted(str(p) for p in (tmp_path / "argoverse2" / "runs").iterdir() if not p.name.startswith("."))
+    run_cli(["-q", "--workspace", tmp_path, "eval", *runs, "--report", "json", "--out", out])
+    rows = json.loads(out.read_text())["rows"]
+    models = {r["model"] for r in rows if r["dataset"] == "Argoverse 2"}
+    assert {"Single Step", "Recurrent5", "Zero", "Mean (train)"} <= models and len(models) == len(
+        {r["model"] for r in rows}
+    )
 
 
 @pytest.mark.slow

@@ -102,6 +102,41 @@ def test_extra_columns_are_built_for_focal_and_scored(shared_data):
     assert (df["observed"] == (df["frame"] < 50)).all()
 
 
+def test_observed_and_track_category_reach_the_track_files(real, generated_converted):
+    """The real scenario: the focal track 138951 in all 110 frames, the scored one 139344; frames 0-49
+    observed. Generated: one focal track per scenario, observed only in the first 5 s."""
+    _, df, _ = real
+    assert list(df.columns[-2:]) == ["observed", "track_category"] and df["observed"].dtype == bool
+    per_track = df.drop_duplicates("track_id")["track_category"].value_counts().to_dict()
+    assert per_track == {"fragment": 41, "unscored": 5, "focal": 1, "scored": 1}
+    assert set(df.loc[df["track_category"] == "focal", "track_id"]) == {"138951"}
+    assert (df["track_category"] == "focal").sum() == 110 and (df["observed"] == (df["frame"] < 50)).all()
+    _, gen, _ = generated_converted
+    assert gen.groupby("scene")["track_category"].apply(lambda c: c.eq("focal").any()).all()
+    assert gen["track_category"].notna().all() and (gen["observed"] == (gen["frame"] < 50)).all()
+
+
+def test_files_without_the_extension_columns_read_them_as_nulls(tmp_path):
+    """Other datasets' tables (no category) are written without the columns, and read back with nulls."""
+    from sgpred.errors import SchemaError
+    from sgpred.tracks import EXTENSION_COLUMNS, TRACK_COLUMNS, read_scene, to_table, write_scene
+
+    generate_argoverse2(tmp_path / "raw", scenarios=1, splits=())
+    [scenario] = av2.find_scenarios(tmp_path / "raw")
+    df, _ = av2.convert_scenario(scenario, av2.ConvertOptions())
+    plain = df.drop(columns=list(EXTENSION_COLUMNS)).assign(dataset="other")
+    file = write_scene(to_table(plain), tmp_path / "t")
+    assert not set(EXTENSION_COLUMNS) & set(pq.read_schema(file).names)
+    back = read_scene(tmp_path / "t", "other", df["scene"].iloc[0])
+    assert list(back.columns) == list(TRACK_COLUMNS) and back["track_category"].isna().all()
+    some = read_scene(tmp_path / "t", "other", df["scene"].iloc[0], columns=["frame", "track_category"])
+    assert list(some.columns) == ["frame", "track_category"] and some["track_category"].isna().all()
+    nulls = write_scene(to_table(plain.assign(observed=None, track_category=None)), tmp_path / "n")
+    assert pq.read_schema(nulls).names == pq.read_schema(file).names  # all-null: left out too
+    with pytest.raises(SchemaError, match="unknown track_category 'main'"):
+        to_table(df.assign(track_category="main"))
+
+
 def test_generated_splits_maps_and_test_rows(generated, generated_converted):
     root, synth = generated
     result, df, scenes = generated_converted

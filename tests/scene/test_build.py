@@ -127,6 +127,62 @@ def test_single_participant_and_nan_heading_are_counted_not_fatal(two_lane_road)
     assert shard.num_graphs == 5 and len(shard.edge_attr) == 0  # b is unmatched: no edge with a
 
 
+def _road_rows(category: str | None = None) -> pd.DataFrame:
+    f = np.arange(1, 21)
+    parts = [
+        rows("follower", f, x=10 + f, y=0.0, speed=10.0),
+        rows("leader", f, x=30 + f, y=0.0, speed=10.0),
+        rows("beside", f, x=20 + f, y=3.5, speed=10.0),
+    ]
+    if category is None:
+        return pd.concat(parts, ignore_index=True)
+    kinds = {"follower": "focal", "leader": "scored", "beside": category}
+    return pd.concat([d.assign(track_category=kinds[d.track_id[0]]) for d in parts], ignore_index=True)
+
+
+def test_target_roles_come_from_the_track_category_and_round_trip(tmp_path, two_lane_road):
+    from sgpred.scene.reader import frame_block
+    from sgpred.scene.tensors import TARGET_ROLES
+
+    shard, _ = build_scene_graphs(
+        _road_rows("fragment"), two_lane_road, BuildParams(), dataset="av", scene="s"
+    )
+    assert shard.target_role is not None and shard.target_role.dtype == torch.int8
+    role = {
+        shard.track_ids[t]: TARGET_ROLES[r]
+        for t, r in zip(shard.track.tolist(), shard.target_role.tolist(), strict=True)
+    }
+    assert role == {"follower": "focal", "leader": "scored", "beside": "none"}
+    shard.save(tmp_path / "s.pt")
+    back = GraphShard.load(tmp_path / "s.pt")
+    assert torch.equal(back.target_role, shard.target_role)
+    block = frame_block(back, 5, 9)
+    assert torch.equal(block.target_role, shard.target_role[int(shard.node_ptr[4]) : int(shard.node_ptr[9])])
+    assert torch.equal(back.graph(0).target_role, shard.target_role[:3])
+
+
+def test_without_a_track_category_a_shard_has_no_target_role(tmp_path, two_lane_road):
+    """Tracks without categories (INTERACTION, PandaSet, or all null) write the shard as before."""
+    for df in (_road_rows(), _road_rows().assign(track_category=None)):
+        shard, _ = build_scene_graphs(df, two_lane_road, BuildParams(), dataset="test", scene="s1")
+        assert shard.target_role is None and "target_role" not in shard.to_dict()
+        assert torch.equal(shard.roles(), torch.zeros(shard.x.shape[0], dtype=torch.int8))
+        shard.save(tmp_path / "s1.pt")
+        assert GraphShard.load(tmp_path / "s1.pt").target_role is None
+
+
+def test_a_target_role_of_the_wrong_length_is_refused(tmp_path, two_lane_road):
+    from sgpred.errors import SchemaError
+    from sgpred.scene.reader import read_scene_shard
+
+    shard, _ = build_scene_graphs(_road_rows("scored"), two_lane_road, BuildParams(), dataset="av", scene="s")
+    shard.target_role = shard.target_role[:-1]
+    (tmp_path / "shards").mkdir()
+    shard.save(tmp_path / "shards" / "s.pt")
+    with pytest.raises(SchemaError, match="target_role does not have node_ptr"):
+        read_scene_shard(tmp_path, "s")
+
+
 # ------------------------------------------------------------------------------------------- CLI
 
 

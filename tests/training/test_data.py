@@ -137,3 +137,41 @@ def test_loading_sorts_each_graphs_edges_by_their_first_node():
     assert flat.edge_ptr.tolist() == [0, 4, 6]
     assert flat.edge_index.t().tolist() == [[0, 1], [0, 2], [1, 2], [2, 0], [0, 1], [1, 0]]
     assert flat.edge_attr.squeeze(1).tolist() == [2.0, 4.0, 3.0, 1.0, 6.0, 5.0]
+
+
+def _with_roles(shard, roles_of_track: dict[int, int]):
+    """``shard`` with a target_role per node from its track (the rest 0)."""
+    roles = torch.tensor([roles_of_track.get(int(t), 0) for t in shard.track], dtype=torch.int8)
+    return dataclasses.replace(shard, target_role=roles)
+
+
+@pytest.mark.parametrize("target, roles", [("focal", (2,)), ("scored", (1, 2)), ("all", (0, 1, 2))])
+def test_focal_and_scored_targets_select_by_role(target, roles):
+    from sgpred.training.data import resolve_target
+
+    with_roles = _with_roles(make_shard("av", 40, seed=3), {0: 2, 1: 1})
+    plain = make_shard("inter", 40, seed=4)  # no target_role: all zeros
+    flat = FlatGraphs.concat([with_roles, plain])
+    assert (
+        flat.target_role.dtype == torch.int8
+        and int((flat.target_role[with_roles.x.shape[0] :] != 0).sum()) == 0
+    )
+    s = make_samples(flat, target=resolve_target(target, ["argoverse2"]))
+    want = flat.y_mask & torch.isin(flat.target_role, torch.tensor(roles, dtype=torch.int8))
+    assert torch.equal(s.target_mask, want) and bool(want.any())
+    frames_with_target = torch.unique(torch.repeat_interleave(
+        torch.arange(flat.num_graphs), flat.node_ptr[1:] - flat.node_ptr[:-1])[want])  # fmt: skip
+    assert torch.equal(s.seq[:, -1].sort().values, frames_with_target)
+
+
+def test_auto_target_stays_all_for_argoverse2_and_focal_needs_roles():
+    from sgpred.errors import DataError
+    from sgpred.training.data import resolve_target
+
+    assert (
+        resolve_target("auto", ["argoverse2"]) == "all" and resolve_target("focal", ["pandaset"]) == "focal"
+    )
+    flat = FlatGraphs.concat([make_shard("inter", 30, seed=1)])
+    with pytest.raises(DataError, match="target scored needs graphs with target roles") as info:
+        make_samples(flat, target="scored")
+    assert "\n" not in str(info.value) and "synth" in str(info.value)

@@ -1,0 +1,107 @@
+"""Argoverse 2 end to end: the real scenario's graphs (relations, lane matching, target roles) and a
+fast pipeline on generated scenarios (synth -> convert -> build-graphs -> train --target focal -> eval)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from sgpred import api
+from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES
+
+REAL_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
+FOCAL, SCORED = "138951", "139344"
+
+
+@pytest.fixture(scope="module")
+def real_ws(shared_data, tmp_path_factory):
+    """A workspace with the real scenario converted and built."""
+    ws = tmp_path_factory.mktemp("av2-real-graphs")
+    api.convert("argoverse2", shared_data / "argoverse2", workspace=ws)
+    result = api.build_graphs(workspace=ws, node_features=("type", "speed", "lanes"))
+    return ws, result
+
+
+@pytest.fixture(scope="module")
+def real_shard(real_ws):
+    from sgpred.scene.reader import open_graphs
+
+    return open_graphs(real_ws[0] / "graphs").shard(REAL_ID)
+
+
+def frame_edges(shard, frame: int) -> dict[tuple[str, str], tuple[str, float]]:
+    """(hearer, heard) track ids -> (relation, dist) of the strongest edge of one frame's graph."""
+    [g] = (shard.frame == frame).nonzero()[0].tolist()
+    ns, es = shard.node_slice(g), shard.edge_slice(g)
+    tid = [shard.track_ids[t] for t in shard.track[ns].tolist()]
+    out: dict[tuple[str, str], tuple[str, float]] = {}
+    best: dict[tuple[str, str], float] = {}
+    for (i, j), a in zip(shard.edge_index[:, es].T.tolist(), shard.edge_attr[es].numpy(), strict=True):
+        key, prob = (tid[i], tid[j]), float(a[EDGE_FEATURES.index("prob")])
+        if prob > best.get(key, -1.0):
+            best[key] = prob
+            out[key] = (EDGE_FEATURES[int(np.argmax(a[:3]))], float(a[EDGE_FEATURES.index("dist")]))
+    return out
+
+
+def test_real_followers_on_a_lane_get_lon(real_shard):
+    """Frame 50: 139417 queues 7.5 m behind 139509 in the northbound lane (both stopped)."""
+    edges = frame_edges(real_shard, 50)
+    relation, dist = edges[("139417", "139509")]
+    assert relation == "lon" and dist == pytest.approx(7.5, abs=0.3)
+    assert edges.get(("139509", "139417"), ("", 0.0))[0] != "lon"  # the leader does not hear its follower
+    assert edges[("AV", "139509")][0] == "lon" and edges[("139208", "AV")][0] == "lon"  # the ego's queue
+
+
+def test_real_crossing_routes_at_the_intersection_get_int(real_shard):
+    """139613 waits on the western road at the junction whose lanes cross the northbound queue."""
+    edges = frame_edges(real_shard, 50)
+    for other in ("139509", "139417", "AV"):
+        assert edges[("139613", other)][0] == "int" and edges[(other, "139613")][0] == "int"
+    n_int = sum(rel == "int" for rel, _ in edges.values())
+    assert n_int >= 8 and all(rel != "int" for (i, j), (rel, _) in edges.items() if "139613" not in (i, j))
+
+
+def test_real_vehicle_rows_on_a_vehicle_lane(real_ws, real_shard):
+    """Measured: 1,336 of the 1,774 car rows (75.3%) lie on a vehicle lane; the focal track and the ego in
+    every frame. The 142 bicycle rows are riderless parked bicycles, on no vehicle lane."""
+    counts = real_ws[1].counts
+    assert (counts["vehicles"], counts["matched"]) == (1774 + 142, 1336)
+    lanes = real_shard.x[:, real_shard.node_features.index("lane_matches")]
+    car = real_shard.agent_type == 0  # AGENT_TYPES[0] == "car"
+    share = float((lanes[car] > 0).float().mean())
+    assert share >= 0.74, share
+    for track in (FOCAL, "AV"):
+        nodes = real_shard.track == real_shard.track_ids.index(track)
+        assert int(nodes.sum()) == 110 and bool((lanes[nodes] > 0).all())
+
+
+def test_real_target_roles(real_shard):
+    roles = real_shard.target_role
+    assert roles is not None and roles.dtype == torch.int8
+    focal = real_shard.track == real_shard.track_ids.index(FOCAL)
+    scored = real_shard.track == real_shard.track_ids.index(SCORED)
+    assert bool((roles[focal] == TARGET_ROLES.index("focal")).all()) and int(focal.sum()) == 110
+    assert bool((roles[scored] == TARGET_ROLES.index("scored")).all())
+    assert int((roles > 0).sum()) == 220
+
+
+def test_generated_pipeline_trains_and_evaluates_the_focal_track(tmp_path):
+    ws = tmp_path / "ws"
+    api.synth("argoverse2", tmp_path / "raw", workspace=ws, scenarios=4, vehicles=5)
+    api.convert("argoverse2", tmp_path / "raw", workspace=ws)
+    built = api.build_graphs(workspace=ws)
+    assert built.counts["graphs"] > 0 and built.counts["edges_int"] > 0
+    run = api.train(workspace=ws, model="single", epochs=1, target="focal", hidden=8, edge_hidden=8,
+                    phi_hidden=8)  # fmt: skip
+    config = json.loads((run.output / "config.json").read_text())
+    assert run.output.name == "single-focal" and config["target_resolved"] == "focal"
+    out = tmp_path / "table.json"
+    api.evaluate([run.output], workspace=ws, report="json", out=out, device="cpu")
+    rows = {r["model"]: r for r in json.loads(out.read_text())["rows"] if r["group"] == "all"}
+    assert rows["Single Step"]["dataset"] == "Argoverse 2" and rows["Zero"]["dataset"] == "Argoverse 2"
+    test_scenes = 2  # the val folder's scenarios: the official split is the test split
+    assert rows["Single Step"]["n"] == rows["Zero"]["n"] <= test_scenes * 100  # one focal node a frame
