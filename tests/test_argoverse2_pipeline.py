@@ -11,6 +11,7 @@ import torch
 
 from sgpred import api
 from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES
+from sgpred.tracks import AGENT_TYPES
 
 REAL_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
 FOCAL, SCORED = "138951", "139344"
@@ -67,7 +68,8 @@ def test_real_crossing_routes_at_the_intersection_get_int(real_shard):
 
 def test_real_vehicle_rows_on_a_vehicle_lane(real_ws, real_shard):
     """Measured: 1,336 of the 1,774 car rows (75.3%) lie on a vehicle lane; the focal track and the ego in
-    every frame. The 142 bicycle rows are riderless parked bicycles, on no vehicle lane."""
+    every frame, with lane types as before them (cars match vehicle and bus lanes only). The 142 bicycle
+    rows are riderless parked bicycles, on no lane."""
     counts = real_ws[1].counts
     assert (counts["vehicles"], counts["matched"]) == (1774 + 142, 1336)
     lanes = real_shard.x[:, real_shard.node_features.index("lane_matches")]
@@ -105,3 +107,48 @@ def test_generated_pipeline_trains_and_evaluates_the_focal_track(tmp_path):
     assert rows["Single Step"]["dataset"] == "Argoverse 2" and rows["Zero"]["dataset"] == "Argoverse 2"
     test_scenes = 2  # the val folder's scenarios: the official split is the test split
     assert rows["Single Step"]["n"] == rows["Zero"]["n"] <= test_scenes * 100  # one focal node a frame
+
+
+def test_real_bicycle_rows_match_no_lane(real_shard):
+    """Measured: the 142 bicycle rows (4 riderless bicycles, parked across the lanes or against a bike
+    lane's direction) match no lane, with lane types as without."""
+    lanes = real_shard.x[:, real_shard.node_features.index("lane_matches")]
+    bicycle = real_shard.agent_type == AGENT_TYPES.index("bicycle")
+    assert int(bicycle.sum()) == 142 and int((lanes[bicycle] > 0).sum()) == 0
+
+
+def test_real_cyclist_on_a_bike_lane_and_a_crossing_car_get_int(shared_data):
+    """On the real map: a cyclist 5 m before each crossing of a bike lane and a vehicle lane matches the
+    bike lane, a car 5 m before it on the vehicle lane matches only that, and both hear each other (int)."""
+    from sgpred.lanes.argoverse2_map import load_argoverse2_map
+    from sgpred.lanes.graph import ConflictKind, LaneType
+    from sgpred.scene.matching import MatchIndex, MatchKind
+    from sgpred.scene.relations import INT, RelationIndex, RelationParams, find_relations
+
+    lanes = load_argoverse2_map(next((shared_data / "argoverse2").rglob("log_map_archive_*.json")))
+    bike = lanes.lane_type == LaneType.BIKE
+    match_index, rel_index = MatchIndex(lanes), RelationIndex(lanes, RelationParams())
+    crossings = 0
+    for kb in np.flatnonzero(bike):
+        for kv, kind, sb, sv in zip(*lanes.conflicts(kb), strict=True):
+            if bike[kv] or kind != ConflictKind.CROSSING or min(sb, sv) < 6.0:
+                continue
+            xy, heading = zip(_on_lane(lanes, kb, sb - 5.0), _on_lane(lanes, kv, sv - 5.0), strict=True)
+            m = match_index.match(
+                np.array(xy), np.array(heading), kind=[MatchKind.BICYCLE, MatchKind.VEHICLE]
+            )
+            assert bike[m.lane[m.agent == 0]].all() and not bike[m.lane[m.agent == 1]].any()
+            e = find_relations(rel_index, m)
+            pairs = {(int(i), int(j)) for i, j, t in zip(e.src, e.dst, e.etype, strict=True) if t == INT}
+            assert {(0, 1), (1, 0)} <= pairs, (kb, kv)
+            crossings += 1
+    assert crossings >= 10, crossings
+
+
+def _on_lane(lanes, k: int, s: float) -> tuple[np.ndarray, float]:
+    """The point at arc length s on lane k's centerline and the lane's heading there."""
+    line, arc = lanes.centerline(k), lanes.arc[lanes.point_ptr[k] : lanes.point_ptr[k + 1]]
+    j = int(np.clip(np.searchsorted(arc, s) - 1, 0, len(line) - 2))
+    d = line[j + 1] - line[j]
+    t = (s - arc[j]) / max(arc[j + 1] - arc[j], 1e-9)
+    return line[j] + t * d, float(np.arctan2(d[1], d[0]))

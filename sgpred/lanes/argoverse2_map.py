@@ -2,29 +2,36 @@
 
 An AV2 map's ``lane_segments`` (a dict id -> segment) become the lanes, read with ``json`` (no ``av2``):
 
-- **Which segments**: those whose ``lane_type`` is in ``lane_types`` (default ``VEHICLE`` and ``BUS``,
-  the vehicle lanes, as for Lanelet2 maps; ``BIKE`` lanes on request). A lane's id is the segment id.
+- **Which segments**: those whose ``lane_type`` is in ``lane_types`` (default all three, ``VEHICLE``,
+  ``BUS`` and ``BIKE``). A lane's id is the segment id, its type is kept in ``LaneGraph.lane_type``
+  (``LaneType``), so that matching puts vehicles on vehicle and bus lanes and cyclists on bike lanes where
+  one is near (:mod:`sgpred.scene.matching`).
 - **Centerline**: the segment's ``centerline`` (2D) when it has two or more points, else the midpoint line
   of its two boundaries (each resampled at equal arc-length fractions); zero-length segments dropped,
   densified to at most 2 m per segment (``lanelet2_map.clean_polyline``).
-- **Successors**: ``successors`` that are lanes of this graph (ids outside the local map are dropped).
+- **Successors**: ``successors`` that are lanes of this graph (ids outside the local map are dropped),
+  between lanes of one kind only: AV2 links the bike paths across an intersection to the vehicle lanes
+  before and after it, and a car's route must not run along a bike path (nor a cyclist's along the
+  road), so vehicle lanes keep the topology of a vehicle-only graph. Such a link still keeps the two
+  lanes from being a conflict where they touch.
 - **Neighbours**: ``left_neighbor_id`` / ``right_neighbor_id`` when that segment is a lane of this graph
   and runs the same way (AV2 also names the oncoming lane across a yellow line as a neighbour; those are
   not lateral neighbours here). A change into the neighbour is allowed when the lane's own mark on that
   side is dashed where it faces the lane, or not painted (``NONE``): see ``change_allowed``.
 - **Widths**: the median distance between the left and right boundary at the centerline vertices.
-- **Conflicts**: AV2 has no conflict relation, so candidate pairs come from geometry: lanes whose
+- **Conflicts**: AV2 has no conflict relation, so candidate pairs come from geometry (of all kept lanes,
+  bike lanes included, so a bike lane gets conflicts with the vehicle lanes it crosses): lanes whose
   centerlines intersect, or whose ends lie within ``JOIN_TOL``, leaving out a lane and its own successor.
   ``lanelet2_map.conflicts_of`` then makes them MERGE (a common successor, or converging ends) or
   CROSSING (an intersection ahead that is not a shared start or a fork's common stretch).
 
-``load_argoverse2_map_with_types`` also returns each lane's AV2 ``lane_type``: ``LaneGraph`` has no field
-for it. Cache: ``cache_dir/<map stem>-<sha256 of the file, 16 hex>-<lane types>-v<CODE_VERSION>.npz``
+``load_argoverse2_map_with_types`` also returns each lane's AV2 ``lane_type`` as a string. Cache: ``cache_dir/<map stem>-<sha256 of the file, 16 hex>-<lane types>-v<CODE_VERSION>.npz``
 plus ``.lane_types.json``, as for Lanelet2 maps; a damaged entry is rebuilt.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 from collections.abc import Iterable, Sequence
@@ -34,10 +41,10 @@ from typing import Any
 import numpy as np
 
 from sgpred.errors import DataError
-from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.graph import LaneGraph, LaneType
 from sgpred.lanes.lanelet2_map import JOIN_TOL, assemble, clean_polyline
 
-CODE_VERSION = 1  # bump when the arrays built from a map change meaning or content
+CODE_VERSION = 2  # bump when the arrays built from a map change meaning or content
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS", "BIKE")
 VEHICLE_LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS")
 MIDLINE_POINTS = 20  # samples per boundary when a segment has no centerline
@@ -64,7 +71,7 @@ def change_allowed(mark: str | None, side: str) -> bool:
 
 
 def load_argoverse2_map(
-    path: str | Path, cache_dir: Path | None = None, *, lane_types: Sequence[str] = VEHICLE_LANE_TYPES
+    path: str | Path, cache_dir: Path | None = None, *, lane_types: Sequence[str] = LANE_TYPES
 ) -> LaneGraph:
     """The lane graph of an AV2 vector map; DataError naming the file when it is missing, not JSON, has a
     malformed lane segment, or has no lane of ``lane_types``."""
@@ -72,7 +79,7 @@ def load_argoverse2_map(
 
 
 def load_argoverse2_map_with_types(
-    path: str | Path, cache_dir: Path | None = None, *, lane_types: Sequence[str] = VEHICLE_LANE_TYPES
+    path: str | Path, cache_dir: Path | None = None, *, lane_types: Sequence[str] = LANE_TYPES
 ) -> tuple[LaneGraph, list[str]]:
     """(lane graph, AV2 lane_type of each lane). Cached in ``cache_dir`` when given."""
     path = Path(path)
@@ -180,12 +187,14 @@ def build_lanes(
     geometry = [segment_geometry(s, path) for s in chosen]
     lines = [g[0] for g in geometry]
     succ = [sorted({index[i] for i in _ids(s.get("successors")) if i in index}) for s in chosen]
+    bike = [str(s["lane_type"]).upper() == "BIKE" for s in chosen]
+    own = [[j for j in ss if bike[j] == bike[k]] for k, ss in enumerate(succ)]  # see the module docstring
     sides = {side: neighbours(chosen, index, lines, side) for side in ("left", "right")}
     bounds = [b for g in geometry for b in (g[1], g[2])]
     graph = assemble(
         lane_ids=np.array([s["id"] for s in chosen], dtype=np.int64),
         lines=lines,
-        succ=succ,
+        succ=own,
         left=sides["left"][0],
         right=sides["right"][0],
         left_change=sides["left"][1],
@@ -194,7 +203,9 @@ def build_lanes(
         bounds=bounds,
         source=source,
     )
-    return graph, [str(s["lane_type"]).upper() for s in chosen]
+    kinds = [str(s["lane_type"]).upper() for s in chosen]
+    codes = np.array([LaneType[k] for k in kinds], dtype=np.int8)
+    return dataclasses.replace(graph, lane_type=codes), kinds
 
 
 def _ids(value: Any) -> Iterable[int]:

@@ -18,6 +18,15 @@ NO_LANE = -1
 DEFAULT_LANE_WIDTH = 3.5  # m, used where a lane graph does not know a lane's width
 
 
+class LaneType(IntEnum):
+    """Who a lane is for (``LaneGraph.lane_type``); matching pairs participants with lanes by it."""
+
+    ANY = 0  # unknown: every participant may match it
+    VEHICLE = 1
+    BUS = 2
+    BIKE = 3
+
+
 class ConflictKind(IntEnum):
     CROSSING = 0  # the two lanes' centerlines cross
     MERGE = 1  # the two lanes end in (or flow into) a common point / lane
@@ -44,6 +53,9 @@ class LaneGraph:
       for drawing only, may be empty.
     - ``source``: where the graph came from (map path, or "inferred:<scene>").
     - ``width`` (L,) float64: typical (median) lane width in m; empty when unknown (see ``widths``).
+    - ``lane_type`` (L,) int8 (LaneType): who each lane is for; empty when unknown (every lane ANY, see
+      ``types``). Lanelet2 and inferred graphs leave it empty; it is saved only when set, so their files
+      stay as they were, and files without it load as unknown.
     """
 
     lane_ids: np.ndarray
@@ -65,6 +77,7 @@ class LaneGraph:
     bound_ptr: np.ndarray = field(default_factory=lambda: np.zeros(1, dtype=np.int64))
     source: str = ""
     width: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lane_type: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int8))
 
     @property
     def num_lanes(self) -> int:
@@ -80,6 +93,17 @@ class LaneGraph:
         if len(self.width) == self.num_lanes:
             return np.where(np.isfinite(self.width) & (self.width > 0), self.width, default)
         return np.full(self.num_lanes, float(default))
+
+    def types(self) -> np.ndarray:
+        """(L,) int8 LaneType of each lane, ANY where unknown."""
+        if len(self.lane_type) == self.num_lanes:
+            return np.asarray(self.lane_type, dtype=np.int8)
+        return np.zeros(self.num_lanes, dtype=np.int8)
+
+    @property
+    def has_types(self) -> bool:
+        """Whether some lane has a type other than ANY (matching then filters by type)."""
+        return bool((self.types() != LaneType.ANY).any())
 
     def predecessors(self, k: int) -> np.ndarray:
         """Lanes that lane k directly follows (computed from ``succ``)."""
@@ -112,12 +136,14 @@ class LaneGraph:
 
     def save(self, path: str | Path) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "source"}
+        if not len(self.lane_type):
+            del arrays["lane_type"]  # files of untyped graphs stay as they were before lane types
         np.savez_compressed(path, source=np.array(self.source), **arrays)
 
     @classmethod
     def load(cls, path: str | Path) -> LaneGraph:
         with np.load(path, allow_pickle=False) as data:
-            # fields added later (``width``) are optional in older files
+            # fields added later (``width``, ``lane_type``) are optional in older files
             kwargs = {f.name: data[f.name] for f in fields(cls) if f.name != "source" and f.name in data}
             return cls(source=str(data["source"]), **kwargs)
 

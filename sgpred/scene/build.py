@@ -6,6 +6,8 @@ match participants to lanes, find the relations (:mod:`sgpred.scene.relations`),
 features, edges, labels and bookkeeping tensors of every frame into one shard.
 
 Who is matched to lanes: vehicles (car, truck, bus, motorcycle) and bicycles (they ride on the road).
+Where the lane graph has lane types (Argoverse 2), vehicles match vehicle and bus lanes and bicycles bike
+lanes where one is near, else vehicle lanes (:mod:`sgpred.scene.matching`).
 Pedestrians and INTERACTION's mixed ``pedestrian_bicycle`` are nodes without lane edges: the lane graph
 holds vehicle lanes, and a pedestrian crossing them has no lane-based relation. Participants with a NaN
 heading are not matched either (counted in ``nan_heading``).
@@ -314,11 +316,15 @@ def target_roles(df: pd.DataFrame) -> np.ndarray | None:
     return df["track_category"].map(ROLE_OF_CATEGORY).fillna(0).to_numpy(np.int8)
 
 
-def match_rows(match_index, xy: np.ndarray, heading: np.ndarray) -> LaneMatches:
-    """Lane matches of many rows at once (in chunks); ``agent`` indexes the given rows."""
+def match_rows(
+    match_index, xy: np.ndarray, heading: np.ndarray, kind: np.ndarray | None = None
+) -> LaneMatches:
+    """Lane matches of many rows at once (in chunks); ``agent`` indexes the given rows; ``kind`` (N,)
+    MatchKind of each row or None (see :mod:`sgpred.scene.matching`)."""
     parts = []
     for start in range(0, len(xy), CHUNK_ROWS):
-        m = match_index.match(xy[start : start + CHUNK_ROWS], heading[start : start + CHUNK_ROWS])
+        chunk = slice(start, start + CHUNK_ROWS)
+        m = match_index.match(xy[chunk], heading[chunk], kind=None if kind is None else kind[chunk])
         parts.append((m.agent + start, m.lane, m.s, m.offset, m.prob))
     if not parts:
         z = np.zeros(0)
@@ -351,6 +357,13 @@ def frame_layout(df: pd.DataFrame) -> FrameLayout:
     return FrameLayout(frames, node_start, per_frame, fidx, node_ptr)
 
 
+def match_kinds(atype: np.ndarray) -> np.ndarray:
+    """(N,) MatchKind of matchable rows: BICYCLE for bicycles, VEHICLE for the others."""
+    from sgpred.scene.matching import MatchKind
+
+    return np.where(atype == "bicycle", MatchKind.BICYCLE, MatchKind.VEHICLE).astype(np.int8)
+
+
 def match_scene_rows(
     xy: np.ndarray, heading: np.ndarray, atype: np.ndarray, lanes: LaneGraph, match_index, counts: dict
 ) -> tuple[LaneMatches, np.ndarray]:
@@ -368,7 +381,9 @@ def match_scene_rows(
         lo, hi = lanes.points.min(axis=0) - OUTSIDE_MARGIN, lanes.points.max(axis=0) + OUTSIDE_MARGIN
         pts = xy[matchable & valid_xy]
         counts["outside_map"] = int((~((pts >= lo) & (pts <= hi)).all(axis=1)).sum())
-        m = match_rows(match_index, xy[cand], heading[cand])
+        m = match_rows(
+            match_index, xy[cand], heading[cand], match_kinds(atype[cand]) if lanes.has_types else None
+        )
         m = LaneMatches(cand[m.agent], m.lane, m.s, m.offset, m.prob)
     else:
         counts["outside_map"] = int((matchable & valid_xy).sum()) if not lanes.num_lanes else 0
@@ -596,11 +611,14 @@ def scene_jobs(
 
 def map_fingerprints(jobs: list[SceneJob]) -> str:
     """A fingerprint of the maps the jobs read (missing ones count as missing), for stage skipping."""
+    from sgpred.lanes.argoverse2_map import CODE_VERSION, is_argoverse2_map
     from sgpred.workspace import fingerprint
 
     h = hashlib.sha256()
     for path in sorted({j.map_path for j in jobs if j.map_path}):
         h.update(f"{path}\0{fingerprint(path) if Path(path).exists() else 'missing'}\n".encode())
+        if is_argoverse2_map(path):  # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged)
+            h.update(f"argoverse2-lanes-v{CODE_VERSION}\n".encode())
     return h.hexdigest()[:16]
 
 

@@ -22,6 +22,13 @@ matched to one of the two halves only: to b when it is past a's end, to a when i
 else (a joint on a curve) to the better-scoring one. Both halves are the same route hypothesis, and
 splitting P between them would only weaken every edge of that participant.
 
+Lane types. When the lane graph knows who its lanes are for (``LaneGraph.lane_type``, Argoverse 2) and
+the caller says who each participant is (``kind``, :class:`MatchKind`), the candidates are filtered
+before scoring: vehicles keep vehicle and bus lanes; a bicycle keeps the bike lanes among its candidates
+when it has one (a bike lane within the search distance and heading limit), else the vehicle and bus lanes
+(a cyclist rides on the road where there is no bike lane); lanes of unknown type (ANY) and participants
+of kind ANY are never filtered. Graphs without lane types (Lanelet2, inferred) match as before.
+
 Participants with a NaN position or heading are not matched; ``LaneMatches.invalid`` flags them so that
 the caller can count them. Pedestrians are not matched to vehicle lanes: the caller passes only the
 participants it wants matched (the graph builder matches vehicles and bicycles, see docs/lanes.md).
@@ -36,10 +43,19 @@ no Python loop over participants or lanes.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import IntEnum
 
 import numpy as np
 
-from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.graph import LaneGraph, LaneType
+
+
+class MatchKind(IntEnum):
+    """Who a participant is, for matching by lane type (see the module docstring)."""
+
+    ANY = 0  # any lane
+    VEHICLE = 1  # vehicle and bus lanes
+    BICYCLE = 2  # bike lanes where one is near, else vehicle and bus lanes
 
 
 @dataclass(frozen=True)
@@ -133,6 +149,8 @@ class MatchIndex:
         self.last[seg_ptr[1:] - 1] = True
         self.width = lanes.widths()
         self.lengths = lanes.lengths
+        self.types = lanes.types()
+        self.typed = lanes.has_types
         self._tree = None
         self._tree_key: tuple[float, float, float] | None = None
         self._scale_radius: tuple[np.ndarray, np.ndarray] | None = None
@@ -155,19 +173,49 @@ class MatchIndex:
             self._scale_radius = (lane_scale(self.width, p), search_radius(self.width, p))
         return self._tree
 
-    def match(self, xy: np.ndarray, heading: np.ndarray, params: MatchParams | None = None) -> LaneMatches:
-        """Lane matches of n participants: ``xy`` (n, 2) m, ``heading`` (n,) rad from +x."""
+    def match(
+        self,
+        xy: np.ndarray,
+        heading: np.ndarray,
+        params: MatchParams | None = None,
+        kind: np.ndarray | None = None,
+    ) -> LaneMatches:
+        """Lane matches of n participants: ``xy`` (n, 2) m, ``heading`` (n,) rad from +x, ``kind`` (n,)
+        MatchKind (None: every participant ANY)."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        return _match(self, xy, np.asarray(heading, dtype=np.float64).reshape(-1), params or self.params)
+        heading = np.asarray(heading, dtype=np.float64).reshape(-1)
+        if kind is not None:
+            kind = np.asarray(kind, dtype=np.int8).reshape(-1)
+            if kind.shape != heading.shape:
+                raise ValueError(f"kind has shape {kind.shape}, expected {heading.shape}")
+        return _match(self, xy, heading, params or self.params, kind if self.typed else None)
 
 
 def match_frame(
-    lanes: LaneGraph | MatchIndex, xy: np.ndarray, heading: np.ndarray, params: MatchParams | None = None
+    lanes: LaneGraph | MatchIndex,
+    xy: np.ndarray,
+    heading: np.ndarray,
+    params: MatchParams | None = None,
+    kind: np.ndarray | None = None,
 ) -> LaneMatches:
     """P(i, lane) for the n participants of one frame. Pass a :class:`MatchIndex` to reuse its tree."""
     params = params or MatchParams()
     index = lanes if isinstance(lanes, MatchIndex) else MatchIndex(lanes, params)
-    return index.match(xy, heading, params)
+    return index.match(xy, heading, params, kind)
+
+
+def type_allowed(lane_type: np.ndarray, kind: np.ndarray, agent: np.ndarray, n: int) -> np.ndarray:
+    """(K,) bool: which candidates (participant ``agent`` of kind ``kind`` on a lane of ``lane_type``, one
+    entry per candidate) survive the lane-type filter (see the module docstring)."""
+    bike = lane_type == LaneType.BIKE
+    road = (lane_type == LaneType.VEHICLE) | (lane_type == LaneType.BUS)
+    cyclist = kind == MatchKind.BICYCLE
+    near_bike: np.ndarray = np.zeros(n, dtype=bool)
+    near_bike[agent[cyclist & bike]] = True
+    allowed = (lane_type == LaneType.ANY) | (kind == MatchKind.ANY)
+    allowed |= (kind == MatchKind.VEHICLE) & road
+    allowed |= cyclist & np.where(near_bike[agent], bike, road)
+    return allowed
 
 
 def lane_scale(width: np.ndarray, p: MatchParams) -> np.ndarray:
@@ -186,7 +234,9 @@ def _empty(invalid: np.ndarray) -> LaneMatches:
     return LaneMatches(agent=z, lane=z.copy(), s=f, offset=f.copy(), prob=f.copy(), invalid=invalid)
 
 
-def _match(index: MatchIndex, xy: np.ndarray, heading: np.ndarray, p: MatchParams) -> LaneMatches:
+def _match(
+    index: MatchIndex, xy: np.ndarray, heading: np.ndarray, p: MatchParams, kind: np.ndarray | None
+) -> LaneMatches:
     from shapely import points
 
     n = len(xy)
@@ -233,6 +283,8 @@ def _match(index: MatchIndex, xy: np.ndarray, heading: np.ndarray, p: MatchParam
     dtheta = _wrap(heading[agent] - np.arctan2(u[:, 1], u[:, 0]))
     length = index.lengths[lane]
     ok = (dist <= radius[lane]) & (np.abs(dtheta) <= p.max_heading_diff)
+    if kind is not None:
+        ok[ok] = type_allowed(index.types[lane[ok]], kind[agent[ok]], agent[ok], n)
     agent, lane, dist, offset, s, dtheta, length = (
         x[ok] for x in (agent, lane, dist, offset, s, dtheta, length)
     )

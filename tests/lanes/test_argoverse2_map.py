@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from sgpred.lanes.argoverse2_map import (
     load_argoverse2_map_with_types,
     midline,
 )
-from sgpred.lanes.graph import ConflictKind, LaneGraph
+from sgpred.lanes.graph import ConflictKind, LaneGraph, LaneType
 from sgpred.synth.argoverse2 import SPECS, generate_argoverse2
 
 REAL_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
@@ -52,7 +53,7 @@ def _named(lanes: LaneGraph, path: Path) -> list[str]:
 
 
 def test_real_map_topology_widths_and_conflicts(real_map):
-    lanes = load_argoverse2_map(real_map)
+    lanes = load_argoverse2_map(real_map, lane_types=("VEHICLE", "BUS"))
     doc = json.loads(real_map.read_text())["lane_segments"]
     vehicle = {int(k) for k, s in doc.items() if s["lane_type"] == "VEHICLE"}
     assert lanes.num_lanes == 34 and set(lanes.lane_ids.tolist()) == vehicle
@@ -68,7 +69,7 @@ def test_real_map_topology_widths_and_conflicts(real_map):
 
 
 def test_real_map_neighbours_run_the_same_way_and_marks_decide(real_map):
-    lanes = load_argoverse2_map(real_map)
+    lanes = load_argoverse2_map(real_map, lane_types=("VEHICLE", "BUS"))
     idx = {int(lid): k for k, lid in enumerate(lanes.lane_ids)}
     # 205119390's AV2 left neighbour is the oncoming lane across a double yellow line: not a neighbour here
     k = idx[205119390]
@@ -88,10 +89,28 @@ def test_real_map_with_bike_lanes(real_map):
     assert lanes.num_lanes == 71 and kinds.count("BIKE") == 37 and kinds.count("VEHICLE") == 34
     bike = np.array(kinds) == "BIKE"
     assert 1.0 < lanes.width[bike].min() and lanes.width[bike].max() < 4.0
+    assert np.array_equal(lanes.lane_type == LaneType.BIKE, bike) and lanes.has_types
+    assert np.array_equal(load_argoverse2_map(real_map).lane_type, lanes.lane_type)  # the default: all three
+
+
+def test_real_map_bike_lanes_conflict_with_the_vehicle_lanes_they_cross(real_map):
+    """Measured: 36 crossings (12 bike lanes, 9 vehicle lanes, all in the intersection) and 8 merges between
+    a bike lane and a vehicle lane; the vehicle lanes among themselves keep the 10 crossings and 7 merges
+    of a vehicle-only graph, and no successor links a bike lane with a vehicle lane. So a cyclist on a
+    bike lane and a car whose routes cross get ``int``."""
+    lanes = load_argoverse2_map(real_map)
+    bike = lanes.lane_type == LaneType.BIKE
+    mixed = {(a, b) for a, b in _pairs(lanes, ConflictKind.CROSSING) if bike[a] != bike[b]}
+    assert len(mixed) == 36 and len({a if bike[a] else b for a, b in mixed}) == 12
+    assert len({p for p in _pairs(lanes, ConflictKind.MERGE) if bike[p[0]] != bike[p[1]]}) == 8
+    vehicle = {p for p in _pairs(lanes, ConflictKind.CROSSING) if not bike[p[0]] and not bike[p[1]]}
+    assert len(vehicle) == 10 and all(
+        bike[j] == bike[k] for k in range(lanes.num_lanes) for j in lanes.successors(k)
+    )
 
 
 def test_generated_map_has_the_designed_graph(gen_map):
-    lanes = load_argoverse2_map(gen_map)
+    lanes = load_argoverse2_map(gen_map, lane_types=("VEHICLE", "BUS"))
     name = _named(lanes, gen_map)
     k = {n: i for i, n in enumerate(name)}
     assert sorted(name) == sorted(n for n, s in SPECS.items() if s.lane_type == "VEHICLE")
@@ -115,16 +134,17 @@ def test_generated_map_with_bike_lanes(gen_map):
 
 
 def test_cache_is_keyed_by_content_and_lane_types(gen_map, tmp_path):
-    first = load_argoverse2_map(gen_map, cache_dir=tmp_path)
+    first = load_argoverse2_map(gen_map, cache_dir=tmp_path, lane_types=("VEHICLE", "BUS"))
     entries = sorted(p.name for p in tmp_path.iterdir())
     assert len(entries) == 2 and entries[0].endswith(f"-vehicle.bus-v{CODE_VERSION}.lane_types.json")
-    again = load_argoverse2_map(gen_map, cache_dir=tmp_path)
+    again = load_argoverse2_map(gen_map, cache_dir=tmp_path, lane_types=("VEHICLE", "BUS"))
     assert np.array_equal(first.points, again.points) and np.array_equal(first.conf_lane, again.conf_lane)
+    assert np.array_equal(first.lane_type, again.lane_type) and (again.lane_type == LaneType.VEHICLE).all()
     load_argoverse2_map(gen_map, cache_dir=tmp_path, lane_types=LANE_TYPES)
     assert len(list(tmp_path.iterdir())) == 4
     npz = next(tmp_path.glob("*-vehicle.bus-*.npz"))
     npz.write_bytes(b"damaged")
-    rebuilt = load_argoverse2_map(gen_map, cache_dir=tmp_path)
+    rebuilt = load_argoverse2_map(gen_map, cache_dir=tmp_path, lane_types=("VEHICLE", "BUS"))
     assert np.array_equal(rebuilt.succ, first.succ) and LaneGraph.load(npz).num_lanes == first.num_lanes
 
 
@@ -180,11 +200,28 @@ def test_bad_map_files(tmp_path, content, message):
 def test_bad_lanes_and_options(tmp_path):
     with pytest.raises(DataError, match="map not found"):
         load_argoverse2_map(tmp_path / "missing.json")
-    with pytest.raises(DataError, match="no lane of type VEHICLE / BUS"):
-        load_argoverse2_map(_map(tmp_path, [_segment(1, 0.0, lane_type="BIKE")]))
+    with pytest.raises(DataError, match="no lane of type VEHICLE / BUS / BIKE"):
+        load_argoverse2_map(_map(tmp_path, [_segment(1, 0.0, lane_type="NON_VEHICLE")]))
     bad = _segment(1, 0.0, centerline=[{"x": 0.0}, {"x": 1.0}])
     with pytest.raises(DataError, match="not a list of points") as info:
         load_argoverse2_map(_map(tmp_path, [bad]))
     assert info.value.key == "lane 1 centerline"
     with pytest.raises(OptionError, match="lane_types"):
         load_argoverse2_map(_map(tmp_path, [_segment(1, 0.0)]), lane_types=("CAR",))
+
+
+def _roundtrip(lanes: LaneGraph, path: Path) -> LaneGraph:
+    lanes.save(path)
+    return LaneGraph.load(path)
+
+
+def test_lane_graph_round_trip_with_and_without_lane_types(gen_map, tmp_path):
+    typed = load_argoverse2_map(gen_map)
+    again = _roundtrip(typed, tmp_path / "typed.npz")
+    assert again.lane_type.dtype == np.int8 and np.array_equal(again.lane_type, typed.lane_type)
+    assert set(again.types().tolist()) == {LaneType.VEHICLE, LaneType.BIKE} and again.has_types
+    untyped = dataclasses.replace(typed, lane_type=np.zeros(0, dtype=np.int8))
+    old = _roundtrip(untyped, tmp_path / "untyped.npz")
+    assert "lane_type" not in np.load(tmp_path / "untyped.npz").files  # untyped files are unchanged
+    assert len(old.lane_type) == 0 and not old.has_types and (old.types() == LaneType.ANY).all()
+    assert np.array_equal(old.conf_lane, typed.conf_lane) and np.array_equal(old.width, typed.width)

@@ -438,3 +438,20 @@ def test_build_params_are_checked_by_key_and_their_manifest_dict_is_unchanged():
     with pytest.raises(OptionError) as err:
         BuildParams(node_features="type,type")
     assert error_text(err.value) == "--node-features repeats a group: type,type"
+
+
+def test_the_map_fingerprint_follows_the_argoverse2_lane_builder(tmp_path, monkeypatch):
+    """A new vector-map builder (its CODE_VERSION) rebuilds AV2 graphs; a Lanelet2 map's fingerprint does not
+    depend on it."""
+    from types import SimpleNamespace
+
+    from sgpred.lanes import argoverse2_map
+    from sgpred.scene.build import map_fingerprints
+
+    av2, osm = tmp_path / "log_map_archive_x.json", tmp_path / "m.osm"
+    av2.write_text("{}")
+    osm.write_text("<osm/>")
+    jobs_av2, jobs_osm = [SimpleNamespace(map_path=str(av2))], [SimpleNamespace(map_path=str(osm))]
+    before = map_fingerprints(jobs_av2), map_fingerprints(jobs_osm)
+    monkeypatch.setattr(argoverse2_map, "CODE_VERSION", argoverse2_map.CODE_VERSION + 1)
+    assert map_fingerprints(jobs_av2) != before[0] and map_fingerprints(jobs_osm) == before[1]

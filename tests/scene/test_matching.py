@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
-from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.graph import LaneGraph, LaneType
 from sgpred.lanes.lanelet2_map import assemble
-from sgpred.scene.matching import LaneMatches, MatchIndex, MatchParams, lane_scale, match_frame, search_radius
+from sgpred.scene.matching import (
+    LaneMatches,
+    MatchIndex,
+    MatchKind,
+    MatchParams,
+    lane_scale,
+    match_frame,
+    search_radius,
+)
 
 
 def _graph(lines, succ=None, width=None) -> LaneGraph:
@@ -224,3 +234,30 @@ def test_best_lane_is_kept_even_among_many_weak_candidates():
     g = _graph([[(0, 0.1 * k), (50, 0.1 * k)] for k in range(12)])
     m = match_frame(g, np.array([[10.0, 0.0]]), np.zeros(1))
     assert m.matched(1)[0] and m.prob.sum() == pytest.approx(1.0)
+
+
+# a vehicle lane along y = 0 (x 0..50) and a bike lane beside it at y = 2.5 (x 0..20)
+ROAD_AND_BIKE = _graph([[(0, 0), (50, 0)], [(0, 2.5), (20, 2.5)]], width=[3.5, 1.5])
+TYPED = dataclasses.replace(ROAD_AND_BIKE, lane_type=np.array([LaneType.VEHICLE, LaneType.BIKE], np.int8))
+
+
+def test_lane_types_put_cars_on_vehicle_lanes_and_bicycles_on_bike_lanes():
+    xy = np.array([[10.0, 1.5], [10.0, 1.5], [40.0, 1.0], [10.0, 1.5]])
+    kind = np.array([MatchKind.VEHICLE, MatchKind.BICYCLE, MatchKind.BICYCLE, MatchKind.ANY])
+    m = match_frame(TYPED, xy, np.zeros(4), kind=kind)
+    assert _probs(m, 0) == {0: pytest.approx(1.0)}  # a car: only the vehicle lane
+    assert _probs(m, 1) == {1: pytest.approx(1.0)}  # a bicycle beside a bike lane: only the bike lane
+    assert _probs(m, 2) == {0: pytest.approx(1.0)}  # no bike lane near: the vehicle lane
+    assert set(_probs(m, 3)) == {0, 1}  # ANY: both, as without types
+    untyped = match_frame(ROAD_AND_BIKE, xy, np.zeros(4), kind=kind)  # a graph without types: no filter
+    assert set(_probs(untyped, 0)) == set(_probs(untyped, 1)) == {0, 1}
+
+
+def test_lane_types_filter_only_where_known():
+    m = match_frame(TYPED, np.array([[10.0, 1.5]]), np.zeros(1))  # no kind: no filter
+    assert set(_probs(m, 0)) == {0, 1}
+    half = dataclasses.replace(TYPED, lane_type=np.array([LaneType.ANY, LaneType.BIKE], np.int8))
+    m = match_frame(half, np.array([[10.0, 1.5]]), np.zeros(1), kind=[MatchKind.VEHICLE])
+    assert set(_probs(m, 0)) == {0}  # a lane of unknown type matches everyone, a bike lane not a car
+    with pytest.raises(ValueError, match="kind has shape"):
+        match_frame(TYPED, np.zeros((2, 2)), np.zeros(2), kind=[MatchKind.VEHICLE])
