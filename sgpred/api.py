@@ -60,6 +60,7 @@ def convert(
     out: str | Path | None = None,
     force: bool = False,
     workers: int = 1,
+    executor: str | None = None,
     progress: ProgressCallback | None = None,
     **options: Any,
 ) -> StageResult:
@@ -70,20 +71,25 @@ def convert(
     ``split`` (a validation list, or "auto"), ``no_split``; PandaSet ``max_range``, ``keep_static``,
     ``filter_order``, ``cutoff_hz``, ``ego_length``, ``ego_width``. ``counts`` holds the rows, tracks and
     scenes written and what was dropped; ``warnings`` the dropped rows, unknown types and missing maps.
+    ``executor`` (here and in ``dedup``, ``build_graphs``): the engine of the per-unit work, "serial",
+    "process" or "ray" (see ``sgpred.executor``); None: the session's default (the CLI's ``--executor``),
+    else serial for ``workers`` 1 and the process pool otherwise. The outputs do not depend on it.
     """
     from sgpred.datasets import get_adapter
     from sgpred.datasets.convert import run_convert
+    from sgpred.executor import engine_scope
 
-    return run_convert(
-        get_adapter(dataset),
-        root,
-        workspace=workspace,
-        options=options,
-        out=out,
-        force=force,
-        workers=workers,
-        progress=progress,
-    )
+    with engine_scope(executor):
+        return run_convert(
+            get_adapter(dataset),
+            root,
+            workspace=workspace,
+            options=options,
+            out=out,
+            force=force,
+            workers=workers,
+            progress=progress,
+        )
 
 
 # --- dedup ---
@@ -98,6 +104,7 @@ def dedup(
     exact_max_nodes: int = 40,
     force: bool = False,
     workers: int = 1,
+    executor: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Remove duplicate boxes from a track folder: per frame, boxes overlapping with IoU >= ``iou``
@@ -110,11 +117,19 @@ def dedup(
     pair of sibling boxes (PandaSet's two lidars) that conflict ends with one kept.
     """
     from sgpred.dedup import DedupOptions, run_dedup
+    from sgpred.executor import engine_scope
 
     opts = DedupOptions(iou=iou, exact_max_nodes=exact_max_nodes)
-    return run_dedup(
-        Workspace.of(workspace), opts, input=input, out=out, force=force, workers=workers, progress=progress
-    )
+    with engine_scope(executor):
+        return run_dedup(
+            Workspace.of(workspace),
+            opts,
+            input=input,
+            out=out,
+            force=force,
+            workers=workers,
+            progress=progress,
+        )
 
 
 # --- build-graphs ---
@@ -132,6 +147,7 @@ def build_graphs(
     allow_missing_maps: bool = False,
     force: bool = False,
     workers: int = 1,
+    executor: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Build the scene graphs: per frame, vehicles and bicycles matched to lanes, lon / lat / int
@@ -145,6 +161,7 @@ def build_graphs(
     error). ``counts``: scenes, graphs, nodes, edges (and per type), labelled, matching counts and
     ``by_location``; ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
     """
+    from sgpred.executor import engine_scope
     from sgpred.scene.build import BuildParams, node_feature_groups
     from sgpred.scene.stage import run_build_graphs
 
@@ -156,9 +173,10 @@ def build_graphs(
         allow_missing_maps=allow_missing_maps,
     )
     ws = Workspace.of(workspace)
-    return run_build_graphs(
-        ws, params, tracks=tracks, out=out, force=force, workers=workers, progress=progress
-    )
+    with engine_scope(executor):
+        return run_build_graphs(
+            ws, params, tracks=tracks, out=out, force=force, workers=workers, progress=progress
+        )
 
 
 # --- train ---

@@ -1,17 +1,30 @@
 """One interface for every parallel loop over independent units (recordings, scenes).
 
-``make_executor(workers)`` gives a serial executor for 1 and a local process pool otherwise. Another
-engine (a cluster, Ray, Dask) plugs in with ``register_executor(name, factory)`` and is chosen by name.
-Results always come back in input order, so a stage's output does not depend on the engine.
+``make_executor(workers)`` gives a serial executor for 1 and a local process pool otherwise;
+``make_executor(workers, "ray")`` runs the units as Ray tasks (the cluster ``RAY_ADDRESS`` names, else a
+local Ray of ``workers`` CPUs). Another engine plugs in with ``register_executor(name, factory)``. The
+engine a stage uses when it names none is set for a session with ``set_default_engine`` (the CLI's
+``--executor``) or for a block with ``engine_scope``. Results always come back in input order, so a
+stage's output does not depend on the engine.
 """
 
 from __future__ import annotations
 
+import contextlib
+import importlib.util
+import logging
 import multiprocessing as mp
+import os
 import signal
+import sys
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Protocol, TypeVar
+
+from sgpred.errors import OptionError, SgpredError, UsageError
+
+logger = logging.getLogger(__name__)
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -71,10 +84,214 @@ def _stop(pool: ProcessPoolExecutor) -> None:
         process.join(timeout=5)
 
 
+class ExecutorError(SgpredError):
+    """A unit's task could not finish (its worker or node died, out of memory) after its retries, or the
+    engine could not start (exit code 1)."""
+
+
+# --- Ray ---------------------------------------------------------------------------------------------
+
+RAY_MAX_RETRIES = 3
+"""Retries of a task whose worker or node failed (a unit's own exception is never retried)."""
+
+LOOKAHEAD = 4
+"""Tasks submitted at most this many times ``workers`` ahead of the result awaited (bounds the driver)."""
+
+RAY_MISSING = "the ray executor needs Ray: pip install 'sgpred[ray]' (or 'ray>=2.9')"
+
+CANCEL_WAIT_S = 30.0
+"""How long a stopped map waits for its cancelled tasks to end."""
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "NUMBA_NUM_THREADS")
+
+
+def ray_available() -> bool:
+    return importlib.util.find_spec("ray") is not None
+
+
+def _import_ray() -> Any:
+    if not ray_available():
+        raise UsageError(RAY_MISSING)
+    import ray
+
+    return ray
+
+
+def connect_ray(workers: int) -> Any:
+    """The ``ray`` module, initialised: as it is, else on the cluster ``RAY_ADDRESS`` names, else a new
+    local Ray of ``workers`` CPUs (no dashboard, errors only in the logs)."""
+    ray = _import_ray()
+    if ray.is_initialized():
+        return ray
+    address = os.environ.get("RAY_ADDRESS") or None
+    os.environ.setdefault("RAY_IGNORE_UNHANDLED_ERRORS", "1")  # tasks left behind by a failed map
+    quiet: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
+    try:
+        if address is None:
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, **quiet)
+        else:
+            ray.init(address=address, **quiet)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        where = f"the Ray cluster at RAY_ADDRESS={address}" if address else "a local Ray"
+        raise ExecutorError(f"could not start {where}: {_first_line(exc)}") from exc
+    _quiet_driver()
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)  # Ray's core worker would abort with a stack dump
+    return ray
+
+
+_terminated = False
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    """SIGTERM on a Ray driver: unwind as Ctrl-C does (Ray's waits stop only for KeyboardInterrupt; a map
+    that sees it cancels its tasks and exits with 143; the output folder is removed on the way out)."""
+    global _terminated
+    _terminated = True
+    raise KeyboardInterrupt
+
+
+def _quiet_driver() -> None:
+    """Ray prints its raylet's notices (a worker died, a task is retried) on the driver's stdout whatever
+    ``log_to_driver`` says: they go to the ``sgpred.executor`` logger (debug) instead; the error that
+    ends a map says what failed, in one line."""
+    try:
+        from ray._private import worker  # private: left alone when it is not there
+    except ImportError:
+        return
+
+    def to_log(data: dict[str, Any], ignore_prefix: bool = False) -> None:
+        for line in data.get("lines", ()):
+            logger.debug("ray (%s): %s", data.get("pid"), line)
+
+    if hasattr(worker, "print_to_stdstream"):
+        worker.print_to_stdstream = to_log
+
+
+def _run_unit(fn: Callable[[T], R], item: T) -> R:
+    """In a Ray worker: one thread per task (threads = cores / tasks), then the unit."""
+    for name in THREAD_VARIABLES:
+        os.environ[name] = "1"
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.get_num_threads() != 1:
+        torch.set_num_threads(1)
+    return fn(item)
+
+
+class RayEngine:
+    """Each unit a Ray task of one CPU; at most ``workers`` run at once. Results come back in input
+    order, each as its turn comes; a task whose worker died is retried ``max_retries`` times."""
+
+    def __init__(self, workers: int, *, max_retries: int = RAY_MAX_RETRIES):
+        self.workers = workers
+        self.max_retries = max_retries
+
+    def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
+        items = list(items)
+        if not items:
+            return
+        ray = connect_ray(self.workers)
+        task = ray.remote(_run_unit).options(num_cpus=1, max_retries=self.max_retries, retry_exceptions=False)
+        window = _Window(ray, lambda i: task.remote(fn, items[i]), len(items), self.workers)
+        try:
+            for i, item in enumerate(items):
+                yield self._result(ray, window.ready(i), f"unit {i + 1} of {len(items)} ({unit_name(item)})")
+        except BaseException:  # Ctrl-C, a failed unit, or the caller closing the generator
+            window.cancel()
+            if _terminated:
+                raise SystemExit(128 + signal.SIGTERM) from None
+            raise
+
+    def _result(self, ray: Any, ref: Any, unit: str) -> Any:
+        from ray.exceptions import RayError, RayTaskError
+
+        try:
+            return ray.get(ref)
+        except RayTaskError as err:  # the unit raised: as the serial path would
+            cause = err.cause
+            if isinstance(cause, SgpredError | OSError):
+                raise cause from None
+            if isinstance(cause, BaseException):
+                cause.add_note(f"in {unit}")
+                raise cause from err
+            raise
+        except RayError as err:
+            attempts = self.max_retries + 1
+            raise ExecutorError(f"{unit} failed after {attempts} attempts: {_first_line(err)}") from err
+
+
+class _Window:
+    """The tasks of one map: submitted in input order while fewer than ``running`` are unfinished and
+    the newest is fewer than LOOKAHEAD * ``running`` ahead of the one awaited."""
+
+    def __init__(self, ray: Any, submit: Callable[[int], Any], total: int, running: int):
+        self.ray, self.submit, self.total, self.running = ray, submit, total, running
+        self.refs: dict[int, Any] = {}  # submitted, not yet handed out
+        self.unfinished: set[Any] = set()
+        self.next = 0
+
+    def ready(self, i: int) -> Any:
+        """The finished task of unit ``i`` (submitting others meanwhile)."""
+        while True:
+            while (
+                self.next < self.total
+                and len(self.unfinished) < self.running
+                and self.next - i < LOOKAHEAD * self.running
+            ):
+                ref = self.refs[self.next] = self.submit(self.next)
+                self.unfinished.add(ref)
+                self.next += 1
+            if self.refs[i] not in self.unfinished:
+                return self.refs.pop(i)
+            done, _ = self.ray.wait(list(self.unfinished), num_returns=1)
+            self.unfinished.difference_update(done)
+
+    def cancel(self) -> None:
+        """Stop every unfinished task (a running one's worker is ended) and wait until they have stopped,
+        so that none writes into an output folder after the caller removed it."""
+        refs = list(self.unfinished)
+        for ref in refs:
+            with contextlib.suppress(Exception):
+                self.ray.cancel(ref, force=True)
+        with contextlib.suppress(Exception):
+            self.ray.wait(refs, num_returns=len(refs), timeout=CANCEL_WAIT_S, fetch_local=False)
+        self.refs.clear()
+        self.unfinished.clear()
+
+
+UNIT_NAMES = {"scene": "scene", "scenario": "scenario", "seq": "sequence", "src": "file", "files": "files"}
+"""Job attributes that name a unit in an error, and the word for each."""
+
+
+def unit_name(item: Any) -> str:
+    """How an error names a unit: its ``unit_name``, else its scene, scenario, sequence or file(s)."""
+    if isinstance(getattr(item, "unit_name", None), str):
+        return item.unit_name
+    for attr, word in UNIT_NAMES.items():
+        value = getattr(item, attr, None)
+        if value is None:
+            continue
+        value = getattr(value, "scenario_id", value)  # an Argoverse 2 scenario
+        if isinstance(value, tuple | list):
+            value = ", ".join(str(getattr(v, "path", v)) for v in value)
+        return f"{word} {value}"
+    return type(item).__name__
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip() or type(exc).__name__
+    return f"{type(exc).__name__}: {text.splitlines()[0]}"
+
+
+# --- choosing an engine ------------------------------------------------------------------------------
+
 _ENGINES: dict[str, Callable[[int], Any]] = {
     "serial": lambda workers: SerialExecutor(),
     "process": ProcessPoolEngine,
+    "ray": RayEngine,
 }
+
+_default_engine: str | None = None
 
 
 def register_executor(name: str, factory: Callable[[int], Executor]) -> None:
@@ -82,9 +299,48 @@ def register_executor(name: str, factory: Callable[[int], Executor]) -> None:
     _ENGINES[name] = factory
 
 
+def engine_names() -> list[str]:
+    return sorted(_ENGINES)
+
+
+def check_engine(engine: str | None) -> str | None:
+    """``engine`` when it is a known engine (or None); OptionError "executor" otherwise; UsageError for
+    an engine whose library is not installed (ray)."""
+    if engine is None:
+        return None
+    if not isinstance(engine, str) or engine not in _ENGINES:
+        raise OptionError("executor", f"must be one of {', '.join(engine_names())}, not {engine!r}")
+    if engine == "ray" and not ray_available():
+        raise UsageError(RAY_MISSING)
+    return engine
+
+
+def set_default_engine(engine: str | None) -> None:
+    """The engine ``make_executor`` uses when none is named (None: serial for 1 worker, else process)."""
+    global _default_engine
+    _default_engine = check_engine(engine)
+
+
+@contextlib.contextmanager
+def engine_scope(engine: str | None) -> Iterator[None]:
+    """``engine`` the default inside the block (None: leave the default as it is)."""
+    global _default_engine
+    if engine is None:
+        yield
+        return
+    before, _default_engine = _default_engine, check_engine(engine)
+    try:
+        yield
+    finally:
+        _default_engine = before
+
+
 def make_executor(workers: int = 1, engine: str | None = None) -> Executor:
+    """An executor of ``workers`` (at least 1): ``engine`` by name, else the default engine, else serial
+    for 1 worker and the process pool otherwise."""
+    engine = engine or _default_engine
     if engine is None:
         engine = "serial" if workers <= 1 else "process"
     if engine not in _ENGINES:
-        raise ValueError(f"unknown executor {engine!r}; known: {sorted(_ENGINES)}")
+        raise ValueError(f"unknown executor {engine!r}; known: {engine_names()}")
     return _ENGINES[engine](max(1, workers))

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import errno
 import sys
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -94,6 +95,19 @@ app = typer.Typer(
 )
 
 
+class ExecutorName(StrEnum):
+    serial = "serial"
+    process = "process"
+    ray = "ray"
+
+
+EXECUTOR_HELP = (
+    "Engine of the per-unit stages (convert, dedup, build-graphs): serial, process (a local pool of -j"
+    " processes) or ray (-j tasks on the Ray cluster RAY_ADDRESS names, else a local Ray of -j CPUs)."
+    " Default: serial for -j 1, else process. See docs/cluster.md."
+)
+
+
 def _version(value: bool) -> None:
     if value:
         console.print(f"sgpred {__version__}")
@@ -122,6 +136,7 @@ def _root(
         "--no-wait",
         help="Fail (exit 1) instead of waiting while another sgpred writes the same output.",
     ),
+    executor: ExecutorName = typer.Option(None, "--executor", envvar="SGPRED_EXECUTOR", help=EXECUTOR_HELP),
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Show the version."
     ),
@@ -134,6 +149,7 @@ def _root(
         verbose=verbose,
         json_output=json_output,
         no_wait=no_wait,
+        executor=None if executor is None else ExecutorName(executor).value,
     )
     activate(ctx.obj)
 
@@ -247,11 +263,14 @@ def _fail(code: int, message: str, *, prefix: str = "[bold red]error:[/] ") -> t
 
 
 def _click() -> Any:
+    """The click that typer itself uses: newer typer vendors it as typer._click, and a separate click
+    (ray depends on one) then has other exception classes."""
+    import importlib
+
     try:
-        import click
-    except ModuleNotFoundError:  # newer typer vendors click as typer._click
-        from typer import _click as click
-    return click
+        return importlib.import_module("typer._click")
+    except ImportError:
+        return importlib.import_module("click")
 
 
 def _invoke(cli: Any, argv: list[str]) -> int:
@@ -302,8 +321,8 @@ def run(argv: list[str]) -> int:
 
 def invoke(argv: list[str]) -> int:
     """Run a nested command line (the demo's stages) in this session, with this one's global flags
-    (--quiet, --verbose, --json, --no-wait, --workers) first. Errors and Ctrl-C propagate to ``main``;
-    a non-zero exit code comes back."""
+    (--quiet, --verbose, --json, --no-wait, --executor, --workers) first. Errors and Ctrl-C propagate
+    to ``main``; a non-zero exit code comes back."""
     from sgpred.cli import _common
 
     outer = _common.current_state()

@@ -43,6 +43,7 @@ class AppState:
     verbose: bool
     json_output: bool = False  # --json: the summary as one JSON object on stdout, nothing else there
     no_wait: bool = False  # --no-wait: fail instead of waiting for another sgpred writing the same folder
+    executor: str | None = None  # --executor: the engine of the per-unit stages (None: by --workers)
 
     @classmethod
     def create(
@@ -55,10 +56,12 @@ class AppState:
         verbose: bool,
         json_output: bool = False,
         no_wait: bool = False,
+        executor: str | None = None,
     ) -> AppState:
         from sgpred.workspace import Workspace
 
-        return cls(Workspace.resolve(workspace).root, seed, workers, quiet, verbose, json_output, no_wait)
+        root = Workspace.resolve(workspace).root
+        return cls(root, seed, workers, quiet, verbose, json_output, no_wait, executor)
 
     @property
     def ws(self):  # -> sgpred.workspace.Workspace (imported lazily)
@@ -70,6 +73,7 @@ class AppState:
         """The flags that a nested command line (the demo's stages) inherits from this one."""
         flags = [("--quiet", self.quiet), ("--verbose", self.verbose), ("--json", self.json_output)]
         args = [name for name, on in flags if on] + (["--no-wait"] if self.no_wait else [])
+        args += ["--executor", self.executor] if self.executor else []
         return [*args, "--workers", str(self.workers)]
 
 
@@ -104,11 +108,14 @@ def current_state() -> AppState:
 
 
 def activate(st: AppState) -> None:
-    """Called by the root callback: ``st`` becomes the session's state; --json and --no-wait apply."""
+    """Called by the root callback: ``st`` becomes the session's state; --json, --no-wait and --executor
+    apply."""
+    from sgpred.executor import set_default_engine
     from sgpred.workspace import set_lock_wait
 
     session.state = st
     set_lock_wait(not st.no_wait)
+    set_default_engine(st.executor)
     if st.json_output and session.stdout is None:
         session.stdout = sys.stdout
         sys.stdout = sys.stderr  # anything else a command prints goes to stderr
@@ -142,6 +149,9 @@ def cli_session() -> Iterator[Session]:
         logger.removeHandler(handler)
         if session.stdout is not None:
             sys.stdout = session.stdout
+        from sgpred.executor import set_default_engine
+
+        set_default_engine(None)  # --executor was this invocation's
 
 
 def reserve_stdout(what: str) -> None:

@@ -7,6 +7,7 @@ warnings in the manifest and the returned ``StageResult``.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -14,7 +15,7 @@ from typing import Any
 
 from sgpred.datasets.base import ConvertPlan, DatasetAdapter, make_options
 from sgpred.results import ProgressCallback, StageResult, Status, tracked
-from sgpred.workspace import Stage, Workspace, refuse_foreign_folder
+from sgpred.workspace import Stage, Workspace, check_output, refuse_foreign_folder
 
 STAGE = "convert"
 
@@ -63,6 +64,7 @@ def run_convert(
     start = time.perf_counter()
     if not isinstance(options, adapter.options_type):
         options = make_options(adapter, {} if options is None else dict(_mapping(options)))
+    options = _with_cache(options, workspace)
     check_bool("force", force)
     check_int("workers", workers, minimum=1)
     root = Path(root)
@@ -70,6 +72,7 @@ def run_convert(
     plan = adapter.discover(root, options)
     refuse_foreign_folder(out_dir, dataset=adapter.name, force=force)
     stage = Stage(out_dir, STAGE, adapter.params(root, options), inputs=adapter.input_fingerprints(plan))
+    check_output(stage)  # a file, a parent that is a file, no permission: one line before any work
     if not force and stage.up_to_date():
         return _result(stage, "skipped", (), start)
     with stage.writing() as run:
@@ -79,6 +82,14 @@ def run_convert(
         run.counts.update(summary.counts)
         run.info.update({**summary.info, "sources": [str(p) for p in plan.sources]})
     return _result(stage, "done", (*plan.warnings, *summary.warnings), start)
+
+
+def _with_cache(options: Any, workspace: str | Path | Workspace | None) -> Any:
+    """An adapter option ``cache`` left unset becomes the workspace's ``cache/`` folder, where an adapter
+    keeps what it must extract to read (the maps inside a zip archive of INTERACTION)."""
+    if getattr(options, "cache", False) is None and not isinstance(options, type):
+        return dataclasses.replace(options, cache=Workspace.of(workspace).root / "cache")
+    return options
 
 
 def _mapping(options: Any) -> Mapping[str, Any]:
