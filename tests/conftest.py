@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -29,3 +31,22 @@ def interaction_root(shared_data: Path) -> Path:
 @pytest.fixture(scope="session")
 def pandaset_root(shared_data: Path) -> Path:
     return shared_data / "pandaset"
+
+
+@pytest.fixture
+def sgpred_cli(monkeypatch, capsys) -> Callable[..., tuple[int, str, str]]:
+    """``sgpred_cli(*args)`` runs ``sgpred ARGS`` in-process through its real entry point
+    (sgpred.cli.main), as a user's shell would, and returns (exit code, stdout, stderr)."""
+    from sgpred.cli import main
+
+    def run(*args) -> tuple[int, str, str]:
+        monkeypatch.setattr(sys, "argv", ["sgpred", *map(str, args)])
+        try:
+            main()
+            code = 0
+        except SystemExit as exc:
+            code = exc.code or 0
+        captured = capsys.readouterr()
+        return code, captured.out, captured.err
+
+    return run

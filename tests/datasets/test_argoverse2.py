@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -261,24 +260,11 @@ def test_options_are_checked():
         api.convert("argoverse2", ".", max_range=3)
 
 
-def _run_cli(monkeypatch, capsys, *args) -> tuple[int, str, str]:
-    from sgpred.cli import main
-
-    monkeypatch.setattr(sys, "argv", ["sgpred", *map(str, args)])
-    try:
-        main()
-        code = 0
-    except SystemExit as exc:
-        code = exc.code or 0
-    captured = capsys.readouterr()
-    return code, captured.out, captured.err
-
-
-def test_cli_convert(generated, tmp_path, monkeypatch, capsys):
+def test_cli_convert(generated, tmp_path, sgpred_cli):
     root, _ = generated
-    code, out, _ = _run_cli(monkeypatch, capsys, "-w", tmp_path, "convert", "argoverse2", root)
+    code, out, _ = sgpred_cli("-w", tmp_path, "convert", "argoverse2", root)
     assert code == 0 and "scenes" in out and "dropped: static" in out
-    code, _, err = _run_cli(monkeypatch, capsys, "-w", tmp_path, "convert", "argoverse2", tmp_path / "no")
+    code, _, err = sgpred_cli("-w", tmp_path, "convert", "argoverse2", tmp_path / "no")
     assert code == 1 and err.strip().count("\n") == 0 and "not found" in err
 
 
