@@ -61,3 +61,15 @@ def run_command(
             **options,
         )
     show_result(result, f"convert {dataset}", None if result.skipped else summary_rows(result, st.verbose))
+
+
+def table_rows(result: StageResult) -> dict[str, Any]:
+    """The summary rows every track-table convert starts with: output, scenes, tracks, rows in and out."""
+    c = result.counts
+    return {
+        "output": str(result.output),
+        "scenes": c["scenes"],
+        "tracks": c["tracks"],
+        "rows in": c["rows_in"],
+        "rows out": c["rows_out"],
+    }

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.convert import ForceOption, OutOption, run_command
+from sgpred.cli.convert import ForceOption, OutOption, run_command, table_rows
 
 EPILOG = (
     "Examples:\n\n"
@@ -57,13 +57,7 @@ def convert_argoverse2(
 def summary_rows(result: Any, verbose: bool) -> dict[str, Any]:
     """The summary table: scenes, tracks and rows, drops by reason, maps, splits, agent types (-v)."""
     c = result.counts
-    rows: dict[str, Any] = {
-        "output": str(result.output),
-        "scenes": c["scenes"],
-        "tracks": c["tracks"],
-        "rows read": c["rows_in"],
-        "rows written": c["rows_out"],
-    }
+    rows = table_rows(result)
     for reason, n in c["rows_dropped_by_reason"].items():
         rows[f"  dropped: {reason}"] = n
     rows["maps found / missing"] = f"{c['maps_found']} / {c['maps_missing']}"

@@ -7,7 +7,7 @@ from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.convert import ForceOption, OutOption, run_command
+from sgpred.cli.convert import ForceOption, OutOption, run_command, table_rows
 
 EPILOG = (
     "Examples:\n\n"
@@ -80,14 +80,7 @@ def convert_interaction(
 def summary_rows(result: Any, verbose: bool) -> dict[str, Any]:
     """The summary table: scenes, tracks and rows, drops by reason, maps, the split, per location (-v)."""
     c = result.counts
-    rows: dict[str, Any] = {
-        "output": str(result.output),
-        "scenes": c["scenes"],
-        "tracks": c["tracks"],
-        "rows in": c["rows_in"],
-        "rows out": c["rows_out"],
-        "rows dropped": c["rows_dropped"],
-    }
+    rows = {**table_rows(result), "rows dropped": c["rows_dropped"]}
     for reason, n in c["rows_dropped_by_reason"].items():
         rows[f"  {reason}"] = n
     rows["locations"] = len(c["per_location"])
