@@ -34,10 +34,11 @@ the caller can count them. Pedestrians are not matched to vehicle lanes: the cal
 participants it wants matched (the graph builder matches vehicles and bicycles, see docs/lanes.md).
 
 Performance. Participants are independent, so one call may hold all rows of a scene (every frame):
-that is the fast way (about 50 000 rows/s on one core, against a fixed cost of a few tenths of a ms per
-call). :class:`MatchIndex` builds a shapely STRtree over the segments' boxes (grown by the search
-distance, end segments by the overshoot) once per lane graph; a frame is one tree query plus numpy over the (participant, segment) candidate pairs; there is
-no Python loop over participants or lanes.
+that is the fast way (about 200 000 rows/s per CPU-second at DR_USA_Roundabout_FT, against a fixed cost
+of a few tenths of a ms per call). :class:`MatchIndex` builds a shapely STRtree over the segments' boxes
+(grown by the search distance, end segments by the overshoot) once per lane graph; a frame is one tree
+query plus numpy over the (participant, segment) candidate pairs (those beyond the lane's search radius
+dropped first, see ``_project``); there is no Python loop over participants or lanes.
 """
 
 from __future__ import annotations
@@ -140,6 +141,9 @@ class MatchIndex:
         seglen = np.where(seglen > 0, seglen, 1e-9)
         self.a, self.lane, self.arc0, self.seglen = a, lane, arc0, seglen
         self.unit = vec / seglen[:, None]
+        # per coordinate, contiguous: the projection gathers them per candidate pair (see _project)
+        self.ax, self.ay = np.ascontiguousarray(a[:, 0]), np.ascontiguousarray(a[:, 1])
+        self.ux, self.uy = np.ascontiguousarray(self.unit[:, 0]), np.ascontiguousarray(self.unit[:, 1])
         # first / last segment of each lane: those may be extrapolated before the start / past the end
         self.first = np.zeros(len(a), dtype=bool)
         self.last = np.zeros(len(a), dtype=bool)
@@ -154,6 +158,11 @@ class MatchIndex:
         self._tree = None
         self._tree_key: tuple[float, float, float] | None = None
         self._scale_radius: tuple[np.ndarray, np.ndarray] | None = None
+
+    @staticmethod
+    def xy_columns(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The x and y columns of (n, 2) positions, contiguous."""
+        return np.ascontiguousarray(xy[:, 0]), np.ascontiguousarray(xy[:, 1])
 
     def tree(self, p: MatchParams):
         """STRtree over each segment's box, grown by its lane's search radius (rebuilt if p needs more)."""
@@ -253,25 +262,12 @@ def _match(
     if len(agent) == 0:
         return _empty(invalid)
 
-    # projection of each participant onto each candidate segment (extrapolated at the lane ends)
-    rel = xy[agent] - index.a[seg]
-    u = index.unit[seg]
-    t = np.einsum("ij,ij->i", rel, u)
-    lo = np.where(index.first[seg], -overshoot, 0.0)
-    hi = index.seglen[seg] + np.where(index.last[seg], overshoot, 0.0)
-    beyond = (t < lo) & index.first[seg] | (t > hi) & index.last[seg]  # overshoot too large
-    t = np.clip(t, lo, hi)
-    foot = index.a[seg] + t[:, None] * u
-    dist = np.where(beyond, np.inf, np.linalg.norm(xy[agent] - foot, axis=1))
-    offset = u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0]  # cross(u, rel): > 0 left of the lane
+    agent, seg, t, dist, offset = _project(index, xy, agent, seg, overshoot, radius)
     s = index.arc0[seg] + t
     lane = index.lane[seg]
 
     # nearest segment per (participant, lane): the projection onto the lane's polyline
-    order = np.lexsort((seg, dist, lane, agent))
-    agent, lane, seg, dist, offset, s, t = (x[order] for x in (agent, lane, seg, dist, offset, s, t))
-    first = np.ones(len(agent), dtype=bool)
-    first[1:] = (agent[1:] != agent[:-1]) | (lane[1:] != lane[:-1])
+    first = _nearest_per_lane(agent, lane, seg, dist, index.lanes.num_lanes)
     agent, lane, seg, dist, offset, s, t = (x[first] for x in (agent, lane, seg, dist, offset, s, t))
 
     # lane direction at the projection; at an interior vertex the bisector of its two segments
@@ -300,6 +296,62 @@ def _match(
     agent, lane, offset, s, w = (x[keep] for x in (agent, lane, offset, s, w))
     prob = w / _group_sum(agent, w, n)[agent]
     return LaneMatches(agent=agent, lane=lane, s=s, offset=offset, prob=prob, invalid=invalid)
+
+
+def _project(
+    index: MatchIndex,
+    xy: np.ndarray,
+    agent: np.ndarray,
+    seg: np.ndarray,
+    overshoot: float,
+    radius: np.ndarray,
+) -> tuple[np.ndarray, ...]:
+    """(agent, seg, t, dist, offset) of the candidate pairs whose segment lies within its lane's search
+    radius: the projection of each participant onto each candidate segment (extrapolated at the lane
+    ends by up to ``overshoot``), t along it, the distance to it and the signed offset (> 0 left).
+
+    Only a segment within the radius can give a kept match (``ok`` in ``_match``), so the others are
+    dropped before the sort: where a (participant, lane)'s nearest segment is that near it stays the
+    nearest, and where it is not, the pair is dropped either way. Same matches, a few times less work.
+    The arithmetic is that of the (K, 2) form, per coordinate (the same operations in the same order).
+    """
+    x, y = index.xy_columns(xy)
+    x, y = x[agent], y[agent]
+    relx, rely = x - index.ax[seg], y - index.ay[seg]
+    ux, uy = index.ux[seg], index.uy[seg]
+    t = relx * ux + rely * uy
+    first, last = index.first[seg], index.last[seg]
+    lo = np.where(first, -overshoot, 0.0)
+    hi = index.seglen[seg] + np.where(last, overshoot, 0.0)
+    beyond = (t < lo) & first | (t > hi) & last  # overshoot too large
+    t = np.clip(t, lo, hi)
+    dx = x - (index.ax[seg] + t * ux)
+    dy = y - (index.ay[seg] + t * uy)
+    dist = np.where(beyond, np.inf, np.sqrt(dx * dx + dy * dy))
+    near = np.flatnonzero(dist <= radius[index.lane[seg]])
+    ux, uy, relx, rely = ux[near], uy[near], relx[near], rely[near]
+    offset = ux * rely - uy * relx  # cross(u, rel): > 0 left of the lane
+    return agent[near], seg[near], t[near], dist[near], offset
+
+
+def _nearest_per_lane(
+    agent: np.ndarray, lane: np.ndarray, seg: np.ndarray, dist: np.ndarray, num_lanes: int
+) -> np.ndarray:
+    """Index of each (participant, lane)'s nearest candidate segment (of equally near ones the lowest
+    segment), ordered by (participant, lane): the first of each group in the order of
+    ``np.lexsort((seg, dist, lane, agent))``, found with one integer sort and group minima instead of
+    that four-key sort (the costliest step of matching)."""
+    if len(agent) == 0:
+        return np.zeros(0, dtype=np.int64)
+    key = agent * num_lanes + lane
+    order = np.argsort(key, kind="stable")
+    key = key[order]
+    start = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+    size = np.diff(np.append(start, len(key)))
+    d, sg = dist[order], seg[order]
+    nearest = d == np.repeat(np.minimum.reduceat(d, start), size)
+    lowest = np.minimum.reduceat(np.where(nearest, sg, np.iinfo(sg.dtype).max), start)
+    return order[nearest & (sg == np.repeat(lowest, size))]  # one per group: segments differ
 
 
 def _joint_drops(

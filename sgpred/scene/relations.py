@@ -425,6 +425,22 @@ class RelationIndex:
 # ------------------------------------------------------------------------------------------ per frame
 
 
+def _key_ranges(skey: np.ndarray, want: np.ndarray, first: int, span: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) of every ``want`` in the sorted int keys ``skey``: ``searchsorted`` left and right.
+
+    Every key and query lies in ``first`` .. ``first + span - 1`` (frames x lanes of a chunk). Where that
+    range is not much larger than the queries, a table of counts per key answers each query by two
+    lookups instead of two binary searches; same result.
+    """
+    if span > 4 * (len(want) + len(skey)):
+        return np.searchsorted(skey, want, "left"), np.searchsorted(skey, want, "right")
+    counts = np.bincount(skey - first, minlength=span)
+    starts = np.cumsum(counts) - counts
+    rel = want - first
+    lo = starts[rel]
+    return lo, lo + counts[rel]
+
+
 def find_relations(
     index: RelationIndex,
     matches: LaneMatches,
@@ -454,8 +470,7 @@ def find_relations(
     pair = p0[mi] + k
     # x matches j on the partner lane in the same group
     want = g[mi] * L + index.pair_b[pair]
-    lo = np.searchsorted(skey, want, "left")
-    hi = np.searchsorted(skey, want, "right")
+    lo, hi = _key_ranges(skey, want, int(g.min()) * L, (int(g.max()) - int(g.min()) + 1) * L)
     r, k = expand(hi - lo)
     mi, pair = mi[r], pair[r]
     mj = order[lo[r] + k]
@@ -481,10 +496,23 @@ def find_relations(
     src, dst, etype = agent[mi], agent[mj], index.etype[e].astype(np.int64)
     pe = prob[mi] * prob[mj]
     n = int(agent.max()) + 1
-    key = (src * n + dst) * 3 + etype
-    sel = np.lexsort((np.abs(d), -pe, key))
-    ks = key[sel]
-    first = np.ones(len(sel), dtype=bool)
-    first[1:] = ks[1:] != ks[:-1]
-    sel = sel[first]
+    sel = _best_per_key((src * n + dst) * 3 + etype, pe, np.abs(d))
     return Edges(src[sel], dst[sel], index.etype[e[sel]], pe[sel], d[sel])
+
+
+def _best_per_key(key: np.ndarray, prob: np.ndarray, absd: np.ndarray) -> np.ndarray:
+    """Index of each key's selected candidate, ordered by key: the most probable, then the shortest,
+    then the first; i.e. the first of each key in the order of ``np.lexsort((absd, -prob, key))``, found
+    with one integer sort and group extrema instead of that three-key sort."""
+    if len(key) == 0:
+        return np.zeros(0, dtype=np.int64)
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    start = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
+    size = np.diff(np.append(start, len(ks)))
+    p, a = prob[order], absd[order]
+    best = p == np.repeat(np.maximum.reduceat(p, start), size)
+    best &= a == np.repeat(np.minimum.reduceat(np.where(best, a, np.inf), start), size)
+    at = np.flatnonzero(best)  # in key order, and within a key in candidate order (stable sort)
+    group = np.repeat(np.arange(len(start)), size)[at]
+    return order[at[np.concatenate([[True], group[1:] != group[:-1]])]]

@@ -26,11 +26,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
-
-import torch
+from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import SchemaError
+
+if TYPE_CHECKING:  # torch is imported where tensors are made or read: build-graphs' parent needs none
+    import torch
 
 FORMAT_VERSION = 1
 EDGE_TYPES: tuple[str, ...] = ("lon", "lat", "int")
@@ -105,6 +106,8 @@ class GraphShard:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (temporary name, then rename)."""
+        import torch
+
         from sgpred.io import atomic_path
 
         with atomic_path(path) as tmp:
@@ -113,6 +116,8 @@ class GraphShard:
     @classmethod
     def load(cls, path: str | Path) -> GraphShard:
         """Read a shard with torch's safe loader; anything else is one SchemaError naming the file."""
+        import torch
+
         try:
             data = torch.load(path, weights_only=True, map_location="cpu")
         except Exception as exc:  # corrupt, foreign, or holding code: never torch's multi-line advice
@@ -150,6 +155,8 @@ class GraphShard:
 
     def roles(self) -> torch.Tensor:
         """(N,) int8 target roles (TARGET_ROLES); zeros when the shard has none."""
+        import torch
+
         if self.target_role is not None:
             return self.target_role
         return torch.zeros(len(self.y), dtype=torch.int8)
