@@ -145,6 +145,7 @@ def build_graphs(
     delta_frames: int = 10,
     lat_change_only: bool = False,
     allow_missing_maps: bool = False,
+    k_nearest: int | None = None,
     force: bool = False,
     workers: int = 1,
     executor: str | None = None,
@@ -156,10 +157,12 @@ def build_graphs(
     Reads ``tracks`` (default WORKSPACE/tracks-dedup when present, else WORKSPACE/tracks) and the maps
     its scenes name; writes ``out`` (default WORKSPACE/graphs): one shard per scene and index.parquet.
     ``node_features``: groups in order, a sequence or a comma string (type, speed, heading, velocity,
-    size, lanes, ego); ``lat_change_only``: lat only where a lane change is allowed;
+    size, lanes, ego, lane_position); ``lat_change_only``: lat only where a lane change is allowed;
     ``allow_missing_maps``: infer lanes from the tracks where a map is missing or broken (else an
-    error). ``counts``: scenes, graphs, nodes, edges (and per type), labelled, matching counts and
-    ``by_location``; ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
+    error); ``k_nearest``: keep per node and relation type only the k nearest relations (None: all;
+    see sgpred.scene.density). ``counts``: scenes, graphs, nodes, edges (and per type), labelled,
+    matching counts and ``by_location`` (with ``k_nearest``, ``edges_found`` before thinning);
+    ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
     """
     from sgpred.executor import engine_scope
     from sgpred.scene.build import BuildParams, node_feature_groups
@@ -171,6 +174,7 @@ def build_graphs(
         delta_frames=delta_frames,
         node_features=node_feature_groups(node_features),
         allow_missing_maps=allow_missing_maps,
+        k_nearest=k_nearest,
     )
     ws = Workspace.of(workspace)
     with engine_scope(executor):

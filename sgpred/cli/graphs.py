@@ -15,9 +15,11 @@ EPILOG = (
     "  sgpred build-graphs\n\n"
     "  sgpred -j 2 build-graphs --max-distance 80 --node-features type,speed,heading --force\n\n"
     "  sgpred build-graphs --tracks work/tracks-dedup --out work/graphs-50m\n\n"
+    "  sgpred build-graphs --k-nearest 1 --out work/graphs-k1\n\n"
     "Reads WORKSPACE/tracks-dedup when present, else WORKSPACE/tracks. Per frame: vehicles and bicycles\n"
     "matched to lanes, lon / lat / int relations within --max-distance, label a = dv / 1 s.\n"
-    "Node feature groups: type, speed, heading, velocity, size, lanes, ego. See docs/scene-graphs.md."
+    "Node feature groups: type, speed, heading, velocity, size, lanes, ego, lane_position.\n"
+    "See docs/scene-graphs.md."
 )
 
 TracksOpt = Annotated[
@@ -45,6 +47,15 @@ AllowMissingMapsOpt = Annotated[
         "--allow-missing-maps", help="Infer lanes from the tracks where a map is missing or broken."
     ),
 ]
+KNearestOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--k-nearest",
+        min=1,
+        help="Keep per node and relation type only the K nearest relations (lon: the leader first; "
+        "lat: per side; int: the nearest conflict). Default: all.",
+    ),
+]
 ForceOpt = Annotated[
     bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
 ]
@@ -59,6 +70,7 @@ def build_graphs_command(
     delta_frames: DeltaFramesOpt = 10,
     lat_change_only: LatChangeOnlyOpt = False,
     allow_missing_maps: AllowMissingMapsOpt = False,
+    k_nearest: KNearestOpt = None,
     force: ForceOpt = False,
 ) -> None:
     """Build the scene graphs: nodes, lon/lat/int edges with probability and distance, labels."""
@@ -76,6 +88,7 @@ def build_graphs_command(
             delta_frames=delta_frames,
             lat_change_only=lat_change_only,
             allow_missing_maps=allow_missing_maps,
+            k_nearest=k_nearest,
             force=force,
             workers=st.workers,
             progress=progress,
@@ -98,6 +111,9 @@ def summary_rows(result: StageResult) -> dict[str, Any]:
         "lon / lat / int share": " / ".join(f"{tot[f'edges_{t}'] / e:.0%}" for t in ("lon", "lat", "int")),
         "labelled nodes": f"{tot['labelled'] / max(tot['nodes'], 1):.1%}",
     }
+    if result.info.get("k_nearest") is not None:
+        rows["k nearest (max distance)"] = f"{result.info['k_nearest']} ({result.info['max_distance']:g} m)"
+        rows["relations found / kept"] = f"{tot['edges_found']:,} / {tot['edges']:,}"
     for loc, d in sorted(tot["by_location"].items()):
         if d["vehicles"]:
             rows[f"vehicles on a lane: {loc}"] = f"{d['matched'] / d['vehicles']:.1%} of {d['vehicles']:,}"

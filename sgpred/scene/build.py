@@ -53,6 +53,7 @@ NODE_FEATURE_GROUPS: dict[str, tuple[str, ...]] = {
     "size": ("length", "width"),  # m, 0 when unknown
     "lanes": ("lane_matches",),  # number of kept lane matches (0: no lane)
     "ego": ("is_ego",),  # 1 for the ego vehicle
+    "lane_position": ("lateral_offset", "to_conflict"),  # m; see sgpred.scene.lane_position
 }
 DEFAULT_NODE_FEATURES: tuple[str, ...] = ("type", "speed")
 COLUMNS = ["track_id", "frame", "timestamp_ms", "agent_type", "x", "y", "heading", "vx", "vy", "speed",
@@ -110,6 +111,7 @@ class BuildParams:
     delta_frames: int = 10  # label horizon in frames (1 s at 10 Hz)
     node_features: tuple[str, ...] = DEFAULT_NODE_FEATURES
     allow_missing_maps: bool = False  # a missing / broken map: infer lanes from the tracks instead
+    k_nearest: int | None = None  # keep per node and type the k nearest relations (None: all)
 
     def __post_init__(self) -> None:
         """The one check of every option; numbers become float / int (so the manifest is the same)."""
@@ -119,6 +121,7 @@ class BuildParams:
             "delta_frames": check_int("delta_frames", self.delta_frames, minimum=1),
             "node_features": node_feature_groups(self.node_features),
             "allow_missing_maps": check_bool("allow_missing_maps", self.allow_missing_maps),
+            "k_nearest": None if (k := self.k_nearest) is None else check_int("k_nearest", k, minimum=1),
         }
         for key, value in checked.items():
             object.__setattr__(self, key, value)
@@ -128,7 +131,11 @@ class BuildParams:
         return RelationParams(max_distance=self.max_distance, lat_change_only=self.lat_change_only)
 
     def to_dict(self) -> dict[str, Any]:
+        """The manifest's parameters; ``k_nearest`` only when set, so that graphs built before the option
+        existed (all relations) are not rebuilt."""
         d = asdict(self)
+        if self.k_nearest is None:
+            del d["k_nearest"]
         d["node_features"] = list(self.node_features)
         rel = self.relation_params  # code defaults too, so that changing them rebuilds
         d["fork_tolerance"], d["slack"] = rel.fork_tolerance, rel.slack
@@ -285,8 +292,11 @@ def labels(df: pd.DataFrame, delta_frames: int) -> tuple[np.ndarray, np.ndarray]
     return np.where(mask, y, 0.0), mask
 
 
-def node_features(df: pd.DataFrame, names: list[str], lane_count: np.ndarray) -> np.ndarray:
-    """(N, F) float32 for the expanded feature names; NaN (unknown size, heading) becomes 0."""
+def node_features(
+    df: pd.DataFrame, names: list[str], lane_count: np.ndarray, extra: dict[str, np.ndarray] | None = None
+) -> np.ndarray:
+    """(N, F) float32 for the expanded feature names; NaN (unknown size, heading) becomes 0. ``extra``:
+    columns computed elsewhere, by name (the lane-position group)."""
     cols = []
     atype = df["agent_type"].to_numpy()
     heading = df["heading"].to_numpy(np.float64)
@@ -301,6 +311,8 @@ def node_features(df: pd.DataFrame, names: list[str], lane_count: np.ndarray) ->
             col = lane_count.astype(np.float64)
         elif name == "is_ego":
             col = df["is_ego"].to_numpy(bool).astype(np.float64)
+        elif extra is not None and name in extra:
+            col = extra[name]
         else:
             col = pd.to_numeric(df[name], errors="coerce").to_numpy(np.float64)
         cols.append(col)
@@ -398,10 +410,10 @@ def match_scene_rows(
 def scene_relations(
     rel_index: RelationIndex, m: LaneMatches, layout: FrameLayout, n: int
 ) -> tuple[np.ndarray, ...]:
-    """(src, dst, etype, prob, dist) of every frame's relations, many frames per call (chunks of about
-    CHUNK_ROWS rows that end at frame boundaries), sorted by frame."""
+    """(src, dst, etype, prob, dist, side) of every frame's relations, many frames per call (chunks of
+    about CHUNK_ROWS rows that end at frame boundaries), sorted by frame."""
     num_frames, node_ptr = len(layout.frames), layout.node_ptr
-    src_l, dst_l, typ_l, prob_l, dist_l = [], [], [], [], []
+    src_l, dst_l, typ_l, prob_l, dist_l, side_l = [], [], [], [], [], []
     order = np.argsort(m.agent, kind="stable")
     m_agent, m_lane, m_s, m_off, m_prob = (a[order] for a in (m.agent, m.lane, m.s, m.offset, m.prob))
     bounds = list(range(0, num_frames, max(1, int(num_frames * CHUNK_ROWS / max(n, 1)))))
@@ -418,6 +430,7 @@ def scene_relations(
         typ_l.append(e.etype)
         prob_l.append(e.prob)
         dist_l.append(e.dist)
+        side_l.append(e.side)
     cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
     return (
         cat(src_l, np.int64),
@@ -425,6 +438,7 @@ def scene_relations(
         cat(typ_l, np.int64),
         cat(prob_l, np.float64),
         cat(dist_l, np.float64),
+        cat(side_l, np.int8),
     )
 
 
@@ -449,6 +463,25 @@ def edge_arrays(
     return edge_ptr, local, attr
 
 
+def scene_edges(
+    rel_index: RelationIndex, m: LaneMatches, layout: FrameLayout, params: BuildParams, counts: dict
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(edge_ptr, edge_index, edge_attr) of a scene's relations, thinned to the k nearest per node and
+    type when ``params.k_nearest`` is set (:mod:`sgpred.scene.density`; ``edges_found`` counts them
+    before). Adds ``edges`` and ``edges_<type>`` to ``counts``."""
+    src, dst, etype, eprob, edist, side = scene_relations(rel_index, m, layout, len(layout.fidx))
+    if params.k_nearest is not None:
+        from sgpred.scene.density import nearest_mask
+
+        counts["edges_found"] = len(src)
+        keep = nearest_mask(src, dst, etype, side, edist, eprob, params.k_nearest)
+        src, dst, etype, eprob, edist = (a[keep] for a in (src, dst, etype, eprob, edist))
+    counts["edges"] = len(src)
+    for t, name in enumerate(("lon", "lat", "int")):
+        counts[f"edges_{name}"] = int((etype == t).sum())
+    return edge_arrays(src, dst, etype, eprob, edist, layout)
+
+
 def build_scene_graphs(
     df: pd.DataFrame, lanes: LaneGraph, params: BuildParams, *, dataset: str, scene: str
 ) -> tuple[GraphShard, dict[str, Any]]:
@@ -470,16 +503,17 @@ def build_scene_graphs(
     heading = df["heading"].to_numpy(np.float64)
     m, lane_count = match_scene_rows(xy, heading, df["agent_type"].to_numpy(), lanes, match_index, counts)
 
-    src, dst, etype, eprob, edist = scene_relations(rel_index, m, layout, n)
-    edge_ptr, local, attr = edge_arrays(src, dst, etype, eprob, edist, layout)
-    counts["edges"] = len(src)
-    for t, name in enumerate(("lon", "lat", "int")):
-        counts[f"edges_{name}"] = int((etype == t).sum())
+    edge_ptr, local, attr = scene_edges(rel_index, m, layout, params, counts)
 
     y, mask = labels(df, params.delta_frames)
     counts["labelled"] = int(mask.sum())
     names = node_feature_names(params.node_features)
-    x = node_features(df, names, lane_count)
+    extra = None
+    if "lane_position" in params.node_features:
+        from sgpred.scene.lane_position import lane_position
+
+        extra = lane_position(rel_index, m, n, params.max_distance)
+    x = node_features(df, names, lane_count, extra)
     ts = df["timestamp_ms"].to_numpy(np.int64)
     roles = target_roles(df)
 
@@ -627,6 +661,8 @@ def totals(results: list[SceneResult]) -> dict[str, Any]:
     out: dict[str, Any] = {"scenes": len(results)}
     for k in SUM_KEYS:
         out[k] = int(sum(r.counts.get(k, 0) for r in results))
+    if any("edges_found" in r.counts for r in results):  # --k-nearest: the relations before thinning
+        out["edges_found"] = int(sum(r.counts.get("edges_found", 0) for r in results))
     out["nodes"] = out["rows"]
     by_loc: dict[str, dict[str, int]] = {}
     for r in results:

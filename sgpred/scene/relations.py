@@ -79,6 +79,8 @@ class Edges:
       src = i hears dst = j
     - ``etype`` (M,) int8: LON, LAT or INT
     - ``prob`` (M,) float64: P(e_ij); ``dist`` (M,) float64: signed distance in metres
+    - ``side`` (M,) int8: for LAT the side of j's lane as seen from i's route (+1 left, -1 right), 0
+      for LON and INT (what ``k_nearest`` groups lat edges by, see :mod:`sgpred.scene.density`)
     """
 
     src: np.ndarray
@@ -86,6 +88,7 @@ class Edges:
     etype: np.ndarray
     prob: np.ndarray
     dist: np.ndarray
+    side: np.ndarray
 
     def __len__(self) -> int:
         return len(self.src)
@@ -93,7 +96,7 @@ class Edges:
     @classmethod
     def empty(cls) -> Edges:
         z = np.zeros(0, dtype=np.int64)
-        return cls(z, z.copy(), np.zeros(0, np.int8), np.zeros(0), np.zeros(0))
+        return cls(z, z.copy(), np.zeros(0, np.int8), np.zeros(0), np.zeros(0), np.zeros(0, np.int8))
 
 
 # ----------------------------------------------------------------------------------------- precompute
@@ -168,17 +171,16 @@ def project_onto_lane(lanes: LaneGraph, k: int, xy: np.ndarray) -> np.ndarray:
 
 
 def neighbour_maps(lanes: LaneGraph, change_only: bool) -> tuple[np.ndarray, ...]:
-    """Ordered neighbour pairs (x, n, alpha, beta): n is beside x, and s on n maps to alpha + beta * s on x."""
-    xs, ns = [], []
-    for side, change in ((lanes.left, lanes.left_change), (lanes.right, lanes.right_change)):
+    """Ordered neighbour pairs (x, n, alpha, beta, side): n is beside x, s on n maps to alpha + beta * s
+    on x, and n lies on ``side`` of x (+1 left, -1 right; the first one the graph names wins)."""
+    sides: dict[tuple[int, int], int] = {}
+    for nbr, change, left in ((lanes.left, lanes.left_change, 1), (lanes.right, lanes.right_change, -1)):
         for x in range(lanes.num_lanes):
-            n = int(side[x])
+            n = int(nbr[x])
             if n >= 0 and n != x and (bool(change[x]) or not change_only):
-                xs.append(x)
-                ns.append(n)
-                xs.append(n)  # neighbourhood is symmetric even if the graph stores one side only
-                ns.append(x)
-    pairs = sorted(set(zip(xs, ns, strict=True)))
+                sides.setdefault((x, n), left)
+                sides.setdefault((n, x), -left)  # symmetric even if the graph stores one side only
+    pairs = sorted(sides)
     lengths = lanes.lengths
     alpha = np.zeros(len(pairs))
     beta = np.ones(len(pairs))
@@ -189,7 +191,8 @@ def neighbour_maps(lanes: LaneGraph, change_only: bool) -> tuple[np.ndarray, ...
         beta[k] = (s1 - s0) / max(lengths[n], 1e-9)
     x = np.asarray([p[0] for p in pairs], dtype=np.int64)
     n = np.asarray([p[1] for p in pairs], dtype=np.int64)
-    return x, n, alpha, beta
+    side = np.asarray([sides[p] for p in pairs], dtype=np.int8)
+    return x, n, alpha, beta, side
 
 
 def fork_artefacts(lanes: LaneGraph, tolerance: float) -> np.ndarray:
@@ -245,7 +248,7 @@ def _feasible(a, b, etype, D, ci, cj, lo, hi, lengths, p: RelationParams) -> np.
 # ------------------------------------------------------------------------------- candidate entries
 
 Entries = tuple[np.ndarray, ...]
-"""Candidate entries of one kind, as 8 columns (a, b, etype, D, ci, cj, lo, hi) of equal length."""
+"""Candidate entries of one kind, as 9 columns (a, b, etype, D, ci, cj, lo, hi, side) of equal length."""
 
 
 @dataclass(frozen=True)
@@ -275,11 +278,14 @@ class Conflicts:
     s_other: np.ndarray
 
 
-def entries(a, b, etype, D, ci, cj, lo, hi) -> Entries:
-    """One kind's entries as columns; scalars are broadcast to the length of ``a``."""
+def entries(a, b, etype, D, ci, cj, lo, hi, side=0) -> Entries:
+    """One kind's entries as columns; scalars are broadcast to the length of ``a``. ``side`` (lat only):
+    the side of j's lane seen from i's route (+1 left, -1 right); it is the last column, so that the
+    table's order and its distinct candidates are those of the other eight."""
     n = len(a)
     full = lambda v: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))  # noqa: E731
-    return (a, b, np.full(n, etype, np.int8), full(D), full(ci), full(cj), full(lo), full(hi))
+    sides = np.broadcast_to(np.asarray(side, dtype=np.int8), (n,))
+    return (a, b, np.full(n, etype, np.int8), full(D), full(ci), full(cj), full(lo), full(hi), sides)
 
 
 def route_table(lanes: LaneGraph, p: RelationParams) -> Routes:
@@ -330,15 +336,17 @@ def lat_entries(lanes: LaneGraph, routes: Routes, p: RelationParams) -> tuple[En
     """lat, forward (b beside a lane a' on a's route: j projected onto a') and reverse (a beside a lane
     b' on b's route: the same offset, negated, j behind)."""
     rs, rd, rD = routes.src, routes.dst, routes.D
-    nx, nn, alpha, beta = neighbour_maps(lanes, p.lat_change_only)
+    nx, nn, alpha, beta, side = neighbour_maps(lanes, p.lat_change_only)
     all_rows = np.arange(len(rs))
     li, ni = _join(rd, nx)
     route = all_rows[li]
-    forward = entries(rs[route], nn[ni], LAT, rD[route] + alpha[ni], 1.0, beta[ni], -np.inf, np.inf)
+    forward = entries(rs[route], nn[ni], LAT, rD[route] + alpha[ni], 1.0, beta[ni], -np.inf, np.inf, side[ni])
     rev_rows = np.flatnonzero(~routes.trivial)
     li, ni = _join(rd[rev_rows], nx)
     route = rev_rows[li]
-    reverse = entries(nn[ni], rs[route], LAT, -(rD[route] + alpha[ni]), beta[ni], 1.0, -np.inf, np.inf)
+    reverse = entries(  # i's lane is on side[ni] of j's, so j is on the other side of i's
+        nn[ni], rs[route], LAT, -(rD[route] + alpha[ni]), beta[ni], 1.0, -np.inf, np.inf, -side[ni]
+    )
     return forward, reverse
 
 
@@ -363,8 +371,8 @@ def int_entries(lanes: LaneGraph, routes: Routes, conf: Conflicts, p: RelationPa
 
 def entry_table(parts: list[Entries], lengths: np.ndarray, p: RelationParams) -> np.recarray:
     """All kinds' entries, the infeasible ones dropped, exact duplicates dropped, ordered by (a, b)."""
-    cols = [np.concatenate([part[c] for part in parts]) for c in range(8)]
-    a, b, etype, D, ci, cj, lo, hi = cols
+    cols = [np.concatenate([part[c] for part in parts]) for c in range(9)]
+    a, b, etype, D, ci, cj, lo, hi, _side = cols
     keep = _feasible(a, b, etype, D, ci, cj, lo, hi, lengths, p)
     table = np.rec.fromarrays([c[keep] for c in cols])
     return np.unique(table)
@@ -374,10 +382,10 @@ class RelationIndex:
     """Candidate-entry table of one lane graph, built once and used for every frame of every scene on it.
 
     Entries (E in all), sorted by (a, b): ``a``, ``b`` lanes; ``etype``; ``D``, ``ci``, ``cj``; ``lo``,
-    ``hi``. A match pair (i on a at s_i, j on b at s_j) gives d = D + cj * s_j - ci * s_i, valid when
-    lo <= s_j < hi, |d| <= max_distance, and d > 0 for lon and int. ``pair_*`` is the CSR over distinct
-    (a, b): lane a's partner lanes are ``pair_b[pair_ptr[a]:pair_ptr[a+1]]`` and the entries of pair p
-    are ``entry_ptr[p]:entry_ptr[p+1]``.
+    ``hi``; ``side`` (lat: j's lane left +1 / right -1 of i's route). A match pair (i on a at s_i, j
+    on b at s_j) gives d = D + cj * s_j - ci * s_i, valid when lo <= s_j < hi, |d| <= max_distance,
+    and d > 0 for lon and int. ``pair_*`` is the CSR over distinct (a, b): lane a's partner lanes are
+    ``pair_b[pair_ptr[a]:pair_ptr[a+1]]`` and the entries of pair p are ``entry_ptr[p]:entry_ptr[p+1]``.
     """
 
     def __init__(self, lanes: LaneGraph, params: RelationParams | None = None):
@@ -398,7 +406,9 @@ class RelationIndex:
         self.D, self.ci, self.cj, self.lo, self.hi = (
             np.ascontiguousarray(getattr(table, f"f{k}")) for k in range(3, 8)
         )
+        self.side = table.f8.astype(np.int8)
         self.positive = self.etype != LAT
+        self.routes, self.conflicts = routes, conf  # for the lane-position features (scene.lane_position)
         self._index_lane_pairs(lanes.num_lanes)
 
     def _index_lane_pairs(self, num_lanes: int) -> None:
@@ -497,7 +507,8 @@ def find_relations(
     pe = prob[mi] * prob[mj]
     n = int(agent.max()) + 1
     sel = _best_per_key((src * n + dst) * 3 + etype, pe, np.abs(d))
-    return Edges(src[sel], dst[sel], index.etype[e[sel]], pe[sel], d[sel])
+    chosen = e[sel]
+    return Edges(src[sel], dst[sel], index.etype[chosen], pe[sel], d[sel], index.side[chosen])
 
 
 def _best_per_key(key: np.ndarray, prob: np.ndarray, absd: np.ndarray) -> np.ndarray:

@@ -117,6 +117,10 @@ def run_build_graphs(
         run.info.update(manifest_info(params))
         run.info["input"] = str(in_dir.resolve())
     elapsed = time.perf_counter() - start
+    info: dict[str, Any] = {"input": str(in_dir.resolve())}
+    if params.k_nearest is not None:  # shown in the summary; absent for the default (all relations)
+        info["k_nearest"] = params.k_nearest
+        info["max_distance"] = params.max_distance
     return StageResult(
         STAGE,
         "done",
@@ -124,5 +128,5 @@ def run_build_graphs(
         counts=tot,
         warnings=build_warnings(results, tot),
         elapsed_s=elapsed,
-        info={"input": str(in_dir.resolve())},
+        info=info,
     )
