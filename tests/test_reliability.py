@@ -717,6 +717,9 @@ def _check_files(root: Path, before: dict[str, str], allowed: Sequence[str]) -> 
     changed = [
         p for p in changed if not (p not in before and after[p] == "dir" and not any((root / p).iterdir()))
     ]
+    # the training flat store is a cache, written whole and atomically: a copied workspace (another
+    # graphs path) rewrites the store of a split that loaded before the faulty one failed
+    allowed = (*allowed, "*/cache/flat/*")
     unexpected = [p for p in changed if not any(fnmatch.fnmatch(p, pat) for pat in allowed)]
     assert not unexpected, f"changed: {unexpected}"
 

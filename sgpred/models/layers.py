@@ -27,7 +27,9 @@ class Standardize(nn.Module):
         if len(values) == 0:
             return
         values = values.float()
-        binary = ((values == 0) | (values == 1)).all(dim=0)
+        binary = torch.ones(values.shape[1:], dtype=torch.bool, device=values.device)
+        for part in values.split(1 << 16):  # in slices: no temporaries the size of a memory-mapped split
+            binary &= ((part == 0) | (part == 1)).all(dim=0)
         mean, std = values.mean(dim=0), values.std(dim=0, unbiased=False)
         std = torch.where(std < 1e-6, torch.ones_like(std), std)
         self.mean.copy_(torch.where(binary, torch.zeros_like(mean), mean))
@@ -113,17 +115,19 @@ def make_conv(
     EdgeMatrixConv (same parameters and result, cheaper); ``pyg-nnconv`` is NNConv itself. ``gatv2``: GATv2Conv with edge attributes in the attention.
     ``flow="target_to_source"`` because edge (i, j) means i hears j.
     """
-    from torch_geometric.nn import GATv2Conv, NNConv
-
     if kind in ("nnconv", "pyg-nnconv"):
         theta_edge = nn.Sequential(
             nn.Linear(edge_dim, edge_hidden), nn.ReLU(), nn.Linear(edge_hidden, in_dim * out_dim)
         )
         if kind == "nnconv":
-            return EdgeMatrixConv(in_dim, out_dim, theta_edge)
+            return EdgeMatrixConv(in_dim, out_dim, theta_edge)  # no torch_geometric import (seconds)
+        from torch_geometric.nn import NNConv
+
         # torch_geometric's own layer (same parameters): the reference EdgeMatrixConv is tested against
         return NNConv(in_dim, out_dim, theta_edge, aggr="mean", root_weight=True, flow="target_to_source")
     if kind == "gatv2":
+        from torch_geometric.nn import GATv2Conv
+
         return GATv2Conv(
             in_dim, out_dim // heads, heads=heads, edge_dim=edge_dim, flow="target_to_source", concat=True
         )

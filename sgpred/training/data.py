@@ -1,10 +1,13 @@
 """Training data over a graphs folder: precollated tensors, samples, and vectorised batching.
 
 All graphs of the scenes in a split are concatenated once, on load, into one ``FlatGraphs`` (the
-shards' own layout, with global offsets). A *sample* is a row of graph ids: one graph (the target frame)
-for the single-step model, or the T graphs ending at the target frame for the recurrent model. A batch of
-samples is cut out of the flat tensors with a handful of vectorised index operations (no Python object
-per graph), so loading costs a small share of a training step even at batch size 1.
+shards' own layout, with global offsets); by default its tensors are memory-mapped from the split's flat
+store on disk, written on first use (sgpred.training.flatstore), so that a split need not fit in RAM.
+A *sample* is a row of graph ids: one graph (the target frame) for the single-step model, or the T graphs
+ending at the target frame for the recurrent model. A batch of samples is cut out of the flat tensors
+with a handful of vectorised index operations (no Python object per graph; on mapped tensors they read
+only the pages of the batch's graphs), so loading costs a small share of a training step even at batch
+size 1.
 
 Edge direction: ``edge_index`` column (i, j) means i hears j (see sgpred.scene.tensors); the models use
 ``flow="target_to_source"`` so that node i aggregates messages from x_j.
@@ -12,6 +15,7 @@ Edge direction: ``edge_index`` column (i, j) means i hears j (see sgpred.scene.t
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,6 +59,9 @@ class FlatGraphs:
     agent_type: torch.Tensor
     is_ego: torch.Tensor
     target_role: torch.Tensor  # (N,) int8, TARGET_ROLES codes (0 where a shard has none)
+    # Mapped from a flat store too large for memory: asks the kernel to read the pages of graphs
+    # (node starts, node ends, edge starts, edge ends) before a batch faults them in one by one.
+    prefetch: Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], None] | None = None
 
     @property
     def num_graphs(self) -> int:
@@ -115,6 +122,8 @@ class FlatGraphs:
         for name, value in vars(self).items():
             if isinstance(value, torch.Tensor):
                 setattr(self, name, value.to(device))
+        if torch.device(device).type != "cpu":
+            self.prefetch = None  # the tensors are copies now
         return self
 
 
@@ -196,6 +205,8 @@ def gather(
     nc = _pick(flat.node_ptr, gids + 1) - ns
     es = _pick(flat.edge_ptr, gids)
     ec = _pick(flat.edge_ptr, gids + 1) - es
+    if flat.prefetch is not None:
+        flat.prefetch(ns, ns + nc, es, es + ec)
     node, _ = _ranges(ns, nc)
     edge, _ = _ranges(es, ec)
     # local -> batch node numbering: add each edge's graph start within the batch
@@ -304,10 +315,20 @@ def target_mask(flat: FlatGraphs, target: str) -> torch.Tensor:
     return mask
 
 
-def load_flat(folder: GraphsFolder, scenes: list[str]) -> FlatGraphs:
+def load_flat(folder: GraphsFolder, scenes: list[str], *, store: bool | None = None) -> FlatGraphs:
     """Load the shards of ``scenes`` (in this order; scene ids or blocks ``scene@first:last`` of a time
     split, see sgpred.scene.reader) and concatenate them. A block is its own entry of ``scenes``, so
-    sample windows and ``every`` never reach across its ends."""
+    sample windows and ``every`` never reach across its ends.
+
+    ``store``: map the tensors from the split's flat store on disk (written on first use, see
+    sgpred.training.flatstore) instead of holding them in RAM; the same tensors either way. None (the
+    default): the store unless ``SGPRED_FLAT_STORE=off``; False: in RAM."""
+    if store is not False:
+        from sgpred.training.flatstore import open_store, store_root
+
+        root = store_root(folder, force=bool(store))
+        if root is not None:
+            return open_store(folder, list(scenes), root)
     return FlatGraphs.concat([folder.part(scene) for scene in scenes])
 
 
