@@ -84,6 +84,7 @@ def baselines_command(
             split_by=split_by,
             seed=st.seed if seed is None else seed,
             force=force,
+            workers=st.workers,
             progress=progress,
         )
     for entry in result.info["sets"]:

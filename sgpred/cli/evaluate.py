@@ -50,6 +50,10 @@ UnfinishedOpt = Annotated[
     ),
 ]
 ByTypeOpt = Annotated[bool, typer.Option("--by-type", help="Add rows per agent type and ego / others.")]
+PerSeedOpt = Annotated[
+    bool,
+    typer.Option("--per-seed", help="Under each mean ± std row of seed siblings, each seed's row."),
+]
 ReferenceOpt = Annotated[
     str,
     typer.Option(
@@ -82,6 +86,7 @@ def eval_command(
     device: DeviceOpt = "auto",
     no_cache: NoCacheOpt = False,
     include_unfinished: UnfinishedOpt = False,
+    per_seed: PerSeedOpt = False,
 ) -> None:
     from sgpred import api
     from sgpred.cli._common import record_result, reserve_stdout, state
@@ -103,6 +108,8 @@ def eval_command(
             device=device,
             cache=not no_cache,
             include_unfinished=include_unfinished,
+            per_seed=per_seed,
+            workers=st.workers,
             progress=progress,
         )
     if result.info["stdout"]:  # --out -: standard output holds the report alone; notes go to stderr

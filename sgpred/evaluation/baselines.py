@@ -17,8 +17,9 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -27,12 +28,13 @@ import pandas as pd
 
 from sgpred.errors import DataError, SchemaError
 from sgpred.io import read_json, write_json
-from sgpred.training.predict import PREDICTION_COLUMNS, load_run_config, load_run_split
+from sgpred.training.predict import PREDICTION_COLUMNS, FlatCache, load_run_config, load_run_split
 
 if TYPE_CHECKING:
     from sgpred.workspace import Stage
 
 KEY_COLUMNS = ("dataset", "scene", "frame", "track_id")
+MEAN_COLUMNS = ("dataset", "label")  # what ``constants`` reads of the train nodes
 
 
 @dataclass(frozen=True)
@@ -75,12 +77,14 @@ def constants(train: pd.DataFrame, test: pd.DataFrame) -> dict[str, dict[str, fl
 
 def apply_constant(nodes: pd.DataFrame, constant: Mapping[str, float]) -> pd.DataFrame:
     """Prediction rows (PREDICTION_COLUMNS) that predict ``constant[dataset]`` for every node."""
-    missing = sorted(set(nodes["dataset"]) - set(constant))
+    codes, datasets = pd.factorize(nodes["dataset"])  # vectorised: set() and Series.map iterate in Python
+    missing = sorted(set(datasets) - set(constant))
     if missing:
         raise DataError(f"baseline has no constant for dataset(s) {missing}")
-    out = nodes.copy()
-    out["pred"] = out["dataset"].map(dict(constant)).astype(np.float64)
-    return out[list(PREDICTION_COLUMNS)].reset_index(drop=True)
+    pred = np.array([constant[d] for d in datasets], dtype=np.float64)[codes]
+    out = nodes.loc[:, [c for c in PREDICTION_COLUMNS if c != "pred"]].copy()
+    out.insert(list(PREDICTION_COLUMNS).index("pred"), "pred", pred)
+    return out.reset_index(drop=True)
 
 
 def write_baseline(
@@ -105,47 +109,72 @@ def is_baseline(run_dir: str | Path) -> bool:
 
 
 def target_nodes(
-    graphs_dir: str | Path, scenes: Sequence[str], *, target: str, every: int, part: str = "given"
+    graphs_dir: str | Path,
+    scenes: Sequence[str],
+    *,
+    target: str,
+    every: int,
+    part: str = "given",
+    columns: Sequence[str] | None = None,
+    flats: FlatCache | None = None,
 ) -> pd.DataFrame:
     """The labelled target nodes of ``scenes`` (scene ids or blocks ``scene@first:last``): KEY_COLUMNS +
-    agent_type, is_ego, label (one row per node). ``part``: the split's name, for errors.
+    agent_type, is_ego, label (one row per node; ``columns``: only these). ``part``: the split's name,
+    for errors; ``flats``: a cache of the split's graphs shared with other calls (eval).
 
     The selection is the training code's (``sgpred.training.data.make_samples`` with one graph per sample):
     ``target`` all / ego / focal / scored (already resolved, not auto) and frame thinning ``every``. A model with a longer
     sequence predicts a subset of these nodes (frames without enough history have no sample).
     """
-    from sgpred.scene.reader import open_graphs, parse_part
-    from sgpred.training.data import agent_type_names, load_flat, make_samples
+    from sgpred.scene.reader import parse_part
+    from sgpred.training.data import make_samples
+    from sgpred.training.predict import node_columns
 
-    folder = open_graphs(graphs_dir)
-    known = set(folder.index["scene"])
+    flats = flats or FlatCache()
+    folder = flats.open(graphs_dir)
+    known = set(folder.index["scene"].unique())  # not the column itself: iterating it is slow
     missing = [s for s in scenes if parse_part(s, known)[0] not in known]
     if missing:
         raise DataError(f"scene {missing[0]!r} of the split is not in these graphs", path=folder.root)
     if not scenes:
         raise DataError(f"the {part} split has no scenes", path=folder.root)
-    flat = load_flat(folder, list(scenes))
+    flat = flats.load(folder, list(scenes))
     samples = make_samples(flat, seq=1, every=every, target=target)
     gids = samples.seq[:, -1]
     starts, ends = flat.node_ptr[gids], flat.node_ptr[gids + 1]
     counts = (ends - starts).numpy()
     offsets = np.cumsum(counts) - counts
     node = np.arange(int(counts.sum())) + np.repeat(starts.numpy() - offsets, counts)
-    gid = np.repeat(gids.numpy(), counts)
-    keep = samples.target_mask.numpy()[node]
-    node, gid = node[keep], gid[keep]
-    scene_of = flat.graph_scene.numpy()[gid]
-    return pd.DataFrame(
-        {
-            "dataset": np.asarray(flat.datasets, dtype=object)[scene_of],
-            "scene": np.asarray(flat.scenes, dtype=object)[scene_of],
-            "frame": flat.frame.numpy()[gid].astype(np.int64),
-            "track_id": np.asarray(flat.track_names, dtype=object)[flat.track.numpy()[node]],
-            "agent_type": agent_type_names(flat.agent_type.numpy()[node]),
-            "is_ego": flat.is_ego.numpy()[node].astype(bool),
-            "label": flat.y.numpy()[node].astype(np.float64),
-        }
-    )
+    node = node[samples.target_mask.numpy()[node]]
+    return pd.DataFrame(node_columns(flat, node, columns))
+
+
+@dataclass
+class NodeTables:
+    """The target-node tables of one eval, by graphs, scenes, target, thinning and columns: each is made
+    once, from splits read once (``flats``), and shared by the baselines that use it."""
+
+    flats: FlatCache = field(default_factory=FlatCache)
+    tables: dict[tuple, pd.DataFrame] = field(default_factory=dict)
+
+    def get(
+        self,
+        graphs_dir: str | Path,
+        scenes: Sequence[str],
+        *,
+        target: str,
+        every: int,
+        part: str = "given",
+        columns: Sequence[str] | None = None,
+    ) -> pd.DataFrame:
+        """``target_nodes(...)`` of these arguments, made on the first call."""
+        wanted = None if columns is None else tuple(columns)
+        key = (str(Path(graphs_dir).resolve()), tuple(scenes), str(target), int(every), wanted)
+        if key not in self.tables:
+            self.tables[key] = target_nodes(
+                graphs_dir, scenes, target=target, every=every, part=part, columns=wanted, flats=self.flats
+            )
+        return self.tables[key]
 
 
 def predict_baseline(
@@ -154,26 +183,23 @@ def predict_baseline(
     split: str = "test",
     device: str = "cpu",
     *,
-    memo: dict | None = None,
+    memo: NodeTables | None = None,
 ) -> pd.DataFrame:
     """A baseline's predictions on one part of its split, with the columns of ``predict_run``.
 
     ``graphs_dir`` defaults to the graphs the baseline was fit on (``config.json`` ``graphs``);
-    ``device`` is accepted for symmetry with model runs and ignored. ``memo``: a dict shared by calls,
-    so the three baselines of one selection read the graphs once.
+    ``device`` is accepted for symmetry with model runs and ignored. ``memo``: node tables shared by
+    calls, so the three baselines of one selection (and eval's models) read the graphs once.
     """
     config = load_run_config(run_dir, baseline=True)
     parts = load_run_split(run_dir)
     if split not in parts:
         raise DataError(f"split {split!r} not in this run's split.json ({sorted(parts)})", path=run_dir)
     graphs = Path(graphs_dir) if graphs_dir is not None else Path(config["graphs"])
-    key = (str(graphs.resolve()), tuple(parts[split]), str(config["target"]), int(config["every"]))
-    memo = {} if memo is None else memo
-    if key not in memo:
-        memo[key] = target_nodes(
-            graphs, parts[split], target=config["target"], every=int(config["every"]), part=split
-        )
-    return apply_constant(memo[key], config["constant"])
+    nodes = (memo or NodeTables()).get(
+        graphs, parts[split], target=config["target"], every=int(config["every"]), part=split
+    )
+    return apply_constant(nodes, config["constant"])
 
 
 @dataclass(frozen=True)
@@ -186,9 +212,18 @@ class Selection:
     every: int
     source: str  # where the split came from: "seed <n>" or "run <name>"
 
-    def nodes(self, graphs_dir: str | Path, part: str) -> pd.DataFrame:
-        """The target nodes of one part of the split (``target_nodes``)."""
-        return target_nodes(graphs_dir, self.split[part], target=self.target, every=self.every, part=part)
+    def nodes(
+        self,
+        graphs_dir: str | Path,
+        part: str,
+        *,
+        columns: Sequence[str] | None = None,
+        tables: NodeTables | None = None,
+    ) -> pd.DataFrame:
+        """The target nodes of one part of the split (``target_nodes``; ``columns``: only these)."""
+        return (tables or NodeTables()).get(
+            graphs_dir, self.split[part], target=self.target, every=self.every, part=part, columns=columns
+        )
 
     def identity(self) -> tuple[str, str, str, int]:
         """What must agree for a model and a baseline to score the same nodes (val does not matter)."""
@@ -322,8 +357,9 @@ def _fit_and_write(
     graphs_dir: Path, selection: Selection, stages: Mapping[str, Stage], inputs: Mapping[str, str], seed: int
 ) -> list[BaselineOutcome]:
     """Fit the constants on the selection's train and test nodes and write each baseline's folder."""
-    train = selection.nodes(graphs_dir, "train")
-    test = selection.nodes(graphs_dir, "test")
+    tables = NodeTables()  # the graphs folder opened once
+    train = selection.nodes(graphs_dir, "train", columns=MEAN_COLUMNS, tables=tables)  # a mean needs no more
+    test = selection.nodes(graphs_dir, "test", tables=tables)
     consts = constants(train, test)
     counts = {
         "train_nodes": len(train),
@@ -370,6 +406,35 @@ def run_baselines(
     if not force and all(s.up_to_date() for s in stages.values()):
         return _stored_outcomes(stages)
     return _fit_and_write(graphs_dir, selection, stages, inputs, seed)
+
+
+@dataclass(frozen=True)
+class FitJob:
+    """The baselines of one selection to fit: a unit of the executor (its folders are its output)."""
+
+    graphs_dir: Path
+    runs_dir: Path
+    selection: Selection
+    seed: int
+    force: bool = False
+    suffix: str = ""
+    threads: int = 0  # torch threads in a worker process (0: as they are)
+    driver: int = field(default_factory=os.getpid)
+
+    @property
+    def unit_name(self) -> str:
+        return f"dataset {self.selection.dataset}"
+
+
+def fit_unit(job: FitJob) -> list[BaselineOutcome]:
+    """``run_baselines`` of one job; in a worker process with its share of the cores."""
+    if os.getpid() != job.driver and job.threads:
+        import torch
+
+        torch.set_num_threads(job.threads)
+    return run_baselines(
+        job.graphs_dir, job.runs_dir, job.selection, seed=job.seed, force=job.force, suffix=job.suffix
+    )
 
 
 def unmatched_runs(runs_dir: Path) -> list[str]:

@@ -64,8 +64,11 @@ def load(cache_dir: Path, run_dir: Path, split: str, key: str) -> tuple[pd.DataF
         return None
 
 
-def save(cache_dir: Path, run_dir: Path, split: str, key: str, preds: pd.DataFrame, meta: dict) -> None:
+def save(cache_dir: Path, run_dir: Path, split: str, key: str, preds: pd.DataFrame, meta: dict) -> Path:
+    """Store a run's predictions (atomically: a reader sees the old entry or the new one); the table's path."""
     cache_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_path(cache_dir / f"{_stem(run_dir, split)}.parquet") as tmp:
+    path = cache_dir / f"{_stem(run_dir, split)}.parquet"
+    with atomic_path(path) as tmp:
         preds.to_parquet(tmp, index=False)
     write_json(cache_dir / f"{_stem(run_dir, split)}.json", {"key": key, **meta})
+    return path

@@ -18,10 +18,13 @@ skipped with a note, for the same reason.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import inspect
+import os
+import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,6 +39,8 @@ from sgpred.evaluation.baselines import (
     BASELINES,
     BY_KEY,
     KEY_COLUMNS,
+    MEAN_COLUMNS,
+    NodeTables,
     Selection,
     apply_constant,
     baseline_selection,
@@ -46,7 +51,7 @@ from sgpred.evaluation.baselines import (
 )
 from sgpred.evaluation.report import RunResult, display_model_name
 from sgpred.results import ProgressCallback, no_progress
-from sgpred.training.predict import load_run_config
+from sgpred.training.predict import FlatCache, load_run_config
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")
@@ -189,9 +194,10 @@ def _same_nodes(preds: pd.DataFrame, nodes: pd.DataFrame) -> bool:
     return bool(np.allclose(j["label"], j["label_b"], atol=1e-5))
 
 
-def _fit_set(graphs: Path, sel: Selection, split: str, run_name: str) -> _BaselineSet:
-    train, test = sel.nodes(graphs, "train"), sel.nodes(graphs, "test")
-    nodes = test if split == "test" else sel.nodes(graphs, split)
+def _fit_set(graphs: Path, sel: Selection, split: str, run_name: str, tables: NodeTables) -> _BaselineSet:
+    train = sel.nodes(graphs, "train", columns=MEAN_COLUMNS, tables=tables)  # a mean needs no more
+    test = sel.nodes(graphs, "test", tables=tables)
+    nodes = test if split == "test" else sel.nodes(graphs, split, tables=tables)
     consts = constants(train, test)
     results = {
         b.key: RunResult(
@@ -220,10 +226,14 @@ class _Scorer:
     total: int
     done: int = 0
 
-    def __call__(self, fn: Predictor, path: Path) -> tuple[pd.DataFrame, float, float]:
-        """Predictions, seconds inside the predictor (its own figure when it reports one), wall seconds."""
+    def note(self, path: Path) -> None:
+        """Tell ``progress`` that the prediction of ``path`` starts."""
         self.progress("eval", self.done, self.total, f"predicting {path.name}")
         self.done += 1
+
+    def __call__(self, fn: Predictor, path: Path) -> tuple[pd.DataFrame, float, float]:
+        """Predictions, seconds inside the predictor (its own figure when it reports one), wall seconds."""
+        self.note(path)
         t0 = time.perf_counter()
         stats: dict = {}
         if "stats" in inspect.signature(fn).parameters:  # predict_run times sample building + model only
@@ -238,11 +248,12 @@ class _Scorer:
 
 
 def _score_stored_baselines(
-    base_dirs: Sequence[Path], score: _Scorer, ev: Evaluation
+    base_dirs: Sequence[Path], score: _Scorer, ev: Evaluation, memo: NodeTables
 ) -> dict[tuple, _BaselineSet]:
-    """The stored baseline sets, by selection identity; a stale folder is skipped with a note."""
+    """The stored baseline sets, by selection identity; a stale folder is skipped with a note. ``memo``:
+    the target nodes per selection, shared by its three baselines (and the split's graphs with eval's
+    models)."""
     sets: dict[tuple, _BaselineSet] = {}
-    memo: dict = {}  # target nodes per selection, shared by its three baselines
     for path in base_dirs:
         sel = baseline_selection(path)
         config = load_run_config(path, baseline=True)
@@ -268,36 +279,219 @@ def _score_stored_baselines(
     return sets
 
 
-def _score_model(
-    path: Path,
-    config: dict[str, Any],
-    where: Path,
-    predict: Predictor,
-    score: _Scorer,
-    cache_dir: Path | None,
+@dataclass(frozen=True)
+class _PredictJob:
+    """One model run to predict: a unit of the executor (small and picklable). The predictions go to
+    eval's cache when ``key`` is set, else (from a worker) to a table in ``scratch``; only the process
+    that made the job gets the table itself back (it needs no copy)."""
+
+    run_dir: Path
+    graphs: Path | None
+    split: str
+    device: str
+    predict: Predictor
+    cache_dir: Path | None
+    key: str | None  # the cache key (None: not cached)
+    scratch: Path | None  # where a worker leaves a table that is not cached
+    threads: int  # torch threads of the prediction: cores / workers (eval -j 1 in-process: the caller's)
+    solo: bool  # eval -j 1
+    keep_split: bool  # another job reads the same split: a worker keeps it for the next
+    driver: int = field(default_factory=os.getpid)
+
+    @property
+    def unit_name(self) -> str:
+        return f"run {self.run_dir.name}"
+
+
+@dataclass(frozen=True)
+class _Predicted:
+    """What a predicted run sends back: its timing and where its table is (or the table, in-process)."""
+
+    seconds: float
+    wall: float
+    path: Path | None
+    preds: pd.DataFrame | None = None
+    scratch: bool = False  # ``path`` is a scratch table (removed once read)
+
+
+_FLATS = FlatCache(capacity=2)  # this process's splits read last (a worker's; eval's own while it runs)
+
+
+def _call(fn: Predictor, job: _PredictJob, stats: dict) -> pd.DataFrame:
+    """``fn`` on the job's run, with the stats and flat cache it accepts (``predict_run`` takes both)."""
+    kwargs: dict[str, Any] = {"graphs_dir": job.graphs, "split": job.split, "device": job.device}
+    params = inspect.signature(fn).parameters
+    if "stats" in params:  # predict_run times sample building + model only
+        kwargs["stats"] = stats
+    if "flats" in params:
+        kwargs["flats"] = _FLATS
+    return fn(job.run_dir, **kwargs)
+
+
+def predict_unit(job: _PredictJob) -> _Predicted:
+    """Predict one run (in a worker or in eval's own process) and store its table (see _PredictJob)."""
+    in_driver = os.getpid() == job.driver
+    stats: dict = {}
+    t0 = time.perf_counter()
+    try:
+        with _torch_threads(0 if in_driver and job.solo else job.threads):
+            preds = _call(job.predict, job, stats)
+    finally:
+        if not (in_driver or job.keep_split):
+            _FLATS.clear()
+    wall = time.perf_counter() - t0
+    if preds is None or len(preds) == 0:
+        raise DataError(f"the {job.split} split has no labelled target nodes", path=job.run_dir)
+    seconds = float(stats.get("seconds", wall))
+    meta = {"seconds": seconds, "wall": wall}
+    if job.cache_dir is not None and job.key is not None:
+        path = cache.save(job.cache_dir, job.run_dir, job.split, job.key, preds, meta)
+        return _Predicted(seconds, wall, path, preds if in_driver else None)
+    if in_driver or job.scratch is None:
+        return _Predicted(seconds, wall, None, preds)
+    path = job.scratch / f"{job.run_dir.name}-{os.getpid()}-{time.monotonic_ns()}.parquet"
+    preds.to_parquet(path, index=False)
+    return _Predicted(seconds, wall, path, None, scratch=True)
+
+
+@contextlib.contextmanager
+def _torch_threads(threads: int) -> Iterator[None]:
+    """Torch's CPU threads set to ``threads`` inside the block (0: as they are), then restored."""
+    if not threads:
+        yield
+        return
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
+def worker_threads(workers: int) -> int:
+    """Torch threads per unit: this machine's cores shared out among ``workers`` (at least one).
+
+    A function of ``workers`` alone, never of the engine or of how many units there are: the last bits
+    of a prediction may depend on torch's thread count (as a training's do), so every engine predicts
+    a run with the same threads for the same ``-j``."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        cores = os.cpu_count() or 1
+    return max(1, cores // max(1, workers))
+
+
+@dataclass
+class _ModelScoring:
+    """How eval predicts its model runs: where, on how many workers, with which predictor."""
+
+    graphs: Path | None
+    split: str
+    device: str
+    predict: Predictor
+    cache_dir: Path | None
+    workers: int
+    scratch: Path | None  # for the tables that workers do not cache
+
+    def where(self, config: dict[str, Any]) -> Path:
+        """The graphs a run is scored on: eval's ``graphs``, else the ones it was trained on."""
+        return self.graphs if self.graphs is not None else Path(config["graphs"]["path"])
+
+    def key(self, path: Path, config: dict[str, Any]) -> str | None:
+        """The run's cache key (None: no cache, or an input missing)."""
+        if self.cache_dir is None:
+            return None
+        return cache.prediction_key(path, self.where(config), self.split, self.device)
+
+    def jobs(self, misses: Sequence[Path], configs: dict[Path, dict[str, Any]]) -> list[_PredictJob]:
+        """One job per run to predict; runs on the same split tell their worker to keep it."""
+        splits = [_split_key(p, self.where(configs[p]), self.split) for p in misses]
+        threads = worker_threads(self.workers)
+        return [
+            _PredictJob(
+                p,
+                self.graphs,
+                self.split,
+                self.device,
+                self.predict,
+                self.cache_dir,
+                self.key(p, configs[p]),
+                self.scratch,
+                threads,
+                self.workers == 1,
+                splits.count(splits[k]) > 1,
+            )
+            for k, p in enumerate(misses)
+        ]
+
+
+def _split_key(run_dir: Path, graphs: Path, split: str) -> tuple:
+    """Which split's graphs a run reads (runs with equal keys share one read in a worker)."""
+    from sgpred.training.predict import load_run_split
+
+    try:
+        return (str(graphs.resolve()), tuple(load_run_split(run_dir).get(split, ())))
+    except SgpredError:  # predicting it will say what is wrong
+        return (str(run_dir),)
+
+
+def _model_result(
+    path: Path, config: dict[str, Any], preds: pd.DataFrame, seconds: float, wall: float, cached: bool
 ) -> RunResult:
-    """A model run's predictions: from eval's cache while its inputs are unchanged, else predicted (and kept)."""
-    key = None if cache_dir is None else cache.prediction_key(path, where, score.split, score.device)
-    hit = None if key is None or cache_dir is None else cache.load(cache_dir, path, score.split, key)
-    if hit is not None:
-        preds, meta = hit
-        seconds, wall = float(meta["seconds"]), float(meta["wall"])
-    else:
-        preds, seconds, wall = score(predict, path)
-        if key is not None and cache_dir is not None:
-            cache.save(cache_dir, path, score.split, key, preds, {"seconds": seconds, "wall": wall})
+    """The report's record of a predicted model run (marked when unfinished)."""
     name = display_model_name(config["train"])
     if unfinished_epochs(path, config) is not None:  # included with include_unfinished: marked
         name = f"{name[:-1]}, unfinished)" if name.endswith(")") else f"{name} (unfinished)"
     return RunResult(
-        path.name,
-        name,
-        "model",
-        preds,
-        seconds,
-        wall_seconds=wall,
-        cached=hit is not None,
+        path.name, name, "model", preds, seconds, wall_seconds=wall, cached=cached, config=config
     )
+
+
+def _cached(scoring: _ModelScoring, path: Path, config: dict[str, Any]) -> RunResult | None:
+    """A run's predictions from eval's cache while its inputs are unchanged, else None."""
+    key = scoring.key(path, config)
+    hit = (
+        None
+        if key is None or scoring.cache_dir is None
+        else cache.load(scoring.cache_dir, path, scoring.split, key)
+    )
+    if hit is None:
+        return None
+    preds, meta = hit
+    return _model_result(path, config, preds, float(meta["seconds"]), float(meta["wall"]), True)
+
+
+def _score_models(
+    model_dirs: Sequence[Path], configs: dict[Path, dict[str, Any]], scoring: _ModelScoring, score: _Scorer
+) -> Iterator[tuple[Path, RunResult]]:
+    """Each model run's result, in order: from eval's cache, else predicted on the executor (each run a
+    unit: its table streams to the cache or scratch folder and is read back here, one at a time)."""
+    from sgpred.executor import make_executor
+
+    cached = {p: _cached(scoring, p, configs[p]) for p in model_dirs}
+    misses = [p for p in model_dirs if cached[p] is None]
+    jobs = iter(scoring.jobs(misses, configs))
+    predicted = make_executor(scoring.workers).map(predict_unit, _announced(jobs, score))
+    for path in model_dirs:
+        hit = cached[path]
+        if hit is None:
+            done = next(predicted)
+            preds = done.preds if done.preds is not None else pd.read_parquet(done.path)
+            if done.scratch and done.path is not None:
+                done.path.unlink(missing_ok=True)  # read: no longer needed
+            hit = _model_result(path, configs[path], preds, done.seconds, done.wall, False)
+        yield path, hit
+    for _ in predicted:  # none left: lets the executor finish (and shut its workers down) in order
+        pass
+
+
+def _announced(jobs: Iterator[_PredictJob], score: _Scorer) -> Iterator[_PredictJob]:
+    """The jobs, each reported to ``progress`` as it is handed to the executor."""
+    for job in jobs:
+        score.note(job.run_dir)
+        yield job
 
 
 def _match_baselines(
@@ -307,6 +501,7 @@ def _match_baselines(
     where: Path,
     sets: dict[tuple, _BaselineSet],
     ev: Evaluation,
+    tables: NodeTables,
 ) -> _BaselineSet:
     """The baseline set scored on the run's very nodes: a stored one, else one fit on the run's own split."""
     sel = selection_of_run(path, config)
@@ -316,7 +511,7 @@ def _match_baselines(
         fit_key = (*sel.identity(), "fit", str(where))
         entry = sets.get(fit_key)
         if entry is None:
-            entry = sets[fit_key] = _fit_set(where, sel, ev.split, path.name)
+            entry = sets[fit_key] = _fit_set(where, sel, ev.split, path.name, tables)
             ev.notes.append(
                 f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
                 f"its own split (`sgpred baselines --like {path.name}` stores them)"
@@ -344,6 +539,8 @@ def evaluate(
     progress: ProgressCallback | None = None,
     cache_dir: str | Path | None = None,
     include_unfinished: bool = False,
+    workers: int = 1,
+    scratch_dir: str | Path | None = None,
 ) -> Evaluation:
     """Score the named runs (default: every run in ``runs_dir``) and their baselines on ``split``.
 
@@ -351,6 +548,10 @@ def evaluate(
     while the checkpoint, config, split and graphs are unchanged. ``progress`` hears of each run as
     its prediction starts (task "eval", status "predicting <run>"). An unfinished (interrupted) run is
     left out with a note (an error when named) unless ``include_unfinished``; then its row is marked.
+    ``workers``: model runs predicted side by side on the session's executor (sgpred.executor), each a
+    unit with cores / ``workers`` torch threads whose table goes to ``cache_dir`` (else, from a worker,
+    to a temporary folder in ``scratch_dir``); the outputs do not depend on the engine. Each split is
+    read once per process and shared by the runs and baselines there.
     """
     check_split(split)
     runs_dir = Path(runs_dir)
@@ -367,16 +568,40 @@ def evaluate(
     graphs = None if graphs_dir is None else Path(graphs_dir)
     cache_path = None if cache_dir is None else Path(cache_dir)
     score = _Scorer(graphs, split, device, progress or no_progress, len(base_dirs) + len(model_dirs))
-    sets = _score_stored_baselines(base_dirs, score, ev)
-    for path in model_dirs:
-        config = configs[path]
-        where = graphs if graphs is not None else Path(config["graphs"]["path"])
-        result = _score_model(path, config, where, predict, score, cache_path)
-        entry = _match_baselines(result, path, config, where, sets, ev)
-        entry.used = True
-        result.refs = {k: v.constant for k, v in entry.results.items()}
-        ev.results.append(result)
+    tables = NodeTables(flats=_FLATS)
+    try:
+        with _scratch(scratch_dir, bool(model_dirs) and _out_of_process(workers)) as scratch:
+            scoring = _ModelScoring(graphs, split, device, predict, cache_path, workers, scratch)
+            sets = _score_stored_baselines(base_dirs, score, ev, tables)
+            for path, result in _score_models(model_dirs, configs, scoring, score):
+                config = configs[path]
+                entry = _match_baselines(result, path, config, scoring.where(config), sets, ev, tables)
+                entry.used = True
+                result.refs = {k: v.constant for k, v in entry.results.items()}
+                result.set_label = next(iter(entry.results.values())).set_label  # its baselines' set
+                ev.results.append(result)
+    finally:
+        _FLATS.clear()  # eval's splits go with it
     ev.results.extend(_shown_baselines(sets))
     if not ev.results:
         raise DataError("nothing to evaluate: no model runs and no baselines", path=runs_dir)
     return ev
+
+
+def _out_of_process(workers: int) -> bool:
+    """Whether the session's executor for ``workers`` may run units in other processes."""
+    from sgpred.executor import SerialExecutor, make_executor
+
+    return not isinstance(make_executor(workers), SerialExecutor)
+
+
+@contextlib.contextmanager
+def _scratch(parent: str | Path | None, needed: bool) -> Iterator[Path | None]:
+    """A temporary folder for the tables that workers do not cache (None when not needed)."""
+    if not needed:
+        yield None
+        return
+    if parent is not None:
+        Path(parent).mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=".eval-scratch-", dir=parent) as tmp:
+        yield Path(tmp)

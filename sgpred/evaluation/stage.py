@@ -117,23 +117,31 @@ def fit_baselines(
     graphs: str | Path | None = None,
     runs: str | Path | None = None,
     force: bool = False,
+    workers: int = 1,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Fit and store the baselines of every selection; "skipped" when all their folders were up to date.
 
     Reads ``graphs`` (default WORKSPACE/graphs), writes into ``runs`` (default WORKSPACE/runs).
-    ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the model runs no stored set matches.
+    ``workers``: selections fit side by side on the session's executor (sgpred.executor), each a unit
+    that writes its own folders. ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the
+    model runs no stored set matches.
     """
-    from sgpred.evaluation.baselines import BASELINES, run_baselines, unmatched_runs
+    from sgpred.evaluation.baselines import BASELINES, FitJob, fit_unit, unmatched_runs
+    from sgpred.evaluation.evaluate import worker_threads
+    from sgpred.executor import make_executor
 
     t0 = time.perf_counter()
     options = options.validate()
+    check_int("workers", workers, minimum=1)
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs
     runs_dir = Path(runs) if runs is not None else ws.runs
     selections, suffix = _selections(options, graphs_dir, runs_dir)
+    threads = worker_threads(workers) if workers > 1 else 0  # -j 1: the caller's threads
+    jobs = [FitJob(graphs_dir, runs_dir, sel, options.seed, force, suffix, threads) for sel in selections]
+    fitted = make_executor(workers).map(fit_unit, jobs)
     sets = []
-    for sel in tracked(selections, progress, "baselines", len(selections)):
-        outcomes = run_baselines(graphs_dir, runs_dir, sel, seed=options.seed, force=force, suffix=suffix)
+    for outcomes, sel in tracked(zip(fitted, selections, strict=True), progress, "baselines", len(jobs)):
         folders = str(runs_dir / f"baseline-*-{sel.dataset}{'-' + suffix if suffix else ''}")
         sets.append(BaselineSet(sel, tuple(outcomes), folders))
     counts = {
@@ -172,6 +180,7 @@ class EvalOptions:
     device: str = "auto"
     cache: bool = True
     include_unfinished: bool = False
+    per_seed: bool = False  # table / markdown / csv: each seed group's per-seed rows under its mean ± std
 
     def validate(self) -> EvalOptions:
         from sgpred.evaluation.evaluate import check_split
@@ -185,6 +194,7 @@ class EvalOptions:
         check_bool("by_type", self.by_type)
         check_bool("cache", self.cache)
         check_bool("include_unfinished", self.include_unfinished)
+        check_bool("per_seed", self.per_seed)
         check_choice("device", self.device, DEVICES)
         return self
 
@@ -226,6 +236,7 @@ def run_eval(
     runs: str | Path | None = None,
     graphs: str | Path | None = None,
     out: str | Path | None = None,
+    workers: int = 1,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Score the runs (``names``: run names or folders, default every run in ``runs``, by default
@@ -233,7 +244,10 @@ def run_eval(
 
     ``info``: ``text`` the report in ``options.report``'s format, ``table`` the plain-text table, ``rows``
     the rows as plain dicts, ``report_path`` the file written (None when none; ``out`` "-" writes none:
-    ``info["stdout"]`` is then True and the caller prints ``text``), ``evaluation`` the ``Evaluation``. ``warnings``: eval's notes (baselines fit in memory, stale baselines skipped).
+    ``info["stdout"]`` is then True and the caller prints ``text``), ``evaluation`` the ``Evaluation``.
+    ``warnings``: eval's notes (baselines fit in memory, stale baselines skipped). ``workers``: model
+    runs predicted side by side on the session's executor, each with cores / ``workers`` torch threads
+    (the engine does not change the report).
     """
     from sgpred.evaluation.evaluate import evaluate
     from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, rows_as_dicts
@@ -242,6 +256,7 @@ def run_eval(
 
     t0 = time.perf_counter()
     options.validate()
+    check_int("workers", workers, minimum=1)
     runs_dir = Path(runs) if runs is not None else ws.runs
     ev = evaluate(
         runs_dir,
@@ -252,19 +267,24 @@ def run_eval(
         progress=progress,
         cache_dir=ws.root / "cache" / "eval" if options.cache else None,
         include_unfinished=options.include_unfinished,
+        workers=workers,
+        scratch_dir=ws.root / "cache",
     )
     rows = build_rows(ev.results, by_type=options.by_type, reference=options.reference)
     gps = ev.graphs_per_second()
     meta = {"graphs_per_s": gps if gps == gps else None, "notes": ev.notes}
     split, reference, by_type = options.split, options.reference, options.by_type
-    text = FORMATTERS[options.report](rows, split=split, reference=reference, meta=meta, by_type=by_type)
+    per_seed = options.per_seed
+    text = FORMATTERS[options.report](
+        rows, split=split, reference=reference, meta=meta, by_type=by_type, per_seed=per_seed
+    )
     target = _report_file(out, ws.reports, options.report)
     if target is not None:
         with atomic_path(target) as tmp:
             tmp.write_text(text)
     info = {
         "text": text,
-        "table": format_table(rows, split=split, reference=reference, by_type=by_type),
+        "table": format_table(rows, split=split, reference=reference, by_type=by_type, per_seed=per_seed),
         "rows": rows_as_dicts(rows),
         "report_path": target,
         "stdout": out is not None and str(out) == STDOUT,

@@ -11,7 +11,11 @@ feature layout than the run was trained on, a split that is empty or has no samp
 
 from __future__ import annotations
 
+import functools
+import threading
 import time
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -75,33 +79,115 @@ def load_model(run_dir: str | Path, device: str = "cpu"):
     return model.to(device).eval()
 
 
-def predict_run(
-    run_dir: str | Path,
-    graphs_dir: str | Path | None = None,
-    split: str = "test",
-    device: str = "cpu",
-    *,
-    batch_size: int = 512,
-    stats: dict | None = None,
-) -> pd.DataFrame:
-    """Predictions of the run's best checkpoint on ``split`` (train / val / test / all).
+PREDICT_BATCH = 512
+"""Graphs per prediction batch (a recurrent sample of T frames counts T). Fixed: the last bits of a
+prediction depend on its batch (on the CPU the convolution leaves out input columns that are zero across
+the batch, sgpred.models.layers._live_columns), and eval's cache and reports stay comparable only with
+one batching. 512 graphs run faster per sample than training's batches (measured: benchmarks/bench_eval.py)."""
 
-    ``graphs_dir``: defaults to the graphs the run was trained on. ``stats``: if given, filled with
-    graphs (target frames), nodes and seconds, for throughput reports.
-    """
-    import torch
 
-    from sgpred.scene.reader import check_same_layout, open_graphs, select_scenes
-    from sgpred.training.data import agent_type_names
-    from sgpred.training.loop import pick_device, predict_samples, samples_for
+class FlatCache:
+    """The flat graphs of the splits read last, kept for the next calls on the same scenes: the models
+    and baselines of one eval that share a split read it once (``predict_run``, ``target_nodes``).
 
-    run_dir = Path(run_dir)
-    cfg = load_run_config(run_dir)
-    if not (run_dir / "best.pt").exists():
-        raise DataError("run has no checkpoint (best.pt); it has not finished an epoch", path=run_dir)
-    graphs_dir = Path(graphs_dir) if graphs_dir is not None else Path(cfg["graphs"]["path"])
-    folder = open_graphs(graphs_dir)
-    check_same_layout(folder, cfg["graphs"], what=f"run {run_dir.name}")
+    At most ``capacity`` splits (the least recently used goes first, before the next is read), so
+    memory stays bounded; eval keeps two (the test splits of two datasets, whose baselines it scores
+    before their models)."""
+
+    def __init__(self, capacity: int = 1) -> None:
+        self.capacity = capacity
+        self._lock = threading.Lock()
+        self._flats: dict[tuple, Any] = {}  # oldest first
+        self._folders: dict[tuple, Any] = {}
+        self.reads = 0  # splits read (not taken from the cache), for tests and benchmarks
+
+    def open(self, root: str | Path) -> Any:
+        """``open_graphs(root)``, opened once while its manifest and index files are unchanged."""
+        from sgpred.scene.reader import open_graphs
+
+        path = Path(root).resolve()
+        try:
+            stamp = tuple((st.st_size, st.st_mtime_ns) for st in (p.stat() for p in _folder_files(path)))
+        except OSError:  # not a graphs folder: open_graphs says what is wrong
+            return open_graphs(root)
+        key = (str(path), stamp)
+        with self._lock:
+            if key not in self._folders:
+                self._folders = {key: open_graphs(root)}  # the last folder only
+            return self._folders[key]
+
+    def load(self, folder: Any, scenes: Sequence[str]) -> Any:
+        """``load_flat(folder, scenes)``, or the same object again for the same graphs and scenes."""
+        from sgpred.training.data import load_flat
+
+        key = (str(Path(folder.root).resolve()), folder.fingerprint, tuple(scenes))
+        with self._lock:
+            flat = self._flats.pop(key, None)
+            if flat is None:
+                while len(self._flats) >= max(1, self.capacity):  # free before reading the next
+                    self._flats.pop(next(iter(self._flats)))
+                flat = load_flat(folder, list(scenes))
+                self.reads += 1
+            self._flats[key] = flat  # the most recent last
+            return flat
+
+    def clear(self) -> None:
+        with self._lock:
+            self._flats = {}
+            self._folders = {}
+
+
+def _folder_files(root: Path) -> tuple[Path, Path]:
+    return root / "manifest.json", root / "index.parquet"
+
+
+@functools.cache
+def _string_dtype() -> Any:
+    """The dtype pandas gives a column of Python strings (Arrow-backed ``str`` since pandas 3)."""
+    return pd.DataFrame({"s": np.array(["s"], dtype=object)})["s"].dtype
+
+
+def string_column(values: Sequence[str], codes: np.ndarray) -> Any:
+    """``values[codes]`` as the column pandas makes of those strings: taken in Arrow where pandas keeps
+    strings there (5x faster at a million rows than converting an object array; the same column)."""
+    dtype = _string_dtype()
+    if getattr(dtype, "storage", None) != "pyarrow" or not all(isinstance(v, str) for v in values):
+        return np.asarray(values, dtype=object)[codes]
+    import pyarrow as pa
+
+    taken = pa.array(list(values), type=pa.large_string()).take(pa.array(codes, type=pa.int64()))
+    return pd.array(taken, dtype=dtype)
+
+
+def node_columns(flat: Any, node: np.ndarray, columns: Sequence[str] | None = None) -> dict[str, Any]:
+    """The key and label columns (KEY: dataset, scene, frame, track_id, agent_type, is_ego, label) of
+    flat nodes ``node``, in that order; ``columns``: only these (e.g. dataset and label for a mean)."""
+    from sgpred.tracks import AGENT_TYPES
+
+    want = set(NODE_COLUMNS if columns is None else columns)
+    graph = np.searchsorted(flat.node_ptr.numpy(), node, side="right") - 1
+    scene = flat.graph_scene.numpy()[graph]
+    makers = {
+        "dataset": lambda: string_column(flat.datasets, scene),
+        "scene": lambda: string_column(flat.scenes, scene),
+        "frame": lambda: flat.frame.numpy()[graph].astype(np.int64),
+        "track_id": lambda: string_column(flat.track_names, flat.track.numpy()[node]),
+        "agent_type": lambda: string_column(  # as sgpred.training.data.agent_type_names
+            (*AGENT_TYPES, "unknown"), np.clip(flat.agent_type.numpy()[node], 0, len(AGENT_TYPES))
+        ),
+        "is_ego": lambda: flat.is_ego.numpy()[node].astype(bool),
+        "label": lambda: flat.y.numpy()[node].astype(np.float64),
+    }
+    return {name: makers[name]() for name in NODE_COLUMNS if name in want}
+
+
+NODE_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "label")
+
+
+def _run_scenes(run_dir: Path, folder: Any, split: str) -> list[str]:
+    """The scenes of the run's ``split`` (train / val / test / all), checked against the graphs."""
+    from sgpred.scene.reader import select_scenes
+
     splits = load_run_split(run_dir)
     if split == "all":
         scenes = sorted({s for name in ("train", "val", "test") for s in splits.get(name, [])})
@@ -111,33 +197,71 @@ def predict_run(
         raise UsageError(f"split must be train, val, test or all, not {split!r}")
     if not scenes:
         raise DataError(f"the run's {split} split is empty", path=run_dir / "split.json")
-    scenes = select_scenes(folder, scenes, source=run_dir / "split.json")
+    return select_scenes(folder, scenes, source=run_dir / "split.json")
+
+
+def predict_run(
+    run_dir: str | Path,
+    graphs_dir: str | Path | None = None,
+    split: str = "test",
+    device: str = "cpu",
+    *,
+    batch_size: int = PREDICT_BATCH,
+    stats: dict | None = None,
+    flats: FlatCache | None = None,
+) -> pd.DataFrame:
+    """Predictions of the run's best checkpoint on ``split`` (train / val / test / all).
+
+    ``graphs_dir``: defaults to the graphs the run was trained on. ``stats``: if given, filled with
+    graphs (target frames x sequence length), samples, nodes, seconds (building the samples and running
+    the model: the prediction's own time), model_seconds (the model alone) and load_seconds (reading
+    the split), for throughput reports. ``flats``: a ``FlatCache`` shared with other calls (eval).
+    """
+    import torch
+
+    from sgpred.scene.reader import check_same_layout
+    from sgpred.training.data import Samples, make_samples
+    from sgpred.training.loop import pick_device, predict_samples
+
+    run_dir = Path(run_dir)
+    cfg = load_run_config(run_dir)
+    if not (run_dir / "best.pt").exists():
+        raise DataError("run has no checkpoint (best.pt); it has not finished an epoch", path=run_dir)
+    graphs_dir = Path(graphs_dir) if graphs_dir is not None else Path(cfg["graphs"]["path"])
+    flats = flats or FlatCache()
+    folder = flats.open(graphs_dir)
+    check_same_layout(folder, cfg["graphs"], what=f"run {run_dir.name}")
+    scenes = _run_scenes(run_dir, folder, split)
     dev = pick_device(device)
     model = load_model(run_dir, str(dev))
+    t_load = time.perf_counter()
+    flat = flats.load(folder, scenes)
     t0 = time.perf_counter()
-    samples = samples_for(folder, scenes, cfg["train"], cfg["target_resolved"], split).to(dev)
+    train = cfg["train"]
+    samples = make_samples(
+        flat,
+        seq=int(train["seq"]),
+        stride=int(train["stride"]),
+        every=int(train["every"]),
+        target=cfg["target_resolved"],
+        split=split,
+    )
+    if dev.type != "cpu":  # a copy on the device: the cached flat stays on the CPU
+        samples = Samples(replace(flat), samples.seq, samples.target_mask).to(dev)
+    t_model = time.perf_counter()
     with torch.inference_mode():
         nodes, pred = predict_samples(model, samples, batch_size)
-    elapsed = time.perf_counter() - t0
-    flat = samples.flat.to("cpu")
-    nodes_np = nodes.numpy()
-    graph_of_node = np.repeat(np.arange(flat.num_graphs), (flat.node_ptr[1:] - flat.node_ptr[:-1]).numpy())
-    g = graph_of_node[nodes_np]
-    scene_idx = flat.graph_scene.numpy()[g]
-    df = pd.DataFrame(
-        {
-            "dataset": np.array(flat.datasets, dtype=object)[scene_idx],
-            "scene": np.array(flat.scenes, dtype=object)[scene_idx],
-            "frame": flat.frame.numpy()[g],
-            "track_id": np.array(flat.track_names, dtype=object)[flat.track.numpy()[nodes_np]],
-            "agent_type": agent_type_names(flat.agent_type.numpy()[nodes_np]),
-            "is_ego": flat.is_ego.numpy()[nodes_np],
-            "pred": pred.numpy().astype(np.float64),
-            "label": flat.y.numpy()[nodes_np].astype(np.float64),
-        }
-    )
+    t_end = time.perf_counter()
+    columns = node_columns(flat, nodes.numpy())
+    columns["pred"] = pred.numpy().astype(np.float64)
+    df = pd.DataFrame({name: columns[name] for name in PREDICTION_COLUMNS})
     if stats is not None:
         stats.update(
-            graphs=len(samples) * samples.seq_len, samples=len(samples), nodes=len(df), seconds=elapsed
+            graphs=len(samples) * samples.seq_len,
+            samples=len(samples),
+            nodes=len(df),
+            seconds=t_end - t0,
+            model_seconds=t_end - t_model,
+            load_seconds=t0 - t_load,
         )
     return df
