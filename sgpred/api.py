@@ -22,7 +22,7 @@ the entry points and imports each library when its stage is called, so importing
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -196,6 +196,11 @@ def train(
     resume: bool = False,
     force: bool = False,
     progress: ProgressCallback | None = None,
+    seeds: str | Sequence[int] | None = None,
+    sweep: Mapping[str, Sequence[Any]] | None = None,
+    workers: int = 1,
+    executor: str | None = None,
+    nproc: int = 1,
     **options: Any,
 ) -> StageResult:
     """Train a model on the workspace's graphs (WORKSPACE/graphs, or ``graphs``) into the run folder
@@ -211,20 +216,45 @@ def train(
     folder; ``counts`` its summary (epochs_run, stop_reason, best_epoch, best_val_l1, train_samples,
     batch_size, train_time_s, train_graphs_per_s, device, ...); ``info["run"]`` is "trained", "resumed"
     or "skipped". Progress: a task ``train <name>`` per epoch and a task ``batches`` per batch.
-    """
-    from sgpred.training.stage import train_stage
 
-    return train_stage(
-        config,
-        workspace=workspace,
-        graphs=graphs,
-        runs=runs,
-        config_file=config_file,
-        resume=resume,
-        force=force,
-        progress=progress,
-        options=options,
-    )
+    A sweep: ``seeds`` (e.g. ``[0, 1, 2]`` or "0,1,2"), ``sweep`` (values per option, e.g.
+    ``{"lr": [1e-3, 3e-4], "seed": [0, 1]}``) or the ``[sweep]`` table of ``config_file`` train one run
+    per combination, each its own folder (``<name>-seed<k>``, ``<name>-lr3e-4-seed0``; see
+    ``sgpred.training.sweep``), ``workers`` side by side on ``executor`` (as ``build_graphs``'s), each
+    with its share of the cores unless ``threads`` is given. ``output`` is then the runs folder,
+    ``info["run"]`` "sweep", ``info["runs"]`` each run's outcome (name, status, output, counts,
+    threads, elapsed_s; error when it failed), ``counts`` runs, trained, resumed, skipped, failed. A
+    failed run does not stop the others; ``sgpred.training.sweep.SweepError`` then names it.
+
+    ``nproc`` > 1 trains one run with DDP on that many local processes, this one rank 0 (under torchrun
+    the ranks are torchrun's and ``nproc`` stays 1): the batch size is the global batch; rank 0 alone
+    writes and reports; ``counts["world_size"]`` and ``info["rank"]`` say so (docs/cluster.md).
+    """
+    from sgpred.errors import OptionError
+    from sgpred.executor import engine_scope
+    from sgpred.training.distributed import on_ranks
+    from sgpred.training.stage import train_stage
+    from sgpred.training.sweep import read_sweep
+
+    if nproc != 1 and (seeds or sweep or (config_file is not None and read_sweep(config_file))):
+        raise OptionError("nproc", "trains one run on several processes; it does not combine with a sweep")
+    with engine_scope(executor):
+        return on_ranks(
+            nproc,
+            train_stage,
+            config,
+            workspace=workspace,
+            graphs=graphs,
+            runs=runs,
+            config_file=config_file,
+            resume=resume,
+            force=force,
+            progress=progress,
+            options=options,
+            seeds=seeds,
+            sweep=sweep,
+            workers=workers,
+        )
 
 
 # --- baselines ---
@@ -243,6 +273,8 @@ def baselines(
     seed: int = 0,
     split_by: str = "scene",
     force: bool = False,
+    workers: int = 1,
+    executor: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Fit the constant baselines Zero, Mean (the test labels' mean, as the paper; it peeks) and
@@ -256,9 +288,11 @@ def baselines(
     (folders then end in ``-like-<run>``); ``split_by="time"``: train's ``--split-by time`` blocks
     (folders end in ``-time``). Skipped while up to date unless ``force``. ``counts``:
     datasets, folders, written; ``info["sets"]``: per dataset its selection, constants and node counts;
-    ``warnings``: model runs that no stored baseline set matches.
+    ``warnings``: model runs that no stored baseline set matches. ``workers`` / ``executor``: the
+    datasets (selections) fit side by side, as ``build_graphs``'s; the folders do not depend on them.
     """
     from sgpred.evaluation.stage import BaselinesOptions, fit_baselines
+    from sgpred.executor import engine_scope
 
     options = BaselinesOptions(
         datasets=tuple(datasets),
@@ -269,9 +303,16 @@ def baselines(
         seed=seed,
         split_by=split_by,
     )
-    return fit_baselines(
-        Workspace.of(workspace), options, graphs=graphs, runs=runs, force=force, progress=progress
-    )
+    with engine_scope(executor):
+        return fit_baselines(
+            Workspace.of(workspace),
+            options,
+            graphs=graphs,
+            runs=runs,
+            force=force,
+            workers=workers,
+            progress=progress,
+        )
 
 
 # --- eval ---
@@ -291,6 +332,9 @@ def evaluate(
     device: str = "auto",
     cache: bool = True,
     include_unfinished: bool = False,
+    per_seed: bool = False,
+    workers: int = 1,
+    executor: str | None = None,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Score model runs and baselines on one split, as the paper's Table 1 (the ``eval`` stage).
@@ -305,8 +349,13 @@ def evaluate(
     "unfinished"; else left out with a note); ``out="-"``: no file (``info["stdout"]``, print ``text``).
     ``info["text"]``: the report; ``info["rows"]``: its rows as dicts; ``info["table"]``: the plain
     table; ``counts``: models, baselines, graphs, prediction_s, cached, graphs_per_s (and _wall).
+    Runs that differ only in their seed are one row, mean ± std over the seeds (``per_seed``: their
+    per-seed rows follow it in table / markdown / csv; json holds both, ``per_seed_rows``).
+    ``workers`` / ``executor``: model runs predicted side by side, each a unit (as ``build_graphs``'s)
+    with cores / ``workers`` torch threads; the engine does not change the report or the cache.
     """
     from sgpred.evaluation.stage import EvalOptions, run_eval
+    from sgpred.executor import engine_scope
 
     options = EvalOptions(
         split=split,
@@ -316,11 +365,20 @@ def evaluate(
         device=device,
         cache=cache,
         include_unfinished=include_unfinished,
+        per_seed=per_seed,
     )
     names = [str(r) for r in runs]
-    return run_eval(
-        Workspace.of(workspace), options, names, runs=runs_dir, graphs=graphs, out=out, progress=progress
-    )
+    with engine_scope(executor):
+        return run_eval(
+            Workspace.of(workspace),
+            options,
+            names,
+            runs=runs_dir,
+            graphs=graphs,
+            out=out,
+            workers=workers,
+            progress=progress,
+        )
 
 
 # --- render ---

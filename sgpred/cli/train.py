@@ -25,9 +25,17 @@ Examples:
 
   sgpred train --split-by time --fractions 0.6,0.2,0.2   (a single recording)
 
+  sgpred -j 3 train --model recurrent --seeds 0,1,2   (three runs side by side: recurrent5-seed0, ...)
+
+  sgpred train --nproc 2   (one run, DDP on two local processes; several machines: torchrun, docs/cluster.md)
+
 Each run is a folder runs/<name>/ (config, split, best.pt/last.pt, metrics.csv/json, loss.png).
 An interrupted run continues with --resume; a finished run with the same config is skipped; --resume
 with a larger --epochs extends a finished one.
+
+A sweep (--seeds, or a [sweep] table of values per option in the --config file, e.g. lr = [1e-3, 3e-4])
+trains one run per combination, -j of them side by side (--executor process or ray), each with its
+share of the cores unless --threads is given.
 """
 
 CHUNK_HELP = (
@@ -90,6 +98,20 @@ Dataset = Annotated[
 Device = Annotated[str | None, typer.Option("--device", help="auto | cpu | cuda  [default: auto]")]
 Threads = Annotated[int | None, typer.Option("--threads", help=THREADS_HELP)]
 Seed = Annotated[int | None, typer.Option("--seed", help="Seed (default: the global --seed).")]
+Seeds = Annotated[
+    str | None,
+    typer.Option(
+        "--seeds", help="A sweep: one run per seed, e.g. 0,1,2 (runs <name>-seed<k>; -j side by side)"
+    ),
+]
+Nproc = Annotated[
+    int | None,
+    typer.Option(
+        "--nproc",
+        help="Train one run on N local processes with DDP (gloo on the CPU, one GPU each with CUDA); "
+        "--batch-size is the global batch, threads default to cores / N (docs/cluster.md)  [default: 1]",
+    ),
+]
 Config = Annotated[
     Path | None, typer.Option("--config", "-c", help="JSON or TOML file of options; flags override it.")
 ]
@@ -149,6 +171,8 @@ def train_command(
     device: Device = None,
     threads: Threads = None,
     seed: Seed = None,
+    seeds: Seeds = None,
+    nproc: Nproc = None,
     log: Log = None,
     config: Config = None,
     name: Name = None,
@@ -163,13 +187,19 @@ def train_command(
     st = state(ctx)
     options = {key: given[key] for key in TRAIN_OPTIONS}
     options["edge_data"] = False if no_edge_data else None
-    options["seed"] = st.seed if seed is None else seed  # the global --seed beats the config file's
+    if seeds is None or seed is not None:  # (--seed beside --seeds: refused by the API)
+        options["seed"] = st.seed if seed is None else seed  # the global --seed beats the config file's
     if fractions is not None:
         from sgpred.training.splits import parse_fractions
 
         options["fractions"] = parse_fractions(fractions)
     paths = dict(workspace=st.workspace, graphs=graphs, runs=runs, config_file=config)
-    _show(_run(st, paths, options, resume=resume, force=force))
+    sweep = dict(seeds=seeds, workers=st.workers)
+    ranks = {} if nproc is None else {"nproc": nproc}
+    result = _run(st, paths, options | sweep | ranks, resume=resume, force=force)
+    if result.info.get("rank"):  # torchrun's ranks other than 0 print nothing: rank 0 shows the run
+        raise SystemExit(0)
+    _show(result)
 
 
 # The options passed on to sgpred.api.train as they are (edge_data, seed, fractions are converted).
@@ -201,8 +231,10 @@ def _run(
     """``sgpred.api.train`` with progress bars; Ctrl-C says what last.pt holds (exit 130)."""
     from sgpred import api
     from sgpred.cli._common import error_console, progress_callback
+    from sgpred.training.sweep import SWEEP_TASK, SweepError
 
     epochs: list[int] = []  # the epoch task's reports: the first is the start, later ones finished epochs
+    swept: list[int] = []  # the sweep task's reports (a sweep only)
 
     try:
         with progress_callback(st) as bars:
@@ -210,13 +242,20 @@ def _run(
             def progress(task: str, done: int, total: int | None, status: str = "") -> None:
                 if task.startswith("train "):
                     epochs.append(done)
+                elif task == SWEEP_TASK:
+                    swept.append(done)
                 bars(task, done, total, status)
 
             return api.train(resume=resume, force=force, progress=progress, **paths, **options)
+    except SweepError as exc:  # the runs' table, then the one error line naming the failed run
+        _show(exc.result)
+        raise
     except KeyboardInterrupt:
         finished = epochs[-1] if len(epochs) > 1 else 0
         error_console.print(
-            f"interrupted; last.pt holds epoch {finished}: continue with the same command and --resume"
+            "interrupted; finished runs are kept: continue the sweep with the same command and --resume"
+            if swept
+            else f"interrupted; last.pt holds epoch {finished}: continue with the same command and --resume"
             if finished
             else "interrupted before the first epoch ended; nothing to resume"
         )
@@ -224,9 +263,12 @@ def _run(
 
 
 def _show(result: StageResult) -> None:
-    """The summary table (after a note when the run was already finished)."""
+    """The summary table (after a note when the run was already finished); a sweep's table of runs."""
     from sgpred.cli._common import console, record_result, summary
 
+    if result.info.get("run") == "sweep":
+        _show_sweep(result)
+        return
     s = result.counts
     if result.skipped:
         console.print(
@@ -248,3 +290,31 @@ def _show(result: StageResult) -> None:
         },
     )
     record_result(result)  # for --json and -v
+
+
+def _show_sweep(result: StageResult) -> None:
+    """One row per run of a sweep: name, what happened, epochs, best validation L1, training time."""
+    from rich.table import Table
+
+    from sgpred.cli._common import console, record_result
+
+    c = result.counts
+    done = ", ".join(f"{c[k]} {k}" for k in ("trained", "resumed", "skipped", "failed") if c.get(k))
+    table = Table(title=f"train: sweep of {c['runs']} runs ({done})", title_justify="left")
+    table.add_column("run", no_wrap=True)
+    for column in ("status", "epochs", "best val L1", "time (s)", "threads"):
+        table.add_column(column, justify="left" if column == "status" else "right")
+    for run in result.info["runs"]:
+        s = run.get("counts", {})
+        best = s.get("best_val_l1")
+        time_s = s.get("train_time_s")
+        table.add_row(
+            run["name"],
+            run["status"],
+            str(s.get("epochs_run", "")),
+            "" if best is None else f"{float(best):.4f}",
+            "" if time_s is None else f"{float(time_s):,.1f}",
+            str(run.get("threads") or ""),
+        )
+    console.print(table)
+    record_result(result)

@@ -10,6 +10,12 @@ where "baseline" is, per metric, the lower error of Zero and Mean (train) comput
 nodes* (so a run that predicts a subset of the baselines' nodes is still compared like with like). Mean
 (the test labels' mean, as in the paper) is shown, flagged, but never used as the reference because it
 peeks at the answers. ``reference`` can force one baseline instead.
+
+Seeds: model runs that differ only in their seed (config.json equal but for ``seed`` and the fields that
+do not change what is learned: name, threads, device, ...; same graphs) form one row, their mean ± the
+standard deviation over the seeds (``ddof=1``) of every metric and improvement, with the seeds counted;
+the per-seed rows stay available (``per_seed``; JSON always holds both). Runs without seed siblings keep
+their rows exactly as before.
 """
 
 from __future__ import annotations
@@ -18,8 +24,10 @@ import csv
 import io
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -48,8 +56,9 @@ class RunResult:
     constant: dict[str, float] = field(default_factory=dict)  # baseline constant per dataset
     refs: dict[str, dict[str, float]] = field(default_factory=dict)  # model: matching baselines' constants
     wall_seconds: float = 0.0  # including reading graphs and checkpoint
-    set_label: str = ""  # baseline: which baseline set (folder suffix, or "fit for <run>")
+    set_label: str = ""  # baseline: which baseline set (folder suffix, or "fit for <run>"); model: its set
     cached: bool = False  # predictions (and their timing) came from eval's cache
+    config: dict[str, Any] = field(default_factory=dict)  # model: its config.json (groups seed siblings)
 
     @property
     def graphs(self) -> int:
@@ -71,6 +80,14 @@ class Row:
     mse_reference: str
     run: str
     peeks: bool
+    # a row of seed siblings (``group_seeds``): the means above, the spread below, the per-seed rows
+    seeds: tuple[int, ...] = ()
+    std: Mapping[str, float | None] | None = None  # per SPREAD_FIELDS: the standard deviation over seeds
+    seed_rows: tuple[Row, ...] = ()
+
+    @property
+    def aggregated(self) -> bool:
+        return bool(self.seeds)
 
 
 def display_model_name(config: Mapping) -> str:
@@ -134,12 +151,25 @@ def _improvement(model: float, ref: float) -> float | None:
     return (ref - model) / ref * 100.0
 
 
-def build_rows(results: Sequence[RunResult], *, by_type: bool = False, reference: str = "auto") -> list[Row]:
+def build_rows(
+    results: Sequence[RunResult], *, by_type: bool = False, reference: str = "auto", seeds: bool = True
+) -> list[Row]:
     """Report rows in Table 1 order (per dataset: models, then Mean, Mean (train), Zero).
 
     A model's improvement is computed against its ``refs`` (the constants of the baselines matched to
-    it) applied to the model's own nodes, per metric and group.
+    it) applied to the model's own nodes, per metric and group. With ``seeds``, the rows of runs that
+    differ only in their seed become one row of their mean and spread (``seed_plan``).
     """
+    rows = _score_rows(results, by_type, reference)
+    named = _tell_apart(rows)
+    siblings = seed_siblings(results) if seeds else {}
+    if siblings:
+        named = _tell_apart(group_seeds(rows, named, seed_plan(rows, results, siblings)))
+    return _by_dataset(named)
+
+
+def _score_rows(results: Sequence[RunResult], by_type: bool, reference: str) -> list[Row]:
+    """One row per run, dataset and group, in Table 1 order (within a dataset)."""
     if reference not in REFERENCES:
         raise ValueError(f"reference must be one of {REFERENCES}")
     candidates = AUTO_REFERENCE if reference == "auto" else (reference,)
@@ -174,29 +204,213 @@ def build_rows(results: Sequence[RunResult], *, by_type: bool = False, reference
                     peeks=r.kind == "baseline" and BY_KEY[r.baseline].peeks,
                 )
             )
+    return rows
+
+
+def _tell_apart(rows: Sequence[Row]) -> list[Row]:
+    """Rows that would share a model name (per dataset and group) get their run in brackets."""
     seen: dict[tuple[str, str, str], int] = {}
     for row in rows:
         seen[(row.model, row.dataset, row.group)] = seen.get((row.model, row.dataset, row.group), 0) + 1
-    rows = [
+    return [
         replace(row, model=f"{row.model} [{row.run}]")
         if seen[(row.model, row.dataset, row.group)] > 1
         else row
         for row in rows
     ]
-    dataset_rank = {name: i for i, name in enumerate(DATASET_NAMES.values())}
-    rows.sort(key=lambda row: (dataset_rank.get(row.dataset, len(dataset_rank)), row.dataset))  # stable
-    return rows
+
+
+def _by_dataset(rows: list[Row]) -> list[Row]:
+    """The rows per dataset (INTERACTION, PandaSet, Argoverse 2, then others), keeping their order."""
+    rank = {name: i for i, name in enumerate(DATASET_NAMES.values())}
+    return sorted(rows, key=lambda row: (rank.get(row.dataset, len(rank)), row.dataset))
+
+
+# ------------------------------------------------------------------------------------------------ seeds
+
+SPREAD_FIELDS = ("l1", "mse", "fde3", "l1_improvement_pct", "mse_improvement_pct")
+SEED_SUFFIX = re.compile(r"-seed\d+$")
+
+
+@dataclass(frozen=True)
+class Sibling:
+    """A model run's place among the runs that differ from it only in their seed."""
+
+    group: int  # the same number for the runs of one group
+    label: str  # the group's name: the runs' name without -seed<k> ("a+b" when they share none)
+    seed: int
+
+
+def _sibling_key(r: RunResult) -> str | None:
+    """What a model run learns apart from its seed, and on which graphs (None: no config to compare)."""
+    from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
+
+    train = r.config.get("train") if r.kind == "model" else None
+    if (
+        not isinstance(train, dict)
+        or isinstance(train.get("seed"), bool)
+        or not isinstance(train.get("seed"), int)
+    ):
+        return None
+    body = {k: v for k, v in train.items() if k not in RUNTIME_FIELDS and k != "seed"}
+    body = {k: v for k, v in body.items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+    graphs = r.config.get("graphs")
+    fingerprint = graphs.get("fingerprint") if isinstance(graphs, dict) else None
+    return json.dumps([r.model, body, fingerprint], sort_keys=True, default=str)
+
+
+def seed_siblings(results: Sequence[RunResult]) -> dict[str, Sibling]:
+    """Run name -> its ``Sibling`` entry, for the model runs that have seed siblings.
+
+    A group is the runs with equal configs but for the seed, when their seeds are distinct; where a seed
+    repeats (an older ``single`` beside ``single-seed0``..), the runs named ``<stem>-seed<k>`` of one stem
+    form it, if those seeds are distinct."""
+    by_key: dict[str, list[RunResult]] = {}
+    for r in results:
+        key = _sibling_key(r)
+        if key is not None:
+            by_key.setdefault(key, []).append(r)
+    out: dict[str, Sibling] = {}
+    for number, members in enumerate(by_key.values()):
+        members = _distinct_seeds(members)
+        if len(members) < 2:
+            continue
+        stems = list(dict.fromkeys(SEED_SUFFIX.sub("", m.run) for m in members))
+        label = stems[0] if len(stems) == 1 else "+".join(m.run for m in members)
+        out.update({m.run: Sibling(number, label, int(m.config["train"]["seed"])) for m in members})
+    return out
+
+
+def _distinct_seeds(members: list[RunResult]) -> list[RunResult]:
+    def distinct(rs: list[RunResult]) -> bool:
+        return len({r.config["train"]["seed"] for r in rs}) == len(rs)
+
+    if distinct(members):
+        return members
+    named = [m for m in members if SEED_SUFFIX.search(m.run)]
+    if len({SEED_SUFFIX.sub("", m.run) for m in named}) == 1 and distinct(named):
+        return named
+    return []
+
+
+Contribution = tuple[tuple, str, int]  # (the aggregate row it goes into, that row's name, the seed)
+
+
+def seed_plan(
+    rows: Sequence[Row], results: Sequence[RunResult], siblings: Mapping[str, Sibling]
+) -> list[tuple[bool, list[Contribution]]]:
+    """Per row of ``rows``: whether it stays, and the seed-group rows it goes into.
+
+    A seed group's model rows go into its row (and stay no more). Where the runs of a group were scored
+    against different baseline sets (a seeded split: each seed's own), each baseline of those sets goes
+    into one row per baseline, over the group's seeds ("Zero [seeds of single]"; groups with the same
+    sets share them); a set stays in the table too while a run outside such groups uses it."""
+    models = {r.run: r for r in results if r.kind == "model"}
+    shown_sets = {r.set_label or r.run for r in results if r.kind == "baseline"}
+    groups: dict[int, list[RunResult]] = {}
+    for run, sibling in siblings.items():
+        groups.setdefault(sibling.group, []).append(models[run])
+    spread: dict[tuple[str, ...], tuple[str, list[int]]] = {}  # baseline sets per seed -> (name, seeds)
+    for members in groups.values():
+        members.sort(key=lambda r: siblings[r.run].seed)
+        sets = tuple(r.set_label for r in members)
+        if len(set(sets)) > 1 and all(sets):
+            name = f"seeds of {siblings[members[0].run].label}"
+            spread.setdefault(sets, (name, [siblings[r.run].seed for r in members]))
+    grouped = {r.run for sets in spread for r in models.values() if r.run in siblings and r.set_label in sets}
+    still_used = {r.set_label for r in models.values() if r.run not in grouped}
+    plan: list[tuple[bool, list[Contribution]]] = []
+    for row in rows:
+        sibling = siblings.get(row.run) if row.run in models and not row.peeks else None
+        if sibling is not None:
+            plan.append(
+                (False, [(("model", sibling.group, row.dataset, row.group), sibling.label, sibling.seed)])
+            )
+            continue
+        into: list[Contribution] = []
+        if row.run in shown_sets:
+            for sets, (name, seeds) in spread.items():
+                key = ("baseline", sets, row.model, row.dataset, row.group)
+                into += [
+                    (key, name, seed) for label, seed in zip(sets, seeds, strict=True) if label == row.run
+                ]
+        plan.append((not into or row.run in still_used, into))
+    return plan
+
+
+def group_seeds(
+    rows: Sequence[Row], named: Sequence[Row], plan: Sequence[tuple[bool, list[Contribution]]]
+) -> list[Row]:
+    """``rows`` as ``seed_plan`` says: each seed group's rows replaced by one row of their mean and
+    spread, where the first of them stood; ``named`` are the same rows as the report names them (kept
+    as the aggregate's ``seed_rows``, when they do not stay themselves)."""
+    members: dict[tuple, tuple[str, list[tuple[int, Row, Row | None]]]] = {}
+    out: list[Row | tuple] = []
+    for row, shown, (stays, into) in zip(rows, named, plan, strict=True):
+        if stays:
+            out.append(row)
+        for key, name, seed in into:
+            if key not in members:
+                members[key] = (name, [])
+                out.append(key)
+            members[key][1].append((seed, row, None if stays else shown))
+    return [_seed_mean(*members[x]) if isinstance(x, tuple) else x for x in out]
+
+
+def _seed_mean(name: str, entries: list[tuple[int, Row, Row | None]]) -> Row:
+    """One row for a group's rows (by seed): each metric's mean, its standard deviation over the seeds
+    in ``std``; ``seed_rows`` the rows it stands for (each once)."""
+    entries = sorted(entries, key=lambda e: e[0])
+    rows = [row for _, row, _ in entries]
+    means: dict[str, float | None] = {}
+    spread: dict[str, float | None] = {}
+    for field_name in SPREAD_FIELDS:
+        values = [getattr(row, field_name) for row in rows]
+        if any(v is None or not math.isfinite(v) for v in values):
+            means[field_name] = float("nan") if field_name in ("l1", "mse", "fde3") else None
+            spread[field_name] = None
+            continue
+        means[field_name] = float(np.mean(values))
+        spread[field_name] = float(np.std(values, ddof=1))
+    shown = {id(s): s for _, _, s in entries if s is not None}
+    return replace(
+        rows[0],
+        l1=float(means["l1"] if means["l1"] is not None else math.nan),
+        mse=float(means["mse"] if means["mse"] is not None else math.nan),
+        fde3=float(means["fde3"] if means["fde3"] is not None else math.nan),
+        l1_improvement_pct=means["l1_improvement_pct"],
+        mse_improvement_pct=means["mse_improvement_pct"],
+        n=int(round(float(np.mean([row.n for row in rows])))),
+        l1_reference=", ".join(dict.fromkeys(row.l1_reference for row in rows)),
+        mse_reference=", ".join(dict.fromkeys(row.mse_reference for row in rows)),
+        run=name,
+        seeds=tuple(seed for seed, _, _ in entries),
+        std=spread,
+        seed_rows=tuple(shown.values()),
+    )
+
+
+def with_seed_rows(rows: Sequence[Row]) -> list[Row]:
+    """``rows`` with each seed group's per-seed rows right after its row."""
+    return [out for row in rows for out in (row, *row.seed_rows)]
+
+
+def per_seed_rows(rows: Sequence[Row]) -> list[Row]:
+    """The rows without grouping: each seed group's row replaced by the per-seed rows it stands for."""
+    return [out for row in rows for out in (row.seed_rows or (row,))]
 
 
 # ---------------------------------------------------------------------------------------------- formats
 
 
-def _num(x: float | None, digits: int = 3) -> str:
-    return "" if x is None or not math.isfinite(x) else f"{x:.{digits}f}"
+def _num(x: float | None, digits: int = 3, sd: float | None = None) -> str:
+    if x is None or not math.isfinite(x):
+        return ""
+    return f"{x:.{digits}f}" + ("" if sd is None else f" ± {sd:.{digits}f}")
 
 
-def _pct(x: float | None) -> str:
-    return "" if x is None else f"{x:+.1f}%"
+def _pct(x: float | None, sd: float | None = None) -> str:
+    return "" if x is None else f"{x:+.1f}%" + ("" if sd is None else f" ± {sd:.1f}")
 
 
 def _ref(row: Row) -> str:
@@ -207,14 +421,27 @@ def _ref(row: Row) -> str:
     return f"{row.l1_reference} / {row.mse_reference}"
 
 
+LEFT_COLUMNS = ("Model", "Dataset", "Group", "vs")  # text columns: left-aligned
+
+
 def _display_cells(rows: Sequence[Row], by_type: bool, star: str = "*") -> tuple[list[str], list[list[str]]]:
+    """The table's header and cells; a "seeds" column (the seeds a row averages) when a row does."""
     header = ["Model", "Dataset"] + (["Group"] if by_type else [])
     header += ["L1", "MSE", "FDE_3", "L1 impr.", "MSE impr.", "vs", "nodes"]
+    seeds = any(row.aggregated for row in rows)
+    header += ["seeds"] if seeds else []
     body = []
     for row in rows:
+        sd = row.std or {}
         cells = [row.model + (star if row.peeks else ""), row.dataset] + ([row.group] if by_type else [])
-        cells += [_num(row.l1), _num(row.mse), _num(row.fde3)]
-        cells += [_pct(row.l1_improvement_pct), _pct(row.mse_improvement_pct), _ref(row), str(row.n)]
+        cells += [
+            _num(row.l1, sd=sd.get("l1")),
+            _num(row.mse, sd=sd.get("mse")),
+            _num(row.fde3, sd=sd.get("fde3")),
+        ]
+        cells += [_pct(row.l1_improvement_pct, sd.get("l1_improvement_pct"))]
+        cells += [_pct(row.mse_improvement_pct, sd.get("mse_improvement_pct")), _ref(row), str(row.n)]
+        cells += [str(len(row.seeds)) if row.seeds else ""] if seeds else []
         body.append(cells)
     return header, body
 
@@ -224,18 +451,31 @@ def _caption(split: str, reference: str) -> str:
     return f"Table 1 ({split} split): improvement over {ref}, per metric, on each model's nodes"
 
 
+SEEDS_NOTE = (
+    "Runs that differ only in their seed: mean ± standard deviation over the seeds (seeds: how many)."
+)
+
+
+def _notes(rows: Sequence[Row], star: str) -> list[str]:
+    notes = [f"{star} {PEEK_NOTE}"] if any(r.peeks for r in rows) else []
+    return notes + ([SEEDS_NOTE] if any(r.aggregated for r in rows) else [])
+
+
 def format_table(
     rows: Sequence[Row],
     *,
     split: str = "test",
     reference: str = "auto",
     by_type: bool | None = None,
+    per_seed: bool = False,
     **_: object,
 ) -> str:
-    """Plain-text Table 1 (fixed-width columns; text left-aligned, numbers right-aligned)."""
+    """Plain-text Table 1 (fixed-width columns; text left-aligned, numbers right-aligned); with
+    ``per_seed`` each seed group's per-seed rows follow its row."""
     by_type = any(r.group != ALL for r in rows) if by_type is None else by_type
-    header, body = _display_cells(rows, by_type)
-    left = {0, 1} | ({2} if by_type else set()) | {len(header) - 2}
+    shown = with_seed_rows(rows) if per_seed else list(rows)
+    header, body = _display_cells(shown, by_type)
+    left = {i for i, name in enumerate(header) if name in LEFT_COLUMNS}
     widths = [max(len(c[i]) for c in [header, *body]) for i in range(len(header))]
 
     def line(cells: Sequence[str]) -> str:
@@ -247,49 +487,70 @@ def format_table(
 
     text = [_caption(split, reference), line(header), line(["-" * w for w in widths])]
     text += [line(cells) for cells in body]
-    if any(r.peeks for r in rows):
-        text.append("* " + PEEK_NOTE)
+    text += _notes(rows, "*")
     return "\n".join(text) + "\n"
 
 
-def format_markdown(rows: Sequence[Row], *, split: str = "test", reference: str = "auto", **_: object) -> str:
+def format_markdown(
+    rows: Sequence[Row], *, split: str = "test", reference: str = "auto", per_seed: bool = False, **_: object
+) -> str:
     """Markdown Table 1 with the same cells as the text table (a Group column always)."""
-    header, body = _display_cells(rows, True, star="\\*")
-    align = ["---" if i in (0, 1, 2, 8) else "---:" for i in range(len(header))]
+    header, body = _display_cells(with_seed_rows(rows) if per_seed else rows, True, star="\\*")
+    align = ["---" if name in LEFT_COLUMNS else "---:" for name in header]
     text = [f"**{_caption(split, reference)}**", "", "| " + " | ".join(header) + " |"]
     text.append("| " + " | ".join(align) + " |")
     text += ["| " + " | ".join(cells) + " |" for cells in body]
-    if any(r.peeks for r in rows):
-        text += ["", "\\* " + PEEK_NOTE]
+    notes = _notes(rows, "\\*")
+    if notes:
+        text += ["", *notes]
     return "\n".join(text) + "\n"
 
 
+BASE_FIELDS = tuple(f.name for f in fields(Row) if f.name not in ("seeds", "std", "seed_rows"))
+SPREAD_COLUMNS = ("seeds", *(f"{name}_std" for name in SPREAD_FIELDS), "seed_runs")
+
+
+def _plain(v: Any) -> Any:
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v.item() if isinstance(v, np.generic) else v
+
+
 def rows_as_dicts(rows: Sequence[Row]) -> list[dict]:
-    """Rows as plain dicts with full-precision numbers (None for a missing value)."""
+    """Rows as plain dicts with full-precision numbers (None for a missing value). A seed group's row
+    adds ``seeds``, ``<metric>_std`` and ``seed_runs`` (its runs)."""
     out = []
     for row in rows:
-        d = asdict(row)
-        for k, v in d.items():
-            if isinstance(v, float) and not math.isfinite(v):
-                d[k] = None
-            elif isinstance(v, np.generic):
-                d[k] = v.item()
+        d = {k: _plain(getattr(row, k)) for k in BASE_FIELDS}
+        if row.aggregated:
+            d["seeds"] = list(row.seeds)
+            d.update({f"{k}_std": _plain((row.std or {}).get(k)) for k in SPREAD_FIELDS})
+            d["seed_runs"] = [r.run for r in row.seed_rows]
         out.append(d)
     return out
 
 
-def format_csv(rows: Sequence[Row], **_: object) -> str:
+def format_csv(rows: Sequence[Row], *, per_seed: bool = False, **_: object) -> str:
+    """One line per row; a seed group's row has its seeds and spread in extra columns (only when there
+    is one), its per-seed rows follow it with ``per_seed``."""
+    spread = any(row.aggregated for row in rows)
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=[f.name for f in fields(Row)], lineterminator="\n")
+    columns = [*BASE_FIELDS, *(SPREAD_COLUMNS if spread else ())]
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
-    for d in rows_as_dicts(rows):
-        writer.writerow({k: "" if v is None else v for k, v in d.items()})
+    for d in rows_as_dicts(with_seed_rows(rows) if per_seed else rows):
+        d = {k: " ".join(map(str, v)) if isinstance(v, list) else v for k, v in d.items()}
+        writer.writerow({k: "" if d.get(k) is None else d[k] for k in columns})
     return buf.getvalue()
 
 
 def format_json(rows: Sequence[Row], *, split: str = "test", reference: str = "auto", meta=None, **_) -> str:
+    """The rows (a seed group's as one row with its spread) and, when there is a group, ``per_seed_rows``:
+    the rows as they are without grouping."""
     body = {"split": split, "reference": reference, "note": PEEK_NOTE, **(meta or {})}
     body["rows"] = rows_as_dicts(rows)
+    if any(row.aggregated for row in rows):
+        body["per_seed_rows"] = rows_as_dicts(per_seed_rows(rows))
     return json.dumps(body, indent=2) + "\n"
 
 

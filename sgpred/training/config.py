@@ -229,8 +229,26 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
         check_choice("log", cfg.log, LOGS, path=at("log"))
 
 
+SWEEP_TABLE = "sweep"  # a config file's table of values per option, read by sgpred.training.sweep
+
+
 def read_config_file(path: str | Path) -> dict[str, Any]:
-    """A JSON or TOML file of TrainConfig keys (``batch-size`` and ``batch_size`` both accepted)."""
+    """A JSON or TOML file of TrainConfig keys (``batch-size`` and ``batch_size`` both accepted); its
+    ``[sweep]`` table, if any, is left to ``sgpred.training.sweep.read_sweep``."""
+    data = load_config_data(path)
+    data.pop(SWEEP_TABLE, None)
+    data = {str(k).replace("-", "_"): v for k, v in data.items()}
+    if "no_edge_data" in data:
+        data["edge_data"] = not check_bool("no_edge_data", data.pop("no_edge_data"), path=path)
+    unknown = sorted(set(data) - OPTION_NAMES)
+    if unknown:
+        known = sorted(OPTION_NAMES)
+        raise OptionError(unknown[0], f"unknown option(s) {unknown}; known: {known}", path=path)
+    return data
+
+
+def load_config_data(path: str | Path) -> dict[str, Any]:
+    """The table a JSON or TOML config file holds, as read (DataError for a missing or unreadable one)."""
     path = Path(path)
     if not path.exists():
         raise DataError("config file not found", path=path)
@@ -245,13 +263,6 @@ def read_config_file(path: str | Path) -> dict[str, Any]:
         raise DataError(f"unreadable config file: {exc}", path=path) from exc
     if not isinstance(data, dict):
         raise DataError("config file must hold a table/object of options", path=path)
-    data = {str(k).replace("-", "_"): v for k, v in data.items()}
-    if "no_edge_data" in data:
-        data["edge_data"] = not check_bool("no_edge_data", data.pop("no_edge_data"), path=path)
-    unknown = sorted(set(data) - OPTION_NAMES)
-    if unknown:
-        known = sorted(OPTION_NAMES)
-        raise OptionError(unknown[0], f"unknown option(s) {unknown}; known: {known}", path=path)
     return data
 
 

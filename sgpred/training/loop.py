@@ -10,6 +10,11 @@ Protocol: Adam, ReduceLROnPlateau(factor, patience) on the validation L1, early 
 epochs without improvement, gradient norm clipped, L1 loss = mean over the labelled target nodes of
 a batch. Each epoch's sample order comes from ``EpochSampler`` (shuffled chunks of consecutive targets
 for the recurrent model, plain shuffling for single step). Validation L1 sums over all nodes of the split (not a mean of batch means).
+
+Under several ranks (torchrun, or ``--nproc``: sgpred.training.distributed) the same steps run on every
+rank, each on its slice of every global batch, with DDP summing the gradients; rank 0 alone decides
+whether the run is new, resumed or skipped, writes the folder and reports progress. A one-process run
+takes none of those paths (``Training.group`` is None).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import math
 import os
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -26,13 +32,15 @@ import torch
 
 from sgpred import __version__
 from sgpred.errors import DataError, OptionError
-from sgpred.io import atomic_path, write_json
+from sgpred.io import atomic_path, check_writable, write_json
 from sgpred.models import build_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
+from sgpred.training import distributed
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
 from sgpred.training.data import Samples, load_flat, make_samples, resolve_target
 from sgpred.training.run_folder import (
     EventLog,
+    RunStart,
     check_event_log,
     check_existing,
     finished_summary,
@@ -42,7 +50,7 @@ from sgpred.training.run_folder import (
     write_manifest,
     write_metrics,
 )
-from sgpred.training.sampler import EpochSampler
+from sgpred.training.sampler import EpochSampler, rank_share
 from sgpred.training.splits import make_split, split_method, time_gap
 from sgpred.workspace import output_lock
 
@@ -140,17 +148,28 @@ def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[
     """L1 and MSE summed over every labelled target node of ``samples`` (then divided once).
 
     ``batch_size`` counts graphs (a recurrent sample of T frames is T graphs), bounding memory."""
+    abs_sum, sq_sum, count = error_sums(model, samples, batch_size)
+    return {"l1": abs_sum / max(count, 1), "mse": sq_sum / max(count, 1), "nodes": count}
+
+
+@torch.no_grad()
+def error_sums(
+    model: torch.nn.Module, samples: Samples, batch_size: int, rows: torch.Tensor | None = None
+) -> tuple[float, float, int]:
+    """(summed absolute error, summed squared error, nodes) over the labelled target nodes of the
+    samples ``rows`` (default: all), in chunks of ``batch_size`` graphs."""
     model.eval()
     abs_sum = sq_sum = 0.0
     count = 0
-    rows = torch.arange(len(samples), device=samples.seq.device)
+    if rows is None:
+        rows = torch.arange(len(samples), device=samples.seq.device)
     for chunk in rows.split(max(1, batch_size // samples.seq_len)):
         batch = samples.batch(chunk)
         err = (model(batch) - batch.y)[batch.target]
         abs_sum += float(err.abs().sum())
         sq_sum += float((err * err).sum())
         count += int(err.numel())
-    return {"l1": abs_sum / max(count, 1), "mse": sq_sum / max(count, 1), "nodes": count}
+    return abs_sum, sq_sum, count
 
 
 @torch.no_grad()
@@ -335,6 +354,14 @@ class Training:
     t_run: float = 0.0  # perf_counter() when the epochs began
     train_time: float = 0.0  # seconds in training steps, this process
     graphs_seen: int = 0  # graphs trained on, this process
+    group: distributed.Group | None = None  # the ranks (None: one process)
+    ddp: torch.nn.Module | None = None  # the model in DDP, for the training steps of a rank
+    target_counts: torch.Tensor | None = None  # (S,) target nodes per training sample (with a group)
+
+    @property
+    def writes(self) -> bool:
+        """Whether this process writes the run folder (rank 0, or the one process)."""
+        return self.group is None or self.group.writes
 
     @property
     def num_batches(self) -> int:
@@ -352,6 +379,9 @@ def train(
 ) -> TrainResult:
     """Train (or resume, or skip) the run ``runs_dir/<name>``; see the module docstring."""
     cb = callbacks or Callbacks()
+    group = distributed.current()
+    if group is not None and not group.writes:
+        cb = Callbacks()  # progress is rank 0's
     cfg = cfg.resolved()
     if cfg.log is not None:
         check_event_log(cfg.log)  # before anything is written
@@ -359,8 +389,14 @@ def train(
     name = cfg.name or cfg.default_name()
     resolved["train"]["name"] = name
     run_dir = Path(runs_dir) / name
-    with output_lock(run_dir):  # one writer per run folder: a second process waits (or fails, --no-wait)
-        return _train_run(cfg, folder, split, resolved, ident, run_dir, resume=resume, force=force, cb=cb)
+    writer = group is None or group.writes  # rank 0 (or the one process)
+    if writer:
+        check_writable(run_dir, folder=True)  # before any work (the flat store is written on loading)
+    # one writer per run folder: a second process waits (or fails, --no-wait)
+    with output_lock(run_dir) if writer else nullcontext():
+        return _train_run(
+            cfg, folder, split, resolved, ident, run_dir, resume=resume, force=force, cb=cb, group=group
+        )
 
 
 def _train_run(
@@ -374,24 +410,49 @@ def _train_run(
     resume: bool,
     force: bool,
     cb: Callbacks,
+    group: distributed.Group | None = None,
 ) -> TrainResult:
     """Start, resume or skip the run in ``run_dir`` (its lock held) and train it to its end."""
-    start = check_existing(run_dir, resolved, resume=resume, force=force, ident=ident)
+    start, recorded = _start(run_dir, resolved, ident, resume=resume, force=force, cfg=cfg, group=group)
     if start == "skipped":
         return TrainResult(run_dir, "skipped", finished_summary(run_dir))
 
-    device = pick_device(cfg.device)
+    device = pick_device(cfg.device) if group is None else group.device(cfg.device)
     saved = determinism_settings()
     try:
-        threads = cfg.threads or (recorded_threads(run_dir) if start == "resume" else 0)
-        threads = set_determinism(cfg.seed, device, threads or auto_threads(cfg.batch_size))
+        threads = cfg.threads or recorded
+        default = auto_threads(cfg.batch_size) if group is None else group.threads(cfg.batch_size)
+        threads = set_determinism(cfg.seed, device, threads or default)
         resolved["runtime"] = {"device": str(device), "threads": threads, "torch": torch.__version__}
-        run = _set_up(cfg, folder, split, resolved, run_dir, device, resume=start == "resume")
+        if group is not None:
+            resolved["runtime"]["world_size"] = group.world
+        run = _set_up(cfg, folder, split, resolved, run_dir, device, resume=start == "resume", group=group)
         _run_epochs(run, cb)
         summary = _finish(run)
+        if group is not None:
+            group.settle()  # the others return once rank 0 has written the finished run
         return TrainResult(run_dir, "resumed" if start == "resume" else "trained", summary)
     finally:  # the process (a demo, a notebook) gets its own settings back
         restore_determinism(saved)
+
+
+def _start(
+    run_dir: Path,
+    resolved: dict[str, Any],
+    ident: dict[str, Any],
+    *,
+    resume: bool,
+    force: bool,
+    cfg: TrainConfig,
+    group: distributed.Group | None,
+) -> tuple[RunStart, int]:
+    """(new / resume / skipped, the thread count a resumed run recorded when none is asked for):
+    decided by rank 0 (or the one process); the other ranks get it at the first meeting point."""
+    if group is not None and not group.writes:
+        return group.settle()
+    start = check_existing(run_dir, resolved, resume=resume, force=force, ident=ident)
+    recorded = recorded_threads(run_dir) if start == "resume" and not cfg.threads else 0
+    return (start, recorded) if group is None else group.settle((start, recorded))
 
 
 def _set_up(
@@ -403,9 +464,10 @@ def _set_up(
     device: torch.device,
     *,
     resume: bool,
+    group: distributed.Group | None = None,
 ) -> Training:
     """Load the samples, build the model and optimizer, restore last.pt or start a fresh folder,
-    choose the batching, and write config.json."""
+    choose the batching, and write config.json (rank 0); with ranks, meet them and join DDP."""
     t_load = time.perf_counter()
     target = resolved["target_resolved"]
     train_s = samples_for(folder, split["train"], resolved["train"], target, "train")
@@ -414,11 +476,19 @@ def _set_up(
     run = _build(cfg, run_dir, resolved, device, train_s, val_s)
     run.load_s = load_s
     if resume:
-        _restore(run, load_checkpoint(run_dir / "last.pt"))
-    else:
+        _restore(run, load_checkpoint(run_dir / "last.pt"))  # every rank reads it
+    elif group is None or group.writes:
         start_fresh(run_dir, split)
     _choose_batching(run)
-    write_json(run_dir / "config.json", resolved)
+    if group is None:
+        write_json(run_dir / "config.json", resolved)
+        return run
+    if group.writes:
+        write_json(run_dir / "config.json", resolved)
+    group.settle()  # every rank is set up (else all stop here with the error)
+    group.in_epochs = True
+    run.group, run.ddp = group, group.wrap(run.model)
+    run.target_counts = distributed.target_counts(run.train_s)
     return run
 
 
@@ -479,24 +549,27 @@ def _run_epochs(run: Training, cb: Callbacks) -> None:
             }
         )
     run.t_run = time.perf_counter()
-    log = EventLog(run.run_dir, run.cfg.log, first_epoch=run.state.epoch + 1)
+    log = EventLog(run.run_dir, run.cfg.log if run.writes else None, first_epoch=run.state.epoch + 1)
     try:
         while run.state.epoch < run.cfg.epochs and run.state.since_best < run.cfg.patience:
             row = _epoch(run, cb)
             improved = run.state.record(row)
-            _checkpoint(run, improved)
+            if run.writes:
+                _checkpoint(run, improved)
             log.epoch(row)
             if cb.on_epoch:
                 cb.on_epoch(row)
     finally:
         log.close()
+    if run.group is not None:
+        run.group.in_epochs = False  # every rank stopped at the same epoch: they meet again
 
 
 def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     """Train one epoch, validate, step the scheduler -> the epoch's metrics row."""
     epoch = run.state.epoch + 1
     lr = run.opt.param_groups[0]["lr"]
-    run.model.train()
+    (run.ddp or run.model).train()
     t0 = time.perf_counter()
     t_batches = 0.0
     abs_sum, count = 0.0, 0
@@ -504,16 +577,19 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     assert run.sampler is not None  # _choose_batching made it
     perm = run.sampler.epoch(run.shuffle).to(run.device)
     for k, rows in enumerate(perm.split(run.batch_size)):
-        tb = time.perf_counter()
-        batch = run.train_s.batch(rows)
-        t_batches += time.perf_counter() - tb
-        loss, n = train_step(run.model, batch, run.opt, run.cfg.clip)
-        abs_sum += float(loss.detach()) * n
+        t_batch, step_sum, n = _step(run, rows)
+        t_batches += t_batch
+        abs_sum += step_sum
         count += n
         if cb.on_batch and (k % 20 == 0 or k == n_batches - 1):
             cb.on_batch(k + 1, n_batches)
+    if run.group is not None:
+        abs_sum, count = run.group.sum([abs_sum, count])
     epoch_time = time.perf_counter() - t0
-    val = evaluate(run.model, run.val_s, run.cfg.eval_batch_size)
+    if run.group is None:
+        val = evaluate(run.model, run.val_s, run.cfg.eval_batch_size)
+    else:
+        val = _evaluate_shared(run)
     run.sched.step(val["l1"])
     graphs = len(run.train_s) * run.train_s.seq_len
     run.train_time += epoch_time
@@ -527,6 +603,33 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
         "load_s": t_batches,
         "graphs_per_s": graphs / max(epoch_time, 1e-9),
     }
+
+
+def _step(run: Training, rows: torch.Tensor) -> tuple[float, float, int]:
+    """One optimiser step on the global batch ``rows`` -> (seconds spent building the batch, summed L1,
+    target nodes) of this process's part: all of it, or this rank's slice (``rank_share``)."""
+    tb = time.perf_counter()
+    if run.group is None:
+        batch = run.train_s.batch(rows)
+        t_batch = time.perf_counter() - tb
+        loss, n = train_step(run.model, batch, run.opt, run.cfg.clip)
+        return t_batch, float(loss.detach()) * n, n
+    assert run.ddp is not None and run.target_counts is not None  # _set_up made them
+    part, weight = rank_share(rows, run.group.rank, run.group.world)
+    batch = run.train_s.batch(part)
+    t_batch = time.perf_counter() - tb
+    nodes = int(run.target_counts[rows].sum())
+    total, n = distributed.ddp_step(run.ddp, batch, run.opt, run.cfg.clip, nodes, weight)
+    return t_batch, total, n
+
+
+def _evaluate_shared(run: Training) -> dict[str, float]:
+    """``evaluate`` over the ranks: each sums the errors of its block of the validation samples."""
+    assert run.group is not None
+    rows = run.group.share(len(run.val_s)).to(run.device)
+    sums = error_sums(run.model, run.val_s, run.cfg.eval_batch_size, rows) if len(rows) else (0.0, 0.0, 0)
+    abs_sum, sq_sum, count = run.group.sum(list(sums))
+    return {"l1": abs_sum / max(count, 1), "mse": sq_sum / max(count, 1), "nodes": count}
 
 
 def _checkpoint(run: Training, improved: bool) -> None:
@@ -582,7 +685,10 @@ def _finish(run: Training) -> dict[str, Any]:
         val_samples=len(run.val_s),
         device=str(run.device),
     )
-    write_metrics(run.run_dir, state.history, summary)
-    plot_loss(run.run_dir, state.history, run.run_dir.name)
-    write_manifest(run.run_dir, run.resolved, summary)
+    if run.group is not None:
+        summary["world_size"] = run.group.world
+    if run.writes:
+        write_metrics(run.run_dir, state.history, summary)
+        plot_loss(run.run_dir, state.history, run.run_dir.name)
+        write_manifest(run.run_dir, run.resolved, summary)
     return summary

@@ -10,6 +10,10 @@ then holds about B / chunk * (chunk + T - 1) distinct frames instead of up to B 
 ``chunk = 1`` is plain shuffling and draws exactly the permutation the loop drew before chunking
 existed (``torch.randperm(S, generator=...)``). Either way every sample comes exactly once per epoch,
 and the order depends only on the generator's state (seeded, saved in ``last.pt`` for an exact resume).
+
+Several ranks (sgpred.training.distributed) draw the same permutation from the same generator and cut
+each global batch into contiguous slices, one per rank (``rank_share``): contiguous, so that a rank's
+samples keep the chunks' shared frames.
 """
 
 from __future__ import annotations
@@ -56,3 +60,13 @@ class EpochSampler:
         p = torch.randperm(len(self.sizes), generator=generator)
         idx, _ = _ranges(self.starts[p], self.sizes[p])
         return self.order[idx]
+
+
+def rank_share(rows: torch.Tensor, rank: int, world: int) -> tuple[torch.Tensor, float]:
+    """Rank ``rank``'s contiguous slice of the global batch ``rows`` (torch.tensor_split's blocks), and
+    its weight: 1, or 0 when the batch has fewer rows than ranks and the slice is empty; the rank then
+    trains on the batch's first row times zero, so that it still joins the gradient sum."""
+    part = torch.tensor_split(rows, world)[rank]
+    if len(part):
+        return part, 1.0
+    return rows[:1], 0.0

@@ -4,13 +4,19 @@
 Progress: the task ``train <run name>`` counts epochs (done = epochs finished, total = the maximum; status
 "N train / M val samples" at the start, then after each epoch
 "train L1 0.5123  val L1 0.4987  lr 1.0e-03  time 12.3 s", the epoch's wall time last), the task
-``batches`` counts the batches of the current epoch.
+``batches`` counts the batches of the current epoch. A sweep (several seeds, or a grid of options:
+``sgpred.training.sweep``) adds the task ``sweep``, counting finished runs (status: each run's outcome);
+run one at a time, its runs report their epochs and batches as above.
+
+Before its first epoch a run warns (the ``sgpred`` logger, once) when the machine's load average plus
+its threads exceed the cores (``sweep.load_warning``); a sweep warns once, for all its runs.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -22,11 +28,14 @@ from sgpred.workspace import Workspace
 BATCH_TASK = "batches"
 
 
-def progress_callbacks(progress: ProgressCallback) -> Callbacks:
-    """The loop's hooks reported as an epoch task and a batch task (see the module docstring)."""
+def progress_callbacks(progress: ProgressCallback, *, warn_load: bool = False) -> Callbacks:
+    """The loop's hooks reported as an epoch task and a batch task (see the module docstring);
+    ``warn_load``: warn at the start when the machine's load says the run's threads are oversubscribed."""
     seen: dict[str, Any] = {"task": "train", "epochs": None, "batches": None}
 
     def on_start(info: dict) -> None:
+        if warn_load:
+            _warn_load()
         seen.update(task=f"train {info['name']}", epochs=info["epochs"], batches=info["batches"])
         status = f"{info['train_samples']} train / {info['val_samples']} val samples"
         progress(seen["task"], info["start_epoch"], info["epochs"], status)
@@ -46,6 +55,18 @@ def progress_callbacks(progress: ProgressCallback) -> Callbacks:
     return Callbacks(on_start=on_start, on_batch=on_batch, on_epoch=on_epoch)
 
 
+def _warn_load() -> None:
+    """The load warning for a run about to train with the process's torch threads (set by the loop)."""
+    import torch
+
+    from sgpred.training.sweep import load_warning
+    from sgpred.workspace import log
+
+    message = load_warning(torch.get_num_threads())
+    if message:
+        log.warning(message)
+
+
 def train_stage(
     config: TrainConfig | None = None,
     *,
@@ -57,18 +78,58 @@ def train_stage(
     force: bool = False,
     progress: ProgressCallback | None = None,
     options: Mapping[str, Any] | None = None,
+    seeds: str | Sequence[int] | None = None,
+    sweep: Mapping[str, Sequence[Any]] | None = None,
+    workers: int = 1,
 ) -> StageResult:
-    """Train (or resume, or skip) one run; see ``sgpred.api.train``."""
+    """Train (or resume, or skip) one run, or each run of a sweep (``seeds``, ``sweep`` or the config
+    file's ``[sweep]`` table, ``workers`` runs at a time); see ``sgpred.api.train``."""
+    from sgpred.training.sweep import plan_sweep, run_sweep, sweep_spec
+
     start = time.perf_counter()
     ws = Workspace.of(workspace)
-    cfg = build_config(config_file, base=config, **dict(options or {}))
+    graphs_dir = Path(graphs) if graphs is not None else ws.graphs
+    runs_dir = Path(runs) if runs is not None else ws.runs
+    options = dict(options or {})
+    grid = sweep_spec(config_file, sweep, seeds, options)
+    if grid:
+        configs = plan_sweep(grid, base=config, config_file=config_file, options=options)
+        return run_sweep(
+            configs,
+            graphs=graphs_dir,
+            runs=runs_dir,
+            resume=resume,
+            force=force,
+            workers=workers,
+            sweep=grid,
+            progress=progress,
+        )
+    cfg = build_config(config_file, base=config, **options)
+    result = train_one(
+        cfg, graphs_dir, runs_dir, resume=resume, force=force, progress=progress, warn_load=True
+    )
+    return replace(result, elapsed_s=time.perf_counter() - start)
+
+
+def train_one(
+    cfg: TrainConfig,
+    graphs: Path,
+    runs: Path,
+    *,
+    resume: bool = False,
+    force: bool = False,
+    progress: ProgressCallback | None = None,
+    warn_load: bool = False,
+) -> StageResult:
+    """Train (or resume, or skip) the run of ``cfg`` (resolved) in ``runs``; its ``StageResult``."""
+    start = time.perf_counter()
     result = train(
         cfg,
-        Path(graphs) if graphs is not None else ws.graphs,
-        Path(runs) if runs is not None else ws.runs,
+        graphs,
+        runs,
         resume=resume,
         force=force,
-        callbacks=progress_callbacks(progress or no_progress),
+        callbacks=progress_callbacks(progress or no_progress, warn_load=warn_load),
     )
     return StageResult(
         stage="train",
