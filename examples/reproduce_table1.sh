@@ -13,6 +13,8 @@
 #   BATCH=       batch size; empty = sgpred's default (see docs/training.md), 1 = the paper exactly
 #   EVERY=1      keep every K-th target frame (train, baselines and eval all use the same)
 #   SEED=0       split and initialisation seed
+#   SEEDS=       several seeds, e.g. "0 1 2": every model is trained once per seed (runs <name>-seed<k>)
+#                and eval reports mean +- std over them (the scale run: EVERY=10 SEEDS="0 1 2")
 #   DEVICE=auto  auto | cpu | cuda
 #   WORKERS=1    processes for convert / build-graphs
 #   SGPRED=sgpred  the command to run (e.g. ".venv/bin/sgpred")
@@ -42,26 +44,41 @@ train_opts=(--epochs "$EPOCHS" --every "$EVERY" --device "$DEVICE" --dataset int
 if [ -n "${BATCH:-}" ]; then train_opts+=(--batch-size "$BATCH"); fi
 if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
 
-step() { printf '\n== %s (%s)\n' "$1" "$(date +%H:%M:%S)"; }
+# One seed: sgpred's default run names; several: <name>-seed<k> per seed (SEEDS).
+train_each_seed() {
+    local name=$1; shift
+    if [ -z "${SEEDS:-}" ]; then sg train "$@" "${train_opts[@]}"; return; fi
+    for s in $SEEDS; do sg train --name "$name-seed$s" --seed "$s" "$@" "${train_opts[@]}"; done
+}
+
+step() { printf '\n== %s (%s)\n' "$1" "$(date +%H:%M:%S)"; SECONDS=0; }
+took() { printf '== %s took %d s\n' "$1" "$SECONDS"; }
 
 step "convert"
 sg convert interaction "$DATA"
+took "convert"
 step "build-graphs"
 sg build-graphs
+took "build-graphs"
 step "baselines"
 sg baselines --dataset interaction --every "$EVERY"
+took "baselines"
 
 step "train Single Step"
-sg train --model single "${train_opts[@]}"
+train_each_seed single --model single
+took "train Single Step"
 step "train Single Step (no edge data)"
-sg train --model single --no-edge-data "${train_opts[@]}"
+train_each_seed single-noedge --model single --no-edge-data
+took "train Single Step (no edge data)"
 for T in 5 10 15; do
     step "train Recurrent$T"
-    sg train --model recurrent --seq "$T" "${train_opts[@]}"
+    train_each_seed "recurrent$T" --model recurrent --seq "$T"
+    took "train Recurrent$T"
 done
 
 step "eval"
 sg eval --report table --out "$WS/reports/table1.txt"
 sg eval --report markdown --out "$WS/reports/table1.md" > /dev/null
+took "eval"
 echo
 echo "Table 1: $WS/reports/table1.txt and $WS/reports/table1.md"
