@@ -34,7 +34,7 @@ class SynthResult:
     root: Path
     map_path: Path
     vehicle_file: Path
-    pedestrian_file: Path
+    pedestrian_file: Path | None  # None without pedestrians (INTERACTION has no file then, not an empty one)
     lanelets: dict[str, int]  # lanelet name -> id in the written map
     vehicles: int  # tracks written
     pedestrians: int
@@ -102,8 +102,9 @@ def generate_interaction(
 
 def _write_recording(
     folder: Path, k: int, rng: np.random.Generator, duration_s: float, vehicles: int, pedestrians: int
-) -> tuple[Path, Path, int, int, int, int]:
-    """One recording's two CSV files; returns (files, track counts, row counts)."""
+) -> tuple[Path, Path | None, int, int, int, int]:
+    """One recording's CSV files (the pedestrian one only with pedestrians); returns (files, track
+    counts, row counts)."""
     traffic = simulate(rng, duration_s, vehicles, pedestrians)
     veh = traffic.vehicles
     n = len(veh["frame_id"])
@@ -127,6 +128,8 @@ def _write_recording(
     )
     ped = traffic.pedestrians
     m = len(ped["frame_id"])
+    if m == 0:  # a header-only file is refused by convert, as a truncated recording would be
+        return vehicle_file, None, len(np.unique(veh["track_id"])), 0, n, 0
     pedestrian_file = folder / f"pedestrian_tracks_{k:03d}.csv"
     _write_csv(
         pedestrian_file,

@@ -177,3 +177,12 @@ def test_converts_like_a_real_recording(synth, tmp_path):
 def test_rejects_nonsense_sizes(tmp_path):
     with pytest.raises(ValueError):
         generate_interaction(Path(tmp_path), duration_s=0)
+
+
+def test_no_pedestrians_writes_no_pedestrian_file_and_converts(tmp_path, sgpred_cli):
+    """--pedestrians 0: no header-only pedestrian CSV (convert refuses those), and the recording converts."""
+    out = generate_interaction(tmp_path / "raw", seed=0, pedestrians=0, duration_s=10.0)
+    assert out.pedestrian_file is None and out.pedestrian_rows == 0
+    assert not list((tmp_path / "raw").rglob("pedestrian_tracks_*.csv"))
+    code, out_text, err = sgpred_cli("-w", tmp_path / "ws", "convert", "interaction", tmp_path / "raw")
+    assert code == 0, err
