@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sgpred.scene.matching import key_runs
 from sgpred.scene.relations import INT
 
 
@@ -64,9 +65,7 @@ def nearest_mask(
     group = (np.asarray(src, np.int64) * 3 + etype) * 3 + (np.asarray(side, np.int64) + 1)
     tie = reverse_distance(src, dst, etype, dist)
     order = np.lexsort((dst, -prob, tie, np.abs(dist), group))
-    gs = group[order]
-    start = np.flatnonzero(np.concatenate([[True], gs[1:] != gs[:-1]]))
-    size = np.diff(np.append(start, m))
+    start, size = key_runs(group[order])
     rank = np.arange(m) - np.repeat(start, size)
     keep[order[rank < k]] = True
     return keep

@@ -334,6 +334,13 @@ def _project(
     return agent[near], seg[near], t[near], dist[near], offset
 
 
+def key_runs(sorted_keys: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(start, size) of each run of equal values in ``sorted_keys`` (K,), a non-empty sorted array:
+    the groups that a per-group minimum (``np.minimum.reduceat(values, start)``) or rank works over."""
+    start = np.flatnonzero(np.concatenate([[True], sorted_keys[1:] != sorted_keys[:-1]]))
+    return start, np.diff(np.append(start, len(sorted_keys)))
+
+
 def _nearest_per_lane(
     agent: np.ndarray, lane: np.ndarray, seg: np.ndarray, dist: np.ndarray, num_lanes: int
 ) -> np.ndarray:
@@ -345,9 +352,7 @@ def _nearest_per_lane(
         return np.zeros(0, dtype=np.int64)
     key = agent * num_lanes + lane
     order = np.argsort(key, kind="stable")
-    key = key[order]
-    start = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
-    size = np.diff(np.append(start, len(key)))
+    start, size = key_runs(key[order])
     d, sg = dist[order], seg[order]
     nearest = d == np.repeat(np.minimum.reduceat(d, start), size)
     lowest = np.minimum.reduceat(np.where(nearest, sg, np.iinfo(sg.dtype).max), start)

@@ -33,6 +33,7 @@ from __future__ import annotations
 import re
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -90,15 +91,22 @@ class GraphsFolder:
             "edge_features": list(self.edge_features),
         }
 
+    @cached_property
+    def shard_names(self) -> dict[str, str]:
+        """scene -> the shard name its first index row gives (the scene itself without a ``shard``
+        column), in index order: made once, so that looking up a scene does not scan the index."""
+        first = self.index.drop_duplicates("scene")
+        names = first["shard"] if "shard" in first.columns else first["scene"]
+        return dict(zip(first["scene"].tolist(), names.astype(str).tolist(), strict=True))
+
     def shard_path(self, scene: str) -> Path:
-        rows = self.index[self.index["scene"] == scene]
-        if rows.empty:
-            known = sorted(self.index["scene"].unique().tolist())
+        name = self.shard_names.get(scene)
+        if name is None:
+            known = sorted(self.shard_names)
             hint = ", ".join(known[:5]) + (" ..." if len(known) > 5 else "")
             raise DataError(
                 f"no scene {scene!r} in the graphs (known: {hint})", path=self.root / "index.parquet"
             )
-        name = str(rows["shard"].iloc[0]) if "shard" in rows.columns else scene
         if not name.endswith(".pt"):
             name = f"shards/{name}.pt"
         return self.root / name
@@ -116,7 +124,7 @@ class GraphsFolder:
 
     def part(self, entry: str) -> GraphShard:
         """The shard of a split entry: a whole scene, or a block ``scene@first:last`` of its frames."""
-        scene, frames = parse_part(entry, self.index["scene"].unique())
+        scene, frames = parse_part(entry, self.shard_names)
         shard = self.shard(scene)
         return shard if frames is None else frame_block(shard, *frames)
 

@@ -46,7 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sgpred.lanes.graph import ConflictKind, LaneGraph
-from sgpred.scene.matching import LaneMatches
+from sgpred.scene.matching import LaneMatches, key_runs
 
 LON, LAT, INT = 0, 1, 2
 RELATION_TYPES: tuple[str, ...] = ("lon", "lat", "int")
@@ -518,9 +518,7 @@ def _best_per_key(key: np.ndarray, prob: np.ndarray, absd: np.ndarray) -> np.nda
     if len(key) == 0:
         return np.zeros(0, dtype=np.int64)
     order = np.argsort(key, kind="stable")
-    ks = key[order]
-    start = np.flatnonzero(np.concatenate([[True], ks[1:] != ks[:-1]]))
-    size = np.diff(np.append(start, len(ks)))
+    start, size = key_runs(key[order])
     p, a = prob[order], absd[order]
     best = p == np.repeat(np.maximum.reduceat(p, start), size)
     best &= a == np.repeat(np.minimum.reduceat(np.where(best, a, np.inf), start), size)

@@ -110,8 +110,7 @@ def store_key(folder: GraphsFolder, scenes: list[str]) -> tuple[str, str]:
         "scenes": list(scenes),
     }
     name = f"{root.name}-{hashlib.sha256(json.dumps(what).encode()).hexdigest()[:20]}"
-    known = folder.index["scene"].unique()
-    shards = sorted({parse_part(entry, known)[0] for entry in scenes})
+    shards = sorted({parse_part(entry, folder.shard_names)[0] for entry in scenes})
     body = {
         "name": name,
         "graphs": str(root.resolve()),
