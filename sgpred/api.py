@@ -146,6 +146,8 @@ def build_graphs(
     lat_change_only: bool = False,
     allow_missing_maps: bool = False,
     k_nearest: int | None = None,
+    horizons: str | Sequence[float] | None = None,
+    lateral: bool = False,
     force: bool = False,
     workers: int = 1,
     executor: str | None = None,
@@ -160,13 +162,16 @@ def build_graphs(
     size, lanes, ego, lane_position); ``lat_change_only``: lat only where a lane change is allowed;
     ``allow_missing_maps``: infer lanes from the tracks where a map is missing or broken (else an
     error); ``k_nearest``: keep per node and relation type only the k nearest relations (None: all;
-    see sgpred.scene.density). ``counts``: scenes, graphs, nodes, edges (and per type), labelled,
+    see sgpred.scene.density); ``horizons`` (seconds, "0.5,1,2,3") and ``lateral``: extra label
+    columns, the speed change at each horizon and the 2-D acceleration in the participant's frame
+    (sgpred.scene.targets; default none). ``counts``: scenes, graphs, nodes, edges (and per type), labelled,
     matching counts and ``by_location`` (with ``k_nearest``, ``edges_found`` before thinning);
     ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
     """
     from sgpred.executor import engine_scope
     from sgpred.scene.build import BuildParams, node_feature_groups
     from sgpred.scene.stage import run_build_graphs
+    from sgpred.scene.targets import parse_horizons
 
     params = BuildParams(
         max_distance=max_distance,
@@ -175,6 +180,8 @@ def build_graphs(
         node_features=node_feature_groups(node_features),
         allow_missing_maps=allow_missing_maps,
         k_nearest=k_nearest,
+        horizons=parse_horizons(horizons),
+        lateral=lateral,
     )
     ws = Workspace.of(workspace)
     with engine_scope(executor):
@@ -324,7 +331,7 @@ def evaluate(
     workspace: WorkspaceLike = None,
     runs_dir: str | Path | None = None,
     graphs: str | Path | None = None,
-    split: str = "test",
+    split: str = "auto",
     report: str = "table",
     out: str | Path | None = None,
     by_type: bool = False,
@@ -333,6 +340,8 @@ def evaluate(
     cache: bool = True,
     include_unfinished: bool = False,
     per_seed: bool = False,
+    bootstrap: int = 1000,
+    ci: float = 0.95,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
@@ -341,7 +350,10 @@ def evaluate(
 
     ``runs``: run names (in ``runs_dir``, default WORKSPACE/runs) or folders; default every run there.
     Each is scored on the graphs it was trained on (or ``graphs``) and compared with the baselines of
-    the very same nodes (stored ones, else fit in memory, with a warning). ``report``: table, markdown,
+    the very same nodes (stored ones, else fit in memory, with a warning). ``graphs`` of another
+    workspace (none of a run's scenes there): ``split`` auto / all scores all their scenes, test their
+    own test split; Zero and Mean (train) are fit on the run's own training split
+    (sgpred.evaluation.other_data); ``split`` auto is test otherwise. ``report``: table, markdown,
     csv or json, written to ``out`` or WORKSPACE/reports/table1.<ext> (a table only to ``out``);
     ``by_type``: rows per agent type and ego / others; ``reference``: auto (the better of Zero and
     Mean (train)), zero or mean-train; ``cache``: reuse predictions in WORKSPACE/cache/eval; ``device``:
@@ -351,6 +363,7 @@ def evaluate(
     table; ``counts``: models, baselines, graphs, prediction_s, cached, graphs_per_s (and _wall).
     Runs that differ only in their seed are one row, mean ± std over the seeds (``per_seed``: their
     per-seed rows follow it in table / markdown / csv; json holds both, ``per_seed_rows``).
+    ``bootstrap``: each row's L1 ``ci`` interval from that many resamples of the test scenes (0: none).
     ``workers`` / ``executor``: model runs predicted side by side, each a unit (as ``build_graphs``'s)
     with cores / ``workers`` torch threads; the engine does not change the report or the cache.
     """
@@ -366,6 +379,8 @@ def evaluate(
         cache=cache,
         include_unfinished=include_unfinished,
         per_seed=per_seed,
+        bootstrap=bootstrap,
+        ci=ci,
     )
     names = [str(r) for r in runs]
     with engine_scope(executor):

@@ -23,22 +23,41 @@ Examples:
 
   sgpred eval --report markdown --out table1.md
 
+  sgpred eval --report ablation   (per model: all relations, each relation dropped / alone, no edges, no edge data)
+
 L1 and MSE (m/s², m²/s⁴) over the predicted nodes, FDE_3 = |a - a_label| * 3² / 2 (m), node counts, and the improvement over the better of Zero and Mean (train), computed on each model's own nodes. Mean (the test labels' mean, as the paper) is shown, flagged, and never the reference.
 
-markdown / csv / json are written to --out or WORKSPACE/reports/table1.<ext>; --out - writes the report (any format) to standard output and nothing else there.
+markdown / csv / json are written to --out or WORKSPACE/reports/table1.<ext> (ablation-markdown / -csv / -json to reports/ablation.<ext>; ablation, the plain ablation tables, is printed); --out - writes the report (any format) to standard output and nothing else there.
 
 Unfinished (interrupted) runs are left out, with a note, unless --include-unfinished (their rows are then marked).
+
+--graphs OTHER/graphs of another workspace (none of a run's scenes there) scores the runs on other data: all its scenes (--split all, the default there) or its own test split (--split test: the run's split rule applied to OTHER, e.g. its official validation list); Zero and Mean (train) are fit on each run's own training split, and the rows say which data trained and tested them.
 """
 
 RunNames = Annotated[
     list[str] | None, typer.Argument(help="Run names or folders  [default: every run in WORKSPACE/runs]")
 ]
 GraphsOpt = Annotated[
-    Path | None, typer.Option("--graphs", help="Graphs folder  [default: the graphs each run used]")
+    Path | None,
+    typer.Option(
+        "--graphs",
+        help="Graphs folder  [default: the graphs each run used]; another workspace's: score the runs there",
+    ),
 ]
 RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-SplitOpt = Annotated[str, typer.Option("--split", help="train | val | test")]
-ReportOpt = Annotated[str, typer.Option("--report", "-r", help="table | markdown | csv | json")]
+SplitOpt = Annotated[
+    str,
+    typer.Option("--split", help="train | val | test | all (other data)  [default: test; all on other data]"),
+]
+ReportOpt = Annotated[
+    str,
+    typer.Option(
+        "--report",
+        "-r",
+        help="table | markdown | csv | json | horizons | lateral | ablation (per model, each ablated "
+        "relation / factor a row; ablation-markdown, -csv, -json: WORKSPACE/reports/ablation.<ext>)",
+    ),
+]
 OutOpt = Annotated[
     Path | None,
     typer.Option("--out", "-o", help="Write the report here (table: also printed); - = standard output."),
@@ -54,6 +73,10 @@ PerSeedOpt = Annotated[
     bool,
     typer.Option("--per-seed", help="Under each mean ± std row of seed siblings, each seed's row."),
 ]
+BootstrapOpt = Annotated[
+    int, typer.Option("--bootstrap", help="Resamples of the test scenes for each row's L1 interval; 0: none.")
+]
+CiOpt = Annotated[float, typer.Option("--ci", help="The L1 interval's level, between 0 and 1.")]
 ReferenceOpt = Annotated[
     str,
     typer.Option(
@@ -78,7 +101,7 @@ def eval_command(
     run: RunNames = None,
     graphs: GraphsOpt = None,
     runs: RunsOpt = None,
-    split: SplitOpt = "test",
+    split: SplitOpt = "auto",
     report: ReportOpt = "table",
     out: OutOpt = None,
     by_type: ByTypeOpt = False,
@@ -87,6 +110,8 @@ def eval_command(
     no_cache: NoCacheOpt = False,
     include_unfinished: UnfinishedOpt = False,
     per_seed: PerSeedOpt = False,
+    bootstrap: BootstrapOpt = 1000,
+    ci: CiOpt = 0.95,
 ) -> None:
     from sgpred import api
     from sgpred.cli._common import record_result, reserve_stdout, state
@@ -109,6 +134,8 @@ def eval_command(
             cache=not no_cache,
             include_unfinished=include_unfinished,
             per_seed=per_seed,
+            bootstrap=bootstrap,
+            ci=ci,
             workers=st.workers,
             progress=progress,
         )
@@ -121,7 +148,7 @@ def eval_command(
         record_result(result)
         return
     typer.echo(result.info["table"], nl=False)
-    _show(result, split)
+    _show(result, result.info["evaluation"].split)  # auto resolved
 
 
 @contextlib.contextmanager

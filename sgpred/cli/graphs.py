@@ -16,6 +16,7 @@ EPILOG = (
     "  sgpred -j 2 build-graphs --max-distance 80 --node-features type,speed,heading --force\n\n"
     "  sgpred build-graphs --tracks work/tracks-dedup --out work/graphs-50m\n\n"
     "  sgpred build-graphs --k-nearest 1 --out work/graphs-k1\n\n"
+    "  sgpred build-graphs --horizons 0.5,1,2,3 --lateral --out work/graphs-targets\n\n"
     "Reads WORKSPACE/tracks-dedup when present, else WORKSPACE/tracks. Per frame: vehicles and bicycles\n"
     "matched to lanes, lon / lat / int relations within --max-distance, label a = dv / 1 s.\n"
     "Node feature groups: type, speed, heading, velocity, size, lanes, ego, lane_position.\n"
@@ -56,6 +57,22 @@ KNearestOpt = Annotated[
         "lat: per side; int: the nearest conflict). Default: all.",
     ),
 ]
+HorizonsOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--horizons",
+        help="Extra label columns a@h: the speed change over each horizon, in seconds (e.g. 0.5,1,2,3; "
+        "each a whole number of frames). Default: none (y stays the 1-s label).",
+    ),
+]
+LateralOpt = Annotated[
+    bool,
+    typer.Option(
+        "--lateral",
+        help="Also the 2-D acceleration in the participant's frame (a_lon@h, a_lat@h per horizon; "
+        "1 s without --horizons) and the recorded future displacement, for ADE / FDE.",
+    ),
+]
 ForceOpt = Annotated[
     bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
 ]
@@ -71,6 +88,8 @@ def build_graphs_command(
     lat_change_only: LatChangeOnlyOpt = False,
     allow_missing_maps: AllowMissingMapsOpt = False,
     k_nearest: KNearestOpt = None,
+    horizons: HorizonsOpt = None,
+    lateral: LateralOpt = False,
     force: ForceOpt = False,
 ) -> None:
     """Build the scene graphs: nodes, lon/lat/int edges with probability and distance, labels."""
@@ -89,6 +108,8 @@ def build_graphs_command(
             lat_change_only=lat_change_only,
             allow_missing_maps=allow_missing_maps,
             k_nearest=k_nearest,
+            horizons=horizons,
+            lateral=lateral,
             force=force,
             workers=st.workers,
             progress=progress,

@@ -19,6 +19,8 @@ Examples:
 
   sgpred train --model single --no-edge-data
 
+  sgpred train --model single --relations lon,int   (the lat edges removed: run single-rel-lon-int)
+
   sgpred train --model recurrent --seq 15
 
   sgpred train --config my.toml --lr 3e-4 --name my-run
@@ -60,6 +62,30 @@ Stride = Annotated[
 NoEdgeData = Annotated[
     bool, typer.Option("--no-edge-data", help="Ablation: all edge attributes set to zero.")
 ]
+Relations = Annotated[
+    str | None,
+    typer.Option(
+        "--relations",
+        help="Ablation: keep only these edge types, e.g. lon,int (of lon, lat, int), or none for no edges "
+        "at all; the others are removed from the graphs  [default: all]",
+    ),
+]
+Horizon = Annotated[
+    str | None,
+    typer.Option(
+        "--horizon",
+        help="Train on the graphs' label column a@H (seconds, one of build-graphs --horizons) instead of "
+        "the 1-s label, or all: one output per horizon  [default: the paper's 1-s y]",
+    ),
+]
+Lateral = Annotated[
+    bool,
+    typer.Option(
+        "--lateral",
+        help="Predict the acceleration in the participant's frame: a_lon and a_lat (graphs built with "
+        "--lateral; with --horizon all, every horizon x component)",
+    ),
+]
 Steps = Annotated[int | None, typer.Option("--steps", help="Message-passing steps  [default: 1]")]
 Conv = Annotated[
     str | None,
@@ -77,6 +103,14 @@ BatchSize = Annotated[
     ),
 ]
 BatchChunk = Annotated[int | None, typer.Option("--batch-chunk", help=CHUNK_HELP)]
+Order = Annotated[
+    str | None,
+    typer.Option(
+        "--order",
+        help="random | block: windows of shuffled blocks of consecutive samples, for a flat store larger "
+        "than memory (docs/training.md)  [default: random]",
+    ),
+]
 Epochs = Annotated[int | None, typer.Option("--epochs", help="Maximum epochs  [default: 200]")]
 Lr = Annotated[float | None, typer.Option("--lr", help="Adam learning rate  [default: 1e-3]")]
 Patience = Annotated[
@@ -156,10 +190,14 @@ def train_command(
     seq: Seq = None,
     stride: Stride = None,
     no_edge_data: NoEdgeData = False,
+    relations: Relations = None,
+    horizon: Horizon = None,
+    lateral: Lateral = False,
     steps: Steps = None,
     conv: Conv = None,
     batch_size: BatchSize = None,
     batch_chunk: BatchChunk = None,
+    order: Order = None,
     epochs: Epochs = None,
     lr: Lr = None,
     patience: Patience = None,
@@ -187,6 +225,7 @@ def train_command(
     st = state(ctx)
     options = {key: given[key] for key in TRAIN_OPTIONS}
     options["edge_data"] = False if no_edge_data else None
+    options["lateral"] = True if lateral else None  # a flag left out keeps the config file's value
     if seeds is None or seed is not None:  # (--seed beside --seeds: refused by the API)
         options["seed"] = st.seed if seed is None else seed  # the global --seed beats the config file's
     if fractions is not None:
@@ -211,6 +250,7 @@ TRAIN_OPTIONS = (
     "conv",
     "batch_size",
     "batch_chunk",
+    "order",
     "epochs",
     "lr",
     "patience",
@@ -218,6 +258,8 @@ TRAIN_OPTIONS = (
     "target",
     "dataset",
     "split_by",
+    "relations",
+    "horizon",
     "device",
     "threads",
     "log",

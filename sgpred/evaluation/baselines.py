@@ -117,6 +117,7 @@ def target_nodes(
     part: str = "given",
     columns: Sequence[str] | None = None,
     flats: FlatCache | None = None,
+    label: str | None = None,
 ) -> pd.DataFrame:
     """The labelled target nodes of ``scenes`` (scene ids or blocks ``scene@first:last``): KEY_COLUMNS +
     agent_type, is_ego, label (one row per node; ``columns``: only these). ``part``: the split's name,
@@ -139,6 +140,10 @@ def target_nodes(
     if not scenes:
         raise DataError(f"the {part} split has no scenes", path=folder.root)
     flat = flats.load(folder, list(scenes))
+    if label is not None:  # a run on a label column of the graphs (train --horizon / --lateral)
+        from sgpred.training.data import select_labels
+
+        flat = select_labels(flat, [label])
     samples = make_samples(flat, seq=1, every=every, target=target)
     gids = samples.seq[:, -1]
     starts, ends = flat.node_ptr[gids], flat.node_ptr[gids + 1]
@@ -166,14 +171,16 @@ class NodeTables:
         every: int,
         part: str = "given",
         columns: Sequence[str] | None = None,
+        label: str | None = None,
     ) -> pd.DataFrame:
         """``target_nodes(...)`` of these arguments, made on the first call."""
         wanted = None if columns is None else tuple(columns)
-        key = (str(Path(graphs_dir).resolve()), tuple(scenes), str(target), int(every), wanted)
+        key = (str(Path(graphs_dir).resolve()), tuple(scenes), str(target), int(every), wanted, label)
         if key not in self.tables:
             self.tables[key] = target_nodes(
-                graphs_dir, scenes, target=target, every=every, part=part, columns=wanted, flats=self.flats
-            )
+                graphs_dir, scenes, target=target, every=every, part=part, columns=wanted, flats=self.flats,
+                label=label,
+            )  # fmt: skip
         return self.tables[key]
 
 
@@ -211,6 +218,7 @@ class Selection:
     target: str
     every: int
     source: str  # where the split came from: "seed <n>" or "run <name>"
+    label: str | None = None  # the graphs' label column a run trains on (train --horizon), None: y
 
     def nodes(
         self,
@@ -222,13 +230,15 @@ class Selection:
     ) -> pd.DataFrame:
         """The target nodes of one part of the split (``target_nodes``; ``columns``: only these)."""
         return (tables or NodeTables()).get(
-            graphs_dir, self.split[part], target=self.target, every=self.every, part=part, columns=columns
-        )
+            graphs_dir, self.split[part], target=self.target, every=self.every, part=part, columns=columns,
+            label=self.label,
+        )  # fmt: skip
 
-    def identity(self) -> tuple[str, str, str, int]:
+    def identity(self) -> tuple:
         """What must agree for a model and a baseline to score the same nodes (val does not matter)."""
         parts = {k: self.split.get(k, []) for k in ("train", "test")}
-        return (self.dataset, split_digest(parts), self.target, self.every)
+        ident = (self.dataset, split_digest(parts), self.target, self.every)
+        return ident if self.label is None else (*ident, self.label)
 
 
 def default_selections(
@@ -274,6 +284,7 @@ def selection_of_run(run_dir: str | Path, config: Mapping[str, Any] | None = Non
         str(config["target_resolved"]),
         int(config["train"].get("every", 1)),
         f"run {Path(run_dir).name}",
+        (config.get("labels") or {}).get("primary"),  # train --horizon / --lateral: its label column
     )
 
 

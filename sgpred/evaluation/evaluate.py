@@ -14,6 +14,9 @@ baselines are fit in memory on that run's own split and selection, and a note sa
 shows that set separately. So the improvement of a model is never computed against a different test set.
 A stored baseline that can no longer be scored (its graphs moved, or rebuilt without its scenes) is
 skipped with a note, for the same reason.
+
+On another workspace's graphs (``graphs_dir`` sharing none of a run's scenes: other data), a run scores
+their scenes and its baselines are fit on its own training split instead (``other_data``).
 """
 
 from __future__ import annotations
@@ -49,19 +52,33 @@ from sgpred.evaluation.baselines import (
     predict_baseline,
     selection_of_run,
 )
+from sgpred.evaluation.other_data import (
+    AUTO,
+    OtherData,
+    foreign,
+    plan_other,
+    trained_label,
+    transfer_constants,
+)
 from sgpred.evaluation.report import RunResult, display_model_name
 from sgpred.results import ProgressCallback, no_progress
-from sgpred.training.predict import FlatCache, load_run_config
+from sgpred.training.predict import FlatCache, load_run_config, load_run_split
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")
+EVAL_SPLITS = (AUTO, *SPLITS, "all")  # auto: test, or all on other data; all: other data only
 
 
 def check_split(split: str) -> str:
-    """``split`` if it is one eval scores (train, val, test)."""
-    if split not in SPLITS:
-        raise OptionError("split", f"must be train, val or test, not {split!r}")
+    """``split`` if it is one eval scores (auto, train, val, test, all; ``sgpred.evaluation.other_data``)."""
+    if split not in EVAL_SPLITS:
+        raise OptionError("split", f"must be auto, train, val, test or all, not {split!r}")
     return split
+
+
+def own_split(split: str) -> str:
+    """The split of a run's own graphs that ``split`` asks for (auto: test)."""
+    return "test" if split == AUTO else split
 
 
 @dataclass
@@ -297,6 +314,8 @@ class _PredictJob:
     solo: bool  # eval -j 1
     keep_split: bool  # another job reads the same split: a worker keeps it for the next
     driver: int = field(default_factory=os.getpid)
+    scenes: tuple[str, ...] | None = None  # other data: the scenes scored (else the run's split's)
+    cache_split: str | None = None  # other data: its cache entry's split name (OtherData.cache_split)
 
     @property
     def unit_name(self) -> str:
@@ -325,6 +344,8 @@ def _call(fn: Predictor, job: _PredictJob, stats: dict) -> pd.DataFrame:
         kwargs["stats"] = stats
     if "flats" in params:
         kwargs["flats"] = _FLATS
+    if job.scenes is not None:  # other data (predict_run takes the scenes)
+        kwargs["scenes"] = list(job.scenes)
     return fn(job.run_dir, **kwargs)
 
 
@@ -345,7 +366,7 @@ def predict_unit(job: _PredictJob) -> _Predicted:
     seconds = float(stats.get("seconds", wall))
     meta = {"seconds": seconds, "wall": wall}
     if job.cache_dir is not None and job.key is not None:
-        path = cache.save(job.cache_dir, job.run_dir, job.split, job.key, preds, meta)
+        path = cache.save(job.cache_dir, job.run_dir, job.cache_split or job.split, job.key, preds, meta)
         return _Predicted(seconds, wall, path, preds if in_driver else None)
     if in_driver or job.scratch is None:
         return _Predicted(seconds, wall, None, preds)
@@ -394,6 +415,15 @@ class _ModelScoring:
     cache_dir: Path | None
     workers: int
     scratch: Path | None  # for the tables that workers do not cache
+    others: dict[Path, OtherData] = field(default_factory=dict)  # the runs scored on other data
+
+    def split_of(self, path: Path) -> str:
+        """The split a run is scored on (other data: all or test of OTHER)."""
+        return self.others[path].split if path in self.others else self.split
+
+    def cache_split(self, path: Path) -> str:
+        """The split name of a run's cache entry (other data: one per graphs scored)."""
+        return self.others[path].cache_split if path in self.others else self.split
 
     def where(self, config: dict[str, Any]) -> Path:
         """The graphs a run is scored on: eval's ``graphs``, else the ones it was trained on."""
@@ -403,17 +433,17 @@ class _ModelScoring:
         """The run's cache key (None: no cache, or an input missing)."""
         if self.cache_dir is None:
             return None
-        return cache.prediction_key(path, self.where(config), self.split, self.device)
+        return cache.prediction_key(path, self.where(config), self.cache_split(path), self.device)
 
     def jobs(self, misses: Sequence[Path], configs: dict[Path, dict[str, Any]]) -> list[_PredictJob]:
         """One job per run to predict; runs on the same split tell their worker to keep it."""
-        splits = [_split_key(p, self.where(configs[p]), self.split) for p in misses]
+        splits = [self._split_key(p, configs[p]) for p in misses]
         threads = worker_threads(self.workers)
         return [
             _PredictJob(
                 p,
                 self.graphs,
-                self.split,
+                self.split_of(p),
                 self.device,
                 self.predict,
                 self.cache_dir,
@@ -422,9 +452,17 @@ class _ModelScoring:
                 threads,
                 self.workers == 1,
                 splits.count(splits[k]) > 1,
+                scenes=self.others[p].scenes if p in self.others else None,
+                cache_split=self.others[p].cache_split if p in self.others else None,
             )
             for k, p in enumerate(misses)
         ]
+
+    def _split_key(self, path: Path, config: dict[str, Any]) -> tuple:
+        other = self.others.get(path)
+        if other is None:
+            return _split_key(path, self.where(config), self.split)
+        return (str(other.graphs.resolve()), other.scenes)
 
 
 def _split_key(run_dir: Path, graphs: Path, split: str) -> tuple:
@@ -455,7 +493,7 @@ def _cached(scoring: _ModelScoring, path: Path, config: dict[str, Any]) -> RunRe
     hit = (
         None
         if key is None or scoring.cache_dir is None
-        else cache.load(scoring.cache_dir, path, scoring.split, key)
+        else cache.load(scoring.cache_dir, path, scoring.cache_split(path), key)
     )
     if hit is None:
         return None
@@ -521,6 +559,113 @@ def _match_baselines(
     return entry
 
 
+def _other_set(
+    result: RunResult,
+    path: Path,
+    config: dict[str, Any],
+    other: OtherData,
+    sets: dict[tuple, _BaselineSet],
+    ev: Evaluation,
+    tables: NodeTables,
+) -> _BaselineSet:
+    """The baselines of a run scored on other data: Zero and Mean (train) fit on the run's own training
+    split (the graphs it was trained on), Mean on the labels scored; shared by runs with one selection."""
+    sel = selection_of_run(path, config)
+    own = Path(config["graphs"]["path"])
+    key = ("other", *sel.identity(), str(own), str(other.graphs.resolve()), other.scenes)
+    entry = sets.get(key)
+    if entry is None:
+        entry = sets[key] = _fit_other(own, sel, other, path.name, tables)
+        ev.notes.append(
+            f"{path.name}: scored on other data ({other.label}); Zero and Mean (train) fit on its own "
+            f"training split ({trained_label(own, sel.split.get('train', []))}), Mean on the labels scored"
+        )
+    if not _same_nodes(result.preds, entry.nodes):
+        raise DataError("its predictions are not on the target nodes of the scenes scored", path=path)
+    return entry
+
+
+def _fit_other(
+    own: Path, sel: Selection, other: OtherData, run_name: str, tables: NodeTables
+) -> _BaselineSet:
+    """The three baselines for a run on other data (``other_data.transfer_constants``), labelled."""
+    if not own.is_dir():
+        raise DataError(
+            "Mean (train) is fit on the run's training split of the graphs it was trained on, which are "
+            "not there",
+            path=own,
+        )
+    train = sel.nodes(own, "train", columns=MEAN_COLUMNS, tables=tables)
+    test = tables.get(other.graphs, other.scenes, target=sel.target, every=sel.every, part=other.split)
+    consts = transfer_constants(train, test)
+    trained = {
+        "zero": "nothing (a constant 0)",
+        "mean": "its test labels (peeks)",
+        "mean-train": trained_label(own, sel.split.get("train", [])),
+    }
+    results = {
+        b.key: RunResult(
+            f"refit for {run_name}",
+            b.name,
+            "baseline",
+            apply_constant(test, consts[b.key]),
+            0.0,
+            b.key,
+            consts[b.key],
+            set_label=f"refit for {run_name}",
+            trained_on=trained[b.key],
+            tested_on=other.label,
+        )
+        for b in BASELINES
+    }
+    return _BaselineSet(sel, results, stored=False)
+
+
+def _plan_others(
+    model_dirs: Sequence[Path], configs: dict[Path, dict[str, Any]], graphs: Path | None, split: str
+) -> dict[Path, OtherData]:
+    """The runs that ``graphs`` are other data for (none of their scenes there), with what they score;
+    ``split`` all is refused for a run on its own graphs (and without graphs)."""
+    wrong = OptionError(
+        "split", "all scores every scene of other data (graphs that share none of a run's scenes) only"
+    )
+    if graphs is None or not model_dirs:
+        if split == "all":
+            raise wrong
+        return {}
+    from sgpred.scene.reader import check_same_layout
+
+    folder = _FLATS.open(graphs)
+    have = set(folder.index["scene"].astype(str).unique())
+    out = {}
+    for path in model_dirs:
+        check_same_layout(folder, configs[path]["graphs"], what=f"run {path.name}")  # predict_run's, early
+        if foreign(load_run_split(path), have, what=f"run {path.name}", path=graphs):
+            out[path] = plan_other(folder, configs[path], split)
+        elif split == "all":
+            raise wrong
+    return out
+
+
+def _own_baselines(base_dirs: Sequence[Path], graphs: Path | None, split: str) -> list[Path]:
+    """The stored baselines to score: all on their own graphs; on ``graphs``, those not of other data
+    (their scenes there; scenes of none of them: other data gets baselines refit per run)."""
+    if graphs is None:
+        return list(base_dirs)
+    if split == "all":
+        return []
+    have = set(_FLATS.open(graphs).index["scene"].astype(str).unique())
+    keep = []
+    for path in base_dirs:
+        try:
+            if foreign(load_run_split(path), have, what=path.name, path=graphs):
+                continue
+        except SgpredError:  # scoring it says what is wrong (a note)
+            pass
+        keep.append(path)
+    return keep
+
+
 def _shown_baselines(sets: dict[tuple, _BaselineSet]) -> list[RunResult]:
     """The sets paired with a model, and the stored sets of datasets that no model covers."""
     covered = {s.selection.dataset for s in sets.values() if s.used}
@@ -533,7 +678,7 @@ def evaluate(
     names: Sequence[str] = (),
     *,
     graphs_dir: str | Path | None = None,
-    split: str = "test",
+    split: str = "auto",
     device: str = "cpu",
     predict: Predictor | None = None,
     progress: ProgressCallback | None = None,
@@ -552,10 +697,14 @@ def evaluate(
     unit with cores / ``workers`` torch threads whose table goes to ``cache_dir`` (else, from a worker,
     to a temporary folder in ``scratch_dir``); the outputs do not depend on the engine. Each split is
     read once per process and shared by the runs and baselines there.
+
+    ``graphs_dir`` that share none of a run's scenes are other data (``sgpred.evaluation.other_data``):
+    the run scores their scenes (``split`` auto / all) or their test split (test) against baselines
+    fit on its own training split; ``split`` auto is test on a run's own graphs.
     """
     check_split(split)
     runs_dir = Path(runs_dir)
-    ev = Evaluation([], split)
+    ev = Evaluation([], own_split(split))
     base_dirs, model_dirs = _split_runs(runs_dir, names)
     configs = _model_configs(model_dirs)
     if not include_unfinished:
@@ -567,15 +716,24 @@ def evaluate(
         predict = predict_run
     graphs = None if graphs_dir is None else Path(graphs_dir)
     cache_path = None if cache_dir is None else Path(cache_dir)
-    score = _Scorer(graphs, split, device, progress or no_progress, len(base_dirs) + len(model_dirs))
     tables = NodeTables(flats=_FLATS)
     try:
+        others = _plan_others(model_dirs, configs, graphs, split)
+        base_dirs = _own_baselines(base_dirs, graphs, split)
+        score = _Scorer(graphs, ev.split, device, progress or no_progress, len(base_dirs) + len(model_dirs))
         with _scratch(scratch_dir, bool(model_dirs) and _out_of_process(workers)) as scratch:
-            scoring = _ModelScoring(graphs, split, device, predict, cache_path, workers, scratch)
+            scoring = _ModelScoring(graphs, ev.split, device, predict, cache_path, workers, scratch, others)
             sets = _score_stored_baselines(base_dirs, score, ev, tables)
             for path, result in _score_models(model_dirs, configs, scoring, score):
                 config = configs[path]
-                entry = _match_baselines(result, path, config, scoring.where(config), sets, ev, tables)
+                if path in others:
+                    entry = _other_set(result, path, config, others[path], sets, ev, tables)
+                    result.trained_on, result.tested_on = (
+                        entry.results["mean-train"].trained_on,
+                        others[path].label,
+                    )
+                else:
+                    entry = _match_baselines(result, path, config, scoring.where(config), sets, ev, tables)
                 entry.used = True
                 result.refs = {k: v.constant for k, v in entry.results.items()}
                 result.set_label = next(iter(entry.results.values())).set_label  # its baselines' set
@@ -583,9 +741,16 @@ def evaluate(
     finally:
         _FLATS.clear()  # eval's splits go with it
     ev.results.extend(_shown_baselines(sets))
+    ev.split = _split_label([others.get(p) for p in model_dirs], ev.split)
     if not ev.results:
         raise DataError("nothing to evaluate: no model runs and no baselines", path=runs_dir)
     return ev
+
+
+def _split_label(others: Sequence[OtherData | None], own: str) -> str:
+    """The split the report names: the runs' (own: ``own``; other data: all / test), "a / b" if mixed."""
+    names = list(dict.fromkeys(own if o is None else o.split for o in others)) or [own]
+    return " / ".join(names)
 
 
 def _out_of_process(workers: int) -> bool:

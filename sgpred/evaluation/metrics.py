@@ -136,3 +136,35 @@ class MetricAccumulator:
         order += sorted(k for k in self._sums if k.startswith(TYPE_PREFIX))
         order += [k for k in (EGO, OTHERS) if k in self._sums]
         return {k: self._sums[k].metrics(self.horizon_s) for k in order if k in self._sums}
+
+
+# --------------------------------------------------------------- horizons and displacement (beyond the paper)
+
+
+def horizon_metrics(pred: np.ndarray, label: np.ndarray, horizon_s: float) -> Metrics:
+    """L1, MSE and FDE_h = L1 * h^2 / 2 of one label column at horizon ``horizon_s`` (the paper's FDE
+    formula at that horizon: a constant acceleration error held for h seconds). ``fde3`` holds FDE_h."""
+    e = _errors(pred, label)
+    return Sums(int(e.size), float(np.abs(e).sum()), float(np.square(e).sum())).metrics(horizon_s)
+
+
+def integrate_displacement(
+    speed: np.ndarray, a_lon: np.ndarray, a_lat: np.ndarray, taus: np.ndarray
+) -> np.ndarray:
+    """(N, S, 2) displacement in the participant's frame at times ``taus`` (S,) s under a constant
+    acceleration (a_lon, a_lat) from the velocity (speed, 0): p(tau) = v_0 tau + a tau^2 / 2."""
+    tau = np.asarray(taus, dtype=np.float64)[None, :]
+    speed, a_lon, a_lat = (np.asarray(v, dtype=np.float64).reshape(-1, 1) for v in (speed, a_lon, a_lat))
+    along = speed * tau + a_lon * tau**2 / 2.0
+    left = np.broadcast_to(a_lat * tau**2 / 2.0, along.shape)
+    return np.stack([along, left], axis=-1)
+
+
+def displacement_errors(predicted: np.ndarray, recorded: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ADE, FDE) per node (N,), metres: the mean over the S steps, and the last step, of the distance
+    between predicted and recorded displacements (N, S, 2); every step must be recorded."""
+    dist = np.linalg.norm(np.asarray(predicted, np.float64) - np.asarray(recorded, np.float64), axis=-1)
+    if dist.shape[1] == 0:
+        nan = np.full(dist.shape[0], np.nan)
+        return nan, nan
+    return dist.mean(axis=1), dist[:, -1]

@@ -32,8 +32,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sgpred.evaluation.ablation import ABLATION_EXTENSIONS, ABLATION_FORMATTERS
 from sgpred.evaluation.baselines import BY_KEY, apply_constant
-from sgpred.evaluation.metrics import ALL, MetricAccumulator, Metrics
+from sgpred.evaluation.metrics import ALL, EGO, OTHERS, TYPE_PREFIX, MetricAccumulator, Metrics
+from sgpred.evaluation.targets import format_horizons, format_lateral
+from sgpred.evaluation.uncertainty import SceneInterval, SceneSums, grouped_scene_sums, l1_interval
 
 DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet", "argoverse2": "Argoverse 2"}
 REFERENCES = ("auto", "zero", "mean-train", "mean")
@@ -59,6 +62,8 @@ class RunResult:
     set_label: str = ""  # baseline: which baseline set (folder suffix, or "fit for <run>"); model: its set
     cached: bool = False  # predictions (and their timing) came from eval's cache
     config: dict[str, Any] = field(default_factory=dict)  # model: its config.json (groups seed siblings)
+    trained_on: str = ""  # eval on other data (sgpred.evaluation.other_data): the data that trained it
+    tested_on: str = ""  # ... and the data it is scored on ("" on a run's own graphs)
 
     @property
     def graphs(self) -> int:
@@ -84,6 +89,12 @@ class Row:
     seeds: tuple[int, ...] = ()
     std: Mapping[str, float | None] | None = None  # per SPREAD_FIELDS: the standard deviation over seeds
     seed_rows: tuple[Row, ...] = ()
+    # with ``build_rows(bootstrap=B)``: the row's L1 interval over test scenes, and the per-scene sums it
+    # comes from (one per run the row stands for; a seed group's row holds its seeds')
+    l1_ci: SceneInterval | None = None
+    scene_sums: tuple[SceneSums, ...] = field(default=(), compare=False, repr=False)
+    trained_on: str = ""  # eval on other data: which data trained and which tested the row ("" else)
+    tested_on: str = ""
 
     @property
     def aggregated(self) -> bool:
@@ -133,6 +144,21 @@ def metrics_by_group(preds: pd.DataFrame, by_type: bool) -> dict[tuple[str, str]
     return out
 
 
+def scene_sums_by_group(preds: pd.DataFrame, by_type: bool) -> dict[tuple[str, str], SceneSums]:
+    """(dataset, group) -> the group's per-scene sums: the groups of ``metrics_by_group``."""
+    out: dict[tuple[str, str], SceneSums] = {}
+    for dataset, part in preds.groupby("dataset", sort=True):
+        masks: dict[str, np.ndarray | None] = {ALL: None}
+        if by_type:
+            types = part["agent_type"].to_numpy().astype(str)
+            masks.update({TYPE_PREFIX + str(t): types == t for t in np.unique(types)})
+            ego = part["is_ego"].to_numpy().astype(bool)
+            masks.update({group: m for group, m in ((EGO, ego), (OTHERS, ~ego)) if m.any()})
+        for group, sums in grouped_scene_sums(part, masks).items():
+            out[(str(dataset), group)] = sums
+    return out
+
+
 def _order_key(r: RunResult) -> tuple:
     if r.kind == "baseline":
         return (2, r.set_label, ["mean", "mean-train", "zero"].index(r.baseline))
@@ -152,23 +178,44 @@ def _improvement(model: float, ref: float) -> float | None:
 
 
 def build_rows(
-    results: Sequence[RunResult], *, by_type: bool = False, reference: str = "auto", seeds: bool = True
+    results: Sequence[RunResult],
+    *,
+    by_type: bool = False,
+    reference: str = "auto",
+    seeds: bool = True,
+    bootstrap: int = 0,
+    level: float = 0.95,
 ) -> list[Row]:
     """Report rows in Table 1 order (per dataset: models, then Mean, Mean (train), Zero).
 
     A model's improvement is computed against its ``refs`` (the constants of the baselines matched to
     it) applied to the model's own nodes, per metric and group. With ``seeds``, the rows of runs that
-    differ only in their seed become one row of their mean and spread (``seed_plan``).
+    differ only in their seed become one row of their mean and spread (``seed_plan``). ``bootstrap`` B
+    > 0: every row (and per-seed row) gets ``l1_ci``, the ``level`` interval of its L1 from B
+    resamples of the test scenes (``sgpred.evaluation.uncertainty``); 0: none, the rows as before.
     """
-    rows = _score_rows(results, by_type, reference)
+    rows = _score_rows(results, by_type, reference, sums=bootstrap > 0)
     named = _tell_apart(rows)
     siblings = seed_siblings(results) if seeds else {}
     if siblings:
         named = _tell_apart(group_seeds(rows, named, seed_plan(rows, results, siblings)))
+    if bootstrap > 0:
+        named = with_intervals(named, n=bootstrap, level=level)
     return _by_dataset(named)
 
 
-def _score_rows(results: Sequence[RunResult], by_type: bool, reference: str) -> list[Row]:
+def with_intervals(rows: Sequence[Row], *, n: int = 1000, level: float = 0.95) -> list[Row]:
+    """``rows`` (and their ``seed_rows``) with ``l1_ci`` from their ``scene_sums`` (seed 0: every row
+    resampled with the same draw of its scenes); a row without sums keeps ``l1_ci`` None."""
+
+    def one(row: Row) -> Row:
+        ci = l1_interval(row.scene_sums, n=n, level=level) if row.scene_sums else None
+        return replace(row, l1_ci=ci, seed_rows=tuple(one(s) for s in row.seed_rows))
+
+    return [one(row) for row in rows]
+
+
+def _score_rows(results: Sequence[RunResult], by_type: bool, reference: str, sums: bool = False) -> list[Row]:
     """One row per run, dataset and group, in Table 1 order (within a dataset)."""
     if reference not in REFERENCES:
         raise ValueError(f"reference must be one of {REFERENCES}")
@@ -176,6 +223,7 @@ def _score_rows(results: Sequence[RunResult], by_type: bool, reference: str) -> 
     rows: list[Row] = []
     for r in sorted(results, key=_order_key):
         ours = metrics_by_group(r.preds, by_type)
+        scenes = scene_sums_by_group(r.preds, by_type) if sums else {}
         refs = {
             k: metrics_by_group(apply_constant(r.preds, r.refs[k]), by_type)
             for k in candidates
@@ -202,6 +250,9 @@ def _score_rows(results: Sequence[RunResult], by_type: bool, reference: str) -> 
                     mse_reference=best["mse"][1],
                     run=r.run if r.kind == "model" or not r.set_label else r.set_label,
                     peeks=r.kind == "baseline" and BY_KEY[r.baseline].peeks,
+                    scene_sums=(scenes[(dataset, group)],) if (dataset, group) in scenes else (),
+                    trained_on=r.trained_on,
+                    tested_on=r.tested_on,
                 )
             )
     return rows
@@ -387,6 +438,7 @@ def _seed_mean(name: str, entries: list[tuple[int, Row, Row | None]]) -> Row:
         seeds=tuple(seed for seed, _, _ in entries),
         std=spread,
         seed_rows=tuple(shown.values()),
+        scene_sums=tuple(s for row in rows for s in row.scene_sums),
     )
 
 
@@ -413,6 +465,24 @@ def _pct(x: float | None, sd: float | None = None) -> str:
     return "" if x is None else f"{x:+.1f}%" + ("" if sd is None else f" ± {sd:.1f}")
 
 
+def _ci(interval: SceneInterval | None) -> str:
+    """An L1 interval as "[lo, hi]"; "1 scene" where there is nothing to resample."""
+    if interval is None:
+        return ""
+    if interval.degenerate:
+        return f"{interval.scenes} scene{'' if interval.scenes == 1 else 's'}"
+    return f"[{interval.lo:.3f}, {interval.hi:.3f}]"
+
+
+def _intervals(rows: Sequence[Row]) -> list[SceneInterval]:
+    """The L1 intervals of ``rows`` and their per-seed rows (none: the table has no interval column)."""
+    return [r.l1_ci for row in rows for r in (row, *row.seed_rows) if r.l1_ci is not None]
+
+
+def _level_pct(level: float) -> str:
+    return f"{level * 100:g}%"
+
+
 def _ref(row: Row) -> str:
     if not row.l1_reference and not row.mse_reference:
         return ""
@@ -421,27 +491,32 @@ def _ref(row: Row) -> str:
     return f"{row.l1_reference} / {row.mse_reference}"
 
 
-LEFT_COLUMNS = ("Model", "Dataset", "Group", "vs")  # text columns: left-aligned
+LEFT_COLUMNS = ("Model", "Dataset", "Group", "vs", "trained on", "tested on")  # text columns: left-aligned
 
 
 def _display_cells(rows: Sequence[Row], by_type: bool, star: str = "*") -> tuple[list[str], list[list[str]]]:
     """The table's header and cells; a "seeds" column (the seeds a row averages) when a row does."""
     header = ["Model", "Dataset"] + (["Group"] if by_type else [])
-    header += ["L1", "MSE", "FDE_3", "L1 impr.", "MSE impr.", "vs", "nodes"]
+    intervals = _intervals(rows)
+    header += ["L1"] + ([f"L1 {_level_pct(intervals[0].level)} CI"] if intervals else [])
+    header += ["MSE", "FDE_3", "L1 impr.", "MSE impr.", "vs", "nodes"]
     seeds = any(row.aggregated for row in rows)
     header += ["seeds"] if seeds else []
+    data = any(row.trained_on or row.tested_on for row in rows)  # eval on other data
+    header += ["trained on", "tested on"] if data else []
     body = []
     for row in rows:
         sd = row.std or {}
         cells = [row.model + (star if row.peeks else ""), row.dataset] + ([row.group] if by_type else [])
+        cells += [_num(row.l1, sd=sd.get("l1"))] + ([_ci(row.l1_ci)] if intervals else [])
         cells += [
-            _num(row.l1, sd=sd.get("l1")),
             _num(row.mse, sd=sd.get("mse")),
             _num(row.fde3, sd=sd.get("fde3")),
         ]
         cells += [_pct(row.l1_improvement_pct, sd.get("l1_improvement_pct"))]
         cells += [_pct(row.mse_improvement_pct, sd.get("mse_improvement_pct")), _ref(row), str(row.n)]
         cells += [str(len(row.seeds)) if row.seeds else ""] if seeds else []
+        cells += [row.trained_on, row.tested_on] if data else []
         body.append(cells)
     return header, body
 
@@ -456,9 +531,20 @@ SEEDS_NOTE = (
 )
 
 
+def ci_note(interval: SceneInterval) -> str:
+    """What the L1 interval column is: its level, B, and that scenes (not nodes) are resampled."""
+    return (
+        f"L1 {_level_pct(interval.level)} CI: percentile bootstrap over the test scenes ((dataset, scene) "
+        f"drawn with replacement, B = {interval.resamples}); a seeds row averages its seeds' L1 on each "
+        "draw. Intervals that do not overlap differ beyond the scenes' noise."
+    )
+
+
 def _notes(rows: Sequence[Row], star: str) -> list[str]:
     notes = [f"{star} {PEEK_NOTE}"] if any(r.peeks for r in rows) else []
-    return notes + ([SEEDS_NOTE] if any(r.aggregated for r in rows) else [])
+    notes += [SEEDS_NOTE] if any(r.aggregated for r in rows) else []
+    intervals = _intervals(rows)
+    return notes + ([ci_note(intervals[0])] if intervals else [])
 
 
 def format_table(
@@ -506,8 +592,11 @@ def format_markdown(
     return "\n".join(text) + "\n"
 
 
-BASE_FIELDS = tuple(f.name for f in fields(Row) if f.name not in ("seeds", "std", "seed_rows"))
+DATA_COLUMNS = ("trained_on", "tested_on")  # eval on other data only
+EXTRA_FIELDS = ("seeds", "std", "seed_rows", "l1_ci", "scene_sums", *DATA_COLUMNS)  # not plain columns
+BASE_FIELDS = tuple(f.name for f in fields(Row) if f.name not in EXTRA_FIELDS)
 SPREAD_COLUMNS = ("seeds", *(f"{name}_std" for name in SPREAD_FIELDS), "seed_runs")
+CI_COLUMNS = ("l1_ci_lo", "l1_ci_hi", "ci_level", "ci_resamples", "ci_scenes")
 
 
 def _plain(v: Any) -> Any:
@@ -518,10 +607,17 @@ def _plain(v: Any) -> Any:
 
 def rows_as_dicts(rows: Sequence[Row]) -> list[dict]:
     """Rows as plain dicts with full-precision numbers (None for a missing value). A seed group's row
-    adds ``seeds``, ``<metric>_std`` and ``seed_runs`` (its runs)."""
+    adds ``seeds``, ``<metric>_std`` and ``seed_runs`` (its runs); a row with an L1 interval adds
+    ``CI_COLUMNS`` (lo, hi: None when there was a single scene)."""
     out = []
     for row in rows:
         d = {k: _plain(getattr(row, k)) for k in BASE_FIELDS}
+        if row.trained_on or row.tested_on:
+            d.update({k: getattr(row, k) for k in DATA_COLUMNS})
+        if row.l1_ci is not None:
+            ci = row.l1_ci
+            values = (ci.lo, ci.hi, ci.level, ci.resamples, ci.scenes)
+            d.update({k: _plain(v) for k, v in zip(CI_COLUMNS, values, strict=True)})
         if row.aggregated:
             d["seeds"] = list(row.seeds)
             d.update({f"{k}_std": _plain((row.std or {}).get(k)) for k in SPREAD_FIELDS})
@@ -535,7 +631,8 @@ def format_csv(rows: Sequence[Row], *, per_seed: bool = False, **_: object) -> s
     is one), its per-seed rows follow it with ``per_seed``."""
     spread = any(row.aggregated for row in rows)
     buf = io.StringIO()
-    columns = [*BASE_FIELDS, *(SPREAD_COLUMNS if spread else ())]
+    columns = [*BASE_FIELDS, *(CI_COLUMNS if _intervals(rows) else ()), *(SPREAD_COLUMNS if spread else ())]
+    columns += DATA_COLUMNS if any(row.trained_on or row.tested_on for row in rows) else ()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n")
     writer.writeheader()
     for d in rows_as_dicts(with_seed_rows(rows) if per_seed else rows):
@@ -548,6 +645,10 @@ def format_json(rows: Sequence[Row], *, split: str = "test", reference: str = "a
     """The rows (a seed group's as one row with its spread) and, when there is a group, ``per_seed_rows``:
     the rows as they are without grouping."""
     body = {"split": split, "reference": reference, "note": PEEK_NOTE, **(meta or {})}
+    intervals = _intervals(rows)
+    if intervals:
+        body["interval"] = {"level": intervals[0].level, "resamples": intervals[0].resamples}
+        body["interval"]["note"] = ci_note(intervals[0])
     body["rows"] = rows_as_dicts(rows)
     if any(row.aggregated for row in rows):
         body["per_seed_rows"] = rows_as_dicts(per_seed_rows(rows))
@@ -556,3 +657,7 @@ def format_json(rows: Sequence[Row], *, split: str = "test", reference: str = "a
 
 FORMATTERS = {"table": format_table, "markdown": format_markdown, "csv": format_csv, "json": format_json}
 EXTENSIONS = {"table": "txt", "markdown": "md", "csv": "csv", "json": "json"}
+FORMATTERS |= {"horizons": format_horizons, "lateral": format_lateral}  # sgpred.evaluation.targets
+EXTENSIONS |= {"horizons": "md", "lateral": "md"}
+FORMATTERS |= ABLATION_FORMATTERS  # sgpred.evaluation.ablation: ablation, ablation-markdown, -csv, -json
+EXTENSIONS |= ABLATION_EXTENSIONS

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import OptionError
-from sgpred.options import check_bool, check_choice, check_int, check_str
+from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
 from sgpred.results import ProgressCallback, StageResult, tracked
 
 if TYPE_CHECKING:
@@ -173,7 +173,7 @@ class EvalOptions:
     interrupted runs too (their rows marked "unfinished"), else they are left out with a note.
     """
 
-    split: str = "test"
+    split: str = "auto"  # test; on other data (sgpred.evaluation.other_data) all; or train, val, all
     report: str = "table"
     by_type: bool = False
     reference: str = "auto"
@@ -181,6 +181,8 @@ class EvalOptions:
     cache: bool = True
     include_unfinished: bool = False
     per_seed: bool = False  # table / markdown / csv: each seed group's per-seed rows under its mean ± std
+    bootstrap: int = 1000  # resamples of the test scenes for each row's L1 interval; 0: no interval column
+    ci: float = 0.95  # the interval's level
 
     def validate(self) -> EvalOptions:
         from sgpred.evaluation.evaluate import check_split
@@ -195,6 +197,9 @@ class EvalOptions:
         check_bool("cache", self.cache)
         check_bool("include_unfinished", self.include_unfinished)
         check_bool("per_seed", self.per_seed)
+        check_int("bootstrap", self.bootstrap, minimum=0)
+        if not 0 < check_float("ci", self.ci) < 1:
+            raise OptionError("ci", f"must be between 0 and 1 (exclusive), got {self.ci:g}")
         check_choice("device", self.device, DEVICES)
         return self
 
@@ -205,13 +210,14 @@ STDOUT = "-"  # ``out`` that means: no file, the caller prints ``info["text"]`` 
 def _report_file(out: str | Path | None, reports_dir: Path, report: str) -> Path | None:
     """``out``, else ``reports/table1.<ext>`` for a file format; None: the report is only returned
     (the plain table without ``out``, or any format with ``out`` "-")."""
+    from sgpred.evaluation.ablation import report_stem
     from sgpred.evaluation.report import EXTENSIONS
 
     if out is not None and str(out) == STDOUT:
         return None
-    if out is not None or report == "table":
+    if out is not None or report in ("table", "ablation"):  # plain text: printed, a file only with out
         return None if out is None else Path(out)
-    return reports_dir / f"table1.{EXTENSIONS[report]}"
+    return reports_dir / f"{report_stem(report)}.{EXTENSIONS[report]}"
 
 
 def _eval_counts(ev: Evaluation) -> dict[str, Any]:
@@ -242,6 +248,11 @@ def run_eval(
     """Score the runs (``names``: run names or folders, default every run in ``runs``, by default
     WORKSPACE/runs) and their baselines on each run's graphs (or ``graphs``), and write the report.
 
+    ``graphs`` of another workspace (none of a run's scenes there) are *other data*: the run scores all
+    their scenes (``split`` auto or all) or their own test split (test), its Zero and Mean (train) fit
+    on its own training split, and the rows say which data trained and tested them
+    (``sgpred.evaluation.other_data``).
+
     ``info``: ``text`` the report in ``options.report``'s format, ``table`` the plain-text table, ``rows``
     the rows as plain dicts, ``report_path`` the file written (None when none; ``out`` "-" writes none:
     ``info["stdout"]`` is then True and the caller prints ``text``), ``evaluation`` the ``Evaluation``.
@@ -249,6 +260,7 @@ def run_eval(
     runs predicted side by side on the session's executor, each with cores / ``workers`` torch threads
     (the engine does not change the report).
     """
+    from sgpred.evaluation.ablation import printed_table
     from sgpred.evaluation.evaluate import evaluate
     from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, rows_as_dicts
     from sgpred.io import atomic_path
@@ -270,21 +282,30 @@ def run_eval(
         workers=workers,
         scratch_dir=ws.root / "cache",
     )
-    rows = build_rows(ev.results, by_type=options.by_type, reference=options.reference)
+    rows = build_rows(
+        ev.results,
+        by_type=options.by_type,
+        reference=options.reference,
+        bootstrap=options.bootstrap,
+        level=options.ci,
+    )
     gps = ev.graphs_per_second()
     meta = {"graphs_per_s": gps if gps == gps else None, "notes": ev.notes}
-    split, reference, by_type = options.split, options.reference, options.by_type
+    split, reference, by_type = ev.split, options.reference, options.by_type  # split: auto resolved
     per_seed = options.per_seed
     text = FORMATTERS[options.report](
-        rows, split=split, reference=reference, meta=meta, by_type=by_type, per_seed=per_seed
-    )
+        rows, split=split, reference=reference, meta=meta, by_type=by_type, per_seed=per_seed,
+        results=ev.results, runs=runs_dir, graphs=graphs,  # the horizons / lateral reports read these
+        bootstrap=options.bootstrap, ci=options.ci,  # for reports that make their own L1 intervals
+    )  # fmt: skip
     target = _report_file(out, ws.reports, options.report)
     if target is not None:
         with atomic_path(target) as tmp:
             tmp.write_text(text)
     info = {
         "text": text,
-        "table": format_table(rows, split=split, reference=reference, by_type=by_type, per_seed=per_seed),
+        "table": printed_table(options.report, text, rows, split=split, results=ev.results)
+        or format_table(rows, split=split, reference=reference, by_type=by_type, per_seed=per_seed),
         "rows": rows_as_dicts(rows),
         "report_path": target,
         "stdout": out is not None and str(out) == STDOUT,

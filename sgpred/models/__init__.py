@@ -4,6 +4,7 @@ Checkpoints hold ``state_dict`` and this config only (never pickled classes)::
 
     model = build_model(config)          # config: {"model": "single" | "recurrent", "node_dim": ..., ...}
     pred = model(batch)                  # batch: sgpred.training.data.Batch -> (nodes of the last step,)
+                                         # or (nodes, outputs) for config["outputs"] > 1
 """
 
 from __future__ import annotations
@@ -28,8 +29,12 @@ def model_config(
     conv: str = "nnconv",
     edge_data: bool = True,
     heads: int = 1,
+    outputs: int = 1,
 ) -> dict[str, Any]:
-    """The plain dict a model is rebuilt from (stored in config.json and every checkpoint)."""
+    """The plain dict a model is rebuilt from (stored in config.json and every checkpoint).
+
+    ``outputs``: the values phi predicts per node (a multi-output run's label columns, ``train
+    --horizon all`` / ``--lateral``); recorded only when not 1, so the paper's models keep their config."""
     from sgpred.errors import OptionError
     from sgpred.options import check_choice
 
@@ -37,7 +42,10 @@ def model_config(
     check_choice("conv", conv, CONV_KINDS)
     if steps < 1:
         raise OptionError("steps", f"must be at least 1, got {steps}")
+    if outputs < 1:
+        raise OptionError("outputs", f"must be at least 1, got {outputs}")
     return {
+        **({"outputs": int(outputs)} if outputs != 1 else {}),
         "model": model,
         "node_dim": int(node_dim),
         "edge_dim": int(edge_dim),

@@ -165,6 +165,7 @@ class GraphEncoder(nn.Module):
         return h
 
 
-def make_phi(hidden: int, phi_hidden: int) -> nn.Module:
-    """phi: hidden -> phi_hidden -> 1 with ReLU (the acceleration, m/s^2)."""
-    return nn.Sequential(nn.Linear(hidden, phi_hidden), nn.ReLU(), nn.Linear(phi_hidden, 1))
+def make_phi(hidden: int, phi_hidden: int, outputs: int = 1) -> nn.Module:
+    """phi: hidden -> phi_hidden -> outputs with ReLU (the acceleration, m/s^2; a multi-output run's
+    label columns, one output each: the models' ``squeeze(-1)`` leaves (n, outputs) as it is)."""
+    return nn.Sequential(nn.Linear(hidden, phi_hidden), nn.ReLU(), nn.Linear(phi_hidden, outputs))

@@ -24,7 +24,7 @@ class Recurrent(nn.Module):
         self.config = dict(config)
         self.encoder = GraphEncoder(config)
         self.lstm = nn.LSTMCell(config["hidden"], config["hidden"])
-        self.phi = make_phi(config["hidden"], config["phi_hidden"])
+        self.phi = make_phi(config["hidden"], config["phi_hidden"], config.get("outputs", 1))
 
     def forward(self, batch) -> torch.Tensor:
         """-> (nodes of the last step,) predicted acceleration.

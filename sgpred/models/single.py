@@ -22,7 +22,7 @@ class SingleStep(nn.Module):
         super().__init__()
         self.config = dict(config)
         self.encoder = GraphEncoder(config)
-        self.phi = make_phi(config["hidden"], config["phi_hidden"])
+        self.phi = make_phi(config["hidden"], config["phi_hidden"], config.get("outputs", 1))
 
     def forward_graph(
         self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor

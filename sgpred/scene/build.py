@@ -37,6 +37,7 @@ from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
+from sgpred.scene.targets import parse_horizons
 from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, scene_file
 
@@ -112,6 +113,8 @@ class BuildParams:
     node_features: tuple[str, ...] = DEFAULT_NODE_FEATURES
     allow_missing_maps: bool = False  # a missing / broken map: infer lanes from the tracks instead
     k_nearest: int | None = None  # keep per node and type the k nearest relations (None: all)
+    horizons: tuple[float, ...] = ()  # s: extra label columns a@h (sgpred.scene.targets); () none
+    lateral: bool = False  # also a_lon@h, a_lat@h and the future displacement (sgpred.scene.targets)
 
     def __post_init__(self) -> None:
         """The one check of every option; numbers become float / int (so the manifest is the same)."""
@@ -122,9 +125,16 @@ class BuildParams:
             "node_features": node_feature_groups(self.node_features),
             "allow_missing_maps": check_bool("allow_missing_maps", self.allow_missing_maps),
             "k_nearest": None if (k := self.k_nearest) is None else check_int("k_nearest", k, minimum=1),
+            "horizons": parse_horizons(self.horizons),
+            "lateral": check_bool("lateral", self.lateral),
         }
         for key, value in checked.items():
             object.__setattr__(self, key, value)
+
+    @property
+    def target_horizons(self) -> tuple[float, ...]:
+        """The horizons of the label columns: ``horizons``, or the paper's 1 s for ``lateral`` alone."""
+        return self.horizons or ((1.0,) if self.lateral else ())
 
     @property
     def relation_params(self) -> RelationParams:
@@ -136,6 +146,12 @@ class BuildParams:
         d = asdict(self)
         if self.k_nearest is None:
             del d["k_nearest"]
+        if not self.horizons:  # likewise the label columns (sgpred.scene.targets): only when asked for
+            del d["horizons"]
+        else:
+            d["horizons"] = list(self.horizons)
+        if not self.lateral:
+            del d["lateral"]
         d["node_features"] = list(self.node_features)
         rel = self.relation_params  # code defaults too, so that changing them rebuilds
         d["fork_tolerance"], d["slack"] = rel.fork_tolerance, rel.slack
@@ -164,6 +180,7 @@ class SceneResult:
     counts: dict[str, Any] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)  # lines worth a warning
     error: tuple[str, str | None, str | None] | None = None  # (message, path, key) of a DataError
+    option_error: bool = False  # the error is an OptionError (e.g. a horizon of no whole frames)
 
 
 # ----------------------------------------------------------------------------------------- lane graphs
@@ -516,6 +533,7 @@ def build_scene_graphs(
     x = node_features(df, names, lane_count, extra)
     ts = df["timestamp_ms"].to_numpy(np.int64)
     roles = target_roles(df)
+    extra_labels = label_columns(df, params, counts)
 
     shard = GraphShard(
         dataset=dataset,
@@ -541,8 +559,30 @@ def build_scene_graphs(
         heading=_tensor(np.nan_to_num(heading).astype(np.float32)),
         speed=_tensor(np.nan_to_num(df["speed"].to_numpy(np.float64)).astype(np.float32)),
         target_role=None if roles is None else _tensor(roles),
+        **extra_labels,
     )
     return shard, counts
+
+
+def label_columns(df: pd.DataFrame, params: BuildParams, counts: dict[str, Any]) -> dict[str, Any]:
+    """The shard's optional label fields (sgpred.scene.targets) when ``horizons`` or ``lateral`` ask
+    for them, else none; adds ``frame_period_ms`` and ``labelled_<column>`` to ``counts``."""
+    if not params.target_horizons:
+        return {}
+    from sgpred.scene.targets import scene_targets
+
+    t = scene_targets(df, params.target_horizons, params.lateral)
+    counts["frame_period_ms"] = t.period_ms
+    for name, column in zip(t.names, t.mask.T, strict=True):
+        counts[f"labelled_{name}"] = int(column.sum())
+    out: dict[str, Any] = {
+        "targets": list(t.names),
+        "y_targets": _tensor(t.values),
+        "y_targets_mask": _tensor(t.mask),
+    }
+    if t.future is not None and t.future_mask is not None:
+        out["future"], out["future_mask"] = _tensor(t.future), _tensor(t.future_mask)
+    return out
 
 
 def _tensor(a: np.ndarray):
@@ -602,6 +642,7 @@ def build_scene(job: SceneJob) -> SceneResult:
         result.notes = notes
     except SgpredError as exc:
         result.error = (exc.message, exc.path, None if exc.key is None else str(exc.key))
+        result.option_error = isinstance(exc, OptionError)
     return result
 
 
@@ -664,6 +705,9 @@ def totals(results: list[SceneResult]) -> dict[str, Any]:
     if any("edges_found" in r.counts for r in results):  # --k-nearest: the relations before thinning
         out["edges_found"] = int(sum(r.counts.get("edges_found", 0) for r in results))
     out["nodes"] = out["rows"]
+    extra = sorted({k for r in results for k in r.counts if k.startswith("labelled_")})
+    for k in extra:  # the label columns of --horizons / --lateral (sgpred.scene.targets)
+        out[k] = int(sum(r.counts.get(k, 0) for r in results))
     by_loc: dict[str, dict[str, int]] = {}
     for r in results:
         loc = r.counts.get("location") or "(no map)"
@@ -689,7 +733,7 @@ def index_rows_empty() -> pd.DataFrame:
     return pd.DataFrame({c: pd.Series(dtype=t) for c, t in cols.items()})
 
 
-def manifest_info(params: BuildParams) -> dict[str, Any]:
+def manifest_info(params: BuildParams, results: Sequence[SceneResult] = ()) -> dict[str, Any]:
     from sgpred.scene.tensors import FORMAT_VERSION
 
     return {
@@ -701,4 +745,20 @@ def manifest_info(params: BuildParams) -> dict[str, Any]:
         "torch_geometric needs flow='target_to_source'",
         "params": params.to_dict(),
         "match_types": sorted(MATCH_TYPES),
+        **({"targets": targets_info(params, results)} if params.target_horizons else {}),
+    }
+
+
+def targets_info(params: BuildParams, results: Sequence[SceneResult] = ()) -> dict[str, Any]:
+    """The manifest's record of the label columns: horizons (s), lateral, the column names and the
+    frame periods (ms) of the scenes (one value when they agree, as in every dataset sgpred reads)."""
+    from sgpred.scene.targets import target_names
+
+    periods = sorted({p for r in results if (p := r.counts.get("frame_period_ms")) is not None})
+    return {
+        "horizons": list(params.target_horizons),
+        "lateral": params.lateral,
+        "names": target_names(params.target_horizons, params.lateral),
+        "frame_period_ms": periods[0] if len(periods) == 1 else periods,
+        "future": params.lateral,
     }

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import re
 from collections.abc import Iterable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -79,6 +79,14 @@ class GraphsFolder:
     edge_features: list[str]
     index: pd.DataFrame
     label_horizon: int = DEFAULT_LABEL_HORIZON  # frames between the two speeds of a label
+    # the manifest's record of the label columns of --horizons / --lateral (sgpred.scene.targets:
+    # horizons, lateral, names, frame_period_ms); empty for graphs built without them
+    targets: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def target_names(self) -> list[str]:
+        """The label columns every shard holds beside ``y`` (``y_targets``), in order."""
+        return list(self.targets.get("names", []))
 
     @property
     def datasets(self) -> list[str]:
@@ -162,6 +170,7 @@ def open_graphs(root: str | Path) -> GraphsFolder:
         edge_features=list(info["edge_features"]),
         index=index,
         label_horizon=horizon if isinstance(horizon, int) and horizon > 0 else DEFAULT_LABEL_HORIZON,
+        targets=dict(info["targets"]) if isinstance(info.get("targets"), dict) else {},
     )
 
 
@@ -199,6 +208,7 @@ def check_shard(shard: GraphShard, path: str | Path) -> None:
         raise SchemaError(f"shard node tensors do not have node_ptr[-1] = {n} rows", path=path)
     if shard.target_role is not None and shard.target_role.shape != (n,):
         raise SchemaError(f"shard target_role does not have node_ptr[-1] = {n} rows", path=path)
+    check_label_columns(shard, n, path)
     if shard.edge_index.shape != (2, m) or shard.edge_attr.shape[0] != m:
         raise SchemaError(f"shard edge tensors do not have edge_ptr[-1] = {m} columns", path=path)
     if m:
@@ -212,6 +222,28 @@ def check_shard(shard: GraphShard, path: str | Path) -> None:
         raise SchemaError("shard has NaN or infinite node or edge attributes", path=path)
     if not torch.isfinite(shard.y[shard.y_mask]).all():
         raise SchemaError("shard has NaN or infinite labels", path=path)
+
+
+def check_label_columns(shard: GraphShard, n: int, path: str | Path) -> None:
+    """Refuse optional label columns (sgpred.scene.targets) of the wrong shape or with NaN labels."""
+    if shard.y_targets is not None:
+        k = len(shard.targets or [])
+        mask = shard.y_targets_mask
+        if shard.y_targets.shape != (n, k) or mask is None or mask.shape != (n, k):
+            raise SchemaError(
+                f"shard y_targets / y_targets_mask are not ({n}, {k}) for its targets", path=path
+            )
+        if not torch.isfinite(shard.y_targets[mask]).all():
+            raise SchemaError("shard has NaN or infinite y_targets", path=path)
+    if shard.future is not None:
+        fm = shard.future_mask
+        if (
+            shard.future.dim() != 3
+            or shard.future.shape[0] != n
+            or fm is None
+            or fm.shape != shard.future.shape[:2]
+        ):
+            raise SchemaError(f"shard future / future_mask do not have node_ptr[-1] = {n} rows", path=path)
 
 
 def check_same_layout(folder: GraphsFolder, layout: dict, *, what: str = "the run") -> None:
@@ -251,8 +283,9 @@ def frame_block(shard: GraphShard, first: int, last: int) -> GraphShard:
         name: getattr(shard, name)[node_keep]
         for name in ("x", "y", "y_mask", "track", "agent_type", "is_ego", "pos", "heading", "speed")
     }
-    if shard.target_role is not None:
-        per_node["target_role"] = shard.target_role[node_keep]
+    for name in ("target_role", "y_targets", "y_targets_mask", "future", "future_mask"):
+        if getattr(shard, name) is not None:
+            per_node[name] = getattr(shard, name)[node_keep]
     return replace(
         shard,
         frame=shard.frame[keep],

@@ -70,6 +70,8 @@ def build_all_scenes(
     for res in tracked(make_executor(workers).map(build_scene, jobs), progress, STAGE, len(jobs)):
         if res.error is not None:
             message, path, key = res.error
+            if res.option_error and key is not None:  # e.g. a horizon of no whole frames (--horizons)
+                raise OptionError(key, message)
             raise DataError(message, path=path, key=key)
         results.append(res)
     return results
@@ -114,7 +116,7 @@ def run_build_graphs(
         write_index(results, run.path)
         tot = totals(results)
         run.counts.update(tot)
-        run.info.update(manifest_info(params))
+        run.info.update(manifest_info(params, results))
         run.info["input"] = str(in_dir.resolve())
     elapsed = time.perf_counter() - start
     info: dict[str, Any] = {"input": str(in_dir.resolve())}

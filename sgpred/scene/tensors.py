@@ -17,6 +17,9 @@ Conventions
 - ``y`` is a_i(t) = (v_i(t + delta) - v_i(t)) / delta (m/s^2, delta = 1 s); ``y_mask`` is False where
   the participant has no speed delta later (the label is then 0 and must not be used).
 - ``track`` indexes ``track_ids`` (scene-local), so nodes of one participant align across frames.
+- ``targets``, ``y_targets``, ``y_targets_mask``, ``future``, ``future_mask`` (optional): label columns
+  at other horizons and in the participant's frame (``build-graphs --horizons / --lateral``,
+  sgpred.scene.targets); shards built without those options have none of them.
 - ``target_role`` (optional, int8): TARGET_ROLES' index of each node's role in a benchmark, 0 none,
   1 scored, 2 focal (Argoverse 2's track categories). Only shards of tracks with a ``track_category``
   have it, so the other datasets' shards are what they were; a reader treats a missing one as zeros.
@@ -37,7 +40,9 @@ FORMAT_VERSION = 1
 EDGE_TYPES: tuple[str, ...] = ("lon", "lat", "int")
 EDGE_FEATURES: tuple[str, ...] = ("lon", "lat", "int", "prob", "dist")
 TARGET_ROLES: tuple[str, ...] = ("none", "scored", "focal")  # target_role codes
-OPTIONAL_FIELDS: frozenset[str] = frozenset({"target_role"})  # left out of a shard while None
+# left out of a shard while None: target roles, and the label columns of --horizons / --lateral
+LABEL_FIELDS: tuple[str, ...] = ("targets", "y_targets", "y_targets_mask", "future", "future_mask")
+OPTIONAL_FIELDS: frozenset[str] = frozenset({"target_role", *LABEL_FIELDS})
 
 
 @dataclass
@@ -53,6 +58,9 @@ class GraphShard:
     - ``track``: (N,) int64 into ``track_ids``; ``agent_type``: (N,) int64 into sgpred.tracks.AGENT_TYPES
     - ``is_ego``: (N,) bool; ``pos``: (N, 2) float32 (m); ``heading``: (N,) float32; ``speed``: (N,) float32
     - ``target_role``: (N,) int8 into TARGET_ROLES, or None (no roles: every node 0)
+    - ``targets``: K label column names, ``y_targets`` (N, K) float32, ``y_targets_mask`` (N, K) bool;
+      ``future`` (N, S, 2) float32 and ``future_mask`` (N, S) bool: all None unless built with
+      ``--horizons`` / ``--lateral`` (sgpred.scene.targets says what they hold)
     """
 
     dataset: str
@@ -76,6 +84,11 @@ class GraphShard:
     heading: torch.Tensor
     speed: torch.Tensor
     target_role: torch.Tensor | None = None
+    targets: list[str] | None = None
+    y_targets: torch.Tensor | None = None
+    y_targets_mask: torch.Tensor | None = None
+    future: torch.Tensor | None = None
+    future_mask: torch.Tensor | None = None
 
     @property
     def num_graphs(self) -> int:

@@ -58,6 +58,17 @@ def make_shard(
     return _assemble_shard(records, n_tracks, scene=scene, dataset=dataset, ego=ego)
 
 
+def with_int_edges(shard: GraphShard) -> GraphShard:
+    """``shard`` with every other ``lat`` edge made an ``int`` edge (the road simulation makes only lon
+    and lat edges; relation ablations need all three types)."""
+    attr = shard.edge_attr.clone()
+    lat = (attr[:, EDGE_FEATURES.index("lat")] == 1).nonzero().squeeze(1)[::2]
+    attr[lat, EDGE_FEATURES.index("lat")] = 0.0
+    attr[lat, EDGE_FEATURES.index("int")] = 1.0
+    shard.edge_attr = attr
+    return shard
+
+
 def _simulate_road(
     rng: np.random.Generator, frames: int, spawn_every: int, lat_edges: float
 ) -> tuple[list[_FrameRecord], int]:

@@ -15,6 +15,7 @@ from typing import Any
 
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.training.relations import name_suffix, parse_relations
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
 # measurements on the real INTERACTION graphs): LARGE when the split has at least AUTO_LARGE_FROM samples
@@ -54,6 +55,8 @@ DEVICES = ("auto", "cpu", "cuda")
 # (focal included), from the graphs' target roles (sgpred.training.data.target_mask)
 TARGETS = ("auto", "all", "ego", "focal", "scored")
 LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
+# the epochs' sample order (sgpred.training.sampler): random (shuffled samples or chunks), block
+SAMPLE_ORDERS = ("random", "block")
 
 
 @dataclass(frozen=True)
@@ -93,6 +96,12 @@ class TrainConfig:
     name: str | None = None
     split_by: str = "scene"  # "time": blocks of frames of every scene (sgpred.training.splits)
     log: str | None = None  # "tensorboard": event files beside metrics.csv (recorded, not in the identity)
+    order: str = "random"  # "block": block-shuffled samples, for stores larger than memory (training.sampler)
+    relations: str | list[str] | None = None  # edge types kept (sgpred.training.relations); None: all
+    # the label columns of graphs built with --horizons / --lateral (sgpred.scene.targets) to train on:
+    # None the paper's y; "2" the column a@2s; "all" every horizon, one output each (multi-output)
+    horizon: str | None = None
+    lateral: bool = False  # predict a_lon@h and a_lat@h (two outputs per horizon)
 
     def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
         """Validated (OptionError naming the key) with the derived fields filled.
@@ -100,13 +109,19 @@ class TrainConfig:
         ``origins`` maps the keys that came from a config file to that file, which errors then name."""
         validate(self, origins or {})
         seq = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
-        return replace(self, seq=seq, fractions=[float(f) for f in self.fractions])
+        relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
+        horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
+        return replace(
+            self, seq=seq, fractions=[float(f) for f in self.fractions], relations=relations, horizon=horizon
+        )
 
     def default_name(self) -> str:
         """``single``, ``single-noedge``, ``recurrent5``; non-default options and --dataset are appended."""
         name = "single" if self.model == "single" else f"recurrent{self.seq}"
         if not self.edge_data:
             name += "-noedge"
+        if self.relations is not None:  # -noedges, -rel-lon-int (sgpred.training.relations)
+            name += name_suffix(parse_relations(self.relations))
         if self.conv != "nnconv":
             name += f"-{self.conv}"
         if self.steps != 1:
@@ -125,6 +140,12 @@ class TrainConfig:
             name += f"-{self.dataset}"
         if self.split_by != "scene":
             name += f"-{self.split_by}"
+        if self.order != "random":
+            name += f"-{self.order}"
+        if self.horizon is not None:  # -h2s, -hall (sgpred.scene.targets' label columns)
+            name += "-hall" if self.horizon == HORIZON_ALL else f"-h{horizon_option(self.horizon)}s"
+        if self.lateral:
+            name += "-lateral"
         return name
 
     def to_dict(self) -> dict[str, Any]:
@@ -140,7 +161,31 @@ class TrainConfig:
 RUNTIME_FIELDS = frozenset({"device", "threads", "eval_batch_size", "name", "log"})
 # Fields added after runs existed, with their defaults: left out of to_dict() (config.json, identity)
 # while at the default, so that the runs made before them keep their config and identity.
-LATER_FIELDS: dict[str, Any] = {"split_by": "scene", "log": None}
+LATER_FIELDS: dict[str, Any] = {
+    "split_by": "scene",
+    "log": None,
+    "relations": None,
+    "order": "random",
+    "horizon": None,
+    "lateral": False,
+}
+HORIZON_ALL = "all"
+
+
+def horizon_option(value: Any, path: str | Path | None = None) -> str:
+    """``horizon`` as its canonical string: "all", or seconds as the graphs' column names write them
+    (2 -> "2", "0.5s" -> "0.5"); an OptionError for anything else."""
+    import math
+
+    if isinstance(value, str) and value.strip().lower() == HORIZON_ALL:
+        return HORIZON_ALL
+    try:
+        seconds = math.nan if isinstance(value, bool) else float(str(value).strip().removesuffix("s"))
+    except ValueError:
+        seconds = math.nan
+    if not math.isfinite(seconds) or seconds <= 0:
+        raise OptionError("horizon", f"must be seconds (e.g. 2) or all, not {value!r}", path=path)
+    return f"{seconds:g}"
 
 
 def identity(config: dict[str, Any]) -> str:
@@ -227,6 +272,11 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     check_choice("split_by", cfg.split_by, SPLIT_BY, path=at("split_by"))
     if cfg.log is not None:
         check_choice("log", cfg.log, LOGS, path=at("log"))
+    check_choice("order", cfg.order, SAMPLE_ORDERS, path=at("order"))
+    parse_relations(cfg.relations, path=at("relations"))
+    check_bool("lateral", cfg.lateral, path=at("lateral"))
+    if cfg.horizon is not None:
+        horizon_option(cfg.horizon, path=at("horizon"))
 
 
 SWEEP_TABLE = "sweep"  # a config file's table of values per option, read by sgpred.training.sweep

@@ -15,8 +15,9 @@ Edge direction: ``edge_index`` column (i, j) means i hears j (see sgpred.scene.t
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -62,6 +63,14 @@ class FlatGraphs:
     # Mapped from a flat store too large for memory: asks the kernel to read the pages of graphs
     # (node starts, node ends, edge starts, edge ends) before a batch faults them in one by one.
     prefetch: Callable[[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor], None] | None = None
+    # The shards' label columns (build-graphs --horizons / --lateral, sgpred.scene.targets), else None
+    targets: list[str] | None = None
+    y_targets: torch.Tensor | None = None  # (N, K)
+    y_targets_mask: torch.Tensor | None = None  # (N, K)
+    # Set by ``select_labels`` for a multi-output run: the (N, K) columns it trains on and their masks
+    # (``y`` / ``y_mask`` are then its primary column, which selects the target nodes)
+    y_multi: torch.Tensor | None = None
+    y_multi_mask: torch.Tensor | None = None
 
     @property
     def num_graphs(self) -> int:
@@ -116,6 +125,7 @@ class FlatGraphs:
             agent_type=cat([s.agent_type for s in shards]).long(),
             is_ego=cat([s.is_ego for s in shards]).bool(),
             target_role=cat([s.roles() for s in shards]).to(torch.int8),
+            **_label_columns(shards),
         )
 
     def to(self, device: torch.device | str) -> FlatGraphs:
@@ -125,6 +135,93 @@ class FlatGraphs:
         if torch.device(device).type != "cpu":
             self.prefetch = None  # the tensors are copies now
         return self
+
+
+def _label_columns(shards: list[GraphShard]) -> dict:
+    """FlatGraphs' ``targets``, ``y_targets``, ``y_targets_mask`` of shards that have label columns."""
+    names = [s.targets for s in shards]
+    if all(n is None for n in names):
+        return {}
+    if any(n != names[0] for n in names):
+        raise DataError("the shards hold different label columns (targets); rebuild the graphs")
+    return {
+        "targets": list(names[0] or []),
+        "y_targets": torch.cat([s.y_targets for s in shards if s.y_targets is not None]).float(),
+        "y_targets_mask": torch.cat(
+            [s.y_targets_mask for s in shards if s.y_targets_mask is not None]
+        ).bool(),
+    }
+
+
+def select_labels(flat: FlatGraphs, columns: list[str], primary: str | None = None) -> FlatGraphs:
+    """A view of ``flat`` that trains on label columns of the graphs (``targets``) instead of ``y``.
+
+    One column: ``y`` / ``y_mask`` become that column (everything downstream, target nodes, loss and
+    predictions, follows). Several: ``y`` / ``y_mask`` become the ``primary`` one (default the first),
+    which selects the target nodes and is the run's Table 1 label, and ``y_multi`` / ``y_multi_mask``
+    hold all of them, (N, K), for the multi-output loss. ``flat`` itself is left as it is (shared)."""
+    from dataclasses import replace
+
+    have = flat.targets or []
+    missing = [c for c in columns if c not in have]
+    if missing or flat.y_targets is None or flat.y_targets_mask is None:
+        hint = ", ".join(have) if have else "none (build-graphs --horizons / --lateral makes them)"
+        raise OptionError(
+            "horizon",
+            f"asks for {missing[0] if missing else columns[0]}, a label column the graphs lack; they have {hint}",
+        )
+    idx = [have.index(c) for c in columns]
+    first = have.index(primary) if primary is not None else idx[0]
+    view = replace(
+        flat,
+        y=flat.y_targets[:, first].contiguous(),
+        y_mask=flat.y_targets_mask[:, first].contiguous(),
+    )
+    if len(columns) > 1:
+        index = torch.tensor(idx, dtype=torch.int64)
+        view.y_multi = flat.y_targets.index_select(1, index)
+        view.y_multi_mask = flat.y_targets_mask.index_select(1, index)
+    return view
+
+
+def run_label_columns(horizon: str | None, lateral: bool, names: list[str]) -> tuple[list[str], str] | None:
+    """(the label columns a run trains on, its primary column) for ``train --horizon`` / ``--lateral``
+    over graphs with label columns ``names`` (sgpred.scene.targets); None for the paper's ``y``.
+
+    ``horizon`` "2": a@2s (with ``lateral``: a_lon@2s, a_lat@2s); "all": every horizon of the graphs;
+    ``lateral`` alone: the 1-s components. The primary column (Table 1's pred / label, the target
+    nodes) is the only or the longitudinal one, of 1 s under "all" where the graphs have it."""
+    from sgpred.scene.targets import parse_target
+
+    if horizon is None and not lateral:
+        return None
+    if not names:
+        raise OptionError(
+            "lateral" if horizon is None else "horizon",
+            "needs graphs with label columns; build them with `sgpred build-graphs --horizons ...` "
+            "(and --lateral for the frame components)",
+        )
+    components = ("a_lon", "a_lat") if lateral else ("a",)
+    horizons = sorted({h for c, h in map(parse_target, names) if c == components[0]})
+    if horizon == "all":
+        chosen = [f"{h:g}s" for h in horizons]
+    else:
+        chosen = [f"{float(horizon or 1):g}s"]
+    columns = [f"{c}@{h}" for h in chosen for c in components]
+    missing = [c for c in columns if c not in names]
+    if missing or not columns:
+        key = "horizon" if horizon is not None else "lateral"
+        raise OptionError(key, f"asks for {missing[0] if missing else components[0]}, a label column the "
+                          f"graphs lack; they have {', '.join(names)}")  # fmt: skip
+    primary = f"{components[0]}@1s" if horizon == "all" and f"{components[0]}@1s" in columns else columns[0]
+    return columns, primary
+
+
+def apply_run_labels(flat: FlatGraphs, train: Mapping[str, Any]) -> FlatGraphs:
+    """``flat`` with the label columns a run's train options (``horizon``, ``lateral``) choose, or
+    ``flat`` itself for the paper's ``y`` (see run_label_columns, select_labels)."""
+    chosen = run_label_columns(train.get("horizon"), bool(train.get("lateral", False)), flat.targets or [])
+    return flat if chosen is None else select_labels(flat, *chosen)
 
 
 def _edges_by_hearer(edge_ptr: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor | None:
@@ -189,6 +286,9 @@ class Batch:
     pack_take: torch.Tensor | None = None  # (n_live,)
     pack_sizes: list[int] | None = None  # (K,) participants with more than k updates, K <= T
     last_rank: torch.Tensor | None = None  # (n_last,) rank of each predicted node's participant
+    # multi-output runs (select_labels): (n_last, K) label columns and which entries are labelled
+    y_multi: torch.Tensor | None = None
+    y_multi_mask: torch.Tensor | None = None
 
     @property
     def last_nodes(self) -> torch.Tensor:
@@ -259,6 +359,7 @@ class Samples:
                 pack_take=torch.arange(len(node), device=node.device),
                 pack_sizes=[len(node)],
                 last_rank=torch.arange(len(node), device=node.device),
+                **_multi_labels(flat, node),
             )
         gids = seq.t().reshape(-1)  # (T*B,) step-major
         uniq, inv = torch.unique(gids, return_inverse=True)  # (u,), (T*B,)
@@ -288,7 +389,15 @@ class Samples:
             pack_take=_pick(take, slots.packed),
             pack_sizes=slots.pack_sizes,
             last_rank=slots.last_rank,
+            **_multi_labels(flat, last),
         )
+
+
+def _multi_labels(flat: FlatGraphs, nodes: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Batch's ``y_multi`` / ``y_multi_mask`` of the predicted nodes (multi-output runs only)."""
+    if flat.y_multi is None or flat.y_multi_mask is None:
+        return {}
+    return {"y_multi": _pick(flat.y_multi, nodes), "y_multi_mask": _pick(flat.y_multi_mask, nodes)}
 
 
 def resolve_target(target: str, datasets: list[str]) -> str:
@@ -315,21 +424,27 @@ def target_mask(flat: FlatGraphs, target: str) -> torch.Tensor:
     return mask
 
 
-def load_flat(folder: GraphsFolder, scenes: list[str], *, store: bool | None = None) -> FlatGraphs:
+def load_flat(
+    folder: GraphsFolder, scenes: list[str], *, store: bool | None = None, relations: str | None = None
+) -> FlatGraphs:
     """Load the shards of ``scenes`` (in this order; scene ids or blocks ``scene@first:last`` of a time
     split, see sgpred.scene.reader) and concatenate them. A block is its own entry of ``scenes``, so
     sample windows and ``every`` never reach across its ends.
 
     ``store``: map the tensors from the split's flat store on disk (written on first use, see
     sgpred.training.flatstore) instead of holding them in RAM; the same tensors either way. None (the
-    default): the store unless ``SGPRED_FLAT_STORE=off``; False: in RAM."""
+    default): the store unless ``SGPRED_FLAT_STORE=off``; False: in RAM. ``relations``: keep only the
+    edges of these types (a run's canonical ``relations``, see sgpred.training.relations; None: all),
+    removed after loading, so that the store holds every edge for any run."""
+    from sgpred.training.relations import keep_relations
+
     if store is not False:
         from sgpred.training.flatstore import open_store, store_root
 
         root = store_root(folder, force=bool(store))
         if root is not None:
-            return open_store(folder, list(scenes), root)
-    return FlatGraphs.concat([folder.part(scene) for scene in scenes])
+            return keep_relations(open_store(folder, list(scenes), root), relations)
+    return keep_relations(FlatGraphs.concat([folder.part(scene) for scene in scenes]), relations)
 
 
 def make_samples(

@@ -12,7 +12,9 @@ A store is a folder ``<cache>/<graphs folder name>-<digest>/``::
 
     manifest.json   format, key, the graphs folder (path, fingerprint), counts, per file: size, content hash
     lists.json      scenes, datasets, track_names (the FlatGraphs lists)
-    <tensor>.npy    x, edge_index, edge_attr, y, y_mask, track, agent_type, is_ego, target_role (mapped);
+    <tensor>.npy    x, edge_index, edge_attr, y, y_mask, track, agent_type, is_ego, target_role (mapped;
+                    y_targets, y_targets_mask too where the graphs have label columns, with their
+                    names as ``targets`` in lists.json: build-graphs --horizons / --lateral);
                     frame, graph_scene, node_ptr, edge_ptr (read into RAM: 32 bytes per graph)
 
 ``<cache>`` is ``cache/flat`` beside the graphs folder (WORKSPACE/cache/flat for WORKSPACE/graphs), not
@@ -41,6 +43,7 @@ import resource
 import shutil
 import struct
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
@@ -71,6 +74,12 @@ MAPPED: dict[str, np.dtype] = {
     "agent_type": np.dtype(np.int64),
     "is_ego": np.dtype(np.bool_),
     "target_role": np.dtype(np.int8),
+}
+# Mapped too where the graphs have label columns (build-graphs --horizons / --lateral); a store of
+# graphs without them has none of these files, and its lists.json no ``targets`` (unchanged)
+OPTIONAL_MAPPED: dict[str, np.dtype] = {
+    "y_targets": np.dtype(np.float32),
+    "y_targets_mask": np.dtype(np.bool_),
 }
 PER_GRAPH = ("frame", "graph_scene", "node_ptr", "edge_ptr")  # small: read into RAM
 STALE = "written for an older state of the graphs"
@@ -194,16 +203,18 @@ def _open(path: Path, key: str) -> tuple[FlatGraphs | None, str | None]:
             if size != rec["size"] or content_hash(file, size) != rec["hash"]:
                 return None, f"{name} changed since it was written"
         lists = read_json(path / "lists.json")
-        advice = _advice(sum(manifest["files"][f"{name}.npy"]["size"] for name in MAPPED))
-        mapped = {name: _map_file(path / f"{name}.npy", advice) for name in MAPPED}
+        names = [*MAPPED, *(n for n in OPTIONAL_MAPPED if f"{n}.npy" in manifest["files"])]
+        advice = _advice(sum(manifest["files"][f"{name}.npy"]["size"] for name in names))
+        mapped = {name: _map_file(path / f"{name}.npy", advice) for name in names}
         tensors = {name: _map(path / f"{name}.npy", mapped=False) for name in PER_GRAPH}
         flat = FlatGraphs(
             scenes=list(lists["scenes"]),
             datasets=list(lists["datasets"]),
             track_names=list(lists["track_names"]),
+            **({"targets": list(lists["targets"])} if "targets" in lists else {}),
             **{name: tensor for name, (tensor, _, _) in mapped.items()},
             **tensors,
-            prefetch=PagePrefetch(mapped),
+            prefetch=PagePrefetch(mapped, advice),
         )
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as exc:
         return None, f"unreadable ({type(exc).__name__}: {exc})"
@@ -246,7 +257,9 @@ class PagePrefetch:
     FAULTS = 16
     PERIOD = 100
 
-    def __init__(self, mapped: dict[str, tuple[torch.Tensor, mmap.mmap | None, int]]):
+    def __init__(
+        self, mapped: dict[str, tuple[torch.Tensor, mmap.mmap | None, int]], advice: int | None = None
+    ):
         self.regions: list[tuple[mmap.mmap, int, int, bool]] = []  # pages, offset, bytes per row, per edge
         for name, (tensor, pages, offset) in mapped.items():
             if pages is None:
@@ -260,6 +273,7 @@ class PagePrefetch:
         self.faults = _major_faults()
         self.left = 0  # batches to prefetch before looking at the faults again
         self.calls = 0  # batches prefetched (for tests and benchmarks)
+        self.advice = advice  # the mappings' madvise (_advice), restored after sequential_reads
 
     def __call__(self, node_start, node_end, edge_start, edge_end) -> None:
         faults = _major_faults()
@@ -276,6 +290,28 @@ class PagePrefetch:
         for pages, offset, row, per_edge in self.regions:
             start, end = edges if per_edge else nodes
             _willneed(pages, offset + start * row, offset + end * row)
+
+
+@contextlib.contextmanager
+def sequential_reads(flat: FlatGraphs) -> Iterator[None]:
+    """Read-ahead for a pass over whole mapped tensors (the normalisation's fit over x and edge_attr):
+    MADV_SEQUENTIAL on the store's mappings, then their own advice again. A store advised MADV_RANDOM
+    (larger than the memory it may use) otherwise faults such a pass in page by page: under a cap of
+    45% of a 1.7 GB store, the fit's three passes took 3 minutes before the first epoch (1.4 million
+    major faults). The values read are the same; only how the kernel reads them changes."""
+    prefetch = flat.prefetch
+    sequential = getattr(mmap, "MADV_SEQUENTIAL", None)
+    if not isinstance(prefetch, PagePrefetch) or prefetch.advice is None or sequential is None:
+        yield
+        return
+    pages = list({id(region[0]): region[0] for region in prefetch.regions}.values())
+    for p in pages:
+        p.madvise(sequential)
+    try:
+        yield
+    finally:
+        for p in pages:
+            p.madvise(prefetch.advice)
 
 
 def _major_faults() -> int:
@@ -383,6 +419,12 @@ def _inconsistent(flat: FlatGraphs) -> str | None:
     per_node = ("x", "y", "y_mask", "track", "agent_type", "is_ego", "target_role")
     if any(getattr(flat, name).shape[0] != n for name in per_node):
         return f"node tensors without node_ptr[-1] = {n} rows"
+    if (flat.y_targets is None) != (flat.targets is None):
+        return "label columns without their names (or names without columns)"
+    if flat.y_targets is not None and flat.y_targets_mask is not None:
+        shape = (n, len(flat.targets or []))
+        if flat.y_targets.shape != shape or flat.y_targets_mask.shape != shape:
+            return f"label columns that are not {shape}"
     if flat.edge_index.shape != (2, m) or flat.edge_attr.shape[0] != m:
         return f"edge tensors without edge_ptr[-1] = {m} columns"
     return None
@@ -453,7 +495,11 @@ def _shard_rows(shard: GraphShard, track_offset: int) -> dict[str, torch.Tensor]
     order = _edges_by_hearer(shard.edge_ptr - shard.edge_ptr[0], edge_index)
     if order is not None:
         edge_index, edge_attr = edge_index[:, order], edge_attr[order]
+    optional = {}
+    if shard.y_targets is not None and shard.y_targets_mask is not None:
+        optional = {"y_targets": shard.y_targets.float(), "y_targets_mask": shard.y_targets_mask.bool()}
     return {
+        **optional,
         "x": shard.x.float(),
         "edge_index": edge_index,
         "edge_attr": edge_attr,
@@ -470,9 +516,10 @@ def _write(folder: GraphsFolder, scenes: list[str], path: Path, key: str) -> Non
     """Stream the shards of ``scenes`` into a new store at ``path`` (atomically)."""
     with atomic_path(path) as tmp:
         tmp.mkdir(parents=True)
+        kinds = {**MAPPED, **(OPTIONAL_MAPPED if folder.target_names else {})}
         files = {
             name: _TensorFile(tmp / f"{name}.npy", dtype, 2 if name == "edge_index" else 1)
-            for name, dtype in MAPPED.items()
+            for name, dtype in kinds.items()
         }
         try:
             per_graph, lists = _stream(folder, scenes, files)
@@ -513,9 +560,15 @@ def _stream(
     node_ptr, edge_ptr = [torch.zeros(1, dtype=torch.int64)], [torch.zeros(1, dtype=torch.int64)]
     frames, graph_scene = [], []
     lists: dict[str, list] = {"scenes": [], "datasets": [], "track_names": []}
+    if "y_targets" in files:
+        lists["targets"] = folder.target_names
     for k, scene in enumerate(scenes):
         s = folder.part(scene)
-        for name, values in _shard_rows(s, t_off).items():
+        rows = _shard_rows(s, t_off)
+        names = folder.target_names if "y_targets" in files else []
+        if ("y_targets" in rows) != ("y_targets" in files) or (s.targets or []) != names:
+            raise DataError(f"shard of {s.scene} has other label columns than its graphs' manifest says")
+        for name, values in rows.items():
             files[name].append(values)
         node_ptr.append(s.node_ptr[1:] + n_off)
         edge_ptr.append(s.edge_ptr[1:] + e_off)

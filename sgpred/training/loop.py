@@ -37,7 +37,15 @@ from sgpred.models import build_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
 from sgpred.training import distributed
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
-from sgpred.training.data import Samples, load_flat, make_samples, resolve_target
+from sgpred.training.data import (
+    Samples,
+    apply_run_labels,
+    load_flat,
+    make_samples,
+    resolve_target,
+    run_label_columns,
+)
+from sgpred.training.flatstore import sequential_reads
 from sgpred.training.run_folder import (
     EventLog,
     RunStart,
@@ -127,6 +135,11 @@ def restore_determinism(saved: tuple[int, bool, bool]) -> None:
 
 
 def masked_l1(pred: torch.Tensor, batch) -> tuple[torch.Tensor, int]:
+    """L1 over the batch's labelled target nodes; a multi-output batch (``y_multi``): over the
+    labelled entries of all K columns of those nodes -> (mean, entries)."""
+    if batch.y_multi is not None:
+        err = (pred - batch.y_multi).abs()[batch.target][batch.y_multi_mask[batch.target]]
+        return err.mean(), int(err.numel())
     err = (pred - batch.y).abs()[batch.target]
     return err.mean(), int(err.numel())
 
@@ -147,9 +160,33 @@ def train_step(
 def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[str, float]:
     """L1 and MSE summed over every labelled target node of ``samples`` (then divided once).
 
-    ``batch_size`` counts graphs (a recurrent sample of T frames is T graphs), bounding memory."""
+    ``batch_size`` counts graphs (a recurrent sample of T frames is T graphs), bounding memory.
+    A multi-output run: the mean over its columns of each column's L1 and MSE."""
+    if samples.flat.y_multi is not None:
+        abs_k, sq_k, count_k = column_error_sums(model, samples, batch_size)
+        n = count_k.clamp(min=1)
+        return {"l1": float((abs_k / n).mean()), "mse": float((sq_k / n).mean()), "nodes": int(count_k.max())}
     abs_sum, sq_sum, count = error_sums(model, samples, batch_size)
     return {"l1": abs_sum / max(count, 1), "mse": sq_sum / max(count, 1), "nodes": count}
+
+
+@torch.no_grad()
+def column_error_sums(
+    model: torch.nn.Module, samples: Samples, batch_size: int
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """(K,) float64 summed absolute and squared errors and (K,) labelled entries per column of a
+    multi-output run's samples."""
+    model.eval()
+    k = samples.flat.y_multi.shape[1] if samples.flat.y_multi is not None else 1
+    sums = torch.zeros(3, k, dtype=torch.float64)
+    rows = torch.arange(len(samples), device=samples.seq.device)
+    for chunk in rows.split(max(1, batch_size // samples.seq_len)):
+        batch = samples.batch(chunk)
+        assert batch.y_multi is not None and batch.y_multi_mask is not None
+        valid = batch.y_multi_mask[batch.target].double()
+        err = (model(batch) - batch.y_multi)[batch.target].double() * valid
+        sums += torch.stack([err.abs().sum(0), (err * err).sum(0), valid.sum(0)]).cpu()
+    return sums[0], sums[1], sums[2]
 
 
 @torch.no_grad()
@@ -237,7 +274,8 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
     what the identity hashes)."""
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
     target = resolve_target(cfg.target, folder.datasets)
-    gap = time_gap(sample_window(cfg), folder.label_horizon) if cfg.split_by == "time" else 0
+    labels = run_label_columns(cfg.horizon, cfg.lateral, folder.target_names)
+    gap = time_gap(sample_window(cfg), label_frames(folder, labels)) if cfg.split_by == "time" else 0
     split = make_split(folder.index, cfg.seed, cfg.fractions, by=cfg.split_by, gap=gap)
     method = split_method(folder.index, cfg.split_by)
     mcfg = model_config(
@@ -251,6 +289,7 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
         conv=cfg.conv,
         edge_data=cfg.edge_data,
         heads=cfg.heads,
+        outputs=len(labels[0]) if labels else 1,
     )
     resolved: dict[str, Any] = {
         "train": cfg.to_dict(),
@@ -272,14 +311,28 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
         },
         "sgpred_version": __version__,
     }
+    if labels is not None:  # the label columns of --horizon / --lateral (absent for the paper's y)
+        resolved["labels"] = {"columns": labels[0], "primary": labels[1]}
     ident = dict(resolved["train"])
     ident.update(graphs_fingerprint=folder.fingerprint, layout=folder.layout(), split=split)
     resolved["identity"] = identity(ident)
     return folder, split, resolved, ident
 
 
+def label_frames(folder: GraphsFolder, labels: tuple[list[str], str] | None) -> int:
+    """Frames the run's labels look ahead: the paper's label horizon, or the longest of its label
+    columns (``--horizon``: a time split's gap must cover it, else train labels see the val block)."""
+    period = folder.targets.get("frame_period_ms")
+    if labels is None or isinstance(period, bool) or not isinstance(period, int | float) or period <= 0:
+        return folder.label_horizon
+    from sgpred.scene.targets import parse_target
+
+    return max(round(parse_target(c)[1] * 1000.0 / period) for c in labels[0])
+
+
 def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target: str, split: str) -> Samples:
-    flat = load_flat(folder, scenes)
+    flat = load_flat(folder, scenes, relations=train_cfg.get("relations"))
+    flat = apply_run_labels(flat, train_cfg)  # --horizon / --lateral: the label columns it trains on
     return make_samples(
         flat,
         seq=int(train_cfg["seq"]),
@@ -386,6 +439,8 @@ def train(
     if cfg.log is not None:
         check_event_log(cfg.log)  # before anything is written
     folder, split, resolved, ident = prepare(cfg, Path(graphs_dir))
+    if group is not None and len(resolved.get("labels", {}).get("columns", ())) > 1:
+        raise OptionError("horizon", "a multi-output run (several label columns) trains in one process only")
     name = cfg.name or cfg.default_name()
     resolved["train"]["name"] = name
     run_dir = Path(runs_dir) / name
@@ -503,7 +558,8 @@ def _build(
     """A fresh model (normalisation fitted on the training split), optimizer, scheduler and shuffle."""
     model = build_model(resolved["model_config"])
     if cfg.normalize:
-        model.encoder.fit_normalization(train_s.flat.x, train_s.flat.edge_attr)
+        with sequential_reads(train_s.flat):  # a mapped store read front to back
+            model.encoder.fit_normalization(train_s.flat.x, train_s.flat.edge_attr)
     model.to(device)
     train_s.to(device)
     val_s.to(device)
@@ -532,7 +588,7 @@ def _choose_batching(run: Training) -> None:
     run.resolved["batch_size_resolved"] = run.batch_size
     run.batch_chunk = cfg.batch_chunk or auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
     run.resolved["batch_chunk_resolved"] = run.batch_chunk
-    run.sampler = EpochSampler(train_s, run.batch_chunk)
+    run.sampler = EpochSampler(train_s, run.batch_chunk, cfg.order)
 
 
 def _run_epochs(run: Training, cb: Callbacks) -> None:

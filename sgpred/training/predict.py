@@ -182,6 +182,27 @@ def node_columns(flat: Any, node: np.ndarray, columns: Sequence[str] | None = No
 
 
 NODE_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "label")
+TARGET_PRED, TARGET_LABEL = "pred:", "label:"  # prefixes of a run's per-target columns
+
+
+def target_columns(flat: Any, nodes: Any, pred: Any, labels: dict | None) -> dict[str, np.ndarray]:
+    """A run with label columns (config.json ``labels``: ``train --horizon`` / ``--lateral``): per
+    column ``pred:<name>`` and ``label:<name>`` (NaN where that column has no label), and ``pred``, the
+    primary column's prediction; {} for the paper's single output."""
+    if not labels:
+        return {}
+    names, primary = list(labels["columns"]), labels["primary"]
+    node = nodes.numpy()
+    p = pred.numpy().astype(np.float64).reshape(len(node), -1)
+    if flat.y_multi is not None:
+        y, m = flat.y_multi.numpy()[node].astype(np.float64), flat.y_multi_mask.numpy()[node]
+    else:
+        y, m = flat.y.numpy()[node].astype(np.float64)[:, None], flat.y_mask.numpy()[node][:, None]
+    out: dict[str, np.ndarray] = {"pred": p[:, names.index(primary)]}
+    for k, name in enumerate(names):
+        out[TARGET_PRED + name] = p[:, k]
+        out[TARGET_LABEL + name] = np.where(m[:, k], y[:, k], np.nan)
+    return out
 
 
 def _run_scenes(run_dir: Path, folder: Any, split: str) -> list[str]:
@@ -209,8 +230,12 @@ def predict_run(
     batch_size: int = PREDICT_BATCH,
     stats: dict | None = None,
     flats: FlatCache | None = None,
+    scenes: Sequence[str] | None = None,
 ) -> pd.DataFrame:
     """Predictions of the run's best checkpoint on ``split`` (train / val / test / all).
+
+    ``scenes``: these scenes of ``graphs_dir`` instead of the run's split (eval on other data; ``split``
+    then only names them).
 
     ``graphs_dir``: defaults to the graphs the run was trained on. ``stats``: if given, filled with
     graphs (target frames x sequence length), samples, nodes, seconds (building the samples and running
@@ -220,8 +245,9 @@ def predict_run(
     import torch
 
     from sgpred.scene.reader import check_same_layout
-    from sgpred.training.data import Samples, make_samples
+    from sgpred.training.data import Samples, apply_run_labels, make_samples
     from sgpred.training.loop import pick_device, predict_samples
+    from sgpred.training.relations import keep_relations
 
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
@@ -231,13 +257,19 @@ def predict_run(
     flats = flats or FlatCache()
     folder = flats.open(graphs_dir)
     check_same_layout(folder, cfg["graphs"], what=f"run {run_dir.name}")
-    scenes = _run_scenes(run_dir, folder, split)
+    if scenes is None:
+        scenes = _run_scenes(run_dir, folder, split)
+    else:
+        from sgpred.scene.reader import select_scenes
+
+        scenes = select_scenes(folder, list(scenes), source=graphs_dir)
     dev = pick_device(device)
     model = load_model(run_dir, str(dev))
     t_load = time.perf_counter()
-    flat = flats.load(folder, scenes)
-    t0 = time.perf_counter()
     train = cfg["train"]
+    flat = keep_relations(flats.load(folder, scenes), train.get("relations"))  # the run's edge types
+    flat = apply_run_labels(flat, train)  # --horizon / --lateral: the run's label columns
+    t0 = time.perf_counter()
     samples = make_samples(
         flat,
         seq=int(train["seq"]),
@@ -253,8 +285,9 @@ def predict_run(
         nodes, pred = predict_samples(model, samples, batch_size)
     t_end = time.perf_counter()
     columns = node_columns(flat, nodes.numpy())
-    columns["pred"] = pred.numpy().astype(np.float64)
-    df = pd.DataFrame({name: columns[name] for name in PREDICTION_COLUMNS})
+    extra = target_columns(flat, nodes, pred, cfg.get("labels"))
+    columns["pred"] = extra.pop("pred", None) if extra else pred.numpy().astype(np.float64)
+    df = pd.DataFrame({name: columns[name] for name in PREDICTION_COLUMNS} | extra)
     if stats is not None:
         stats.update(
             graphs=len(samples) * samples.seq_len,

@@ -59,6 +59,8 @@ SHOWN_BY_DEFAULT_NAME = frozenset(
         "target",
         "dataset",
         "split_by",
+        "relations",
+        "order",
     }
 )
 SHORT_KEYS = {"batch_size": "bs", "batch_chunk": "chunk"}  # as default_name writes them

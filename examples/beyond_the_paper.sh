@@ -1,0 +1,133 @@
+#!/usr/bin/env bash
+# Experiments beyond the paper on real INTERACTION recordings (issue 17): which relation matters, graph
+# density, node features, longer horizons, the lateral component, and leave-one-location-out.
+#
+#   examples/beyond_the_paper.sh [DATA_ROOT] [WORKSPACE]
+#
+#   DATA_ROOT  INTERACTION folder (recorded_trackfiles/ and maps/; the official validation list when it
+#              has one), default ../shared/data/interaction-full
+#   WORKSPACE  default sgpred-beyond. Point it at the workspace examples/reproduce_table1.sh made with
+#              EVERY=10 SEEDS="0 1 2" to reuse its graphs, baselines and its Single Step and Recurrent5
+#              runs as the "all relations" rows (finished runs are skipped, not retrained).
+#
+# Environment (all optional):
+#   EPOCHS=200     maximum epochs (the paper's protocol, early stopping after 25)
+#   EVERY=10       every K-th target frame (close to the paper's 13,603 training graphs)
+#   SEEDS=0,1,2    seeds of every run (a sweep: <name>-seed<k>); eval reports mean +- std and intervals
+#   WORKERS=2      runs of a sweep side by side (each gets cores / WORKERS threads)
+#   PARTS="ablation density features horizons lateral lolo"   the experiments to run, in order
+#   SGPRED=sgpred  the command to run (e.g. ".venv/bin/sgpred")
+#
+# Reports land in WORKSPACE/reports/: ablation-single.md, ablation-recurrent5.md, density.md,
+# features.md, horizons.md, lateral.md, and the leave-one-location-out table under WORKSPACE-lolo/.
+# Reruns skip every finished stage and run; an interrupted training continues with RESUME=1.
+set -euo pipefail
+
+DATA=${1:-../shared/data/interaction-full}
+WS=${2:-sgpred-beyond}
+SGPRED=${SGPRED:-sgpred}
+EPOCHS=${EPOCHS:-200}
+EVERY=${EVERY:-10}
+SEEDS=${SEEDS:-0,1,2}
+WORKERS=${WORKERS:-2}
+PARTS=${PARTS:-ablation density features horizons lateral lolo}
+
+if [ ! -d "$DATA" ]; then
+    echo "error: $DATA: no INTERACTION folder here (pass it as the first argument)" >&2
+    exit 1
+fi
+
+sg() { $SGPRED -w "$WS" "$@"; }
+train_opts=(--epochs "$EPOCHS" --every "$EVERY" --dataset interaction --device cpu --seeds "$SEEDS")
+if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
+train() { sg -j "$WORKERS" train "$@" "${train_opts[@]}"; }
+runs_named() { local pattern=$1; (cd "$WS/runs" && ls -d $pattern 2>/dev/null) || true; }
+report() { local kind=$1 out=$2; shift 2; sg eval "$@" --report "$kind" --out "$WS/reports/$out"; }
+
+step() { printf '\n== %s (%s)\n' "$1" "$(date +%H:%M:%S)"; SECONDS=0; }
+took() { printf '== %s took %d s\n' "$1" "$SECONDS"; }
+wants() { [[ " $PARTS " == *" $1 "* ]]; }
+
+step "convert, build-graphs, baselines"
+sg convert interaction "$DATA"
+sg build-graphs
+sg baselines --dataset interaction --every "$EVERY"
+mkdir -p "$WS/reports"
+took "convert, build-graphs, baselines"
+
+# Relation ablation: each type dropped, each alone, no edges at all, and edges without their data.
+# The "all relations" rows are single-seed<k> / recurrent5-seed<k> (reproduce_table1.sh's names).
+ablate() {
+    local name=$1; shift
+    train --name "$name" "$@"
+    train --name "$name-noedge" --no-edge-data "$@"
+    for rel in lat,int lon,int lon,lat lon lat int none; do
+        train --name "$name-rel-${rel//,/-}" --relations "$rel" "$@"
+    done
+}
+if wants ablation; then
+    step "relation ablation: Single Step"
+    ablate single --model single
+    report ablation-markdown ablation-single.md $(runs_named "single-seed*") $(runs_named "single-noedge-seed*") \
+        $(runs_named "single-rel-*")
+    took "relation ablation: Single Step"
+    step "relation ablation: Recurrent5"
+    ablate recurrent5 --model recurrent --seq 5
+    report ablation-markdown ablation-recurrent5.md $(runs_named "recurrent5-*")
+    took "relation ablation: Recurrent5"
+fi
+
+# Graph density: the k nearest relations per node and type, and the relation range swept.
+if wants density; then
+    step "graph density"
+    for k in 1 2 3; do
+        sg build-graphs --k-nearest "$k" --out "$WS/graphs-k$k"
+        train --name "single-k$k" --model single --graphs "$WS/graphs-k$k"
+    done
+    for d in 25 100; do
+        sg build-graphs --max-distance "$d" --out "$WS/graphs-d$d"
+        train --name "single-d$d" --model single --graphs "$WS/graphs-d$d"
+    done
+    report ablation-markdown density.md $(runs_named "single-seed*") $(runs_named "single-k?-seed*") \
+        $(runs_named "single-d*-seed*")
+    took "graph density"
+fi
+
+# Node features beyond class and speed, each added alone.
+if wants features; then
+    step "node features"
+    for group in heading lane_position lanes size; do
+        sg build-graphs --node-features "type,speed,$group" --out "$WS/graphs-$group"
+        train --name "single-$group" --model single --graphs "$WS/graphs-$group"
+    done
+    report ablation-markdown features.md $(runs_named "single-seed*") $(runs_named "single-heading-seed*") \
+        $(runs_named "single-lane_position-seed*") $(runs_named "single-lanes-seed*") \
+        $(runs_named "single-size-seed*")
+    took "node features"
+fi
+
+# Horizons and the lateral component: one build with labels at 0.5 / 1 / 2 / 3 s and the 2-D labels.
+if wants horizons || wants lateral; then
+    sg build-graphs --horizons 0.5,1,2,3 --lateral --out "$WS/graphs-targets"
+fi
+if wants horizons; then
+    step "horizons"
+    train --name single-hall --model single --graphs "$WS/graphs-targets" --horizon all
+    train --name recurrent5-hall --model recurrent --seq 5 --graphs "$WS/graphs-targets" --horizon all
+    report horizons horizons.md $(runs_named "*-hall-seed*")
+    took "horizons"
+fi
+if wants lateral; then
+    step "lateral component"
+    train --name single-lateral --model single --graphs "$WS/graphs-targets" --lateral
+    train --name recurrent5-lateral --model recurrent --seq 5 --graphs "$WS/graphs-targets" --lateral
+    report lateral lateral.md $(runs_named "*-lateral-seed*")
+    took "lateral component"
+fi
+
+if wants lolo; then
+    step "leave one location out"
+    EPOCHS=$EPOCHS EVERY=$EVERY SEEDS="${SEEDS//,/ }" SGPRED=$SGPRED \
+        "$(dirname "$0")/leave_one_location_out.sh" "$DATA" "$WS-lolo"
+    took "leave one location out"
+fi
