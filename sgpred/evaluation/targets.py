@@ -99,7 +99,7 @@ def _interval(tables: Sequence[pd.DataFrame]) -> str:
     lo, hi = scene_bootstrap(list(tables))
     if not (math.isfinite(lo) and math.isfinite(hi)):
         return "1 scene"
-    return f"{lo:.3f}–{hi:.3f}"
+    return f"[{lo:.3f}, {hi:.3f}]"  # as report.py writes an interval
 
 
 def _markdown(title: str, header: Sequence[str], body: Sequence[Sequence[str]], notes: Sequence[str]) -> str:
