@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
@@ -10,6 +11,13 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("SGPRED_NO_PROGRESS", "1")
+
+
+# The Ctrl-C tests send SIGINT to the sgpred processes they start. A shell that starts pytest in the
+# background (`nohup make test &`) hands it SIGINT ignored, which exec passes on to those children, so
+# they would never see the signal: give the suite Python's default handler (exec then resets it).
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_DATA = Path(os.environ.get("SGPRED_SHARED_DATA", REPO.parent / "shared" / "data"))
