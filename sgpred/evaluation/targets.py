@@ -92,14 +92,28 @@ def _cell(values: Sequence[float], digits: int = 3) -> str:
     return f"{mean:.{digits}f}" + ("" if sd is None else f" ± {sd:.{digits}f}")
 
 
-def _interval(tables: Sequence[pd.DataFrame]) -> str:
-    """The scene-bootstrap 95% interval of L1 over the seeds' tables ("1 scene" when it has none)."""
+@dataclass(frozen=True)
+class Resampling:
+    """eval's ``--bootstrap`` (resamples; 0: no interval column) and ``--ci`` (level) for these reports."""
+
+    n: int = 1000
+    level: float = 0.95
+
+    def header(self, what: str) -> list[str]:
+        return [f"{what} {self.level * 100:g}% CI"] if self.n > 0 else []
+
+
+def _interval(tables: Sequence[pd.DataFrame], boot: Resampling) -> list[str]:
+    """The scene-bootstrap interval of L1 over the seeds' tables ("1 scene" when it has none); no cell
+    when the interval is off."""
     from sgpred.evaluation.uncertainty import scene_bootstrap
 
-    lo, hi = scene_bootstrap(list(tables))
+    if boot.n <= 0:
+        return []
+    lo, hi = scene_bootstrap(list(tables), n=boot.n, level=boot.level)
     if not (math.isfinite(lo) and math.isfinite(hi)):
-        return "1 scene"
-    return f"[{lo:.3f}, {hi:.3f}]"  # as report.py writes an interval
+        return ["1 scene"]
+    return [f"[{lo:.3f}, {hi:.3f}]"]  # as report.py writes an interval
 
 
 def _markdown(title: str, header: Sequence[str], body: Sequence[Sequence[str]], notes: Sequence[str]) -> str:
@@ -146,7 +160,9 @@ def _constant_l1(tables: Sequence[pd.DataFrame], const: Sequence[Mapping[str, fl
     return out
 
 
-def horizon_rows(results: Sequence[RunResult], runs: Path | None = None) -> list[list[str]]:
+def horizon_rows(
+    results: Sequence[RunResult], runs: Path | None = None, boot: Resampling = Resampling()
+) -> list[list[str]]:
     """The horizons report's cells: per model row and column, the model, Zero and Mean (train)."""
     body = []
     for name, members in _groups(results):
@@ -161,27 +177,30 @@ def horizon_rows(results: Sequence[RunResult], runs: Path | None = None) -> list
             means = _constant_l1(tables, [train_means(r, column, runs) for r, _ in have])
             seeds = str(len(have)) if len(have) > 1 else ""
             body.append([
-                name, column, f"{h:g}", _cell([m.l1 for m in ms]), _interval(tables), _cell([m.mse for m in ms]),
+                name, column, f"{h:g}", _cell([m.l1 for m in ms]), *_interval(tables, boot), _cell([m.mse for m in ms]),
                 _cell([m.fde3 for m in ms]), _cell([z.l1 for z in zero]), _cell([z.mse for z in zero]),
                 _cell([z.fde3 for z in zero]), _cell(means), str(int(np.mean([m.n for m in ms]))), seeds,
             ])  # fmt: skip
     return body
 
 
-HORIZON_HEADER = ["Model", "Target", "h (s)", "L1", "L1 95% CI", "MSE", "FDE_h", "Zero L1", "Zero MSE",
-                  "Zero FDE_h", "Mean (train) L1", "nodes", "seeds"]  # fmt: skip
+HORIZON_LEFT = ["Model", "Target", "h (s)", "L1"]  # then the interval, when on
+HORIZON_RIGHT = ["MSE", "FDE_h", "Zero L1", "Zero MSE", "Zero FDE_h", "Mean (train) L1", "nodes", "seeds"]
 HORIZON_NOTES = (
     "L1, MSE in m/s^2, (m/s^2)^2; FDE_h = L1 h^2 / 2 (m), the paper's FDE formula at horizon h. Zero and "
-    "Mean (train) (the column's mean over the run's training split) on the run's very nodes. L1 95% CI: "
-    "scene bootstrap over the test scenes. Seeds: mean ± std over runs that differ only in their seed.",
+    "Mean (train) (the column's mean over the run's training split) on the run's very nodes. L1 CI: "
+    "scene bootstrap over the test scenes (eval --bootstrap, --ci). Seeds: mean ± std over runs that differ only in their seed.",
 )
 
 
 def format_horizons(rows: Sequence[Any] = (), *, results: Sequence[RunResult] = (), split: str = "test",
-                    runs: str | Path | None = None, **_: object) -> str:  # fmt: skip
+                    runs: str | Path | None = None, bootstrap: int = 1000, ci: float = 0.95,
+                    **_: object) -> str:  # fmt: skip
     """``eval --report horizons``: Markdown table of every model run's label columns a@h."""
-    body = horizon_rows(results, None if runs is None else Path(runs))
-    return _markdown(f"Horizons ({split} split)", HORIZON_HEADER, body, HORIZON_NOTES)
+    boot = Resampling(bootstrap, ci)
+    body = horizon_rows(results, None if runs is None else Path(runs), boot)
+    header = HORIZON_LEFT + boot.header("L1") + HORIZON_RIGHT
+    return _markdown(f"Horizons ({split} split)", header, body, HORIZON_NOTES)
 
 
 # ------------------------------------------------------------------------------------------- lateral
@@ -304,7 +323,9 @@ def run_components(r: RunResult) -> dict[float, tuple[np.ndarray, np.ndarray]]:
 LATERAL_KEYS = ("l1_lon", "l1_lat", "mse_lon", "mse_lat", "ade", "fde", "fde_formula")
 
 
-def lateral_rows(results: Sequence[RunResult], graphs: str | Path | None = None) -> list[list[str]]:
+def lateral_rows(
+    results: Sequence[RunResult], graphs: str | Path | None = None, boot: Resampling = Resampling()
+) -> list[list[str]]:
     """The lateral report's cells: per model row and horizon, the model and Zero (constant velocity)."""
     tables = FutureTables()
     body = []
@@ -325,23 +346,30 @@ def lateral_rows(results: Sequence[RunResult], graphs: str | Path | None = None)
                 cells = [label, f"{h:g}", *(_cell([m[k] for m in ms]) for k in LATERAL_KEYS)]
                 body.append(
                     cells
-                    + [_interval([m["table"] for m in ms]), str(int(np.mean([m["n"] for m in ms]))), seeds]
+                    + [
+                        *_interval([m["table"] for m in ms], boot),
+                        str(int(np.mean([m["n"] for m in ms]))),
+                        seeds,
+                    ]
                 )
     return body
 
 
-LATERAL_HEADER = ["Model", "h (s)", "L1 lon", "L1 lat", "MSE lon", "MSE lat", "ADE (m)", "FDE (m)",
-                  "FDE formula (m)", "error 95% CI", "nodes", "seeds"]  # fmt: skip
+LATERAL_LEFT = ["Model", "h (s)", "L1 lon", "L1 lat", "MSE lon", "MSE lat", "ADE (m)", "FDE (m)",
+                "FDE formula (m)"]  # fmt: skip
 LATERAL_NOTES = (
     "Components in the participant's frame at t (m/s^2); ADE / FDE: the predicted acceleration integrated "
     "over h from v_0 = (speed, 0) against the recorded positions (m); FDE formula: |e| h^2 / 2 of the 2-D "
-    "error e. A 1-D model acts along the heading (a_lat = 0); Zero: constant velocity. error 95% CI: "
+    "error e. A 1-D model acts along the heading (a_lat = 0); Zero: constant velocity. error CI: "
     "scene bootstrap of the mean 2-D acceleration error |e|. Seeds: mean ± std over runs that differ only in their seed.",
 )
 
 
 def format_lateral(rows: Sequence[Any] = (), *, results: Sequence[RunResult] = (), split: str = "test",
-                   graphs: str | Path | None = None, **_: object) -> str:  # fmt: skip
+                   graphs: str | Path | None = None, bootstrap: int = 1000, ci: float = 0.95,
+                   **_: object) -> str:  # fmt: skip
     """``eval --report lateral``: Markdown table per model run and horizon (graphs built with --lateral)."""
-    body = lateral_rows(results, graphs)
-    return _markdown(f"Lateral component ({split} split)", LATERAL_HEADER, body, LATERAL_NOTES)
+    boot = Resampling(bootstrap, ci)
+    body = lateral_rows(results, graphs, boot)
+    header = LATERAL_LEFT + boot.header("error") + ["nodes", "seeds"]
+    return _markdown(f"Lateral component ({split} split)", header, body, LATERAL_NOTES)

@@ -83,6 +83,17 @@ def test_horizons_report_numbers_and_seeds():
     assert row[3] == "1.500 ± 0.707" and row[-1].strip(" |") == "2"
 
 
+def test_horizons_report_follows_eval_bootstrap_and_ci():
+    results = [run_result("single-hall", multi_preds())]
+    header = format_horizons(results=results).splitlines()[2]
+    assert "L1 95% CI" in header
+    assert "L1 90% CI" in format_horizons(results=results, ci=0.9).splitlines()[2]
+    off = format_horizons(results=results, bootstrap=0).splitlines()
+    assert "CI" not in off[2] and len(off[4].split(" | ")) == len(header.split(" | ")) - 1
+    narrow = format_horizons(results=results, bootstrap=200, ci=0.5)
+    assert narrow != format_horizons(results=results, bootstrap=200)
+
+
 def test_reports_are_registered():
     assert EXTENSIONS["horizons"] == EXTENSIONS["lateral"] == "md"
     assert {"horizons", "lateral"} <= set(FORMATTERS)
