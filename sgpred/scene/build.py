@@ -37,7 +37,7 @@ from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
-from sgpred.scene.targets import parse_horizons
+from sgpred.scene.targets import parse_horizons, speed_label
 from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, scene_file
 
@@ -288,25 +288,9 @@ def prepare_rows(df: pd.DataFrame) -> tuple[pd.DataFrame, list[str]]:
 
 
 def labels(df: pd.DataFrame, delta_frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """(y, mask) per row: (v(t + delta) - v(t)) / dt of the same track, dt from the timestamps."""
-    tix = df["tix"].to_numpy(np.int64)
-    frame = df["frame"].to_numpy(np.int64)
-    f0 = frame.min() if len(frame) else 0
-    span = int(frame.max() - f0 + delta_frames + 1) if len(frame) else 1
-    key = tix * span + (frame - f0)
-    order = np.argsort(key, kind="stable")
-    skey = key[order]
-    want = key + delta_frames
-    pos = np.minimum(np.searchsorted(skey, want), len(skey) - 1)
-    found = (len(skey) > 0) & (skey[pos] == want) if len(skey) else np.zeros(0, bool)
-    fut = order[pos]
-    ts = df["timestamp_ms"].to_numpy(np.float64)
-    v = df["speed"].to_numpy(np.float64)
-    dt = (ts[fut] - ts) / 1000.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        y = (v[fut] - v) / dt
-    mask = found & (dt > 0) & np.isfinite(y)
-    return np.where(mask, y, 0.0), mask
+    """(y, mask) per row: (v(t + delta) - v(t)) / dt of the same track, dt from the timestamps (the
+    paper's label; the extra horizons of ``--horizons`` use the same ``speed_label``)."""
+    return speed_label(df, delta_frames)
 
 
 def node_features(

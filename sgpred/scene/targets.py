@@ -153,7 +153,8 @@ def to_local(dx: np.ndarray, dy: np.ndarray, psi: np.ndarray) -> tuple[np.ndarra
 
 
 def speed_label(df: pd.DataFrame, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """(a, mask): (v(t + k) - v(t)) / dt over k frames, dt from the timestamps (build.labels' rule)."""
+    """(a, mask): (v(t + k) - v(t)) / dt over k frames, dt from the timestamps (the paper's label at k
+    frames; build.labels is this at delta_frames)."""
     fut, found = future_rows(df, k)
     ts = df["timestamp_ms"].to_numpy(np.float64)
     v = df["speed"].to_numpy(np.float64)
