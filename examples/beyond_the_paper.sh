@@ -17,15 +17,18 @@
 #   WORKERS=2      runs of a sweep side by side (each gets cores / WORKERS threads)
 #   PARTS="ablation density features horizons lateral lolo"   the experiments to run, in order
 #   SGPRED=sgpred  the command to run (e.g. ".venv/bin/sgpred")
+#   PYTHON=python3 the Python with sgpred installed (the leave-one-location-out tables)
 #
 # Reports land in WORKSPACE/reports/: ablation-single.md, ablation-recurrent5.md, density.md,
-# features.md, horizons.md, lateral.md, and the leave-one-location-out table under WORKSPACE-lolo/.
+# features.md, horizons.md, lateral.md, and the leave-one-location-out tables under WORKSPACE-lolo/reports/
+# (leave_one_location_out.md; gap.md: trained with and without the location, on its test recordings).
 # Reruns skip every finished stage and run; an interrupted training continues with RESUME=1.
 set -euo pipefail
 
 DATA=${1:-../shared/data/interaction-full}
 WS=${2:-sgpred-beyond}
 SGPRED=${SGPRED:-sgpred}
+PYTHON=${PYTHON:-python3}
 EPOCHS=${EPOCHS:-200}
 EVERY=${EVERY:-10}
 SEEDS=${SEEDS:-0,1,2}
@@ -127,7 +130,13 @@ fi
 
 if wants lolo; then
     step "leave one location out"
-    EPOCHS=$EPOCHS EVERY=$EVERY SEEDS="${SEEDS//,/ }" SGPRED=$SGPRED \
+    EPOCHS=$EPOCHS EVERY=$EVERY SEEDS="${SEEDS//,/ }" SGPRED=$SGPRED PYTHON=$PYTHON \
         "$(dirname "$0")/leave_one_location_out.sh" "$DATA" "$WS-lolo"
+    # The cost of never seeing a location: the ablation's Single Step runs (trained with it) against
+    # the runs trained without it, on that location's test recordings.
+    if [ -n "$(runs_named "single-seed*")" ]; then
+        "$PYTHON" "$(dirname "$0")/leave_one_location_out_gap.py" "$WS" "$WS-lolo" --seeds "$SEEDS" \
+            --out "$WS-lolo/reports/gap.md"
+    fi
     took "leave one location out"
 fi
