@@ -76,7 +76,8 @@ if wants ablation; then
     took "relation ablation: Single Step"
     step "relation ablation: Recurrent5"
     ablate recurrent5 --model recurrent --seq 5
-    report ablation-markdown ablation-recurrent5.md $(runs_named "recurrent5-*")
+    report ablation-markdown ablation-recurrent5.md $(runs_named "recurrent5-seed*") \
+        $(runs_named "recurrent5-noedge-seed*") $(runs_named "recurrent5-rel-*")
     took "relation ablation: Recurrent5"
 fi
 
