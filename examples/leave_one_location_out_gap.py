@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sgpred.errors import SgpredError
 from sgpred.evaluation.uncertainty import difference_interval
 from sgpred.training.predict import predict_run
 
@@ -73,11 +74,15 @@ def main() -> None:
     ap.add_argument("--out", type=Path)
     args = ap.parse_args()
     seeds = [int(s) for s in args.seeds.split(",")]
+    try:
+        body = [row(args.workspace, args.lolo, short, seeds) for short in args.locations.split(",")]
+    except SgpredError as exc:  # a missing or unfinished run, other graphs: one line, as sgpred says it
+        sys.exit(f"error: {exc}")
     lines = [
         "| held out | its test recordings | nodes | trained with it: L1 | trained without it: L1 "
         "| difference [paired 95% CI] | Zero L1 |",
         "|---|---:|---:|---:|---:|---:|---:|",
-        *(row(args.workspace, args.lolo, short, seeds) for short in args.locations.split(",")),
+        *body,
     ]
     text = "\n".join(lines) + "\n"
     if args.out:
