@@ -412,6 +412,9 @@ def render(
     fps: float = 10.0,
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
+    around: str | int | None = None,
+    radius: float | None = None,
+    dpi: int = 120,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
@@ -422,8 +425,10 @@ def render(
     ``map_file``, else the graphs' per-scene lanes, else the scene's Lanelet2 map (from ``tracks``,
     default the workspace's), else lanes inferred from the tracks. ``edges``: the relation types to
     draw ("lon,int" or a sequence; default all); ``labels=False``: no distance labels (by default a
-    label is drawn where it overlaps nothing). ``output``: the file or folder written;
-    ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
+    label is drawn where it overlaps nothing). ``around``: a track id, the view a square of ``radius``
+    m (default 30) around it; ``dpi``: of a PNG (default 120). A pair related both ways by one type is
+    drawn once; the focal track (Argoverse 2) and the nodes with a label are marked. ``output``: the
+    file or folder written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
     """
     from sgpred.render import render_scene
 
@@ -439,6 +444,9 @@ def render(
         fps=fps,
         edges=edges,
         labels=labels,
+        around=around,
+        radius=radius,
+        dpi=dpi,
         progress=progress,
     )
 

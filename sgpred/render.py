@@ -7,7 +7,14 @@ What is drawn for one frame (graph) of a GraphShard:
   default per class) coloured by class, its front edge drawn thick, with its track id (long ids such
   as PandaSet's uuids cut to 6 characters); the ego is outlined in black;
 - each edge e_ij as an arrow from i (the participant that hears) to j, coloured by type (lon blue,
-  lat green, int red), labelled with its distance in m (and its probability when below 1).
+  lat green, int red), labelled with its distance in m (and its probability when below 1). A pair
+  related both ways by one type (int always is) is drawn once, with heads at both ends (int: none);
+  int edges are drawn thinner and lighter, under lon and lat, so that a dense frame stays readable,
+  and their labels are placed last;
+- the prediction targets: the nodes that carry a label solid, the others pale with a dashed outline;
+  Argoverse 2's focal track outlined in magenta (``focal`` before its id), its scored tracks in orange.
+
+A view may be zoomed around one track (``around``, ``radius``), and drawn at any ``dpi``.
 
 Lanes come from, in this order: an explicit lane graph or map file, ``GRAPHS/lanes/<scene>.npz``
 (written by build-graphs when it caches per-scene lanes), the scene's Lanelet2 map (``map_path`` in the
@@ -32,13 +39,18 @@ from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.reader import read_scene_shard
-from sgpred.scene.tensors import EDGE_TYPES, GraphShard
+from sgpred.scene.tensors import EDGE_TYPES, TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES
 
 if TYPE_CHECKING:
     from sgpred.workspace import Workspace
 
 EDGE_COLOURS = {"lon": "#1f77b4", "lat": "#2ca02c", "int": "#d62728"}
+# (line width, opacity scale, zorder) per type: int thin and light under lon / lat (which it outnumbers)
+EDGE_STYLE = {"lon": (1.3, 1.0, 5.2), "lat": (1.3, 1.0, 5.1), "int": (0.7, 0.55, 4.5)}
+# outline (colour, width) of the prediction targets by TARGET_ROLES name; the ego keeps black
+ROLE_OUTLINE = {"focal": ("#e6007e", 2.2), "scored": ("#ff7f0e", 1.4)}
+UNLABELLED_ALPHA = 0.45  # fill opacity of a node without a label (not a prediction target)
 CLASS_COLOURS = {
     "car": "#9ecae1",
     "truck": "#6baed6",
@@ -60,6 +72,8 @@ DEFAULT_SIZE = {  # (length, width) in m where the track table does not say
     "other": (1.0, 1.0),
 }
 MARGIN = 12.0  # m around the participants
+DEFAULT_RADIUS = 30.0  # m around the track of ``around``
+DEFAULT_DPI = 120
 LABEL_BOX = {"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.75}
 LABEL_PLACES = (0.5, 0.38, 0.62, 0.27, 0.73, 0.18, 0.82)  # where on its arc an edge label may go (apex first)
 
@@ -189,15 +203,36 @@ def parse_edge_types(spec: str | Sequence[str] | None) -> tuple[str, ...]:
 
 @dataclass(frozen=True)
 class DrawOptions:
-    """What a drawing shows: the relation types ``edges`` (in EDGE_TYPES order) and, with ``labels``,
-    each edge's distance label (placed where it overlaps nothing, else left out)."""
+    """What a drawing shows: the relation types ``edges`` (in EDGE_TYPES order), with ``labels`` each
+    edge's distance label (placed where it overlaps nothing, else left out), and with ``around`` a
+    square view of ``radius`` m around that track (else every participant); ``dpi`` of a PNG."""
 
     edges: tuple[str, ...] = EDGE_TYPES
     labels: bool = True
+    around: str | None = None
+    radius: float = DEFAULT_RADIUS
+    dpi: int = DEFAULT_DPI
 
     @classmethod
-    def of(cls, edges: str | Sequence[str] | None = None, labels: bool = True) -> DrawOptions:
-        return cls(parse_edge_types(edges), check_bool("labels", labels))
+    def of(
+        cls,
+        edges: str | Sequence[str] | None = None,
+        labels: bool = True,
+        *,
+        around: str | int | None = None,
+        radius: float | None = None,
+        dpi: int = DEFAULT_DPI,
+    ) -> DrawOptions:
+        if radius is not None and around is None:
+            raise OptionError("radius", "needs --around TRACK (the track to zoom around)")
+        dpi = check_int("dpi", dpi, minimum=20, maximum=1200)
+        return cls(
+            parse_edge_types(edges),
+            check_bool("labels", labels),
+            None if around is None else str(around),
+            DEFAULT_RADIUS if radius is None else check_float("radius", radius, positive=True),
+            dpi,
+        )
 
 
 def check_out(out: str | Path, several: bool) -> Path:
@@ -211,7 +246,15 @@ def check_out(out: str | Path, several: bool) -> Path:
     return out
 
 
-def _extent(view: SceneView, graphs: list[int]) -> tuple[float, float, float, float]:
+def _extent(
+    view: SceneView, graphs: list[int], options: DrawOptions = DrawOptions()
+) -> tuple[float, float, float, float]:
+    """The square view (x0, x1, y0, y1) of ``graphs``: every participant with a margin, or with
+    ``options.around`` the square of ``options.radius`` m around that track (its mean position)."""
+    if options.around is not None:
+        mid = track_centre(view, graphs, options.around)
+        r = options.radius
+        return mid[0] - r, mid[0] + r, mid[1] - r, mid[1] + r
     pos = np.concatenate([view.shard.pos[view.shard.node_slice(g)].numpy() for g in graphs])
     pos = pos[np.isfinite(pos).all(axis=1)]
     if len(pos) == 0:
@@ -221,6 +264,25 @@ def _extent(view: SceneView, graphs: list[int]) -> tuple[float, float, float, fl
     span = max(hi - lo)  # square, so that the picture is not distorted and boxes stay readable
     mid = (lo + hi) / 2
     return mid[0] - span / 2, mid[0] + span / 2, mid[1] - span / 2, mid[1] + span / 2
+
+
+def track_centre(view: SceneView, graphs: list[int], track: str) -> np.ndarray:
+    """The mean position of ``track`` over ``graphs``; an OptionError (key ``around``) naming the
+    scene's tracks when it is not in them."""
+    shard = view.shard
+    code = shard.track_ids.index(track) if track in shard.track_ids else -1
+    pos = [shard.pos[shard.node_slice(g)][shard.track[shard.node_slice(g)] == code].numpy() for g in graphs]
+    found = np.concatenate(pos) if pos else np.zeros((0, 2))
+    found = found[np.isfinite(found).all(axis=1)]
+    if code < 0 or not len(found):
+        present = sorted(
+            {shard.track_ids[int(t)] for g in graphs for t in shard.track[shard.node_slice(g)].numpy()},
+            key=lambda t: (len(t), t),
+        )
+        hint = ", ".join(present[:8]) + (" ..." if len(present) > 8 else "")
+        where = f"frame {int(shard.frame[graphs[0]])}" if len(graphs) == 1 else "these frames"
+        raise OptionError("around", f"track {track!r} is not in {where} of {shard.scene} (tracks: {hint})")
+    return found.mean(axis=0)
 
 
 def draw_background(
@@ -240,9 +302,28 @@ def draw_background(
     ax.tick_params(labelsize=7)
     ax.set_xlabel("x (m)", fontsize=8)
     ax.set_ylabel("y (m)", fontsize=8)
-    legend = [Line2D([0], [0], color=EDGE_COLOURS[t], linewidth=2, label=t) for t in edge_types]
+    legend = [
+        Line2D([0], [0], color=EDGE_COLOURS[t], linewidth=EDGE_STYLE[t][0] + 0.7, label=t) for t in edge_types
+    ]
+    legend += _target_legend(view)
     ax.legend(handles=legend, loc="upper right", fontsize=7, framealpha=0.8, title="edge e_ij: i hears j",
               title_fontsize=7)  # fmt: skip
+
+
+def _target_legend(view: SceneView) -> list:
+    """Legend entries for the marks of the prediction targets this scene has: the focal and scored
+    tracks' outlines, and the pale dashed box of a node without a label."""
+    from matplotlib.patches import Patch
+
+    entries = []
+    roles = set(node_role(view, slice(None)))
+    for role, (colour, width) in ROLE_OUTLINE.items():
+        if role in roles:
+            entries.append(Patch(facecolor="white", edgecolor=colour, linewidth=width, label=role))
+    if not bool(view.shard.y_mask.all()):
+        entries.append(Patch(facecolor=(0.6, 0.6, 0.6, UNLABELLED_ALPHA), edgecolor="#555555",
+                             linestyle=(0, (2, 1.5)), linewidth=0.6, label="no label"))  # fmt: skip
+    return entries
 
 
 def draw_graph(
@@ -261,7 +342,7 @@ def draw_graph(
     font = max(5.0, min(8.0, 600.0 / (x1 - x0)))
     placer = _LabelPlacer(ax)
     artists = _draw_participants(ax, view, g, pos, font, placer)
-    edges = _EdgeTable.of(shard, g, options.edges)
+    edges = EdgeTable.of(shard, g, options.edges)
     artists += _draw_edges(ax, edges, pos)
     if options.labels and len(edges):
         artists += _draw_edge_labels(ax, edges, pos, font, placer)
@@ -278,6 +359,8 @@ class _LabelPlacer:
         self.renderer = ax.figure.canvas.get_renderer()
         self.taken: list[np.ndarray] = []  # (x0, y0, x1, y1) in pixels
         self.left_out = 0
+        frame = ax.get_window_extent(self.renderer)  # a label must lie inside the axes (a zoomed view)
+        self.frame = np.array([frame.x0, frame.y0, frame.x1, frame.y1])
 
     def take_points(self, points: np.ndarray) -> None:
         """Mark the pixel bounding box of data ``points`` (a participant's box corners) as taken."""
@@ -302,6 +385,8 @@ class _LabelPlacer:
         taken = np.array(self.taken).reshape(-1, 4)
         for k, c in enumerate(centres):
             box = np.concatenate([c - half, c + half])
+            if (box[:2] < self.frame[:2]).any() or (box[2:] > self.frame[2:]).any():
+                continue
             hit = (
                 (taken[:, 0] < box[2])
                 & (taken[:, 2] > box[0])
@@ -317,12 +402,41 @@ class _LabelPlacer:
         return False
 
 
+def node_role(view: SceneView, ns: slice) -> list[str]:
+    """The TARGET_ROLES name of each node of the slice ``ns`` (all "none" for a shard without roles)."""
+    return [
+        TARGET_ROLES[int(r)] if 0 <= int(r) < len(TARGET_ROLES) else "none" for r in view.shard.roles()[ns]
+    ]
+
+
+def node_size(view: SceneView, track_id: str, kind: str) -> tuple[float, float]:
+    """(length, width) of a participant's box: the track table's, else the class default."""
+    return view.sizes.get(track_id, DEFAULT_SIZE.get(kind, (1.0, 1.0)))
+
+
+def node_kind(code: int) -> str:
+    """The AGENT_TYPES name of a class code ("other" when out of range)."""
+    return AGENT_TYPES[code] if 0 <= code < len(AGENT_TYPES) else "other"
+
+
+def _outline(ego: bool, role: str, labelled: bool) -> tuple[str, float, str]:
+    """(colour, width, line style) of a box: focal / scored targets in their colour, the ego black,
+    a node without a label dashed."""
+    if role in ROLE_OUTLINE:
+        colour, width = ROLE_OUTLINE[role]
+        return colour, width, "solid"
+    if ego:
+        return "black", 1.4, "solid"
+    return "#555555", 0.6, "solid" if labelled else (0, (2, 1.5))
+
+
 def _draw_participants(
     ax, view: SceneView, g: int, pos: np.ndarray, font: float, placer: _LabelPlacer
 ) -> list:
-    """Each node of graph g as an oriented box coloured by class (the ego outlined), its front edge
-    drawn thick where the heading is known, and its track id above it (boxes and ids are kept free of
-    edge labels)."""
+    """Each node of graph g as an oriented box coloured by class (pale and dashed without a label; the
+    ego, the focal and scored tracks outlined), its front edge drawn thick where the heading is known,
+    and its track id above it (boxes and ids are kept free of edge labels)."""
+    from matplotlib.colors import to_rgba
     from matplotlib.patches import Polygon
 
     shard = view.shard
@@ -331,21 +445,26 @@ def _draw_participants(
     types = shard.agent_type[ns].numpy()
     ids = [shard.track_ids[int(t)] for t in shard.track[ns].numpy()]
     ego = shard.is_ego[ns].numpy()
+    labelled = shard.y_mask[ns].numpy()
+    roles = node_role(view, ns)
     artists: list = []
     for i in range(len(pos)):
-        kind = AGENT_TYPES[int(types[i])] if 0 <= int(types[i]) < len(AGENT_TYPES) else "other"
-        length, width = view.sizes.get(ids[i], DEFAULT_SIZE.get(kind, (1.0, 1.0)))
+        kind = node_kind(int(types[i]))
+        length, width = node_size(view, ids[i], kind)
         h = heading[i] if np.isfinite(heading[i]) else 0.0
         corners = _box(pos[i], h, length, width)
+        colour, line, style = _outline(bool(ego[i]), roles[i], bool(labelled[i]))
+        fill = to_rgba(CLASS_COLOURS.get(kind, "#d9d9d9"), 1.0 if labelled[i] else UNLABELLED_ALPHA)
         box = ax.add_artist(  # add_artist: no data-limit update (the view is fixed), much faster
             Polygon(
                 corners,
                 closed=True,
-                facecolor=CLASS_COLOURS.get(kind, "#d9d9d9"),
-                edgecolor="black" if ego[i] else "#555555",
-                linewidth=1.4 if ego[i] else 0.6,
+                facecolor=fill,
+                edgecolor=colour,
+                linewidth=line,
+                linestyle=style,
                 zorder=3,
-            )
+            )  # fmt: skip
         )
         artists.append(box)
         placer.take_points(corners)
@@ -354,12 +473,13 @@ def _draw_participants(
                 *corners[:2].T, color="#222222", linewidth=2.2, solid_capstyle="butt", zorder=4
             )
         label = ax.annotate(
-            ("ego " if ego[i] else "") + short_id(ids[i]),
+            node_caption(ids[i], bool(ego[i]), roles[i]),
             pos[i],
             xytext=(0, 7),
             textcoords="offset points",
             ha="center",
             fontsize=font,
+            color=ROLE_OUTLINE[roles[i]][0] if roles[i] in ROLE_OUTLINE else "black",
             zorder=8,
             bbox=LABEL_BOX,
         )
@@ -368,18 +488,30 @@ def _draw_participants(
     return artists
 
 
+def node_caption(track_id: str, ego: bool, role: str) -> str:
+    """A participant's caption: its (short) track id, after "ego" or "focal" where it is one."""
+    prefix = "ego " if ego else "focal " if role == "focal" else ""
+    return prefix + short_id(track_id)
+
+
 @dataclass(frozen=True)
-class _EdgeTable:
-    """Graph g's edges as drawn: (i, j) pairs, type index (into EDGE_TYPES), probability and distance."""
+class EdgeTable:
+    """Graph g's edges as drawn: (i, j) pairs, type index (into EDGE_TYPES), probability and distance.
+
+    A pair related both ways by one type is one row (i < j), ``both`` set, with e_ji's distance and
+    probability in ``dist_back`` / ``prob_back`` (NaN where there is no e_ji)."""
 
     index: np.ndarray  # (2, E) local node indices, i hears j
     kind: np.ndarray  # (E,) index into EDGE_TYPES
     prob: np.ndarray
     dist: np.ndarray
+    both: np.ndarray  # (E,) bool: e_ji of the same type exists too (and is this row)
+    prob_back: np.ndarray
+    dist_back: np.ndarray
 
     @classmethod
-    def of(cls, shard: GraphShard, g: int, types: Sequence[str] = EDGE_TYPES) -> _EdgeTable:
-        """Graph g's edges of the relation ``types``."""
+    def of(cls, shard: GraphShard, g: int, types: Sequence[str] = EDGE_TYPES) -> EdgeTable:
+        """Graph g's edges of the relation ``types``, reciprocal pairs merged."""
         es = shard.edge_slice(g)
         index = shard.edge_index[:, es].numpy()
         attr = shard.edge_attr[es].numpy().astype(np.float64)
@@ -389,79 +521,125 @@ class _EdgeTable:
         prob = attr[:, names.index("prob")] if "prob" in names else np.ones(len(attr))
         dist = attr[:, names.index("dist")] if "dist" in names else np.full(len(attr), np.nan)
         keep = np.isin(kind, [EDGE_TYPES.index(t) for t in types])
-        return cls(index[:, keep], kind[keep], prob[keep], dist[keep])
+        return cls.merged(index[:, keep], kind[keep], prob[keep], dist[keep])
+
+    @classmethod
+    def merged(cls, index: np.ndarray, kind: np.ndarray, prob: np.ndarray, dist: np.ndarray) -> EdgeTable:
+        """The table of these directed edges with each reciprocal pair of one type as one row."""
+        triples = [(int(a), int(b), int(k)) for a, b, k in zip(*index, kind, strict=True)]
+        row = {t: n for n, t in enumerate(triples)}
+        back = np.array([row.get((b, a, k), -1) for a, b, k in triples], dtype=np.int64)
+        back[back == np.arange(len(back))] = -1  # a loop e_ii is no pair
+        both = back >= 0
+        first = ~both | (index[0] < index[1])  # of a pair, the row with i < j stays
+        pick = np.where(both, back, 0)
+        nan = np.full(len(prob), np.nan)
+        return cls(
+            index[:, first],
+            kind[first],
+            prob[first],
+            dist[first],
+            both[first],
+            np.where(both, prob[pick] if len(prob) else nan, nan)[first],
+            np.where(both, dist[pick] if len(dist) else nan, nan)[first],
+        )
 
     def __len__(self) -> int:
         return len(self.prob)
 
     def type_counts(self, types: Sequence[str] = EDGE_TYPES) -> dict[str, int]:
-        """Edges per type of ``types`` (empty when the graph has none)."""
+        """Directed edges per type of ``types`` (a reciprocal pair counts twice; empty when none)."""
         if not len(self):
             return {}
-        return {t: int((self.kind == EDGE_TYPES.index(t)).sum()) for t in types}
+        return {t: int(((self.kind == EDGE_TYPES.index(t)) * (1 + self.both)).sum()) for t in types}
+
+    @property
+    def directed(self) -> int:
+        """The directed edges these rows stand for."""
+        return int(len(self) + self.both.sum())
 
     def arcs(self, pos: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(start, end, rad) per edge: the ends beside the box centres, and matplotlib's arc3 bend, larger
-        when e_ji exists too and for each further relation type of the same pair (so no two coincide)."""
+        """(start, end, rad) per edge: the ends beside the box centres, and matplotlib's arc3 bend: int
+        straight, lon / lat slightly bent, more for each further row of the same pair (none coincide)."""
         i, j = self.index
         gap = pos[j] - pos[i]
         norm = np.linalg.norm(gap, axis=1, keepdims=True)
         unit = np.divide(gap, norm, out=np.zeros_like(gap), where=norm > 0)
         cut = np.minimum(2.0, 0.3 * norm)  # cheaper than shrinkA/B
-        pairs = {(int(a), int(b)) for a, b in self.index.T}
-        rad = np.array([0.18 if (int(b), int(a)) in pairs else 0.06 for a, b in self.index.T])
+        rad = np.where(self.kind == EDGE_TYPES.index("int"), 0.0, 0.08)
         seen: dict[tuple[int, int], int] = {}
         for k, (a, b) in enumerate(self.index.T):
-            n = seen.get((int(a), int(b)), 0)
-            seen[(int(a), int(b))] = n + 1
-            rad[k] += 0.12 * n
+            pair = (min(int(a), int(b)), max(int(a), int(b)))
+            n = seen.get(pair, 0)
+            seen[pair] = n + 1
+            rad[k] += 0.14 * n * (1 if int(a) < int(b) else -1)  # the same side as seen from the pair
         return pos[i] + unit * cut, pos[j] - unit * cut, rad
 
+    def order(self) -> np.ndarray:
+        """The rows in order of label priority: lon and lat before int, then the most probable and
+        the shortest first."""
+        is_int = self.kind == EDGE_TYPES.index("int")
+        return np.lexsort((np.abs(self.dist), -self.prob, is_int))
 
-def _draw_edges(ax, edges: _EdgeTable, pos: np.ndarray) -> list:
-    """Each edge e_ij as an arrow from i to j coloured by type, more opaque the more probable."""
+
+def _arrow_style(edges: EdgeTable, k: int) -> str:
+    """A reciprocal int pair has no heads (int is symmetric), another reciprocal pair heads at both ends."""
+    if not edges.both[k]:
+        return "-|>"
+    return "-" if EDGE_TYPES[int(edges.kind[k])] == "int" else "<|-|>"
+
+
+def _draw_edges(ax, edges: EdgeTable, pos: np.ndarray) -> list:
+    """Each edge e_ij as an arrow from i to j coloured by type, more opaque the more probable (int
+    thinner and lighter, under lon and lat: EDGE_STYLE)."""
     from matplotlib.patches import FancyArrowPatch
 
     artists: list = []
     start, end, rad = edges.arcs(pos)
     for k in range(len(edges)):
+        kind = EDGE_TYPES[int(edges.kind[k])]
+        width, opacity, zorder = EDGE_STYLE[kind]
+        prob = float(np.nanmax([edges.prob[k], edges.prob_back[k]]))
         arrow = FancyArrowPatch(
             (float(start[k, 0]), float(start[k, 1])),
             (float(end[k, 0]), float(end[k, 1])),
             connectionstyle=f"arc3,rad={rad[k]}",
-            arrowstyle="-|>",
-            mutation_scale=9,
-            color=EDGE_COLOURS[EDGE_TYPES[int(edges.kind[k])]],
-            linewidth=1.2,
-            alpha=0.35 + 0.65 * float(np.clip(edges.prob[k], 0, 1)),
+            arrowstyle=_arrow_style(edges, k),
+            mutation_scale=9 if kind != "int" else 6,
+            color=EDGE_COLOURS[kind],
+            linewidth=width,
+            alpha=opacity * (0.35 + 0.65 * float(np.clip(prob, 0, 1))),
             shrinkA=0,
             shrinkB=0,
-            zorder=5,
+            zorder=zorder,
         )
         artists.append(ax.add_artist(arrow))
     return artists
 
 
-def _draw_edge_labels(ax, edges: _EdgeTable, pos: np.ndarray, font: float, placer: _LabelPlacer) -> list:
-    """Each edge's distance label on its arc, with a white box: the most probable and shortest edges
-    first, each at the first place along its arc (apex first) that overlaps nothing drawn before;
-    labels with no free place are left out, and a note in the corner says how many."""
+def _draw_edge_labels(ax, edges: EdgeTable, pos: np.ndarray, font: float, placer: _LabelPlacer) -> list:
+    """Each edge's distance label on its arc, with a white box: lon and lat before int, then the most
+    probable and shortest edges first, each at the first place along its arc (apex first) that
+    overlaps nothing drawn before; labels with no free place are left out, and a note in the corner
+    says how many."""
     start, end, rad = edges.arcs(pos)
     d = end - start
     control = 0.5 * (start + end) + rad[:, None] * np.stack([d[:, 1], -d[:, 0]], axis=1)  # arc3's
     t = np.array(LABEL_PLACES)[:, None]
     artists: list = []
-    for k in np.lexsort((np.abs(edges.dist), -edges.prob)):
+    for k in edges.order():
         along = (1 - t) ** 2 * start[k] + 2 * t * (1 - t) * control[k] + t**2 * end[k]  # Bezier points
+        kind = EDGE_TYPES[int(edges.kind[k])]
         text = ax.text(
             *along[0],
-            _edge_label(float(edges.dist[k]), float(edges.prob[k])),
-            color=EDGE_COLOURS[EDGE_TYPES[int(edges.kind[k])]],
-            fontsize=font - 1,
+            edge_label(edges.dist[k], edges.prob[k], edges.dist_back[k], edges.prob_back[k]),
+            color=EDGE_COLOURS[kind],
+            fontsize=font - (1 if kind != "int" else 1.5),
             ha="center",
             va="center",
             zorder=7,
             bbox=LABEL_BOX,
+            clip_on=True,  # a zoomed view: no label outside the axes
         )
         placer.place(text, along)
         artists.append(text)
@@ -473,18 +651,26 @@ def _draw_edge_labels(ax, edges: _EdgeTable, pos: np.ndarray, font: float, place
     return artists
 
 
-def _edge_label(dist: float, prob: float) -> str:
-    """An edge's label: its distance in m ("?" when unknown), and its probability when below 1."""
-    text = f"{dist:.1f}" if np.isfinite(dist) else "?"
-    if prob < 0.995:
-        text += f" ({prob:.2f})"
+def edge_label(dist: float, prob: float, dist_back: float = np.nan, prob_back: float = np.nan) -> str:
+    """An edge's label: its distance in m ("?" when unknown), and its probability when below 1; a
+    reciprocal pair whose two directions differ shows both ("8.0/7.4")."""
+
+    def pair(a: float, b: float, fmt: str, same: float) -> str:
+        one = format(a, fmt) if np.isfinite(a) else "?"
+        if np.isfinite(b) and not (np.isfinite(a) and abs(abs(a) - abs(b)) < same):
+            return f"{one}/{format(b, fmt)}"
+        return one
+
+    text = pair(dist, dist_back, ".1f", 0.05)
+    if prob < 0.995 or (np.isfinite(prob_back) and prob_back < 0.995):
+        text += f" ({pair(prob, prob_back, '.2f', 0.005)})"
     return text
 
 
-def _title(shard: GraphShard, g: int, nodes: int, edges: _EdgeTable, types: Sequence[str]) -> str:
+def _title(shard: GraphShard, g: int, nodes: int, edges: EdgeTable, types: Sequence[str]) -> str:
     """Scene, frame, node and edge counts (and edges per type drawn) of graph g."""
     shown = "" if tuple(types) == EDGE_TYPES else " " + "/".join(types)
-    title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {nodes} nodes, {len(edges)}{shown} edges"
+    title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {nodes} nodes, {edges.directed}{shown} edges"
     counts = edges.type_counts(types)
     if counts and len(types) > 1:
         title += "  (" + ", ".join(f"{t} {c}" for t, c in counts.items()) + ")"
@@ -543,13 +729,13 @@ def _box(center: np.ndarray, heading: float, length: float, width: float) -> np.
     return center + local @ np.array([[c, s], [-s, c]])
 
 
-def _figure():
+def _figure(dpi: int = DEFAULT_DPI):
     import matplotlib
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7.5, 7.5), dpi=120)
+    fig, ax = plt.subplots(figsize=(7.5, 7.5), dpi=dpi)
     return fig, ax
 
 
@@ -561,9 +747,9 @@ def render_frame(view: SceneView, frame: int, out: str | Path, options: DrawOpti
 
     from sgpred.io import atomic_path
 
-    fig, ax = _figure()
+    fig, ax = _figure(options.dpi)
     try:
-        extent = _extent(view, [g])
+        extent = _extent(view, [g], options)
         draw_background(ax, view, extent, options.edges)
         fig.tight_layout()  # before the graph: its labels are placed in the final pixels
         draw_graph(ax, view, g, extent, options)
@@ -598,14 +784,14 @@ def render_frames(
     out = Path(out)
     frames = view.shard.frame.numpy()
     graphs = view.graphs_in(first, last)
-    extent = _extent(view, graphs)
+    extent = _extent(view, graphs, options)
     import matplotlib.pyplot as plt
 
     from sgpred.io import atomic_path
 
     gif = out.suffix.lower() == ".gif"
     check_out(out, several=True)
-    fig, ax = _figure()
+    fig, ax = _figure(options.dpi)
     images = []
     try:
         with atomic_path(out) as tmp:
@@ -644,13 +830,17 @@ def render_scene(
     fps: float = 10.0,
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
+    around: str | int | None = None,
+    radius: float | None = None,
+    dpi: int = DEFAULT_DPI,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """The render stage: one frame of ``scene`` as PNG / SVG, or ``frames`` (``"A:B"`` or (A, B),
     inclusive) as a GIF or a PNG folder, into ``out`` (default WORKSPACE/renders/<scene>_<frame>.png or
     <scene>_<A>-<B>.gif). ``graphs`` default WORKSPACE/graphs, ``tracks`` (box sizes, the scene's map)
     the workspace's latest tracks, ``map_file`` a Lanelet2 map that overrides the scene's; ``edges`` the
-    relation types to draw ("lon,int", default all), ``labels`` False: no distance labels on the edges.
+    relation types to draw ("lon,int", default all), ``labels`` False: no distance labels on the edges;
+    ``around`` a track id: a square view of ``radius`` m (default 30) around it; ``dpi`` of a PNG.
 
     ``counts["frames"]``: frames drawn; ``info["lanes"]``: where the lanes came from.
     """
@@ -658,7 +848,7 @@ def render_scene(
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs
     tracks_dir = Path(tracks) if tracks is not None else ws.latest_tracks()
     fps = check_float("fps", fps, positive=True)
-    options = DrawOptions.of(edges, labels)
+    options = DrawOptions.of(edges, labels, around=around, radius=radius, dpi=dpi)
     if frames is None and frame is None:
         raise OptionError("frame", "is needed when no frames range is given")
     span = parse_frames(frames) if frames is not None else None

@@ -282,7 +282,8 @@ def test_dense_frame_labels_do_not_overlap():
         for b in range(a):
             assert not boxes[a].overlaps(boxes[b]), (texts[a].get_text(), texts[b].get_text())
     note = [t.get_text() for t in texts if "left out" in t.get_text()]
-    assert note and note[0].endswith(f"of {14 * 13 * 2} edge labels left out where they would overlap")
+    # one label per pair and type: every ordered pair is related both ways, by lon and by int
+    assert note and note[0].endswith(f"of {14 * 13} edge labels left out where they would overlap")
 
 
 def test_edges_and_no_labels(graphs_dir, tmp_path):
@@ -344,3 +345,144 @@ def test_odd_output_paths(graphs_dir, tmp_path):
             api.render("toy_000", 11, workspace=tmp_path / "ws", graphs=graphs_dir, out=out, frames=frames)
         assert err.value.path == str(out)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir.png", "afile", "graphs"]
+
+
+def _arrows(artists):
+    from matplotlib.patches import FancyArrowPatch
+
+    return [a for a in artists if isinstance(a, FancyArrowPatch)]
+
+
+def _draw(view, g, options=None):
+    """Draw graph g of ``view`` as render_frame does; (figure, axes, artists)."""
+    from sgpred.render import DrawOptions, _extent, _figure, draw_background, draw_graph
+
+    options = options or DrawOptions()
+    fig, ax = _figure(options.dpi)
+    extent = _extent(view, [g], options)
+    draw_background(ax, view, extent, options.edges)
+    fig.tight_layout()
+    return fig, ax, draw_graph(ax, view, g, extent, options)
+
+
+def test_reciprocal_edges_are_drawn_once(graphs_dir):
+    """The toy's lat pair 0<->2 is one arrow with two heads, its label once; the dense frame (every
+    ordered pair by lon and int) has one arrow per pair and type, int ones without heads."""
+    import matplotlib.pyplot as plt
+
+    from sgpred.render import EdgeTable, SceneView
+
+    view = load_scene_view(graphs_dir, "toy_000")
+    fig, ax, artists = _draw(view, 1)
+    arrows = _arrows(artists)
+    styles = sorted(type(a.get_arrowstyle()).__name__ for a in arrows)
+    assert styles == ["CurveFilledAB", "CurveFilledB", "CurveFilledB"]  # lat both ways, lon, int
+    assert sum(t.get_text() == "8.0 (0.80)" for t in ax.texts) == 1
+    assert "4 edges" in ax.get_title() and "lat 2" in ax.get_title()  # counts stay directed
+    plt.close(fig)
+    dense = SceneView(shard=dense_shard())
+    table = EdgeTable.of(dense.shard, 0)
+    assert len(table) == 14 * 13 and table.both.all() and table.directed == 14 * 13 * 2
+    fig, _, artists = _draw(dense, 0)
+    arrows = _arrows(artists)
+    assert len(arrows) == 14 * 13
+    assert {type(a.get_arrowstyle()).__name__ for a in arrows if a.get_zorder() < 5} == {"Curve"}  # int
+    plt.close(fig)
+
+
+def test_dense_frame_int_drawn_under_lon_and_lat():
+    """Int, which outnumbers lon and lat in a dense frame, is thinner, lighter and under them, and
+    its labels are placed only after every lon / lat label."""
+    import matplotlib.pyplot as plt
+
+    from sgpred.render import EDGE_COLOURS, EdgeTable, SceneView
+    from sgpred.scene.tensors import EDGE_TYPES
+
+    view = SceneView(shard=dense_shard())
+    fig, _, artists = _draw(view, 0)
+    arrows = _arrows(artists)
+    red = [a for a in arrows if a.get_edgecolor()[:3] == _rgb(EDGE_COLOURS["int"])]
+    blue = [a for a in arrows if a.get_edgecolor()[:3] == _rgb(EDGE_COLOURS["lon"])]
+    assert len(red) == len(blue) == 14 * 13 // 2  # a row per unordered pair
+    assert max(a.get_linewidth() for a in red) < min(a.get_linewidth() for a in blue)
+    assert max(a.get_zorder() for a in red) < min(a.get_zorder() for a in blue)
+    assert max(a.get_alpha() for a in red) < min(a.get_alpha() for a in blue)
+    plt.close(fig)
+    table = EdgeTable.of(view.shard, 0)
+    kinds = [EDGE_TYPES[int(k)] for k in table.kind[table.order()]]
+    assert kinds == ["lon"] * 91 + ["int"] * 91
+
+
+def _rgb(hex_colour: str) -> tuple[float, float, float]:
+    from matplotlib.colors import to_rgb
+
+    return to_rgb(hex_colour)
+
+
+def test_focal_and_labelled_nodes_are_marked(tmp_path):
+    """The focal track is outlined in magenta and captioned "focal"; a node without a label is pale
+    and dashed; the legend names both."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Polygon
+
+    from sgpred.render import ROLE_OUTLINE, UNLABELLED_ALPHA, SceneView
+    from sgpred.scene.tensors import TARGET_ROLES
+
+    shard = make_shard(n_frames=1)
+    shard.target_role = torch.tensor([0, TARGET_ROLES.index("focal"), 0], dtype=torch.int8)
+    shard.y_mask = torch.tensor([True, True, False])
+    fig, ax, artists = _draw(SceneView(shard=shard), 0)
+    boxes = [a for a in artists if isinstance(a, Polygon)]
+    assert boxes[1].get_edgecolor()[:3] == _rgb(ROLE_OUTLINE["focal"][0])
+    assert boxes[0].get_edgecolor()[:3] == (0, 0, 0)  # the ego
+    assert boxes[2].get_facecolor()[3] == pytest.approx(UNLABELLED_ALPHA) and boxes[0].get_facecolor()[3] == 1
+    assert boxes[2].get_linestyle() != "solid" and boxes[1].get_linestyle() == "solid"
+    captions = [t.get_text() for t in ax.texts]
+    assert "focal 2" in captions and "ego 1" in captions and "7" in captions
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend == ["lon", "lat", "int", "focal", "no label"]
+    plt.close(fig)
+
+
+def test_around_radius_and_dpi(graphs_dir, tmp_path):
+    """--around zooms to a square of --radius m around the track; --dpi sets the PNG's pixels; an
+    unknown track, a radius without a track and an odd dpi are refused by option."""
+    from PIL import Image
+
+    from sgpred import api
+    from sgpred.errors import OptionError
+    from sgpred.render import DrawOptions, _extent
+
+    view = load_scene_view(graphs_dir, "toy_000")
+    x0, x1, y0, y1 = _extent(view, [1], DrawOptions.of(around="7", radius=10))
+    assert (x0, x1, y0, y1) == pytest.approx((9 - 10, 9 + 10, 3.5 - 10, 3.5 + 10))  # car 7 at (9, 3.5)
+    assert _extent(view, [0, 1, 2], DrawOptions.of(around=7))[:2] == pytest.approx((9 - 30, 9 + 30))
+    ws = tmp_path / "ws"
+    small = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, dpi=40, out=tmp_path / "s.png")
+    big = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, dpi=80, around="1", radius=5,
+                     out=tmp_path / "b.png")  # fmt: skip
+    with Image.open(small.output) as a, Image.open(big.output) as b:
+        assert a.size == (300, 300) and b.size == (600, 600)
+    for kwargs, key in [
+        ({"around": "99"}, "around"),
+        ({"radius": 5.0}, "radius"),
+        ({"around": "1", "radius": -1.0}, "radius"),
+        ({"dpi": 5}, "dpi"),
+    ]:
+        with pytest.raises(OptionError, match="tracks: 1, 2, 7" if key == "around" else None) as err:
+            api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, **kwargs)
+        assert err.value.key == key
+
+
+def test_cli_around_and_dpi(graphs_dir, tmp_path, sgpred_cli):
+    out = tmp_path / "z.png"
+    code, _, err = sgpred_cli("-w", tmp_path / "ws", "render", "toy_000", "10", "--graphs", graphs_dir,
+                              "--around", "2", "--radius", "8", "--dpi", "50", "--out", out)  # fmt: skip
+    assert code == 0, err
+    from PIL import Image
+
+    with Image.open(out) as im:
+        assert im.size == (375, 375)
+    code, _, err = sgpred_cli("-w", tmp_path / "ws", "render", "toy_000", "10", "--graphs", graphs_dir,
+                              "--around", "nope")  # fmt: skip
+    assert code == 2 and "--around track 'nope' is not in frame 10" in err and "Traceback" not in err

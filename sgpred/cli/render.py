@@ -13,10 +13,13 @@ EPILOG = (
     "  sgpred render DR_USA_Roundabout_FT_000 120 --out ft.svg --edges lon,lat\n\n"
     "  sgpred render DR_USA_Roundabout_FT_000 --frames 100:160 --out ft.gif --no-labels\n\n"
     "  sgpred render pandaset_001 --frames 0:79 --out frames/\n\n"
+    "  sgpred render DR_USA_Intersection_MA_000 2686 --around 141 --radius 25 --dpi 200\n\n"
     "Draws lane bounds and centerlines, participants as oriented boxes with their track ids, and each\n"
     "edge e_ij as an arrow from i (who hears) to j, coloured by type (lon blue, lat green, int red),\n"
     "labelled with its distance in m (and its probability when below 1) where the label overlaps\n"
-    "nothing (a note counts those left out). Lanes: --map, else the graphs'\n"
+    "nothing (a note counts those left out); a pair related both ways is one line, int thin under\n"
+    "lon / lat. Nodes without a label are pale and dashed; the focal track is outlined in magenta.\n"
+    "An interactive page of a whole scene: sgpred view. Lanes: --map, else the graphs'\n"
     "per-scene lanes, else the scene's Lanelet2 map, else lanes inferred from the tracks. See docs/lanes.md."
 )
 
@@ -58,6 +61,15 @@ LabelsOpt = Annotated[
     bool, typer.Option("--labels/--no-labels", help="Distance labels on the edges (track ids stay).")
 ]
 
+AroundOpt = Annotated[
+    str | None, typer.Option("--around", metavar="TRACK", help="Zoom: a square view around this track id.")
+]
+RadiusOpt = Annotated[
+    float | None,
+    typer.Option("--radius", metavar="M", help="Half the side of the --around view in m (default 30)."),
+]
+DpiOpt = Annotated[int, typer.Option("--dpi", help="Dots per inch of a PNG (the picture is 7.5 in wide).")]
+
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, epilog=EPILOG)(render)
@@ -75,6 +87,9 @@ def render(
     fps: FpsOpt = 10.0,
     edges: EdgesOpt = None,
     labels: LabelsOpt = True,
+    around: AroundOpt = None,
+    radius: RadiusOpt = None,
+    dpi: DpiOpt = 120,
 ) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
     from sgpred import api
@@ -97,6 +112,9 @@ def render(
             fps=fps,
             edges=edges,
             labels=labels,
+            around=around,
+            radius=radius,
+            dpi=dpi,
             progress=progress,
         )
     lanes = result.info["lanes"]
