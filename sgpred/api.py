@@ -44,6 +44,7 @@ __all__ = [
     "render",
     "synth",
     "train",
+    "view",
 ]
 
 WorkspaceLike = str | Path | Workspace | None
@@ -447,6 +448,47 @@ def render(
         around=around,
         radius=radius,
         dpi=dpi,
+        progress=progress,
+    )
+
+
+# --- view ---
+
+
+def view(
+    scenes: str | Sequence[str],
+    *,
+    workspace: WorkspaceLike = None,
+    run: str | None = None,
+    frames: str | tuple[int, int] | None = None,
+    graphs: str | Path | None = None,
+    tracks: str | Path | None = None,
+    map_file: str | Path | None = None,
+    out: str | Path | None = None,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """An interactive page per scene: one self-contained HTML file (data, script and style inline; no
+    server, no network) with the map, the participants and relations of every frame, a time slider
+    and play button, hover details (a node's features, label and ``run``'s prediction; an edge's type,
+    distance and probability) and a toggle per relation type; its state (frame, hidden types, a
+    highlighted track) lives in the URL hash, e.g. ``page.html#frame=120&hide=int&node=17``.
+
+    ``scenes``: one scene id or several; ``out``: the .html of one scene, else a folder (default
+    WORKSPACE/views/<scene>.html). ``run``: a run name under WORKSPACE/runs or a run folder;
+    ``frames``: only frames A..B (``"A:B"`` or (A, B), inclusive); ``graphs``, ``tracks``,
+    ``map_file`` as :func:`render`'s. ``counts``: scenes, frames; ``info["pages"]``: the files written.
+    """
+    from sgpred.viewer import view_scenes
+
+    return view_scenes(
+        Workspace.of(workspace),
+        [scenes] if isinstance(scenes, str) else list(scenes),
+        graphs=graphs,
+        tracks=tracks,
+        map_file=map_file,
+        run=run,
+        frames=frames,
+        out=out,
         progress=progress,
     )
 

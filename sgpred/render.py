@@ -677,9 +677,10 @@ def _title(shard: GraphShard, g: int, nodes: int, edges: EdgeTable, types: Seque
     return title
 
 
-def _draw_lanes(ax, lanes: LaneGraph, extent) -> None:
+def lane_lines(lanes: LaneGraph, extent, pad: float = 20.0) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """(lane bounds, centerlines) as point arrays, those that reach into ``extent`` (+ ``pad`` m):
+    what a picture of the view draws of the map (render's PNGs and the viewer's page alike)."""
     x0, x1, y0, y1 = extent
-    pad = 20.0
 
     def visible(pts: np.ndarray) -> bool:
         return bool(
@@ -690,24 +691,27 @@ def _draw_lanes(ax, lanes: LaneGraph, extent) -> None:
             and (pts[:, 1] <= y1 + pad).any()
         )
 
-    from matplotlib.collections import LineCollection
-
     bounds = []
     for k in range(len(lanes.bound_ptr) - 1):
         pts = lanes.bound_points[lanes.bound_ptr[k] : lanes.bound_ptr[k + 1]]
         if len(pts) >= 2 and visible(pts):
             bounds.append(pts)
+    centers = [c for c in (lanes.centerline(k) for k in range(lanes.num_lanes)) if len(c) >= 2 and visible(c)]
+    return bounds, centers
+
+
+def _draw_lanes(ax, lanes: LaneGraph, extent) -> None:
+    from matplotlib.collections import LineCollection
+
+    bounds, centers = lane_lines(lanes, extent)
     if bounds:
         ax.add_collection(LineCollection(bounds, colors="#bbbbbb", linewidths=0.8, zorder=1))
-    centers, heads, tails = [], [], []
-    for k in range(lanes.num_lanes):
-        c = lanes.centerline(k)
-        if visible(c):
-            centers.append(c)
-            step = c[-1] - c[-2]
-            if np.linalg.norm(step) > 0:  # an arrow head at the lane's end shows its direction
-                heads.append(c[-1])
-                tails.append(step / np.linalg.norm(step))
+    heads, tails = [], []
+    for c in centers:
+        step = c[-1] - c[-2]
+        if np.linalg.norm(step) > 0:  # an arrow head at the lane's end shows its direction
+            heads.append(c[-1])
+            tails.append(step / np.linalg.norm(step))
     if centers:
         ax.add_collection(
             LineCollection(centers, colors="#999999", linewidths=0.6, linestyles="--", zorder=2)

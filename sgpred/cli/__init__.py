@@ -160,6 +160,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("sgpred.cli.dedup", "dedup"),
     ("sgpred.cli.graphs", "build-graphs"),
     ("sgpred.cli.render", "render"),
+    ("sgpred.cli.view", "view"),
     ("sgpred.cli.export", "export"),
     ("sgpred.cli.train", "train"),
     ("sgpred.cli.baselines", "baselines"),
