@@ -336,6 +336,14 @@ class Samples:
         self.target_mask = self.target_mask.to(device)
         return self
 
+    def target_labels(self) -> torch.Tensor:
+        """The labels of the nodes the samples are scored on (each sample's last frame's target nodes,
+        as ``evaluate`` counts them): what the constant baselines on loss.png are fitted and scored on."""
+        flat, last = self.flat, self.seq[:, -1]
+        starts = _pick(flat.node_ptr, last)
+        node, _ = _ranges(starts, _pick(flat.node_ptr, last + 1) - starts)
+        return _pick(flat.y, node[_pick(self.target_mask, node)])
+
     def batch(self, rows: torch.Tensor) -> Batch:
         """The batch of samples ``rows`` (B,), participant slots aligned across the T steps.
 

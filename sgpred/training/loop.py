@@ -170,6 +170,19 @@ def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[
     return {"l1": abs_sum / max(count, 1), "mse": sq_sum / max(count, 1), "nodes": count}
 
 
+def baseline_l1(train_s: Samples, val_s: Samples) -> dict[str, float]:
+    """The validation L1 of the constant baselines fitted on the training split (Zero: no acceleration;
+    Mean (train): the mean training label), drawn as reference lines on loss.png; {} for a
+    multi-output run or a split without labelled target nodes."""
+    if train_s.flat.y_multi is not None or not len(train_s) or not len(val_s):
+        return {}
+    train, val = train_s.target_labels().double(), val_s.target_labels().double()
+    if not len(train) or not len(val):
+        return {}
+    mean = float(train.mean())
+    return {"Zero": float(val.abs().mean()), "Mean (train)": float((val - mean).abs().mean())}
+
+
 @torch.no_grad()
 def column_error_sums(
     model: torch.nn.Module, samples: Samples, batch_size: int
@@ -410,6 +423,7 @@ class Training:
     group: distributed.Group | None = None  # the ranks (None: one process)
     ddp: torch.nn.Module | None = None  # the model in DDP, for the training steps of a rank
     target_counts: torch.Tensor | None = None  # (S,) target nodes per training sample (with a group)
+    baselines: dict[str, float] = field(default_factory=dict)  # name -> validation L1 (baseline_l1)
 
     @property
     def writes(self) -> bool:
@@ -530,6 +544,8 @@ def _set_up(
     load_s = time.perf_counter() - t_load
     run = _build(cfg, run_dir, resolved, device, train_s, val_s)
     run.load_s = load_s
+    if group is None or group.writes:  # the writer draws loss.png
+        run.baselines = baseline_l1(train_s, val_s)
     if resume:
         _restore(run, load_checkpoint(run_dir / "last.pt"))  # every rank reads it
     elif group is None or group.writes:
@@ -720,7 +736,7 @@ def _checkpoint(run: Training, improved: bool) -> None:
     )
     write_metrics(run.run_dir, state.history, summary)
     if state.epoch % 10 == 0:
-        plot_loss(run.run_dir, state.history, run.run_dir.name)
+        plot_loss(run.run_dir, state.history, run.run_dir.name, run.baselines)
 
 
 def _finish(run: Training) -> dict[str, Any]:
@@ -745,6 +761,6 @@ def _finish(run: Training) -> dict[str, Any]:
         summary["world_size"] = run.group.world
     if run.writes:
         write_metrics(run.run_dir, state.history, summary)
-        plot_loss(run.run_dir, state.history, run.run_dir.name)
+        plot_loss(run.run_dir, state.history, run.run_dir.name, run.baselines)
         write_manifest(run.run_dir, run.resolved, summary)
     return summary

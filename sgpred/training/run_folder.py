@@ -8,7 +8,7 @@
     last.pt         everything to continue: model, optimizer, scheduler, epoch, RNG states, history
     metrics.csv     one row per epoch: epoch, train_l1, val_l1, lr, time_s, load_s, graphs_per_s
     metrics.json    the same rows plus a summary (best epoch, finished, stop reason)
-    loss.png        train and validation L1 per epoch
+    loss.png        train and validation L1 per epoch, the Zero and Mean (train) baselines' validation L1
     manifest.json   written when the run finishes (stage "train")
     events.out.tfevents.*   with ``--log tensorboard``: the metrics rows as TensorBoard scalars
 
@@ -122,9 +122,16 @@ def write_metrics(run_dir: Path, history: list[dict], summary: dict) -> None:
     write_json(run_dir / "metrics.json", {"epochs": history, "summary": summary})
 
 
-def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
-    """loss.png: train and validation L1 per epoch (integer epoch ticks), the best epoch, and a dashed
-    line at each epoch whose learning rate is lower than the one before (labelled with the new rate)."""
+BASELINE_STYLE = {"Zero": "#7f7f7f", "Mean (train)": "#bcbd22"}  # reference line colours on loss.png
+
+
+def plot_loss(
+    run_dir: Path, history: list[dict], title: str, baselines: dict[str, float] | None = None
+) -> None:
+    """loss.png: train and validation L1 per epoch (integer epoch ticks), the best epoch, a dashed
+    line at each epoch whose learning rate is lower than the one before (labelled with the new rate),
+    and each of ``baselines`` (name -> validation L1 of a constant baseline) as a horizontal
+    dash-dotted line: what the model has to beat."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -148,11 +155,14 @@ def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
         ax.axvline(epoch, color="#9467bd", linestyle="--", linewidth=0.8, label="lr drop" if k == 0 else None)
         ax.annotate(f"lr {lr:.0e}", (epoch, 1.0), xycoords=("data", "axes fraction"), xytext=(2, -2),
                     textcoords="offset points", va="top", rotation=90, fontsize=7, color="#9467bd")  # fmt: skip
+    for name, value in (baselines or {}).items():
+        ax.axhline(value, color=BASELINE_STYLE.get(name, "#8c564b"), linestyle="-.", linewidth=1.0,
+                   label=f"{name} baseline, val ({value:.3f})")  # fmt: skip
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel("epoch")
     ax.set_ylabel("L1 (m/s²)")
     ax.set_title(title)
-    ax.legend()
+    ax.legend(fontsize=8)
     fig.tight_layout()
     with atomic_path(run_dir / "loss.png") as tmp:
         fig.savefig(tmp, format="png", dpi=100)
