@@ -252,3 +252,33 @@ def test_page_in_chromium(graphs_dir, tmp_path):
     assert "label <b>-0.500</b>" in tip.group(1) and "prediction <b>0.375</b>" in tip.group(1)
     dom = chromium(tmp_path, page, "frame=11&hide=int,lat", screenshot=False)
     assert 'class="edge t-int"' not in dom and 'class="edge t-lat"' not in dom and 'data-frame="11"' in dom
+
+
+def test_view_with_a_run_shows_its_predictions(tmp_path):
+    """--run: the page's nodes carry the run's predictions (as predict_run gives them) where it
+    predicts, null elsewhere; the run is found by name under WORKSPACE/runs."""
+    import pandas as pd
+
+    from sgpred import api
+    from sgpred.synth.graphs import make_graphs_folder
+    from sgpred.training.config import build_config
+    from sgpred.training.loop import train
+    from sgpred.training.predict import predict_run
+
+    ws = tmp_path / "ws"
+    graphs = make_graphs_folder(ws / "graphs", scenes=4, frames=20, seed=3)
+    run = train(build_config(epochs=1, batch_size=16, seed=7, device="cpu", name="tiny"), graphs, ws / "runs")
+    scene = str(pd.read_parquet(graphs / "index.parquet")["scene"].iloc[0])
+    result = api.view(scene, workspace=ws, run="tiny")
+    assert result.info["run"] == "tiny"
+    data = page_data(result.output)
+    want = predict_run(run.run_dir, graphs, split="all", scenes=[scene])
+    got = {
+        (f["frame"], data["tracks"]["id"][t]): p
+        for f in data["frames"]
+        for t, p in zip(f["nodes"]["track"], f["nodes"]["pred"], strict=True)
+        if p is not None
+    }
+    assert len(got) == len(want) > 0
+    for row in want.itertuples():
+        assert got[(int(row.frame), str(row.track_id))] == pytest.approx(row.pred, abs=1e-3)

@@ -8,6 +8,8 @@ from typing import Annotated
 
 import typer
 
+from sgpred.cli.render import GraphsOpt, MapOpt, TracksOpt  # the same options as render's
+
 EPILOG = (
     "Examples:\n\n"
     "  sgpred view DR_USA_Roundabout_FT_000\n\n"
@@ -34,16 +36,6 @@ RunOpt = Annotated[
     ),
 ]
 FramesOpt = Annotated[str | None, typer.Option("--frames", help="Only frames A:B (inclusive).")]
-GraphsOpt = Annotated[
-    Path | None, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")
-]
-TracksOpt = Annotated[
-    Path | None,
-    typer.Option(
-        "--tracks", "-t", help="Track folder, for box sizes and the map (default: the workspace's)."
-    ),
-]
-MapOpt = Annotated[Path | None, typer.Option("--map", help="Lanelet2 map to draw (overrides the scene's).")]
 OutOpt = Annotated[
     Path | None,
     typer.Option(
