@@ -61,6 +61,7 @@ const SVGNS = "http://www.w3.org/2000/svg";
 const $ = (id) => document.getElementById(id);
 const state = { index: 0, hidden: new Set(), node: null, timer: null };
 let P = null;  // the projection of the current window
+const zoom = { k: 1, x: 0, y: 0 };  // wheel zoom and drag pan over the fitted view (1, 0, 0: none)
 
 function el(name, attrs, parent) {
   const e = document.createElementNS(SVGNS, name);
@@ -80,7 +81,8 @@ function projection() {
   const [x0, x1, y0, y1] = D.extent;
   const s = Math.min(W / (x1 - x0), H / (y1 - y0));
   const ox = (W - s * (x1 - x0)) / 2, oy = (H - s * (y1 - y0)) / 2;
-  return { W, H, s, x: (x) => ox + (x - x0) * s, y: (y) => oy + (y1 - y) * s };
+  return { W, H, s: s * zoom.k, x: (x) => zoom.x + zoom.k * (ox + (x - x0) * s),
+           y: (y) => zoom.y + zoom.k * (oy + (y1 - y) * s) };
 }
 
 function readHash() {
@@ -313,9 +315,33 @@ function play() {
   $("play").innerHTML = "&#10074;&#10074;";
 }
 
+function zoomAndPan() {
+  const map = $("map");
+  let drag = null;
+  map.addEventListener("wheel", (ev) => {
+    ev.preventDefault();
+    const k = Math.min(60, Math.max(1, zoom.k * Math.exp(-ev.deltaY * 0.0015)));
+    const r = k / zoom.k, mx = ev.offsetX, my = ev.offsetY;  // the point under the cursor stays
+    zoom.x = mx - r * (mx - zoom.x);
+    zoom.y = my - r * (my - zoom.y);
+    zoom.k = k;
+    layout();
+  }, { passive: false });
+  map.addEventListener("mousedown", (ev) => { drag = { x: ev.clientX, y: ev.clientY, zx: zoom.x, zy: zoom.y }; });
+  window.addEventListener("mousemove", (ev) => {
+    if (drag === null || (ev.clientX === drag.x && ev.clientY === drag.y)) return;
+    zoom.x = drag.zx + ev.clientX - drag.x;
+    zoom.y = drag.zy + ev.clientY - drag.y;
+    layout();
+  });
+  window.addEventListener("mouseup", () => { drag = null; });
+  map.addEventListener("dblclick", () => { zoom.k = 1; zoom.x = 0; zoom.y = 0; layout(); });
+}
+
 function start() {
   readHash();
   $("title").textContent = `${D.scene} · ${D.dataset} · ${D.frames.length} frames` + (D.run ? ` · run ${D.run}` : "");
+  $("title").title = "wheel: zoom · drag: pan · double-click: whole scene · click a participant: highlight";
   $("slider").max = D.frames.length - 1;
   $("slider").addEventListener("input", (ev) => { state.index = Number(ev.target.value); writeHash(); draw(); });
   $("play").addEventListener("click", play);
@@ -328,6 +354,7 @@ function start() {
   window.addEventListener("resize", layout);
   makeMarkers();
   makeToggles();
+  zoomAndPan();
   layout();
   document.body.dataset.ready = "1";
 }
