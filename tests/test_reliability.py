@@ -638,6 +638,13 @@ CASES: list[Case] = [
     Case("opt-dedup-iou", _run("dedup", "--iou", "0"), 2, "--iou"),
     Case("render-missing-frame", _run("render", SCENE, "9999"), 1, "has no graph for frame 9999",
          ("{ws}/graphs [frame 9999]",)),
+    Case("opt-render-around-unknown-track", _run("render", SCENE, "40", "--around", "nobody"), 2,
+         "--around track 'nobody' is not in frame 40"),
+    Case("opt-view-run-unknown", _run("view", SCENE, "--run", "nope"), 2, "--run 'nope' is no training run"),
+    Case("view-missing-frames", _run("view", SCENE, "--frames", "9000:9999"), 1,
+         "has no graph in frames 9000..9999", ("{ws}/graphs [frames 9000:9999]",)),
+    Case("ws-shard-holding-a-class-view", _run("view", SCENE, damage=_class_shards), 1,
+         "not a sgpred shard", (SHARD,), check=_no_torch_text),
     # unwritable and odd paths
     *[
         Case(f"path-workspace-is-a-file-{args[0]}", _run(*args, ws="file", damage=Env.interaction), 1, "",
@@ -645,6 +652,7 @@ CASES: list[Case] = [
         for args in [
             ("convert", "interaction", "{raw}"), ("build-graphs",), ("train", "--epochs", "1"),
             ("baselines",), ("eval",), ("render", SCENE, "40"), ("dedup",), ("export", SCENE, "40"),
+            ("view", SCENE),
         ]
     ],
     Case("path-out-is-a-file-build-graphs", _run("build-graphs", "--out", AFILE, damage=_a_file), 1,
@@ -655,6 +663,9 @@ CASES: list[Case] = [
     Case("path-out-under-a-file-render",
          _run("render", SCENE, "40", "--out", f"{AFILE}/x.png", damage=_a_file), 1,
          "is a file, not a folder", (f"{AFILE}/x.png",)),
+    Case("path-out-under-a-file-view",
+         _run("view", SCENE, "--out", f"{AFILE}/x.html", damage=_a_file), 1,
+         "is a file, not a folder", (f"{AFILE}/x.html",)),
     Case("path-runs-is-a-file-train", _run("train", "--epochs", "1", "--runs", AFILE, damage=_a_file), 1, "",
          (AFILE,)),
     Case("path-permission-denied-build-graphs", _run("build-graphs", "--force", damage=_deny_temp_folders), 1,
