@@ -152,3 +152,41 @@ def _on_lane(lanes, k: int, s: float) -> tuple[np.ndarray, float]:
     d = line[j + 1] - line[j]
     t = (s - arc[j]) / max(arc[j + 1] - arc[j], 1e-9)
     return line[j] + t * d, float(np.arctan2(d[1], d[0]))
+
+
+def test_real_render_marks_the_focal_track(real_ws, tmp_path):
+    """The real scenario's PNG outlines the focal track 138951 in the focal colour and captions it
+    "focal 138951"; its SVG holds the legend entry; the viewer's page carries the roles too."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import to_rgb
+    from matplotlib.patches import Polygon
+
+    from sgpred.render import (
+        ROLE_OUTLINE,
+        DrawOptions,
+        _extent,
+        _figure,
+        draw_background,
+        draw_graph,
+        load_scene_view,
+    )
+    from sgpred.viewer import scene_data
+
+    ws, _ = real_ws
+    view = load_scene_view(ws / "graphs", REAL_ID, tracks_dir=ws / "tracks")
+    g = view.graph_of_frame(50)
+    options = DrawOptions.of(around=FOCAL, radius=40)
+    fig, ax = _figure()
+    extent = _extent(view, [g], options)
+    draw_background(ax, view, extent)
+    artists = draw_graph(ax, view, g, extent, options)
+    ns = view.shard.node_slice(g)
+    ids = [view.shard.track_ids[int(t)] for t in view.shard.track[ns]]
+    boxes = [a for a in artists if isinstance(a, Polygon)]
+    focal = boxes[ids.index(FOCAL)]
+    assert focal.get_edgecolor()[:3] == to_rgb(ROLE_OUTLINE["focal"][0])
+    assert f"focal {FOCAL}" in [t.get_text() for t in ax.texts]
+    assert {"focal", "scored"} <= {t.get_text() for t in ax.get_legend().get_texts()}
+    plt.close(fig)
+    frame = scene_data(view, [g])["frames"][0]["nodes"]
+    assert frame["role"][ids.index(FOCAL)] == "focal" and frame["role"][ids.index(SCORED)] == "scored"
