@@ -621,14 +621,19 @@ def _draw_edge_labels(ax, edges: EdgeTable, pos: np.ndarray, font: float, placer
     """Each edge's distance label on its arc, with a white box: lon and lat before int, then the most
     probable and shortest edges first, each at the first place along its arc (apex first) that
     overlaps nothing drawn before; labels with no free place are left out, and a note in the corner
-    says how many."""
+    says how many (of the edges whose arc is in view)."""
     start, end, rad = edges.arcs(pos)
     d = end - start
     control = 0.5 * (start + end) + rad[:, None] * np.stack([d[:, 1], -d[:, 0]], axis=1)  # arc3's
     t = np.array(LABEL_PLACES)[:, None]
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
     artists: list = []
+    considered = 0
     for k in edges.order():
         along = (1 - t) ** 2 * start[k] + 2 * t * (1 - t) * control[k] + t**2 * end[k]  # Bezier points
+        if not ((along[:, 0] > x0) & (along[:, 0] < x1) & (along[:, 1] > y0) & (along[:, 1] < y1)).any():
+            continue  # out of a zoomed view: neither drawn nor counted as left out
+        considered += 1
         kind = EDGE_TYPES[int(edges.kind[k])]
         text = ax.text(
             *along[0],
@@ -644,7 +649,7 @@ def _draw_edge_labels(ax, edges: EdgeTable, pos: np.ndarray, font: float, placer
         placer.place(text, along)
         artists.append(text)
     if placer.left_out:
-        note = f"{placer.left_out} of {len(edges)} edge labels left out where they would overlap"
+        note = f"{placer.left_out} of {considered} edge labels left out where they would overlap"
         artists.append(
             ax.text(0.01, 0.01, note, transform=ax.transAxes, fontsize=6, color="#555555", zorder=9)
         )

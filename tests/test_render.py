@@ -486,3 +486,27 @@ def test_cli_around_and_dpi(graphs_dir, tmp_path, sgpred_cli):
     code, _, err = sgpred_cli("-w", tmp_path / "ws", "render", "toy_000", "10", "--graphs", graphs_dir,
                               "--around", "nope")  # fmt: skip
     assert code == 2 and "--around track 'nope' is not in frame 10" in err and "Traceback" not in err
+
+
+def test_a_zoomed_view_counts_only_the_labels_in_view():
+    """Around one car of the dense frame, edges whose arcs lie out of view are neither labelled nor
+    counted as left out, and every label drawn lies inside the axes."""
+    import matplotlib.pyplot as plt
+
+    from sgpred.render import DrawOptions, SceneView
+
+    fig, ax, artists = _draw(SceneView(shard=dense_shard()), 0, DrawOptions.of(around="0", radius=4))
+    fig.canvas.draw()
+    notes = [t.get_text() for t in ax.texts if "left out" in t.get_text()]
+    considered = int(notes[0].split(" of ")[1].split()[0]) if notes else 0
+    assert 0 < considered < 14 * 13
+    from matplotlib.text import Annotation
+
+    frame = ax.get_window_extent()
+    for text in ax.texts:  # the edge labels (track ids, annotations, are not drawn out of view)
+        if isinstance(text, Annotation) or "left out" in text.get_text():
+            continue
+        if text.get_visible():
+            box = text.get_bbox_patch().get_window_extent()
+            assert frame.x0 <= box.x0 and box.x1 <= frame.x1 and frame.y0 <= box.y0 and box.y1 <= frame.y1
+    plt.close(fig)
