@@ -1,5 +1,6 @@
 """sgpred: semantic scene graphs from recorded traffic, and relation-based motion prediction."""
 
+import logging as _logging
 import os as _os
 
 # OpenMP threads that wait passively (sleep) instead of spinning, unless the user chose otherwise. Set
@@ -9,5 +10,11 @@ import os as _os
 # spinning threads take the cores that the step's slowest thread waits for (docs/training.md, "Busy
 # machines"). ``OMP_WAIT_POLICY=ACTIVE`` restores OpenMP's default.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+# The library's warnings go to the ``sgpred`` logger and into each stage's ``StageResult.warnings``
+# (sgpred.results.collected_warnings), never to the terminal by themselves: without a handler of its own,
+# Python's last-resort handler would print them to stderr. The CLI and a user's logging config still
+# see them.
+_logging.getLogger("sgpred").addHandler(_logging.NullHandler())
 
 __version__ = "0.1.0"

@@ -22,11 +22,12 @@ the entry points and imports each library when its stage is called, so importing
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import functools
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec
 
-from sgpred.results import ProgressCallback, StageResult
+from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
 from sgpred.training.config import TrainConfig
 from sgpred.workspace import Workspace
 
@@ -47,11 +48,26 @@ __all__ = [
 ]
 
 WorkspaceLike = str | Path | Workspace | None
+P = ParamSpec("P")
+
+
+def _stage(function: Callable[P, StageResult]) -> Callable[P, StageResult]:
+    """A stage's entry point whose result also holds the warnings the library logged meanwhile (the
+    ``sgpred`` logger: train's load warning, ...), so that nothing reaches the terminal by itself."""
+
+    @functools.wraps(function)
+    def call(*args: P.args, **kwargs: P.kwargs) -> StageResult:
+        with collected_warnings() as logged:
+            result = function(*args, **kwargs)
+        return with_warnings(result, logged)
+
+    return call
 
 
 # --- convert ---
 
 
+@_stage
 def convert(
     dataset: str,
     root: str | Path,
@@ -95,6 +111,7 @@ def convert(
 # --- dedup ---
 
 
+@_stage
 def dedup(
     *,
     workspace: WorkspaceLike = None,
@@ -135,6 +152,7 @@ def dedup(
 # --- build-graphs ---
 
 
+@_stage
 def build_graphs(
     *,
     workspace: WorkspaceLike = None,
@@ -193,6 +211,7 @@ def build_graphs(
 # --- train ---
 
 
+@_stage
 def train(
     config: TrainConfig | None = None,
     *,
@@ -267,6 +286,7 @@ def train(
 # --- baselines ---
 
 
+@_stage
 def baselines(
     *,
     workspace: WorkspaceLike = None,
@@ -325,6 +345,7 @@ def baselines(
 # --- eval ---
 
 
+@_stage
 def evaluate(
     runs: Sequence[str | Path] = (),
     *,
@@ -399,6 +420,7 @@ def evaluate(
 # --- render ---
 
 
+@_stage
 def render(
     scene: str,
     frame: int | None = None,
@@ -446,6 +468,7 @@ def render(
 # --- synth ---
 
 
+@_stage
 def synth(
     dataset: str,
     out: str | Path | None = None,
@@ -475,6 +498,7 @@ def synth(
 # --- export ---
 
 
+@_stage
 def export(
     scene: str,
     frame: int | None = None,

@@ -7,8 +7,10 @@ summary table, a notebook prints them or ignores them, a Ray task sends them bac
 
 from __future__ import annotations
 
+import contextlib
+import logging
 from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, Protocol, TypeVar
 
@@ -66,3 +68,38 @@ class StageResult:
             f"StageResult(stage={self.stage!r}, status={self.status!r}, output={str(self.output)!r}, "
             f"counts={len(self.counts)} keys, warnings={len(self.warnings)}, elapsed_s={self.elapsed_s:.3g})"
         )
+
+
+class _Collector(logging.Handler):
+    """Keeps the messages of the ``sgpred`` logger's warnings (not its live notices, such as waiting
+    for a lock, which only a terminal shows)."""
+
+    def __init__(self) -> None:
+        super().__init__(level=logging.WARNING)
+        self.messages: list[str] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if not getattr(record, "sgpred_live", False):
+            self.messages.append(record.getMessage())
+
+
+@contextlib.contextmanager
+def collected_warnings() -> Iterator[list[str]]:
+    """The warnings the library logs (the ``sgpred`` logger: train's load warning, a flat store that
+    cannot be written, ...) while the block runs, in order, for a ``StageResult``'s ``warnings``.
+
+    Nothing is printed: the package gives its logger a NullHandler (sgpred/__init__.py), so Python's
+    last-resort handler stays quiet; the CLI shows them through its own handler."""
+    collector = _Collector()
+    logger = logging.getLogger("sgpred")
+    logger.addHandler(collector)
+    try:
+        yield collector.messages
+    finally:
+        logger.removeHandler(collector)
+
+
+def with_warnings(result: StageResult, messages: Iterable[str]) -> StageResult:
+    """``result`` with ``messages`` added to its warnings (each once, the result's own first)."""
+    merged = tuple(dict.fromkeys([*result.warnings, *messages]))
+    return result if merged == result.warnings else replace(result, warnings=merged)

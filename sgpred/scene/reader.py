@@ -92,6 +92,12 @@ class GraphsFolder:
     def datasets(self) -> list[str]:
         return sorted(self.index["dataset"].unique().tolist())
 
+    def __repr__(self) -> str:
+        """Short: where the folder is and its sizes (the index has a row per graph)."""
+        sizes = [f"scenes={self.index['scene'].nunique()}", f"graphs={len(self.index)}"]
+        sizes += [f"{c}={int(self.index[c].sum())}" for c in ("nodes", "edges") if c in self.index.columns]
+        return f"GraphsFolder({', '.join(sizes)}, path={str(self.root)!r})"
+
     def layout(self) -> dict[str, Any]:
         return {
             "format_version": self.format_version,

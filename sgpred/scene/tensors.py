@@ -139,7 +139,9 @@ class GraphShard:
             ) from exc
         if not isinstance(data, dict):
             raise SchemaError(f"not a sgpred shard (expected a dict of tensors); {REBUILD}", path=path)
-        return cls.from_dict(data, source=path)
+        shard = cls.from_dict(data, source=path)
+        vars(shard)["_source"] = Path(path)  # for the repr only: not a field, so never saved
+        return shard
 
     def node_slice(self, g: int) -> slice:
         return slice(int(self.node_ptr[g]), int(self.node_ptr[g + 1]))
@@ -148,22 +150,53 @@ class GraphShard:
         return slice(int(self.edge_ptr[g]), int(self.edge_ptr[g + 1]))
 
     def graph(self, g: int):
-        """Graph g as a torch_geometric ``Data`` (x, edge_index, edge_attr, y, y_mask, track, ...)."""
+        """Graph g as a torch_geometric ``Data``: the model's ``x``, ``edge_index``, ``edge_attr``,
+        ``y`` and ``y_mask``; per node ``track`` (index into ``track_ids``), ``track_id`` (the ids
+        themselves, a list of str), ``agent_type`` (AGENT_TYPES code), ``is_ego``, ``pos`` (m),
+        ``speed`` (m/s), ``heading`` (rad), ``target_role``; per edge ``edge_type`` (int64 index of
+        EDGE_TYPES: 0 lon, 1 lat, 2 int); per graph ``dataset``, ``scene`` (str) and ``frame`` (int).
+
+        The per-node tensors are what ``torch_geometric.utils.to_networkx(data, node_attrs=[...])``
+        reads, so the graph goes to networkx with its speeds and headings; ``sgpred.export`` makes
+        the richer MultiDiGraph (one typed edge per relation)."""
         from torch_geometric.data import Data
 
         ns, es = self.node_slice(g), self.edge_slice(g)
+        track = self.track[ns]
         return Data(
             x=self.x[ns],
             edge_index=self.edge_index[:, es],
             edge_attr=self.edge_attr[es],
             y=self.y[ns],
             y_mask=self.y_mask[ns],
-            track=self.track[ns],
+            track=track,
+            track_id=[self.track_ids[t] for t in track.tolist()],
             agent_type=self.agent_type[ns],
             is_ego=self.is_ego[ns],
             pos=self.pos[ns],
+            speed=self.speed[ns],
+            heading=self.heading[ns],
             target_role=self.roles()[ns],
+            edge_type=self.edge_types(es),
+            dataset=self.dataset,
+            scene=self.scene,
             frame=int(self.frame[g]),
+        )
+
+    def edge_types(self, edges: slice | None = None) -> torch.Tensor:
+        """(M,) int64 relation type of each edge (of ``edges``), an index of EDGE_TYPES: the type
+        column of ``edge_attr`` that is set (one per edge; build-graphs writes one edge per relation)."""
+        columns = [self.edge_features.index(t) for t in EDGE_TYPES]
+        attr = self.edge_attr if edges is None else self.edge_attr[edges]
+        return attr[:, columns].argmax(dim=1)
+
+    def __repr__(self) -> str:
+        """Short: the scene and its sizes, not every tensor."""
+        source = vars(self).get("_source")
+        where = "" if source is None else f", path={str(source)!r}"
+        return (
+            f"GraphShard(dataset={self.dataset!r}, scene={self.scene!r}, graphs={self.num_graphs}, "
+            f"nodes={int(self.node_ptr[-1])}, edges={int(self.edge_ptr[-1])}{where})"
         )
 
     def roles(self) -> torch.Tensor:

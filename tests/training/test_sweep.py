@@ -167,6 +167,31 @@ def test_train_warns_once_at_the_start_when_the_load_says_its_threads_are_oversu
     assert not any("load average" in r.getMessage() for r in caplog.records)
 
 
+def test_the_api_returns_the_load_warning_and_prints_nothing(
+    graphs, tmp_path, monkeypatch, capsys, sgpred_cli
+):
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.8, 1.0, 0.5))
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    monkeypatch.setattr(logging.getLogger("sgpred"), "propagate", False)  # no logging set up, as a script
+    result = api.train(workspace=tmp_path, graphs=graphs, threads=2, **FAST)
+    assert [w for w in result.warnings if "load average is 1.8" in w] == [
+        "the load average is 1.8 and this training adds 2 threads on 2 cores: trainings side by side slow "
+        "each other down; try --threads 1"
+    ]
+    assert capsys.readouterr().err == ""  # not Python's last-resort handler on stderr
+    sweep_result = api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1], threads=2, **FAST)
+    assert sum("load average is 1.8" in w for w in sweep_result.warnings) == 1
+    assert capsys.readouterr().err == ""
+    # the CLI prints it, once, and --json holds it
+    code, _, err = sgpred_cli("-w", tmp_path, "train", "--graphs", graphs, "--threads", "2", "--epochs", "1",
+                              "--batch-size", "16", "--device", "cpu", "--name", "cli", "--seed", "3")  # fmt: skip
+    assert code == 0 and err.count("load average is 1.8") == 1
+    code, out, _ = sgpred_cli("-w", tmp_path, "--json", "train", "--graphs", graphs, "--threads", "2",
+                              "--epochs", "1", "--batch-size", "16", "--device", "cpu", "--name", "cli",
+                              "--seed", "3", "--force")  # fmt: skip
+    assert code == 0 and sum("load average is 1.8" in w for w in json.loads(out)["warnings"]) == 1
+
+
 # ----------------------------------------------------------------------------------------- running
 
 
