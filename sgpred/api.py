@@ -25,11 +25,14 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any, ParamSpec
+from typing import TYPE_CHECKING, Any, ParamSpec
 
 from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
 from sgpred.training.config import TrainConfig
 from sgpred.workspace import Workspace
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 __all__ = [
     "ProgressCallback",
@@ -42,9 +45,11 @@ __all__ = [
     "dedup",
     "evaluate",
     "export",
+    "predict",
     "render",
     "synth",
     "train",
+    "write_predictions",
 ]
 
 WorkspaceLike = str | Path | Workspace | None
@@ -415,6 +420,69 @@ def evaluate(
             workers=workers,
             progress=progress,
         )
+
+
+# --- predict ---
+
+
+def predict(
+    run: str | Path,
+    *,
+    workspace: WorkspaceLike = None,
+    runs: str | Path | None = None,
+    graphs: str | Path | None = None,
+    split: str = "test",
+    device: str = "auto",
+    include_unfinished: bool = False,
+) -> pd.DataFrame:
+    """A trained run's predictions: a DataFrame with one row per predicted node (a labelled target
+    node of ``split``: train, val, test or all) of the run's best checkpoint.
+
+    Columns: dataset, scene, frame, track (the track id), type (the agent type's name), is_ego, pred,
+    label (m/s²), then the run kind's own (``pred:<column>`` / ``label:<column>`` for ``train
+    --horizon`` / ``--lateral`` runs; see ``sgpred.evaluation.predictions``). ``run``: a name in
+    ``runs`` (default WORKSPACE/runs) or a run folder. ``graphs``: default the run's own; another
+    workspace's (none of the run's scenes there) with ``split="all"`` predicts all their scenes.
+    Refused (``SgpredError``): an unknown run, a baseline, a run without best.pt, an unfinished run
+    (unless ``include_unfinished``), graphs of another layout or without the run's scenes. The frame's
+    ``attrs`` hold run, split and warnings (as ``write_predictions``'s result)."""
+    result = write_predictions(
+        run,
+        None,
+        workspace=workspace,
+        runs=runs,
+        graphs=graphs,
+        split=split,
+        device=device,
+        include_unfinished=include_unfinished,
+    )
+    table = result.info["table"]
+    table.attrs.update(run=result.info["run"], split=split, warnings=list(result.warnings))
+    return table
+
+
+@_stage
+def write_predictions(
+    run: str | Path,
+    out: str | Path | None,
+    *,
+    workspace: WorkspaceLike = None,
+    runs: str | Path | None = None,
+    graphs: str | Path | None = None,
+    split: str = "test",
+    device: str = "auto",
+    include_unfinished: bool = False,
+) -> StageResult:
+    """``predict``'s table written to ``out`` (``sgpred predict``): Parquet or CSV by its suffix, "-"
+    for no file and the CSV text in ``info["text"]``, None for no file. Everything that can be refused
+    (the file name and folder, the run, the graphs) is refused before the model runs, and the file is
+    written whole or not at all. ``output``: the file (else the run folder); ``counts``: rows, scenes,
+    graphs, tracks; ``info``: run, split, format, columns, table (the DataFrame); ``warnings``: an
+    unfinished run included, graphs of another build than the run's."""
+    from sgpred.evaluation.predictions import PredictOptions, run_predict
+
+    options = PredictOptions(split=split, device=device, include_unfinished=include_unfinished)
+    return run_predict(Workspace.of(workspace), run, options, runs=runs, graphs=graphs, out=out)
 
 
 # --- render ---

@@ -164,6 +164,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("sgpred.cli.train", "train"),
     ("sgpred.cli.baselines", "baselines"),
     ("sgpred.cli.evaluate", "eval"),
+    ("sgpred.cli.predict", "predict"),
     ("sgpred.cli.demo", "demo"),
 )
 
