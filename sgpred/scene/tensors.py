@@ -186,9 +186,7 @@ class GraphShard:
     def edge_types(self, edges: slice | None = None) -> torch.Tensor:
         """(M,) int64 relation type of each edge (of ``edges``), an index of EDGE_TYPES: the type
         column of ``edge_attr`` that is set (one per edge; build-graphs writes one edge per relation)."""
-        columns = [self.edge_features.index(t) for t in EDGE_TYPES]
-        attr = self.edge_attr if edges is None else self.edge_attr[edges]
-        return attr[:, columns].argmax(dim=1)
+        return edge_type_codes(self.edge_attr if edges is None else self.edge_attr[edges], self.edge_features)
 
     def __repr__(self) -> str:
         """Short: the scene and its sizes, not every tensor."""
@@ -206,6 +204,12 @@ class GraphShard:
         if self.target_role is not None:
             return self.target_role
         return torch.zeros(len(self.y), dtype=torch.int8)
+
+
+def edge_type_codes(edge_attr: torch.Tensor, edge_features: list[str]) -> torch.Tensor:
+    """(M,) int64 relation type of each row of ``edge_attr`` (columns ``edge_features``), an index of
+    EDGE_TYPES: the type column that is set (build-graphs writes one edge per relation)."""
+    return edge_attr[:, [edge_features.index(t) for t in EDGE_TYPES]].argmax(dim=1)
 
 
 REBUILD = "rebuild with `sgpred build-graphs --force`"
