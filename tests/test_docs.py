@@ -1,4 +1,5 @@
-"""The documentation's examples run: the notebook-style API walk-through in docs/api.md."""
+"""The documentation's examples run: the notebook-style API walk-through in docs/api.md, and its torch
+Dataset loop (examples/torch_dataset_loop.py)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 import pytest
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
+EXAMPLE = DOCS.parent / "examples" / "torch_dataset_loop.py"
 
 
 def python_blocks(markdown: str) -> list[str]:
@@ -24,7 +26,7 @@ def test_python_blocks_are_found() -> None:
 
 @pytest.mark.slow
 def test_api_walkthrough_runs(tmp_path: Path) -> None:
-    [code] = python_blocks((DOCS / "api.md").read_text())
+    code = python_blocks((DOCS / "api.md").read_text())[0]  # the walk-through comes first
     script = tmp_path / "walkthrough.py"
     script.write_text(code)
     done = subprocess.run(
@@ -34,3 +36,15 @@ def test_api_walkthrough_runs(tmp_path: Path) -> None:
     out = done.stdout
     assert out.startswith("done 4 scenes,"), out[:500]
     assert "| Model" in out and "Single Step" in out and "Zero" in out, out[-2000:]
+
+
+def test_the_torch_dataset_loop_is_the_example_and_runs_in_seconds(tmp_path: Path) -> None:
+    [block] = [b for b in python_blocks((DOCS / "api.md").read_text()) if "SplitDataset" in b]
+    example = EXAMPLE.read_text()
+    assert example.endswith(block) and example[: -len(block)].rstrip().endswith('"""')  # word for word
+    done = subprocess.run(
+        [sys.executable, str(EXAMPLE)], cwd=tmp_path, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    val = [float(line.split("val L1 ")[1].split()[0]) for line in done.stdout.splitlines()]
+    assert len(val) == 5 and val[-1] < val[0], done.stdout  # it learns
