@@ -159,28 +159,15 @@ class GraphShard:
         The per-node tensors are what ``torch_geometric.utils.to_networkx(data, node_attrs=[...])``
         reads, so the graph goes to networkx with its speeds and headings; ``sgpred.export`` makes
         the richer MultiDiGraph (one typed edge per relation)."""
-        from torch_geometric.data import Data
-
         ns, es = self.node_slice(g), self.edge_slice(g)
-        track = self.track[ns]
-        return Data(
-            x=self.x[ns],
-            edge_index=self.edge_index[:, es],
-            edge_attr=self.edge_attr[es],
-            y=self.y[ns],
-            y_mask=self.y_mask[ns],
-            track=track,
-            track_id=[self.track_ids[t] for t in track.tolist()],
-            agent_type=self.agent_type[ns],
-            is_ego=self.is_ego[ns],
-            pos=self.pos[ns],
-            speed=self.speed[ns],
-            heading=self.heading[ns],
-            target_role=self.roles()[ns],
-            edge_type=self.edge_types(es),
-            dataset=self.dataset,
-            scene=self.scene,
-            frame=int(self.frame[g]),
+        nodes = {name: getattr(self, name)[ns] for name in GRAPH_NODE_FIELDS}
+        return graph_data(
+            nodes | {"target_role": self.roles()[ns]},
+            self.edge_index[:, es],
+            self.edge_attr[es],
+            edge_features=self.edge_features,
+            track_ids=self.track_ids,
+            place=(self.dataset, self.scene, int(self.frame[g])),
         )
 
     def edge_types(self, edges: slice | None = None) -> torch.Tensor:
@@ -204,6 +191,38 @@ class GraphShard:
         if self.target_role is not None:
             return self.target_role
         return torch.zeros(len(self.y), dtype=torch.int8)
+
+
+GRAPH_NODE_FIELDS = ("x", "y", "y_mask", "track", "agent_type", "is_ego", "pos", "speed", "heading")
+
+
+def graph_data(
+    nodes: dict[str, torch.Tensor],
+    edge_index: torch.Tensor,
+    edge_attr: torch.Tensor,
+    *,
+    edge_features: list[str],
+    track_ids: list[str],
+    place: tuple[str, str, int],
+    **extra: Any,
+) -> Any:
+    """One graph as a torch_geometric ``Data`` (see ``GraphShard.graph``): the per-node tensors
+    ``nodes`` (``track`` indexing ``track_ids``), the edges, and ``place`` = (dataset, scene, frame);
+    adds ``track_id`` and ``edge_type``. ``extra``: further attributes (the training data's ``target``)."""
+    from torch_geometric.data import Data
+
+    dataset, scene, frame = place
+    return Data(
+        edge_index=edge_index,
+        edge_attr=edge_attr,
+        **nodes,
+        track_id=[track_ids[t] for t in nodes["track"].tolist()],
+        edge_type=edge_type_codes(edge_attr, edge_features),
+        dataset=dataset,
+        scene=scene,
+        frame=frame,
+        **extra,
+    )
 
 
 def edge_type_codes(edge_attr: torch.Tensor, edge_features: list[str]) -> torch.Tensor:

@@ -40,11 +40,13 @@ import torch
 from torch.utils.data import Dataset
 
 from sgpred.scene.reader import GraphsFolder
-from sgpred.scene.tensors import edge_type_codes
+from sgpred.scene.tensors import GRAPH_NODE_FIELDS, graph_data
 from sgpred.training.config import TrainConfig, build_config
 from sgpred.training.data import Samples
 
 SPLITS = ("train", "val", "test")
+EXTRA_FIELDS = ("pos", "speed", "heading")  # read from the shards: the flat tensors do not hold them
+FLAT_NODE_FIELDS = tuple(f for f in GRAPH_NODE_FIELDS if f not in EXTRA_FIELDS) + ("target_role",)
 
 
 class SplitDataset(Dataset):
@@ -104,37 +106,25 @@ class SplitDataset(Dataset):
 
     def graph(self, gid: int) -> Any:
         """Graph ``gid`` of the split's flat tensors as a torch_geometric ``Data``."""
-        from torch_geometric.data import Data
-
-        flat, extra = self.samples.flat, self._extra
+        flat = self.samples.flat
         ns = slice(int(flat.node_ptr[gid]), int(flat.node_ptr[gid + 1]))
         es = slice(int(flat.edge_ptr[gid]), int(flat.edge_ptr[gid + 1]))
-        track = flat.track[ns]
-        scene = int(flat.graph_scene[gid])
+        nodes = {name: getattr(flat, name)[ns] for name in FLAT_NODE_FIELDS}
+        nodes |= {name: values[ns] for name, values in self._extra.items()}
         labels = (
             {}
             if flat.y_multi is None
             else {"y_multi": flat.y_multi[ns], "y_multi_mask": flat.y_multi_mask[ns]}
         )
-        return Data(
-            x=flat.x[ns],
-            edge_index=flat.edge_index[:, es],
-            edge_attr=flat.edge_attr[es],
-            y=flat.y[ns],
-            y_mask=flat.y_mask[ns],
+        scene = int(flat.graph_scene[gid])
+        return graph_data(
+            nodes,
+            flat.edge_index[:, es],
+            flat.edge_attr[es],
+            edge_features=self._edge_features,
+            track_ids=flat.track_names,
+            place=(flat.datasets[scene], flat.scenes[scene], int(flat.frame[gid])),
             target=self.samples.target_mask[ns],
-            track=track,
-            track_id=[flat.track_names[t] for t in track.tolist()],
-            agent_type=flat.agent_type[ns],
-            is_ego=flat.is_ego[ns],
-            target_role=flat.target_role[ns],
-            pos=extra["pos"][ns],
-            speed=extra["speed"][ns],
-            heading=extra["heading"][ns],
-            edge_type=edge_type_codes(flat.edge_attr[es], self._edge_features),
-            dataset=flat.datasets[scene],
-            scene=flat.scenes[scene],
-            frame=int(flat.frame[gid]),
             **labels,
         )
 
@@ -168,6 +158,4 @@ def _node_extras(folder: GraphsFolder, scenes: list[str]) -> dict[str, torch.Ten
     """pos (N, 2), speed and heading (N,) of the split's nodes, in the flat tensors' node order (the
     parts' order, as ``load_flat`` concatenates them)."""
     parts = [folder.part(scene) for scene in scenes]
-    return {
-        name: torch.cat([getattr(p, name) for p in parts]).float() for name in ("pos", "speed", "heading")
-    }
+    return {name: torch.cat([getattr(p, name) for p in parts]).float() for name in EXTRA_FIELDS}
