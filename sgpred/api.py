@@ -49,6 +49,7 @@ __all__ = [
     "render",
     "synth",
     "train",
+    "view",
     "write_predictions",
 ]
 
@@ -502,6 +503,9 @@ def render(
     fps: float = 10.0,
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
+    around: str | int | None = None,
+    radius: float | None = None,
+    dpi: int = 120,
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
@@ -512,8 +516,10 @@ def render(
     ``map_file``, else the graphs' per-scene lanes, else the scene's Lanelet2 map (from ``tracks``,
     default the workspace's), else lanes inferred from the tracks. ``edges``: the relation types to
     draw ("lon,int" or a sequence; default all); ``labels=False``: no distance labels (by default a
-    label is drawn where it overlaps nothing). ``output``: the file or folder written;
-    ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
+    label is drawn where it overlaps nothing). ``around``: a track id, the view a square of ``radius``
+    m (default 30) around it; ``dpi``: of a PNG (default 120). A pair related both ways by one type is
+    drawn once; the focal track (Argoverse 2) and the nodes with a label are marked. ``output``: the
+    file or folder written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
     """
     from sgpred.render import render_scene
 
@@ -529,6 +535,51 @@ def render(
         fps=fps,
         edges=edges,
         labels=labels,
+        around=around,
+        radius=radius,
+        dpi=dpi,
+        progress=progress,
+    )
+
+
+# --- view ---
+
+
+@_stage
+def view(
+    scenes: str | Sequence[str],
+    *,
+    workspace: WorkspaceLike = None,
+    run: str | None = None,
+    frames: str | tuple[int, int] | None = None,
+    graphs: str | Path | None = None,
+    tracks: str | Path | None = None,
+    map_file: str | Path | None = None,
+    out: str | Path | None = None,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """An interactive page per scene: one self-contained HTML file (data, script and style inline; no
+    server, no network) with the map, the participants and relations of every frame, a time slider
+    and play button, hover details (a node's features, label and ``run``'s prediction; an edge's type,
+    distance and probability) and a toggle per relation type; its state (frame, hidden types, a
+    highlighted track) lives in the URL hash, e.g. ``page.html#frame=120&hide=int&node=17``.
+
+    ``scenes``: one scene id or several; ``out``: the .html of one scene, else a folder (default
+    WORKSPACE/views/<scene>.html). ``run``: a run name under WORKSPACE/runs or a run folder;
+    ``frames``: only frames A..B (``"A:B"`` or (A, B), inclusive); ``graphs``, ``tracks``,
+    ``map_file`` as :func:`render`'s. ``counts``: scenes, frames; ``info["pages"]``: the files written.
+    """
+    from sgpred.viewer import view_scenes
+
+    return view_scenes(
+        Workspace.of(workspace),
+        [scenes] if isinstance(scenes, str) else list(scenes),
+        graphs=graphs,
+        tracks=tracks,
+        map_file=map_file,
+        run=run,
+        frames=frames,
+        out=out,
         progress=progress,
     )
 
