@@ -50,12 +50,13 @@ from sgpred.tracks import (
     METADATA_KEY,
     SCHEMA_VERSION,
     TRACK_COLUMNS,
+    read_scene_rows,
     read_scenes,
     scene_file,
     write_scene,
     write_scenes_table,
 )
-from sgpred.workspace import Stage, Workspace, check_output, fingerprint, refuse_foreign_folder
+from sgpred.workspace import Stage, Workspace, check_output, fingerprint, record_path, refuse_foreign_folder
 
 
 @dataclass(frozen=True)
@@ -535,9 +536,11 @@ def dedup_folder(
     opts: DedupOptions,
     workers: int,
     progress: ProgressCallback | None,
+    home: Path | None = None,
 ) -> dict:
     """Deduplicate every scene of ``in_dir`` into ``out_dir`` (scene files, scenes.parquet with the kept
-    rows and tracks, report.json, frame_stats.parquet); returns the report."""
+    rows and tracks, report.json, frame_stats.parquet); returns the report. ``home``: the folder's final
+    place, when ``out_dir`` is a temporary one (scenes.parquet's paths are relative to it)."""
     from sgpred.executor import make_executor
 
     jobs = [
@@ -547,10 +550,10 @@ def dedup_folder(
     results = list(tracked(make_executor(workers).map(dedup_job, jobs), progress, STAGE, len(jobs)))
     by_scene = {(r.dataset, r.scene): r for r in results}
     rows = []
-    for r in pq.read_table(in_dir / "scenes.parquet").to_pylist():
+    for r in read_scene_rows(in_dir):
         res = by_scene[(r["dataset"], r["scene"])]
         rows.append({**r, "rows": res.kept, "tracks": res.tracks_kept})
-    write_scenes_table(rows, out_dir)
+    write_scenes_table(rows, out_dir, home=home)
     rep = report(results, opts)
     write_json(out_dir / "report.json", rep)
     pq.write_table(frame_table(results), out_dir / "frame_stats.parquet")
@@ -583,9 +586,9 @@ def run_dedup(
 
     start = time.perf_counter()
     with stage.writing() as run:
-        rep = dedup_folder(in_dir, run.path, scenes, opts, workers, progress)
+        rep = dedup_folder(in_dir, run.path, scenes, opts, workers, progress, home=out_dir)
         run.counts.update(rep["totals"])
-        run.info["input"] = info["input"]
+        run.info["input"] = record_path(in_dir, out_dir)
     info["sibling_pairs"] = rep["sibling_pairs"]
     return StageResult(
         STAGE, "done", out_dir, counts=rep["totals"], elapsed_s=time.perf_counter() - start, info=info

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import contextlib
 import re
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from enum import StrEnum
 from pathlib import Path
 
@@ -123,7 +123,10 @@ SCENE_SCHEMA = pa.schema(
         pa.field("dataset", pa.string(), nullable=False),
         pa.field("scene", pa.string(), nullable=False),
         pa.field("location", pa.string(), nullable=False),
-        pa.field("map_path", pa.string()),  # absolute path of the Lanelet2 map, null when none
+        # the map file, null when none; as the raw files of ``source`` (";"-separated), relative to the
+        # track folder when inside its workspace, else absolute (sgpred.workspace.record_path);
+        # read_scenes gives them as paths of this machine
+        pa.field("map_path", pa.string()),
         pa.field("source", pa.string(), nullable=False),  # the raw file(s) the scene came from
         pa.field("split", pa.string()),  # train / val / test from an official list, null when none
         pa.field("tracks", pa.int64(), nullable=False),
@@ -201,21 +204,52 @@ def write_scene(table: pa.Table, root: str | Path, *, presorted: bool = False) -
     return out
 
 
-def write_scenes_table(rows: Sequence[dict], root: str | Path) -> Path:
-    """Write ``scenes.parquet`` (SCENE_SCHEMA) into a track folder."""
-    table = pa.Table.from_pylist(list(rows), schema=SCENE_SCHEMA)
+SCENE_PATH_COLUMNS = ("map_path", "source")
+
+
+def _scene_paths(rows: Sequence[dict], convert: Callable[[str], str]) -> list[dict]:
+    """``rows`` with each file path of SCENE_PATH_COLUMNS (";"-separated in ``source``) converted."""
+    out = []
+    for row in rows:
+        row = dict(row)
+        for key in SCENE_PATH_COLUMNS:
+            value = row.get(key)
+            if isinstance(value, str) and value and not value.startswith("<"):
+                row[key] = ";".join(convert(part) for part in value.split(";"))
+        out.append(row)
+    return out
+
+
+def write_scenes_table(rows: Sequence[dict], root: str | Path, *, home: str | Path | None = None) -> Path:
+    """Write ``scenes.parquet`` (SCENE_SCHEMA) into a track folder, its file paths (absolute or relative
+    to the working folder, as read) recorded as ``record_path`` does for the folder's final place
+    ``home`` (default ``root``; a stage writes into a temporary folder first)."""
+    from sgpred.workspace import record_path
+
+    base = Path(root if home is None else home)
+    rows = _scene_paths(rows, lambda p: record_path(p, base))
+    table = pa.Table.from_pylist(rows, schema=SCENE_SCHEMA)
     out = Path(root) / "scenes.parquet"
     pq.write_table(table.sort_by([("dataset", "ascending"), ("scene", "ascending")]), out)
     return out
 
 
-def read_scenes(root: str | Path) -> pd.DataFrame:
-    """The scene table of a track folder."""
+def read_scene_rows(root: str | Path) -> list[dict]:
+    """The rows of a track folder's ``scenes.parquet`` as dicts, file paths as this machine's paths."""
+    from sgpred.workspace import recorded_path
+
     path = Path(root) / "scenes.parquet"
     if not path.exists():
         raise DataError("not a track folder (no scenes.parquet); run `sgpred convert` first", path=root)
     with unreadable_parquet(path):
-        return pq.read_table(path).to_pandas()
+        rows = pq.read_table(path).to_pylist()
+    return _scene_paths(rows, lambda p: str(recorded_path(p, root)))
+
+
+def read_scenes(root: str | Path) -> pd.DataFrame:
+    """The scene table of a track folder (file paths as this machine's, see ``read_scene_rows``)."""
+    rows = read_scene_rows(root)
+    return pa.Table.from_pylist(rows, schema=SCENE_SCHEMA).to_pandas()
 
 
 @contextlib.contextmanager

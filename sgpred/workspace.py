@@ -22,7 +22,7 @@ import logging
 import os
 import threading
 import time
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -127,6 +127,51 @@ class Manifest:
         return data
 
 
+# --- paths recorded inside a workspace -------------------------------------------------------------------
+
+
+def record_path(path: str | Path, base: str | Path, *, within: str | Path | None = None) -> str:
+    """``path`` as a file in folder ``base`` records it: relative to ``base`` (posix, "../graphs") when
+    it lies inside ``within`` (default ``base``'s parent, the workspace of a stage folder such as
+    WORKSPACE/tracks), else absolute. So a workspace copied or moved whole still names its own files,
+    and what lies outside it (a dataset under /data) stays where it is. Read back with ``recorded_path``."""
+    target = Path(os.path.abspath(path))
+    home = Path(os.path.abspath(base))
+    scope = Path(os.path.abspath(within)) if within is not None else home.parent
+    if target == scope or scope in target.parents:
+        return Path(os.path.relpath(target, home)).as_posix()
+    return str(target)
+
+
+def recorded_path(value: str | Path, base: str | Path) -> Path:
+    """A path a file in folder ``base`` recorded: a relative one joined to ``base`` (normalised), an
+    absolute one (every path sgpred 0.1 recorded) as it is."""
+    path = Path(value)
+    return path if path.is_absolute() else Path(os.path.normpath(Path(base) / path))
+
+
+def file_stamp(path: str | Path) -> str:
+    """A file's size and cheap content hash (``content_hash``): the same for a copy (``cp -r`` changes
+    modification times, not contents) and for the file moved, different when it is rewritten."""
+    size = os.path.getsize(path)
+    return f"{size}:{content_hash(path, size)}"
+
+
+def files_fingerprint(paths: Iterable[str | Path], root: str | Path | None = None) -> str:
+    """A fingerprint of files by their names relative to ``root`` (default: their common folder), size
+    and content (``file_stamp``; a missing file counts as missing): independent of where they lie."""
+    files = sorted({Path(os.path.abspath(p)) for p in paths})
+    if not files:
+        return hashlib.sha256(b"").hexdigest()[:16]
+    base = Path(os.path.abspath(root)) if root is not None else Path(os.path.commonpath(files))
+    h = hashlib.sha256()
+    for f in files:
+        rel = f.name if f == base else Path(os.path.relpath(f, base)).as_posix()
+        stamp = file_stamp(f) if f.is_file() else "missing"
+        h.update(f"{rel}\0{stamp}\n".encode())
+    return h.hexdigest()[:16]
+
+
 def _canonical(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, default=str)
 
@@ -135,7 +180,9 @@ def fingerprint(path: str | Path) -> str:
     """A short, cheap fingerprint of a file or folder.
 
     A folder with a manifest is fingerprinted by the manifest's own fingerprint (so a chain of stages
-    never rehashes data); other files by name, size and modification time.
+    never rehashes data); other files by their names (relative to ``path``), size and content
+    (``file_stamp``), not by where they lie or when they were copied: a workspace or dataset moved or
+    copied whole keeps its fingerprints.
     """
     path = Path(path)
     if not path.exists():
@@ -143,13 +190,9 @@ def fingerprint(path: str | Path) -> str:
     manifest = Manifest.load(path) if path.is_dir() else None
     if manifest is not None and manifest.fingerprint:
         return manifest.fingerprint
-    h = hashlib.sha256()
-    files = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
-    for f in files:
-        st = f.stat()
-        rel = f.name if f == path else f.relative_to(path).as_posix()
-        h.update(f"{rel}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
-    return h.hexdigest()[:16]
+    if path.is_file():
+        return files_fingerprint([path])
+    return files_fingerprint((p for p in path.rglob("*") if p.is_file()), root=path)
 
 
 # --- the record of a stage's output files -------------------------------------------------------------

@@ -32,7 +32,6 @@ naming the file; so are two files of the same scenario.
 
 from __future__ import annotations
 
-import hashlib
 import re
 from collections import Counter
 from collections.abc import Sequence
@@ -402,12 +401,11 @@ def convert_job(job: Job) -> ScenarioResult:
 
 
 def input_fingerprint(paths: Sequence[Path]) -> str:
-    """Fingerprint of the scenario and map files, by path, size and modification time."""
-    h = hashlib.sha256()
-    for p in paths:
-        st = p.stat()
-        h.update(f"{p.resolve()}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
-    return h.hexdigest()[:16]
+    """Fingerprint of the scenario and map files, by name (relative to their common folder), size and
+    content (``sgpred.workspace.files_fingerprint``: a dataset moved or copied whole keeps it)."""
+    from sgpred.workspace import files_fingerprint
+
+    return files_fingerprint(paths)
 
 
 def totals(results: Sequence[ScenarioResult]) -> dict[str, Any]:

@@ -15,7 +15,7 @@ from typing import Any
 
 from sgpred.datasets.base import ConvertPlan, DatasetAdapter, make_options
 from sgpred.results import ProgressCallback, StageResult, Status, tracked
-from sgpred.workspace import Stage, Workspace, check_output, refuse_foreign_folder
+from sgpred.workspace import Stage, Workspace, check_output, record_path, refuse_foreign_folder
 
 STAGE = "convert"
 
@@ -71,17 +71,46 @@ def run_convert(
     out_dir = Path(out) if out is not None else Workspace.of(workspace).tracks
     plan = adapter.discover(root, options)
     refuse_foreign_folder(out_dir, dataset=adapter.name, force=force)
-    stage = Stage(out_dir, STAGE, adapter.params(root, options), inputs=adapter.input_fingerprints(plan))
+    params = portable_params(adapter.params(root, options), out_dir)
+    stage = Stage(out_dir, STAGE, params, inputs=adapter.input_fingerprints(plan))
     check_output(stage)  # a file, a parent that is a file, no permission: one line before any work
     if not force and stage.up_to_date():
         return _result(stage, "skipped", (), start)
     with stage.writing() as run:
         results = convert_units(adapter, plan, options, run.path, workers, progress)
-        write_scenes_table(scene_rows(adapter, results), run.path)
+        write_scenes_table(scene_rows(adapter, results), run.path, home=out_dir)
         summary = adapter.summarize(plan, options, results)
         run.counts.update(summary.counts)
-        run.info.update({**summary.info, "sources": [str(p) for p in plan.sources]})
+        run.info.update(portable_info(summary.info, out_dir))
+        run.info["sources"] = [record_path(p, out_dir) for p in plan.sources]
     return _result(stage, "done", (*plan.warnings, *summary.warnings), start)
+
+
+PATH_PARAMS = ("root", "maps", "split", "cache")  # the adapters' parameters that name a file or folder
+
+
+def portable_params(params: Mapping[str, Any], out_dir: Path) -> dict[str, Any]:
+    """An adapter's parameters with each absolute path of PATH_PARAMS as the track folder records it
+    (relative when inside its workspace, ``sgpred.workspace.record_path``): a workspace that holds its
+    raw data (WORKSPACE/synth) and is moved or copied whole keeps its parameters, so convert skips."""
+    out = dict(params)
+    for key in PATH_PARAMS:
+        value = out.get(key)
+        if isinstance(value, str) and Path(value).is_absolute():
+            out[key] = record_path(value, out_dir)
+    return out
+
+
+def portable_info(info: Mapping[str, Any], out_dir: Path) -> dict[str, Any]:
+    """An adapter's manifest info with its file paths (``maps``: location -> map, ``split_file``) as the
+    track folder records them (``sgpred.workspace.record_path``)."""
+    out = dict(info)
+    maps = out.get("maps")
+    if isinstance(maps, Mapping):
+        out["maps"] = {k: v if not isinstance(v, str) else record_path(v, out_dir) for k, v in maps.items()}
+    if isinstance(out.get("split_file"), str):
+        out["split_file"] = record_path(out["split_file"], out_dir)
+    return out
 
 
 def _with_cache(options: Any, workspace: str | Path | Workspace | None) -> Any:

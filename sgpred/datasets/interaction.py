@@ -825,9 +825,14 @@ def input_fingerprints(plan: Plan) -> dict[str, str]:
     """Fingerprints of exactly the files a plan reads (recordings, maps, split list), not all of ROOT."""
 
     def combined(paths: Sequence[Path]) -> str:
+        """By names relative to the files' common folder and contents: a dataset moved or copied whole
+        keeps its fingerprint (see sgpred.workspace.fingerprint)."""
+        files = sorted({Path(os.path.abspath(p)) for p in paths})
+        base = Path(os.path.commonpath(files)) if files else Path()
         h = hashlib.sha256()
-        for p in sorted(set(paths)):
-            h.update(f"{p.resolve()}\0{_fingerprint(p)}\n".encode())
+        for p in files:
+            rel = p.name if p == base else Path(os.path.relpath(p, base)).as_posix()
+            h.update(f"{rel}\0{_fingerprint(p)}\n".encode())
         return h.hexdigest()[:16]
 
     inputs = {"recordings": combined(plan.files)}
@@ -840,7 +845,7 @@ def input_fingerprints(plan: Plan) -> dict[str, str]:
 
 
 def _fingerprint(path: Path) -> str:
-    """An archive member's from the zip directory (name, size, CRC), a file's from name, size and mtime."""
+    """An archive member's from the zip directory (name, size, CRC), a file's from name, size and content."""
     from sgpred.workspace import fingerprint
 
     member = sources.member_fingerprint(path)

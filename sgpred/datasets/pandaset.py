@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 from collections import Counter
 from collections.abc import Sequence
@@ -575,17 +576,21 @@ def totals(results: list[SequenceResult]) -> dict[str, Any]:
 
 
 def input_fingerprint(seqs: list[Path]) -> str:
-    """Fingerprint of the files the conversion reads (cuboid pickles, poses, timestamps), by name, size
-    and modification time; a real sequence's point clouds and camera images are not walked."""
-    import hashlib
+    """Fingerprint of the files the conversion reads (cuboid pickles, poses, timestamps), by name
+    (relative to the sequences' common folder), size and content (``sgpred.workspace.files_fingerprint``:
+    a dataset moved or copied whole keeps it); a real sequence's point clouds and camera images are not
+    walked."""
+    from sgpred.workspace import files_fingerprint
 
-    h = hashlib.sha256()
-    for seq in seqs:
-        files = [*frame_files(seq), seq / "lidar" / "poses.json", seq / "lidar" / "timestamps.json"]
-        for f in files:
-            st = f.stat() if f.exists() else None
-            h.update(f"{f.resolve()}\0{st and st.st_size}\0{st and st.st_mtime_ns}\n".encode())
-    return h.hexdigest()[:16]
+    files = [
+        f
+        for seq in seqs
+        for f in (*frame_files(seq), seq / "lidar" / "poses.json", seq / "lidar" / "timestamps.json")
+    ]
+    root = (
+        os.path.commonpath([os.path.abspath(s.parent) for s in seqs]) if seqs else None
+    )  # names keep the sequence
+    return files_fingerprint(files, root=root)
 
 
 def params(root: Path, opts: ConvertOptions) -> dict[str, Any]:

@@ -29,6 +29,7 @@ import pandas as pd
 from sgpred.errors import DataError, SchemaError
 from sgpred.io import read_json, write_json
 from sgpred.training.predict import PREDICTION_COLUMNS, FlatCache, load_run_config, load_run_split
+from sgpred.workspace import record_path
 
 if TYPE_CHECKING:
     from sgpred.workspace import Stage
@@ -390,8 +391,10 @@ def _fit_and_write(
     out = []
     for b in BASELINES:
         metrics = _test_metrics(apply_constant(test, consts[b.key]))
+        folder = stages[b.key].out_dir  # its graphs recorded relative to it inside its workspace
+        where = {"graphs": record_path(graphs_dir, folder, within=folder.parent.parent)}
         with stages[b.key].writing() as run:
-            write_baseline(run.path, b, consts[b.key], config, selection.split)
+            write_baseline(run.path, b, consts[b.key], {**config, **where}, selection.split)
             write_json(run.path / "metrics.json", metrics)
             run.counts.update(counts)
             run.info["constant"] = consts[b.key]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -20,8 +21,10 @@ from sgpred.io import atomic_path, read_json, write_json
 
 
 def _stat(path: Path) -> str:
-    st = path.stat()
-    return f"{st.st_size}:{st.st_mtime_ns}"
+    """Size and content (not modification time): a workspace copied whole keeps its cache entries."""
+    from sgpred.workspace import file_stamp
+
+    return file_stamp(path)
 
 
 def prediction_key(run_dir: Path, graphs_dir: Path, split: str, device: str) -> str | None:
@@ -45,14 +48,17 @@ def prediction_key(run_dir: Path, graphs_dir: Path, split: str, device: str) -> 
     return hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:20]
 
 
-def _stem(run_dir: Path, split: str) -> str:
-    tag = hashlib.sha256(str(Path(run_dir).resolve()).encode()).hexdigest()[:8]
+def _stem(cache_dir: Path, run_dir: Path, split: str) -> str:
+    # the run's place relative to the cache (WORKSPACE/runs/x from WORKSPACE/cache/...), so a workspace
+    # moved or copied whole finds its entries; the key says whether an entry is still right
+    where = os.path.relpath(os.path.abspath(run_dir), os.path.abspath(cache_dir))
+    tag = hashlib.sha256(where.encode()).hexdigest()[:8]
     return f"{Path(run_dir).name}-{tag}.{split}"
 
 
 def load(cache_dir: Path, run_dir: Path, split: str, key: str) -> tuple[pd.DataFrame, dict] | None:
-    meta_path = cache_dir / f"{_stem(run_dir, split)}.json"
-    data_path = cache_dir / f"{_stem(run_dir, split)}.parquet"
+    meta_path = cache_dir / f"{_stem(cache_dir, run_dir, split)}.json"
+    data_path = cache_dir / f"{_stem(cache_dir, run_dir, split)}.parquet"
     if not (meta_path.exists() and data_path.exists()):
         return None
     try:
@@ -67,8 +73,8 @@ def load(cache_dir: Path, run_dir: Path, split: str, key: str) -> tuple[pd.DataF
 def save(cache_dir: Path, run_dir: Path, split: str, key: str, preds: pd.DataFrame, meta: dict) -> Path:
     """Store a run's predictions (atomically: a reader sees the old entry or the new one); the table's path."""
     cache_dir.mkdir(parents=True, exist_ok=True)
-    path = cache_dir / f"{_stem(run_dir, split)}.parquet"
+    path = cache_dir / f"{_stem(cache_dir, run_dir, split)}.parquet"
     with atomic_path(path) as tmp:
         preds.to_parquet(tmp, index=False)
-    write_json(cache_dir / f"{_stem(run_dir, split)}.json", {"key": key, **meta})
+    write_json(cache_dir / f"{_stem(cache_dir, run_dir, split)}.json", {"key": key, **meta})
     return path

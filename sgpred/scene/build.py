@@ -669,13 +669,15 @@ def scene_jobs(
 
 
 def map_fingerprints(jobs: list[SceneJob]) -> str:
-    """A fingerprint of the maps the jobs read (missing ones count as missing), for stage skipping."""
+    """A fingerprint of the maps the jobs read (missing ones count as missing), for stage skipping: by
+    file name and content (``sgpred.workspace.fingerprint``), not by folder, so a workspace holding its
+    maps keeps it when moved or copied."""
     from sgpred.lanes.argoverse2_map import CODE_VERSION, is_argoverse2_map
     from sgpred.workspace import fingerprint
 
     h = hashlib.sha256()
     for path in sorted({j.map_path for j in jobs if j.map_path}):
-        h.update(f"{path}\0{fingerprint(path) if Path(path).exists() else 'missing'}\n".encode())
+        h.update(f"{Path(path).name}\0{fingerprint(path) if Path(path).exists() else 'missing'}\n".encode())
         if is_argoverse2_map(path):  # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged)
             h.update(f"argoverse2-lanes-v{CODE_VERSION}\n".encode())
     return h.hexdigest()[:16]

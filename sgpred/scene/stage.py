@@ -26,7 +26,7 @@ from sgpred.scene.build import (
     totals,
     write_index,
 )
-from sgpred.workspace import Stage, Workspace, check_output, fingerprint, refuse_foreign_folder
+from sgpred.workspace import Stage, Workspace, check_output, fingerprint, record_path, refuse_foreign_folder
 
 STAGE = "build-graphs"
 
@@ -117,7 +117,7 @@ def run_build_graphs(
         tot = totals(results)
         run.counts.update(tot)
         run.info.update(manifest_info(params, results))
-        run.info["input"] = str(in_dir.resolve())
+        run.info["input"] = record_path(in_dir, out_dir)
     elapsed = time.perf_counter() - start
     info: dict[str, Any] = {"input": str(in_dir.resolve())}
     if params.k_nearest is not None:  # shown in the summary; absent for the default (all relations)

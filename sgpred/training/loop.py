@@ -53,6 +53,7 @@ from sgpred.training.run_folder import (
     check_existing,
     finished_summary,
     plot_loss,
+    portable_config,
     recorded_threads,
     start_fresh,
     write_manifest,
@@ -536,10 +537,10 @@ def _set_up(
         start_fresh(run_dir, split)
     _choose_batching(run)
     if group is None:
-        write_json(run_dir / "config.json", resolved)
+        write_json(run_dir / "config.json", portable_config(resolved, run_dir))
         return run
     if group.writes:
-        write_json(run_dir / "config.json", resolved)
+        write_json(run_dir / "config.json", portable_config(resolved, run_dir))
     group.settle()  # every rank is set up (else all stop here with the error)
     group.in_epochs = True
     run.group, run.ddp = group, group.wrap(run.model)

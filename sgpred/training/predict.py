@@ -33,7 +33,10 @@ RUN_CONFIG_KEYS = ("train", "model_config", "graphs", "target_resolved")
 
 def load_run_config(run_dir: str | Path, *, baseline: bool = False) -> dict[str, Any]:
     """The config.json of a run folder: a training run's resolved config (train options, model config,
-    graphs layout, split method), or with ``baseline`` a stored baseline's (``sgpred.evaluation.baselines``)."""
+    graphs layout, split method), or with ``baseline`` a stored baseline's (``sgpred.evaluation.baselines``).
+    The graphs' path is this machine's: a relative one (a movable workspace) is joined to the run folder."""
+    from sgpred.workspace import recorded_path
+
     path = Path(run_dir) / "config.json"
     if not path.exists():
         hint = "not a run folder" if baseline else "not a training run"
@@ -48,10 +51,15 @@ def load_run_config(run_dir: str | Path, *, baseline: bool = False) -> dict[str,
 
         if cfg.get("kind") != "baseline" or cfg.get("model") not in BY_KEY:
             raise SchemaError("not a baseline run (config kind/model)", path=path)
+        if isinstance(cfg.get("graphs"), str):
+            cfg["graphs"] = str(recorded_path(cfg["graphs"], run_dir))
         return cfg
     for key in RUN_CONFIG_KEYS:
         if key not in cfg:
             raise DataError(f"run config lacks {key!r}", path=path, key=key)
+    graphs = cfg.get("graphs")
+    if isinstance(graphs, dict) and isinstance(graphs.get("path"), str):  # relative to the run folder
+        graphs["path"] = str(recorded_path(graphs["path"], run_dir))
     return cfg
 
 

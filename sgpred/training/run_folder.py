@@ -204,6 +204,19 @@ class EventLog:
             self.writer.close()
 
 
+def portable_config(resolved: dict[str, Any], run_dir: Path) -> dict[str, Any]:
+    """config.json's content: ``resolved`` with the graphs' path as the run folder records it, relative
+    when the graphs lie in the run's workspace (the runs folder's parent; ``sgpred.workspace.record_path``),
+    so a workspace moved or copied whole scores its own graphs. ``load_run_config`` reads it back."""
+    from sgpred.workspace import record_path
+
+    graphs = resolved.get("graphs")
+    if not isinstance(graphs, dict) or not isinstance(graphs.get("path"), str):
+        return resolved
+    path = record_path(graphs["path"], run_dir, within=Path(run_dir).parent.parent)
+    return {**resolved, "graphs": {**graphs, "path": path}}
+
+
 def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
     """The workspace manifest of a finished run (stage "train", fingerprint = the run's identity)."""
     manifest = Manifest(

@@ -1,0 +1,98 @@
+"""A workspace copied (``cp -r``) or moved (``mv``) whole keeps every stage skipping, and its runs are
+scored on its own graphs: paths inside a workspace are recorded relative to the file that records them
+(sgpred.workspace.record_path), inputs fingerprinted by content, not by place or modification time."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from sgpred import api
+from sgpred.errors import DataError
+from sgpred.training.predict import load_run_config
+
+SMALL_RUN = {"model": "single", "epochs": 1, "hidden": 8, "edge_hidden": 8, "threads": 1, "name": "tiny"}
+
+
+def _stages(ws: Path) -> dict[str, str]:
+    """Every stage on workspace ``ws`` (raw data inside it, WORKSPACE/synth); each one's status."""
+    return {
+        "synth": api.synth(
+            "interaction", workspace=ws, duration=8.0, vehicles=5, pedestrians=1, recordings=3
+        ).status,
+        "convert": api.convert("interaction", ws / "synth" / "interaction", workspace=ws).status,
+        "dedup": api.dedup(workspace=ws).status,
+        "build-graphs": api.build_graphs(workspace=ws).status,
+        "baselines": api.baselines(workspace=ws).status,
+        "train": api.train(workspace=ws, **SMALL_RUN).status,
+    }
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    ws = tmp_path_factory.mktemp("movable") / "original"
+    assert set(_stages(ws).values()) == {"done"}
+    api.evaluate(workspace=ws, report="json")
+    return ws
+
+
+def _copy(src: Path, dst: Path) -> None:
+    """As a user copies: ``cp -r`` (new modification times on every file)."""
+    subprocess.run(["cp", "-r", str(src), str(dst)], check=True)
+
+
+@pytest.mark.parametrize("how", ["copy", "move"], ids=["cp-r", "mv"])
+def test_a_copied_or_moved_workspace_skips_every_stage(built: Path, tmp_path: Path, how: str) -> None:
+    source = tmp_path / "source"
+    _copy(built, source)  # the module's workspace stays for the other case
+    target = tmp_path / "elsewhere" / "work"
+    target.parent.mkdir()
+    if how == "copy":
+        _copy(source, target)
+        shutil.rmtree(source)  # the original gone: nothing may still read it
+    else:
+        source.rename(target)
+    assert _stages(target) == dict.fromkeys(
+        ("synth", "convert", "dedup", "build-graphs", "baselines", "train"), "skipped"
+    )
+    config = load_run_config(target / "runs" / "tiny")
+    assert Path(config["graphs"]["path"]) == target / "graphs"
+    report = api.evaluate(workspace=target, report="json", cache=False)
+    assert report.status == "done"
+    assert report.counts["models"] == 1
+
+
+def test_eval_of_a_copy_scores_the_copys_graphs(built: Path, tmp_path: Path) -> None:
+    """The original changed after the copy (its graphs removed): the copy's eval does not notice."""
+    original, copy = tmp_path / "original", tmp_path / "copy"
+    _copy(built, original)
+    _copy(original, copy)
+    shutil.rmtree(original / "graphs")
+    with pytest.raises(DataError):
+        api.evaluate(workspace=original, report="json", cache=False)
+    assert api.evaluate(workspace=copy, report="json", cache=False).status == "done"
+
+
+def test_paths_inside_the_workspace_are_recorded_relative(built: Path) -> None:
+    run = (built / "runs" / "tiny" / "config.json").read_text()
+    assert str(built) not in run
+    for folder in ("tracks", "tracks-dedup", "graphs"):
+        assert str(built) not in (built / folder / "manifest.json").read_text(), folder
+    baseline = next((built / "runs").glob("baseline-zero-*"))
+    assert str(built) not in (baseline / "config.json").read_text()
+
+
+def test_an_old_run_with_an_absolute_graphs_path_still_reads(built: Path, tmp_path: Path) -> None:
+    import json
+
+    ws = tmp_path / "old"
+    _copy(built, ws)
+    path = ws / "runs" / "tiny" / "config.json"
+    config = json.loads(path.read_text())
+    config["graphs"]["path"] = str((ws / "graphs").resolve())  # as sgpred 0.1 wrote it
+    path.write_text(json.dumps(config))
+    assert Path(load_run_config(ws / "runs" / "tiny")["graphs"]["path"]) == (ws / "graphs").resolve()
+    assert api.evaluate(workspace=ws, report="json", cache=False).status == "done"
