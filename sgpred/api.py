@@ -22,7 +22,7 @@ the entry points and imports each library when its stage is called, so importing
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,9 @@ __all__ = [
     "evaluate",
     "export",
     "render",
+    "run_pipeline",
+    "runs_diff",
+    "runs_list",
     "synth",
     "train",
 ]
@@ -498,3 +501,175 @@ def export(
     return export_scene(
         Workspace.of(workspace), scene, frame, frames=frames, graphs=graphs, format=format, out=out
     )
+
+
+# --- run (the pipeline file) ---
+
+
+def run_pipeline(
+    file: str | Path | None = None,
+    *,
+    workspace: WorkspaceLike = None,
+    workers: int = 1,
+    executor: str | None = None,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Bring every stage of a pipeline file (``file``, default WORKSPACE/sgpred.toml; docs/pipeline.md)
+    up to date, in order: synth, convert, dedup, build-graphs, baselines, each ``[[train]]`` run (and
+    its sweep), eval; each through its function here.
+
+    What reruns is each stage's own decision (its manifest: parameters, input fingerprints, files), so
+    a stage whose parameters changed reruns and every stage after it sees a changed input and reruns
+    too; a run whose folder holds another configuration or other graphs is retrained (``train`` alone
+    refuses that without ``force``), an interrupted one resumed. Eval always rewrites its report.
+    ``info["steps"]``: per stage (and run) its name, status ("done" / "skipped"), the reason and the
+    output; ``counts``: stages, ran, skipped; ``warnings``: the stages' own. A bad key or value in the
+    file is an ``OptionError`` naming the file and the key (``[build-graphs].max_distance``).
+    """
+    import time
+
+    from sgpred.pipeline import find_pipeline_file, read_pipeline
+
+    start = time.perf_counter()
+    ws = Workspace.of(workspace)
+    path = find_pipeline_file(file, ws.root)
+    functions: dict[str, Callable[..., Any]] = {
+        "synth": synth,
+        "convert": convert,
+        "dedup": dedup,
+        "build-graphs": build_graphs,
+        "baselines": baselines,
+        "train": train,
+        "eval": evaluate,
+    }
+    pipe = read_pipeline(path, functions)
+    ws = Workspace(pipe.workspace) if pipe.workspace is not None else ws
+    engine = {"workers": workers, "executor": executor, "progress": progress}
+    steps: list[dict[str, Any]] = []
+    warnings: list[str] = []
+    for result, reason in _pipeline_steps(pipe, ws, engine):
+        steps.append(
+            {"stage": result.stage, "status": result.status, "reason": reason, "output": result.output}
+        )
+        warnings += [w for w in result.warnings if w not in warnings]
+    ran = sum(s["status"] != "skipped" for s in steps)
+    return StageResult(
+        stage="run",
+        status="done" if ran else "skipped",
+        output=ws.root,
+        counts={"stages": len(steps), "ran": ran, "skipped": len(steps) - ran},
+        warnings=tuple(warnings),
+        elapsed_s=time.perf_counter() - start,
+        info={"file": str(path), "steps": steps},
+    )
+
+
+def _pipeline_steps(pipe: Any, ws: Workspace, engine: dict[str, Any]) -> Any:
+    """Each stage of ``pipe`` run in order: (its result, why it ran or skipped)."""
+    from sgpred.pipeline import file_errors, manifest_stage
+
+    def stage(name: str, folder: Path, call: Any) -> tuple[StageResult, str]:
+        with file_errors(pipe.path, name):
+            return manifest_stage(folder, call)
+
+    dataset = pipe.options("synth").get("dataset")
+    if pipe.has("synth"):
+        opts = pipe.options("synth")
+        name = str(opts.pop("dataset", None))
+        yield stage("synth", ws.synth / name, lambda: synth(name, workspace=ws, **opts))
+    opts = pipe.options("convert")
+    dataset = opts.pop("dataset", dataset)
+    root = opts.pop("root", None if dataset is None else ws.synth / dataset)
+    if dataset is None or root is None:
+        from sgpred.errors import OptionError
+
+        raise OptionError("convert", "needs dataset and root (or a [synth] table)", path=pipe.path)
+    yield stage("convert", ws.tracks, lambda: convert(dataset, root, workspace=ws, **engine, **opts))
+    if pipe.has("dedup"):
+        opts = pipe.options("dedup")
+        yield stage("dedup", ws.tracks_dedup, lambda: dedup(workspace=ws, **engine, **opts))
+    tracks = ws.tracks_dedup if pipe.has("dedup") else ws.tracks
+    opts = pipe.options("build-graphs")
+    yield stage(
+        "build-graphs", ws.graphs, lambda: build_graphs(workspace=ws, tracks=tracks, **engine, **opts)
+    )
+    if pipe.has("baselines"):
+        opts = pipe.options("baselines")
+        with file_errors(pipe.path, "baselines"):
+            result = baselines(workspace=ws, **engine, **opts)
+        why = (
+            "up to date with these graphs and this split" if result.skipped else "fit (new or changed graphs)"
+        )
+        yield result, why
+    for run in pipe.train:
+        yield from _train_steps(pipe.path, run, ws, engine["progress"])
+    if pipe.has("eval"):
+        opts = pipe.options("eval")
+        with file_errors(pipe.path, "eval"):
+            result = evaluate(workspace=ws, workers=engine["workers"], progress=engine["progress"], **opts)
+        yield result, "a report is always rewritten (predictions are cached)"
+
+
+def _train_steps(path: Path, run: Any, ws: Workspace, progress: ProgressCallback | None) -> Any:
+    """The runs of one ``[[train]]`` table (one per sweep combination), each trained, resumed,
+    retrained or skipped as its run folder says (``sgpred.training.stage.run_state``)."""
+    from dataclasses import replace
+
+    from sgpred.pipeline import TRAIN_REASONS, file_errors
+    from sgpred.training.config import build_config
+    from sgpred.training.stage import run_state
+    from sgpred.training.sweep import plan_sweep
+
+    with file_errors(path, "train"):
+        if run.sweep:
+            configs = plan_sweep(run.sweep, base=None, config_file=None, options=run.options)
+        else:
+            cfg = build_config(None, **run.options)
+            configs = [replace(cfg, name=cfg.name or cfg.default_name())]
+    for cfg in configs:
+        with file_errors(path, "train"):
+            state = run_state(cfg, ws.graphs, ws.runs)
+            result = train(
+                cfg, workspace=ws, force=state == "stale", resume=state == "resume", progress=progress
+            )
+        reason = TRAIN_REASONS["skipped" if result.skipped else state]
+        yield replace(result, stage=f"train {cfg.name}"), reason
+
+
+# --- runs ---
+
+
+def runs_list(*, workspace: WorkspaceLike = None, runs_dir: str | Path | None = None) -> StageResult:
+    """The run folders of WORKSPACE/runs (or ``runs_dir``): ``info["runs"]``, one dict per run with its
+    name, kind (model / baseline), model, status (finished / unfinished / diverged / fitted), epochs
+    and best_val_l1; ``counts``: runs and per status."""
+    from collections import Counter
+
+    from sgpred.runs import list_runs
+
+    folder = Path(runs_dir) if runs_dir is not None else Workspace.of(workspace).runs
+    rows = [r.to_dict() for r in list_runs(folder)]
+    counts = {"runs": len(rows), **Counter(r["status"] for r in rows)}
+    return StageResult("runs list", "done", folder, counts=counts, info={"runs": rows})
+
+
+def runs_diff(
+    a: str | Path,
+    b: str | Path,
+    *,
+    workspace: WorkspaceLike = None,
+    runs_dir: str | Path | None = None,
+    everything: bool = False,
+) -> StageResult:
+    """Runs ``a`` and ``b`` (names in WORKSPACE/runs or ``runs_dir``, or folders) side by side: their
+    parameters (config.json) and metrics (metrics.json), flattened to ``a.b`` keys; only what differs
+    unless ``everything``. ``info["rows"]``: section (params / metrics), key, a, b, differs;
+    ``counts``: rows, differing."""
+    from sgpred.runs import diff_runs, find_run
+
+    folder = Path(runs_dir) if runs_dir is not None else Workspace.of(workspace).runs
+    left, right = find_run(a, folder), find_run(b, folder)
+    rows = [r.to_dict() for r in diff_runs(left, right, everything=everything)]
+    counts = {"rows": len(rows), "differing": sum(r["differs"] for r in rows)}
+    info = {"a": left.name, "b": right.name, "rows": rows}
+    return StageResult("runs diff", "done", folder, counts=counts, info=info)

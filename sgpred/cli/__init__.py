@@ -84,6 +84,7 @@ app = typer.Typer(
         "  sgpred build-graphs\n\n"
         "  sgpred train --model recurrent --seq 15\n\n"
         "  sgpred eval --report table\n\n"
+        "or all of them, as a pipeline file (sgpred.toml) says: sgpred run\n\n"
         "Global options may also follow the stage name. Exit codes: 0 done or skipped, 1 bad data or files,\n"
         "2 bad usage, 130 interrupted."
     ),
@@ -165,6 +166,8 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("sgpred.cli.baselines", "baselines"),
     ("sgpred.cli.evaluate", "eval"),
     ("sgpred.cli.demo", "demo"),
+    ("sgpred.cli.run", "run"),
+    ("sgpred.cli.runs", "runs"),
 )
 
 

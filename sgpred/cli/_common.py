@@ -14,7 +14,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, TypeVar
@@ -413,3 +413,33 @@ def print_session_json(command: str, code: int, error: str | None) -> None:
         return
     session.stdout.write(json.dumps(session_json(command, code, error), allow_nan=False) + "\n")
     session.stdout.flush()
+
+
+def warn_all(result: StageResult) -> None:
+    """A result's warnings, each once (none under --json: they are in its JSON)."""
+    if current_state().json_output:
+        return
+    for message in result.warnings:
+        if message not in session.shown:
+            warn(message)
+
+
+def show_rows(title: str, columns: Sequence[str], rows: Iterable[Sequence[Any]]) -> None:
+    """A table with a header (``runs list``, ``runs diff``); nothing under --json."""
+    if current_state().json_output:
+        return
+    table = Table(title=title, title_justify="left")
+    for name in columns:
+        table.add_column(str(name))
+    for row in rows:
+        table.add_row(*("-" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v) for v in row))
+    _summary_console().print(table)
+
+
+def show_steps(title: str, steps: Sequence[Mapping[str, Any]]) -> None:
+    """Each stage of ``sgpred run``: ran or skipped, and why."""
+    show_rows(
+        title,
+        ("stage", "status", "why"),
+        [[s["stage"], "ran" if s["status"] != "skipped" else "skipped", s["reason"]] for s in steps],
+    )

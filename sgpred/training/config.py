@@ -285,9 +285,13 @@ SWEEP_TABLE = "sweep"  # a config file's table of values per option, read by sgp
 def read_config_file(path: str | Path) -> dict[str, Any]:
     """A JSON or TOML file of TrainConfig keys (``batch-size`` and ``batch_size`` both accepted); its
     ``[sweep]`` table, if any, is left to ``sgpred.training.sweep.read_sweep``."""
-    data = load_config_data(path)
-    data.pop(SWEEP_TABLE, None)
-    data = {str(k).replace("-", "_"): v for k, v in data.items()}
+    return config_table(load_config_data(path), path)
+
+
+def config_table(table: Mapping[str, Any], path: str | Path) -> dict[str, Any]:
+    """A table of TrainConfig keys read from ``path`` (a config file, or a pipeline file's [[train]]),
+    checked as ``read_config_file`` does: spellings normalised, unknown keys an OptionError naming it."""
+    data = {str(k).replace("-", "_"): v for k, v in table.items() if k != SWEEP_TABLE}
     if "no_edge_data" in data:
         data["edge_data"] = not check_bool("no_edge_data", data.pop("no_edge_data"), path=path)
     unknown = sorted(set(data) - OPTION_NAMES)

@@ -139,3 +139,22 @@ def train_one(
         elapsed_s=time.perf_counter() - start,
         info={"run": result.status, "name": result.run_dir.name},
     )
+
+
+def run_state(cfg: TrainConfig, graphs: Path, runs: Path) -> str:
+    """What training ``cfg`` (resolved) into ``runs`` would do, as the run folder's own check decides
+    (``run_folder.check_existing``): "new", "resume" (interrupted, or more epochs), "skipped" (finished
+    with this configuration and graphs) or "stale" (the folder holds a run of another configuration or
+    other graphs, which ``train`` refuses to replace without ``force``)."""
+    from sgpred.errors import UsageError
+    from sgpred.training.loop import prepare
+    from sgpred.training.run_folder import check_existing
+
+    run_dir = Path(runs) / (cfg.name or cfg.default_name())
+    if not (run_dir / "config.json").exists():
+        return "new"
+    _, _, resolved, ident = prepare(cfg, Path(graphs))
+    try:
+        return check_existing(run_dir, resolved, resume=True, force=False, ident=ident)
+    except UsageError:
+        return "stale"
