@@ -57,6 +57,12 @@ def _json(path: Path) -> dict[str, Any]:
     return data
 
 
+def _table(obj: Mapping[str, Any], key: str) -> dict[str, Any]:
+    """``obj[key]`` when it is an object, else {} (a run file of an older or damaged run)."""
+    value = obj.get(key)
+    return value if isinstance(value, dict) else {}
+
+
 def _finite(value: Any) -> float | None:
     return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else None
 
@@ -66,9 +72,9 @@ def run_row(run_dir: Path) -> RunRow:
     config, metrics = _json(run_dir / "config.json"), _json(run_dir / "metrics.json")
     if config.get("kind") == "baseline":
         return RunRow(run_dir.name, "baseline", str(config.get("model", "?")), FITTED, None, None)
-    train = config.get("train") if isinstance(config.get("train"), dict) else {}
-    summary = metrics.get("summary") if isinstance(metrics.get("summary"), dict) else {}
-    history = metrics.get("epochs") if isinstance(metrics.get("epochs"), list) else []
+    train, summary = _table(config, "train"), _table(metrics, "summary")
+    epochs_of = metrics.get("epochs")
+    history: list[Any] = epochs_of if isinstance(epochs_of, list) else []
     vals = [_finite(r.get("val_l1")) for r in history if isinstance(r, dict)]
     best = _finite(summary.get("best_val_l1"))
     if any(v is not None and not math.isfinite(v) for v in vals) or (best is not None and math.isnan(best)):
@@ -110,7 +116,7 @@ def run_parameters(run_dir: Path) -> dict[str, Any]:
         raise DataError("not a run folder (no config.json)", path=run_dir)
     if config.get("kind") == "baseline":
         return _flatten({k: v for k, v in config.items() if k not in ("kind", "graphs")})
-    graphs = config.get("graphs") if isinstance(config.get("graphs"), dict) else {}
+    graphs = _table(config, "graphs")
     body = {
         "train": config.get("train", {}),
         "target_resolved": config.get("target_resolved"),
