@@ -114,7 +114,8 @@ def test_synth_then_convert_skip_and_force(tmp_path, sgpred_cli):
     assert code == 0, err
     manifest = json.loads((ws / "tracks" / "manifest.json").read_text())
     assert manifest["stage"] == "convert" and manifest["counts"]["maps_found"] == 1
-    assert manifest["inputs"]["recordings"] and manifest["params"]["root"] == str(data.resolve())
+    # the raw data lies inside the workspace: recorded relative to the track folder (a movable workspace)
+    assert manifest["inputs"]["recordings"] and manifest["params"]["root"] == "../synth/interaction"
     scenes = read_scenes(ws / "tracks")
     assert scenes.scene.tolist() == ["SYN_Merge_Crossing_000"]
     assert Path(scenes.map_path[0]) == (data / "maps" / "SYN_Merge_Crossing.osm").resolve()
