@@ -188,3 +188,21 @@ def test_runs_diff_shows_only_what_differs_unless_all(workspace: Path, sgpred_cl
 def test_runs_diff_of_a_missing_run_is_one_line(workspace: Path, sgpred_cli) -> None:
     code, _, err = sgpred_cli("-w", workspace, "runs", "diff", "sw-seed0", "nope")
     assert code == 1 and "no such run" in err and "Traceback" not in err
+
+
+def test_the_documented_pipeline_file_reads(tmp_path: Path) -> None:
+    """docs/pipeline.md's example is a valid pipeline file (every table and key known)."""
+    import re
+
+    from sgpred.pipeline import read_pipeline
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "pipeline.md").read_text()
+    [example] = re.findall(r"^```toml\n(.*?)^```", doc, flags=re.S | re.M)
+    path = tmp_path / "sgpred.toml"
+    path.write_text(example)
+    functions = {"synth": api.synth, "convert": api.convert, "dedup": api.dedup}
+    functions.update({"build-graphs": api.build_graphs, "baselines": api.baselines, "train": api.train})
+    pipe = read_pipeline(path, {**functions, "eval": api.evaluate})
+    assert [r.options.get("name") for r in pipe.train] == [None, "recurrent5"]
+    assert pipe.train[1].sweep == {"seed": [0, 1, 2]}
+    assert pipe.stages["build-graphs"] == {"max_distance": 50, "node_features": ["type", "speed"]}
