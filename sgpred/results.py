@@ -66,3 +66,14 @@ class StageResult:
             f"StageResult(stage={self.stage!r}, status={self.status!r}, output={str(self.output)!r}, "
             f"counts={len(self.counts)} keys, warnings={len(self.warnings)}, elapsed_s={self.elapsed_s:.3g})"
         )
+
+
+def flatten(obj: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as one level of ``a.b`` keys (counts in a summary, parameters in a runs diff)."""
+    out: dict[str, Any] = {}
+    for key, value in obj.items():
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out

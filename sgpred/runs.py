@@ -17,6 +17,7 @@ from typing import Any
 
 from sgpred.errors import DataError
 from sgpred.io import read_json
+from sgpred.results import flatten
 
 FINISHED, UNFINISHED, DIVERGED, FITTED = "finished", "unfinished", "diverged", "fitted"
 
@@ -99,23 +100,13 @@ def list_runs(runs_dir: str | Path) -> list[RunRow]:
     return [run_row(p) for p in run_folders(runs_dir)]
 
 
-def _flatten(obj: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in obj.items():
-        if isinstance(value, Mapping):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
-
-
 def run_parameters(run_dir: Path) -> dict[str, Any]:
     """What a run was made with, flattened (``train.lr``, ``graphs.fingerprint``, ``constant.y``)."""
     config = _json(run_dir / "config.json")
     if not config:
         raise DataError("not a run folder (no config.json)", path=run_dir)
     if config.get("kind") == "baseline":
-        return _flatten({k: v for k, v in config.items() if k not in ("kind", "graphs")})
+        return flatten({k: v for k, v in config.items() if k not in ("kind", "graphs")})
     graphs = _table(config, "graphs")
     body = {
         "train": config.get("train", {}),
@@ -124,15 +115,15 @@ def run_parameters(run_dir: Path) -> dict[str, Any]:
         "graphs": {"fingerprint": graphs.get("fingerprint")},
         "split_method": config.get("split_method"),
     }
-    return _flatten(body)
+    return flatten(body)
 
 
 def run_metrics(run_dir: Path) -> dict[str, Any]:
     """What a run measured, flattened: a model's training summary, a baseline's test metrics."""
     metrics = _json(run_dir / "metrics.json")
     if "summary" in metrics and isinstance(metrics["summary"], dict):
-        return _flatten(metrics["summary"])
-    return _flatten({k: v for k, v in metrics.items() if k != "epochs"})
+        return flatten(metrics["summary"])
+    return flatten({k: v for k, v in metrics.items() if k != "epochs"})
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from sgpred.results import ProgressCallback, StageResult, no_progress
+from sgpred.results import ProgressCallback, StageResult, flatten, no_progress
 
 console = Console()  # summaries and reports (stdout; stderr under --json)
 error_console = Console(stderr=True)  # progress, warnings, errors (stderr)
@@ -337,14 +337,8 @@ def detail_rows(result: StageResult) -> dict[str, Any]:
     return rows
 
 
-def _flat(counts: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in counts.items():
-        if isinstance(value, Mapping):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value if isinstance(value, int | float | str) else str(value)
-    return out
+def _flat(counts: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v if isinstance(v, int | float | str) else str(v) for k, v in flatten(counts).items()}
 
 
 class _Unserialisable(Exception):
