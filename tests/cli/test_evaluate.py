@@ -155,6 +155,8 @@ def test_run_on_another_split_gets_its_own_baselines(ws: Path, sgpred_cli):
 def test_second_eval_reuses_predictions_until_the_checkpoint_changes(ws: Path, sgpred_cli):
     import os
 
+    import torch
+
     code, first, err = sgpred_cli("-w", ws, "eval", "--report", "json")
     assert code == 0, err
     table = ws / "reports" / "table1.json"
@@ -165,7 +167,13 @@ def test_second_eval_reuses_predictions_until_the_checkpoint_changes(ws: Path, s
     assert re.search(r"runs taken from the cache\s*│\s*2", second)
     assert json.loads(table.read_text())["rows"] == rows
     best = ws / "runs" / "single" / "best.pt"
+    # the cache keys checkpoints by content (a copied workspace keeps its cache), not modification time
     os.utime(best, ns=(best.stat().st_atime_ns, best.stat().st_mtime_ns + 10**9))
+    code, touched, _ = sgpred_cli("-w", ws, "eval")
+    assert re.search(r"runs taken from the cache\s*│\s*2", touched)
+    checkpoint = torch.load(best, weights_only=True)
+    checkpoint["val_l1"] = float(checkpoint["val_l1"]) + 1e-6  # new content, same weights
+    torch.save(checkpoint, best)
     code, third, _ = sgpred_cli("-w", ws, "eval", "--no-cache")
     assert re.search(r"runs taken from the cache\s*│\s*0", third)
     code, fourth, _ = sgpred_cli("-w", ws, "eval")
