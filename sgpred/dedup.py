@@ -56,7 +56,15 @@ from sgpred.tracks import (
     write_scene,
     write_scenes_table,
 )
-from sgpred.workspace import Stage, Workspace, check_output, fingerprint, record_path, refuse_foreign_folder
+from sgpred.workspace import (
+    Stage,
+    Workspace,
+    check_output,
+    fingerprint,
+    places_fingerprint,
+    record_path,
+    refuse_foreign_folder,
+)
 
 
 @dataclass(frozen=True)
@@ -577,7 +585,8 @@ def run_dedup(
     """
     in_dir, out_dir = dedup_folders(ws, input, out)
     scenes = read_scenes(in_dir)
-    stage = Stage(out_dir, STAGE, asdict(opts), inputs={"tracks": fingerprint(in_dir)})
+    inputs = {"tracks": fingerprint(in_dir), "tracks_places": places_fingerprint(in_dir)}
+    stage = Stage(out_dir, STAGE, asdict(opts), inputs=inputs, places=("tracks_places",))
     check_output(stage)
     info: dict[str, Any] = {"input": str(in_dir.resolve())}
     if not force and stage.up_to_date():

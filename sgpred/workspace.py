@@ -102,6 +102,7 @@ class Manifest:
     duration_s: float = 0.0
     fingerprint: str = ""
     outputs: dict[str, dict[str, Any]] = field(default_factory=dict)  # empty: not recorded (sgpred 0.1)
+    places: list[str] = field(default_factory=list)  # the params / inputs saying where inputs lie (Stage)
 
     @classmethod
     def load(cls, folder: str | Path) -> Manifest | None:
@@ -124,6 +125,8 @@ class Manifest:
         data = asdict(self)
         if not self.outputs:
             del data["outputs"]  # a manifest without a record reads as before
+        if not self.places:
+            del data["places"]
         return data
 
 
@@ -174,6 +177,17 @@ def files_fingerprint(paths: Iterable[str | Path], root: str | Path | None = Non
 
 def _canonical(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, default=str)
+
+
+def places_fingerprint(folder: str | Path) -> str:
+    """A fingerprint of where a stage output's inputs lie (its manifest's ``places``: convert's root,
+    maps), for a stage that copies the paths its input names (dedup copies scenes.parquet): it reruns
+    when they change, though its input's ``fingerprint`` does not."""
+    manifest = Manifest.load(folder)
+    if manifest is None:
+        return ""
+    where = {k: manifest.params.get(k, manifest.inputs.get(k)) for k in manifest.places}
+    return hashlib.sha256(_canonical(where).encode()).hexdigest()[:16]
 
 
 def fingerprint(path: str | Path) -> str:
@@ -382,10 +396,22 @@ class Stage:
     (stale temporary folders removed, an output that changed since it was written); each is also logged.
     """
 
-    def __init__(self, out_dir: str | Path, name: str, params: Mapping[str, Any], inputs: Mapping[str, str]):
+    def __init__(
+        self,
+        out_dir: str | Path,
+        name: str,
+        params: Mapping[str, Any],
+        inputs: Mapping[str, str],
+        *,
+        places: Iterable[str] = (),
+    ):
         self.out_dir = Path(out_dir)
         self.name = name
         self.params = json.loads(_canonical(dict(params)))
+        # parameters / inputs that say where the inputs lie (convert's root, dedup's copy of it): a change
+        # reruns the stage (its output names the files) but is left out of its fingerprint, so data moved
+        # unchanged rebuilds nothing after it (see places_fingerprint)
+        self.places = frozenset(places)
         self.inputs = dict(inputs)
         self.notes: list[str] = []
         self._held = False
@@ -467,7 +493,9 @@ class Stage:
             self._unlock()
 
     def _new_manifest(self, run: StageRun, start: float) -> Manifest:
-        body = {"stage": self.name, "params": self.params, "inputs": self.inputs, "counts": run.counts}
+        params = {k: v for k, v in self.params.items() if k not in self.places}
+        inputs = {k: v for k, v in self.inputs.items() if k not in self.places}
+        body = {"stage": self.name, "params": params, "inputs": inputs, "counts": run.counts}
         return Manifest(
             stage=self.name,
             version=__version__,
@@ -479,6 +507,7 @@ class Stage:
             duration_s=round(time.time() - start, 3),
             fingerprint=hashlib.sha256(_canonical(body).encode()).hexdigest()[:16],
             outputs=record_outputs(run.path),
+            places=sorted(self.places),
         )
 
 

@@ -4,6 +4,7 @@ scored on its own graphs: paths inside a workspace are recorded relative to the 
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 from pathlib import Path
@@ -86,8 +87,6 @@ def test_paths_inside_the_workspace_are_recorded_relative(built: Path) -> None:
 
 
 def test_an_old_run_with_an_absolute_graphs_path_still_reads(built: Path, tmp_path: Path) -> None:
-    import json
-
     ws = tmp_path / "old"
     _copy(built, ws)
     path = ws / "runs" / "tiny" / "config.json"
@@ -96,3 +95,25 @@ def test_an_old_run_with_an_absolute_graphs_path_still_reads(built: Path, tmp_pa
     path.write_text(json.dumps(config))
     assert Path(load_run_config(ws / "runs" / "tiny")["graphs"]["path"]) == (ws / "graphs").resolve()
     assert api.evaluate(workspace=ws, report="json", cache=False).status == "done"
+
+
+def test_raw_data_moved_on_its_own_reconverts_but_rebuilds_nothing_after(built: Path, tmp_path: Path) -> None:
+    """convert and dedup rerun (their scene tables name the files, and the maps build-graphs reads) but
+    their fingerprints are the same for the same data, so the graphs and runs stay."""
+    ws = tmp_path / "ws"
+    _copy(built, ws)
+    raw = tmp_path / "data" / "interaction"
+    raw.parent.mkdir()
+    (ws / "synth" / "interaction").rename(raw)
+    before = (ws / "tracks" / "manifest.json").read_text()
+    assert api.convert("interaction", raw, workspace=ws).status == "done"
+    after = (ws / "tracks" / "manifest.json").read_text()
+    assert json.loads(after)["fingerprint"] == json.loads(before)["fingerprint"]
+    assert json.loads(after)["params"]["root"] == str(raw)  # outside the workspace: absolute
+    dedup_before = json.loads((ws / "tracks-dedup" / "manifest.json").read_text())["fingerprint"]
+    assert api.dedup(workspace=ws).status == "done"  # its scene table copies the new paths
+    assert json.loads((ws / "tracks-dedup" / "manifest.json").read_text())["fingerprint"] == dedup_before
+    assert api.dedup(workspace=ws).status == "skipped"
+    assert api.build_graphs(workspace=ws).status == "skipped"
+    assert api.baselines(workspace=ws).status == "skipped"
+    assert api.train(workspace=ws, **SMALL_RUN).status == "skipped"

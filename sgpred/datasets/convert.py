@@ -72,7 +72,7 @@ def run_convert(
     plan = adapter.discover(root, options)
     refuse_foreign_folder(out_dir, dataset=adapter.name, force=force)
     params = portable_params(adapter.params(root, options), out_dir)
-    stage = Stage(out_dir, STAGE, params, inputs=adapter.input_fingerprints(plan))
+    stage = Stage(out_dir, STAGE, params, inputs=adapter.input_fingerprints(plan), places=PATH_PARAMS)
     check_output(stage)  # a file, a parent that is a file, no permission: one line before any work
     if not force and stage.up_to_date():
         return _result(stage, "skipped", (), start)
@@ -92,7 +92,9 @@ PATH_PARAMS = ("root", "maps", "split", "cache")  # the adapters' parameters tha
 def portable_params(params: Mapping[str, Any], out_dir: Path) -> dict[str, Any]:
     """An adapter's parameters with each absolute path of PATH_PARAMS as the track folder records it
     (relative when inside its workspace, ``sgpred.workspace.record_path``): a workspace that holds its
-    raw data (WORKSPACE/synth) and is moved or copied whole keeps its parameters, so convert skips."""
+    raw data (WORKSPACE/synth) and is moved or copied whole keeps its parameters, so convert skips. Raw
+    data moved on its own reruns convert (its tables name the files), but these places are left out of
+    its fingerprint (``Stage(places=...)``): the tracks are the same, so nothing after convert reruns."""
     out = dict(params)
     for key in PATH_PARAMS:
         value = out.get(key)
