@@ -117,3 +117,43 @@ def test_raw_data_moved_on_its_own_reconverts_but_rebuilds_nothing_after(built: 
     assert api.build_graphs(workspace=ws).status == "skipped"
     assert api.baselines(workspace=ws).status == "skipped"
     assert api.train(workspace=ws, **SMALL_RUN).status == "skipped"
+
+
+@pytest.mark.parametrize(
+    ("target", "recorded"),
+    [
+        ("ws/graphs", "../graphs"),
+        ("ws/synth/interaction/maps/a.osm", "../synth/interaction/maps/a.osm"),
+        ("data/raw", None),  # outside the workspace: absolute
+    ],
+    ids=["sibling-stage", "inside-deeper", "outside"],
+)
+def test_record_path_is_relative_inside_the_workspace_only(tmp_path: Path, target: str, recorded) -> None:
+    from sgpred.workspace import record_path, recorded_path
+
+    home = tmp_path / "ws" / "tracks"
+    value = record_path(tmp_path / target, home)
+    assert value == (recorded if recorded is not None else str(tmp_path / target))
+    assert recorded_path(value, home) == tmp_path / target
+
+
+def test_an_absolute_recorded_path_reads_as_it_is(tmp_path: Path) -> None:
+    from sgpred.workspace import recorded_path
+
+    assert recorded_path("/data/INTERACTION/maps/x.osm", tmp_path) == Path("/data/INTERACTION/maps/x.osm")
+
+
+def test_file_fingerprints_follow_content_not_place_or_time(tmp_path: Path) -> None:
+    from sgpred.workspace import fingerprint
+
+    data = tmp_path / "a" / "raw"
+    data.mkdir(parents=True)
+    (data / "x.csv").write_text("1,2,3\n")
+    (data / "y.csv").write_bytes(b"7" * (2 << 20))  # hashed by its head and tail
+    original = fingerprint(data)
+    copy = tmp_path / "b" / "raw"
+    copy.parent.mkdir()
+    _copy(data, copy)  # cp -r: new modification times
+    assert fingerprint(copy) == original
+    (copy / "x.csv").write_text("1,2,4\n")
+    assert fingerprint(copy) != original
