@@ -234,22 +234,34 @@ def write_scenes_table(rows: Sequence[dict], root: str | Path, *, home: str | Pa
     return out
 
 
-def read_scene_rows(root: str | Path) -> list[dict]:
-    """The rows of a track folder's ``scenes.parquet`` as dicts, file paths as this machine's paths."""
+def read_scene_table(root: str | Path) -> pa.Table:
+    """A track folder's ``scenes.parquet`` as written (its own schema), file paths as this machine's:
+    a relative one (a movable workspace) joined to ``root``, an absolute one (older folders) as it is."""
     from sgpred.workspace import recorded_path
 
     path = Path(root) / "scenes.parquet"
     if not path.exists():
         raise DataError("not a track folder (no scenes.parquet); run `sgpred convert` first", path=root)
     with unreadable_parquet(path):
-        rows = pq.read_table(path).to_pylist()
-    return _scene_paths(rows, lambda p: str(recorded_path(p, root)))
+        table = pq.read_table(path)
+    for name in SCENE_PATH_COLUMNS:
+        if name in table.column_names:
+            rows = _scene_paths(
+                [{name: v} for v in table.column(name).to_pylist()], lambda p: str(recorded_path(p, root))
+            )
+            column = pa.array([r[name] for r in rows], type=table.schema.field(name).type)
+            table = table.set_column(table.column_names.index(name), table.schema.field(name), column)
+    return table
+
+
+def read_scene_rows(root: str | Path) -> list[dict]:
+    """The rows of a track folder's ``scenes.parquet`` as dicts (file paths as ``read_scene_table``'s)."""
+    return read_scene_table(root).to_pylist()
 
 
 def read_scenes(root: str | Path) -> pd.DataFrame:
-    """The scene table of a track folder (file paths as this machine's, see ``read_scene_rows``)."""
-    rows = read_scene_rows(root)
-    return pa.Table.from_pylist(rows, schema=SCENE_SCHEMA).to_pandas()
+    """The scene table of a track folder (file paths as ``read_scene_table``'s)."""
+    return read_scene_table(root).to_pandas()
 
 
 @contextlib.contextmanager
