@@ -595,12 +595,11 @@ def _pipeline_steps(pipe: Any, ws: Workspace, engine: dict[str, Any]) -> Any:
     )
     if pipe.has("baselines"):
         opts = pipe.options("baselines")
+        had = any(ws.runs.glob("baseline-*/manifest.json"))
         with file_errors(pipe.path, "baselines"):
             result = baselines(workspace=ws, **engine, **opts)
-        why = (
-            "up to date with these graphs and this split" if result.skipped else "fit (new or changed graphs)"
-        )
-        yield result, why
+        why = "fit (changed graphs or selection)" if had else "no output yet"
+        yield result, "up to date with these graphs and this split" if result.skipped else why
     for run in pipe.train:
         yield from _train_steps(pipe.path, run, ws, engine["progress"])
     if pipe.has("eval"):

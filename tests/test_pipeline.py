@@ -93,6 +93,7 @@ def test_a_changed_parameter_reruns_its_stage_and_everything_after_it(
     assert all(statuses[s] == "done" for s in STAGES[2:])
     reasons = {s["stage"]: s["reason"] for s in result.info["steps"]}
     assert reasons["build-graphs"] == "parameters changed: max_distance"
+    assert reasons["baselines"] == "fit (changed graphs or selection)"
     assert "retrained" in reasons["train sw-seed0"]
     new_fingerprint = json.loads((copy / "graphs" / "manifest.json").read_text())["fingerprint"]
     run_config = json.loads((copy / "runs" / "sw-seed0" / "config.json").read_text())
