@@ -103,3 +103,14 @@ def with_warnings(result: StageResult, messages: Iterable[str]) -> StageResult:
     """``result`` with ``messages`` added to its warnings (each once, the result's own first)."""
     merged = tuple(dict.fromkeys([*result.warnings, *messages]))
     return result if merged == result.warnings else replace(result, warnings=merged)
+
+
+def flatten(obj: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mappings as one level of ``a.b`` keys (counts in a summary, parameters in a runs diff)."""
+    out: dict[str, Any] = {}
+    for key, value in obj.items():
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
