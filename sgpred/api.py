@@ -334,6 +334,7 @@ def evaluate(
     split: str = "auto",
     report: str = "table",
     out: str | Path | None = None,
+    by: str | Sequence[str] = (),
     by_type: bool = False,
     reference: str = "auto",
     device: str = "auto",
@@ -355,7 +356,9 @@ def evaluate(
     own test split; Zero and Mean (train) are fit on the run's own training split
     (sgpred.evaluation.other_data); ``split`` auto is test otherwise. ``report``: table, markdown,
     csv or json, written to ``out`` or WORKSPACE/reports/table1.<ext> (a table only to ``out``);
-    ``by_type``: rows per agent type and ego / others; ``reference``: auto (the better of Zero and
+    ``by``: type, location and / or scene: rows per agent type (and ego / others), per location
+    (sgpred.evaluation.locations) or per scene, each with its L1 interval over its own scenes
+    (``by_type``: the same as ``by="type"``); ``reference``: auto (the better of Zero and
     Mean (train)), zero or mean-train; ``cache``: reuse predictions in WORKSPACE/cache/eval; ``device``:
     auto (CUDA when available), cpu or cuda; ``include_unfinished``: score interrupted runs too (marked
     "unfinished"; else left out with a note); ``out="-"``: no file (``info["stdout"]``, print ``text``).
@@ -373,6 +376,7 @@ def evaluate(
     options = EvalOptions(
         split=split,
         report=report,
+        by=(by,) if isinstance(by, str) else tuple(by),
         by_type=by_type,
         reference=reference,
         device=device,

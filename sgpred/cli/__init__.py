@@ -246,6 +246,23 @@ def error_text(exc: Exception) -> str:
     return str(exc)
 
 
+def choice_error_text(exc: Any) -> str | None:
+    """The one line for a value that is none of a choice option's (sgpred.cli.choices): the option's
+    flag, the value and the choices; None for other bad values (click's usage block shows them)."""
+    from enum import Enum
+    from typing import get_args
+
+    param = getattr(exc, "param", None)
+    choices = getattr(getattr(param, "type_descriptor", None), "annotation", None)
+    choices = next((a for a in get_args(choices) if isinstance(a, type)), choices)  # list[Enum] (repeatable)
+    if param is None or not (isinstance(choices, type) and issubclass(choices, Enum)):
+        return None
+    flag = max(param.opts, key=len)
+    reason = str(exc.message).removeprefix("Value error, ").rstrip(".")
+    bad = reason.split(" is not one of ")[0] if " is not one of " in reason else reason
+    return f"{flag} must be one of {', '.join(str(c.value) for c in choices)}, not {bad}"
+
+
 def os_error_text(exc: OSError) -> str:
     """The one line shown for a file-system error: the path(s), then what went wrong."""
     what = exc.strerror or str(exc)
@@ -299,6 +316,12 @@ def _run(cli: Any, argv: list[str]) -> tuple[int, str | None]:
             sys.stdout = sys.stderr
             return EXIT_DATA, "broken pipe"
         return _fail(EXIT_DATA, os_error_text(exc))
+    except click.exceptions.BadParameter as exc:
+        line = choice_error_text(exc)
+        if line is not None:  # a value outside a choice option's: one line, as sgpred's own usage errors
+            return _fail(EXIT_USAGE, line)
+        exc.show()
+        return exc.exit_code, exc.format_message()
     except click.exceptions.ClickException as exc:
         exc.show()
         return exc.exit_code, exc.format_message()

@@ -7,6 +7,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from sgpred.cli.choices import SplitBy, Target, choice_value
+
 if TYPE_CHECKING:
     from sgpred.evaluation.stage import BaselineSet
 
@@ -33,21 +35,18 @@ DatasetOpt = Annotated[
     list[str] | None, typer.Option("--dataset", help="Only this dataset (repeatable)  [default: all]")
 ]
 TargetOpt = Annotated[
-    str,
-    typer.Option("--target", help="all | ego | focal | scored | auto (ego for PandaSet, all otherwise)"),
+    Target, typer.Option("--target", help="auto: ego for PandaSet, all otherwise (as train).")
 ]
 EveryOpt = Annotated[
     int, typer.Option("--every", min=1, help="Keep every K-th target frame (as train --every).")
 ]
 FractionsOpt = Annotated[str, typer.Option("--fractions", help="Train,val,test shares (as train).")]
-SplitByOpt = Annotated[
-    str, typer.Option("--split-by", help="scene | time (as train; folders then end in -time)")
-]
+SplitByOpt = Annotated[SplitBy, typer.Option("--split-by", help="As train; folders then end in -time.")]
 LikeOpt = Annotated[
     str | None, typer.Option("--like", help="Copy the split, dataset and target selection of this run.")
 ]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Split seed (default: the global --seed).")]
-ForceOpt = Annotated[bool, typer.Option("--force", help="Refit even if the baselines are up to date.")]
+ForceOpt = Annotated[bool, typer.Option("--force", "-f", help="Refit even if the baselines are up to date.")]
 
 
 def register(app: typer.Typer, name: str) -> None:
@@ -59,10 +58,10 @@ def baselines_command(
     graphs: GraphsOpt = None,
     runs: RunsOpt = None,
     dataset: DatasetOpt = None,
-    target: TargetOpt = "auto",
+    target: TargetOpt = Target.auto,
     every: EveryOpt = 1,
     fractions: FractionsOpt = "0.7,0.15,0.15",
-    split_by: SplitByOpt = "scene",
+    split_by: SplitByOpt = SplitBy.scene,
     like: LikeOpt = None,
     seed: SeedOpt = None,
     force: ForceOpt = False,
@@ -77,11 +76,11 @@ def baselines_command(
             graphs=graphs,
             runs=runs,
             datasets=dataset or (),
-            target=target,
+            target=choice_value(target),
             every=every,
             fractions=fractions,
             like=like,
-            split_by=split_by,
+            split_by=choice_value(split_by),
             seed=st.seed if seed is None else seed,
             force=force,
             workers=st.workers,

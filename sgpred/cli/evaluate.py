@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 
+from sgpred.cli.choices import Device, EvalSplit, GroupBy, Reference, Report
+
 if TYPE_CHECKING:
     from sgpred.cli._common import AppState
     from sgpred.results import ProgressCallback, StageResult
@@ -19,7 +21,9 @@ Examples:
 
   sgpred eval --report table
 
-  sgpred eval single recurrent15 --by-type
+  sgpred eval single recurrent15 --by type
+
+  sgpred eval --by location --by scene   (rows per location and per scene, each with its L1 interval)
 
   sgpred eval --report markdown --out table1.md
 
@@ -46,15 +50,15 @@ GraphsOpt = Annotated[
 ]
 RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
 SplitOpt = Annotated[
-    str,
-    typer.Option("--split", help="train | val | test | all (other data)  [default: test; all on other data]"),
+    EvalSplit,
+    typer.Option("--split", help="auto: test, and all on other data; all: other data only  [default: auto]"),
 ]
 ReportOpt = Annotated[
-    str,
+    Report,
     typer.Option(
         "--report",
         "-r",
-        help="table | markdown | csv | json | horizons | lateral | ablation (per model, each ablated "
+        help="Table 1 as table, markdown, csv or json; horizons; lateral; ablation (per model, each ablated "
         "relation / factor a row; ablation-markdown, -csv, -json: WORKSPACE/reports/ablation.<ext>)",
     ),
 ]
@@ -68,7 +72,15 @@ UnfinishedOpt = Annotated[
         "--include-unfinished", help="Also score interrupted runs (their best.pt so far; rows marked)."
     ),
 ]
-ByTypeOpt = Annotated[bool, typer.Option("--by-type", help="Add rows per agent type and ego / others.")]
+ByOpt = Annotated[
+    list[GroupBy] | None,
+    typer.Option(
+        "--by",
+        help="Add rows per agent type (and ego / others), per location or per scene, each with its L1 "
+        "interval over its scenes (repeatable: --by location --by scene)",
+    ),
+]
+ByTypeOpt = Annotated[bool, typer.Option("--by-type", help="The same as --by type (kept for scripts).")]
 PerSeedOpt = Annotated[
     bool,
     typer.Option("--per-seed", help="Under each mean ± std row of seed siblings, each seed's row."),
@@ -78,12 +90,10 @@ BootstrapOpt = Annotated[
 ]
 CiOpt = Annotated[float, typer.Option("--ci", help="The L1 interval's level, between 0 and 1.")]
 ReferenceOpt = Annotated[
-    str,
-    typer.Option(
-        "--reference", help="Improvement over: auto (better of zero, mean-train) | zero | mean-train"
-    ),
+    Reference,
+    typer.Option("--reference", help="Improvement over: auto (the better of zero, mean-train), ..."),
 ]
-DeviceOpt = Annotated[str, typer.Option("--device", help="auto (CUDA when available, as train) | cpu | cuda")]
+DeviceOpt = Annotated[Device, typer.Option("--device", help="auto: CUDA when available, as train")]
 NoCacheOpt = Annotated[
     bool,
     typer.Option(
@@ -101,12 +111,13 @@ def eval_command(
     run: RunNames = None,
     graphs: GraphsOpt = None,
     runs: RunsOpt = None,
-    split: SplitOpt = "auto",
-    report: ReportOpt = "table",
+    split: SplitOpt = EvalSplit.auto,
+    report: ReportOpt = Report.table,
     out: OutOpt = None,
+    by: ByOpt = None,
     by_type: ByTypeOpt = False,
-    reference: ReferenceOpt = "auto",
-    device: DeviceOpt = "auto",
+    reference: ReferenceOpt = Reference.auto,
+    device: DeviceOpt = Device.auto,
     no_cache: NoCacheOpt = False,
     include_unfinished: UnfinishedOpt = False,
     per_seed: PerSeedOpt = False,
@@ -115,6 +126,7 @@ def eval_command(
 ) -> None:
     from sgpred import api
     from sgpred.cli._common import record_result, reserve_stdout, state
+    from sgpred.cli.choices import choice_value
 
     st = state(ctx)
     if out is not None and str(out) == "-":
@@ -125,12 +137,12 @@ def eval_command(
             workspace=st.ws,
             runs_dir=runs,
             graphs=graphs,
-            split=split,
-            report=report,
+            split=choice_value(split),
+            report=choice_value(report),
             out=out,
-            by_type=by_type,
-            reference=reference,
-            device=device,
+            by=[choice_value(b) for b in by or ()] + (["type"] if by_type else []),
+            reference=choice_value(reference),
+            device=choice_value(device),
             cache=not no_cache,
             include_unfinished=include_unfinished,
             per_seed=per_seed,

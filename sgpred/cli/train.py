@@ -7,6 +7,11 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from sgpred.cli.choices import ConvKind, EventLogKind, ModelKind, SampleOrder
+from sgpred.cli.choices import Device as DeviceName
+from sgpred.cli.choices import SplitBy as SplitByName
+from sgpred.cli.choices import Target as TargetName
+
 if TYPE_CHECKING:
     from sgpred.cli._common import AppState
     from sgpred.results import StageResult
@@ -46,12 +51,22 @@ CHUNK_HELP = (
     "spacings (seq*stride/every >= 15), else 8 where neighbouring targets share at least half their "
     "frames (recurrent, --every <= seq*stride/2), else 1]"
 )
+# --help panels (typer's rich_help_panel): ~35 options read by what they are about
+MODEL_PANEL = "Model"
+DATA_PANEL = "Data: graphs, split, targets"
+OPTIMISATION_PANEL = "Optimisation"
+RUN_PANEL = "Run: device, threads, seeds, processes"
+OUTPUT_PANEL = "Output and logging"
+
 THREADS_HELP = (
     "CPU threads (0 = the available cores, at most 4, and 1 for --batch-size 1; a resumed run keeps its "
     "count)  [default: 0]"
 )
 
-Model = Annotated[str | None, typer.Option("--model", "-m", help="single | recurrent  [default: single]")]
+Model = Annotated[
+    ModelKind | None,
+    typer.Option("--model", "-m", help="The paper's models  [default: single]"),
+]
 Seq = Annotated[
     int | None, typer.Option("--seq", help="Recurrent: scenes per sequence (paper: 5, 10, 15)  [default: 5]")
 ]
@@ -88,10 +103,10 @@ Lateral = Annotated[
 ]
 Steps = Annotated[int | None, typer.Option("--steps", help="Message-passing steps  [default: 1]")]
 Conv = Annotated[
-    str | None,
+    ConvKind | None,
     typer.Option(
         "--conv",
-        help="nnconv (the paper's) | gatv2 | pyg-nnconv (torch_geometric's NNConv, slower)  [default: nnconv]",
+        help="nnconv (the paper's), gatv2 or pyg-nnconv (torch_geometric's NNConv, slower)  [default: nnconv]",
     ),
 ]
 BatchSize = Annotated[
@@ -104,10 +119,10 @@ BatchSize = Annotated[
 ]
 BatchChunk = Annotated[int | None, typer.Option("--batch-chunk", help=CHUNK_HELP)]
 Order = Annotated[
-    str | None,
+    SampleOrder | None,
     typer.Option(
         "--order",
-        help="random | block: windows of shuffled blocks of consecutive samples, for a flat store larger "
+        help="block: windows of shuffled blocks of consecutive samples, for a flat store larger "
         "than memory (docs/training.md)  [default: random]",
     ),
 ]
@@ -119,17 +134,19 @@ Patience = Annotated[
 ]
 Every = Annotated[int | None, typer.Option("--every", help="Keep every K-th target frame  [default: 1]")]
 Target = Annotated[
-    str | None,
+    TargetName | None,
     typer.Option(
         "--target",
-        help="all | ego | focal | scored | auto (ego for PandaSet, all otherwise); focal and scored: "
+        help="auto: ego for PandaSet, all otherwise; focal and scored: "
         "Argoverse 2's focal track and its scored tracks (the focal one included)",
     ),
 ]
 Dataset = Annotated[
     str | None, typer.Option("--dataset", help="Train on this dataset's graphs (needed when several).")
 ]
-Device = Annotated[str | None, typer.Option("--device", help="auto | cpu | cuda  [default: auto]")]
+Device = Annotated[
+    DeviceName | None, typer.Option("--device", help="auto: CUDA when torch sees one  [default: auto]")
+]
 Threads = Annotated[int | None, typer.Option("--threads", help=THREADS_HELP)]
 Seed = Annotated[int | None, typer.Option("--seed", help="Seed (default: the global --seed).")]
 Seeds = Annotated[
@@ -158,15 +175,15 @@ Fractions = Annotated[
     str | None, typer.Option("--fractions", help="Train,val,test shares  [default: 0.7,0.15,0.15]")
 ]
 SplitBy = Annotated[
-    str | None,
+    SplitByName | None,
     typer.Option(
         "--split-by",
-        help="scene (whole scenes per split) | time (blocks of frames of every scene, gaps between; "
+        help="scene (whole scenes per split) or time (blocks of frames of every scene, gaps between; "
         "weaker, for a single recording)  [default: scene]",
     ),
 ]
 Log = Annotated[
-    str | None,
+    EventLogKind | None,
     typer.Option("--log", help="tensorboard: event files beside metrics.csv (needs sgpred[tensorboard])"),
 ]
 Resume = Annotated[
@@ -176,8 +193,19 @@ Resume = Annotated[
     ),
 ]
 Force = Annotated[
-    bool, typer.Option("--force", help="Retrain even if a finished run with this config exists.")
+    bool, typer.Option("--force", "-f", help="Retrain even if a finished run with this config exists.")
 ]
+
+PANELS: dict[str, tuple[Any, ...]] = {
+    MODEL_PANEL: (Model, Seq, Stride, Steps, Conv, NoEdgeData, Relations, Horizon, Lateral),
+    DATA_PANEL: (Graphs, Dataset, Target, Every, Fractions, SplitBy),
+    OPTIMISATION_PANEL: (Epochs, Lr, Patience, BatchSize, BatchChunk, Order),
+    RUN_PANEL: (Device, Threads, Seed, Seeds, Nproc, Config, Resume, Force),
+    OUTPUT_PANEL: (Name, Runs, Log),
+}
+for _panel, _options in PANELS.items():  # one table instead of a panel argument in each option
+    for _option in _options:
+        _option.__metadata__[0].rich_help_panel = _panel
 
 
 def register(app: typer.Typer, name: str) -> None:
@@ -220,10 +248,11 @@ def train_command(
     force: Force = False,
 ) -> None:
     from sgpred.cli._common import state
+    from sgpred.cli.choices import choice_value
 
     given = dict(locals())  # the options as parsed, by TrainConfig field name
     st = state(ctx)
-    options = {key: given[key] for key in TRAIN_OPTIONS}
+    options = {key: choice_value(given[key]) for key in TRAIN_OPTIONS}
     options["edge_data"] = False if no_edge_data else None
     options["lateral"] = True if lateral else None  # a flag left out keeps the config file's value
     if seeds is None or seed is not None:  # (--seed beside --seeds: refused by the API)

@@ -61,10 +61,14 @@ class Family:
     dataset: str
     tested_on: str = ""
     variants: list[Variant] = field(default_factory=list)
+    group: str = "all"  # eval --by: the nodes of one type, location or scene (report.group_masks)
 
     @property
     def title(self) -> str:
-        return f"{self.model}, {self.dataset}" + (f" (tested on {self.tested_on})" if self.tested_on else "")
+        where = "" if self.group == "all" else f" [{self.group}]"
+        return f"{self.model}, {self.dataset}{where}" + (
+            f" (tested on {self.tested_on})" if self.tested_on else ""
+        )
 
     @property
     def reference(self) -> Variant | None:
@@ -220,9 +224,8 @@ def _row_runs(row: Row) -> tuple[str, ...]:
 
 
 def build_ablation(rows: Sequence[Row], results: Sequence[RunResult] | None) -> Ablation:
-    """The families of the Table 1 ``rows`` (group "all") of ``results``, and the baseline rows."""
-    from sgpred.evaluation.metrics import ALL
-
+    """The families of the Table 1 ``rows`` of ``results`` (one per group: all, and with eval --by each
+    type, location or scene), and the baseline rows."""
     if results is None:
         raise UsageError("the ablation report needs the evaluated runs (results=...)")
     models = {r.run: r for r in results if r.kind == "model"}
@@ -232,15 +235,16 @@ def build_ablation(rows: Sequence[Row], results: Sequence[RunResult] | None) -> 
     unread: list[str] = []
     for row in rows:
         runs = _row_runs(row)
-        if row.group != ALL or not all(run in models for run in runs):
-            baselines += [row] if row.group == ALL else []
+        if not all(run in models for run in runs):
+            baselines += [row]
             continue
         config = models[runs[0]].config
         graphs = config.get("graphs")
         params = graph_params(graphs.get("path") if isinstance(graphs, dict) else None, cache)
         unread += [] if params is not None else [runs[0]]
         family = families.setdefault(
-            family_key(row, config, params), Family(family_model(config), row.dataset, row.tested_on)
+            json.dumps([family_key(row, config, params), row.group]),
+            Family(family_model(config), row.dataset, row.tested_on, group=row.group),
         )
         factors = factors_of(config, params)
         label = variant_label(factors)
@@ -260,11 +264,11 @@ def _once(baselines: Sequence[Row]) -> list[Row]:
     them, named without its set; where they differ, every one stays."""
     import re
 
-    groups: dict[tuple[str, str], list[Row]] = {}
+    groups: dict[tuple[str, str, str], list[Row]] = {}
     for row in baselines:
-        groups.setdefault((row.dataset, re.sub(r" \[.*\]$", "", row.model)), []).append(row)
+        groups.setdefault((row.dataset, row.group, re.sub(r" \[.*\]$", "", row.model)), []).append(row)
     out: list[Row] = []
-    for (_, name), members in groups.items():
+    for (_, _, name), members in groups.items():
         same = len({(r.n, r.l1, r.mse, r.fde3) for r in members}) == 1
         out += [replace(members[0], model=name)] if same else members
     return out
@@ -326,8 +330,10 @@ def _interval(ci: SceneInterval | None, signed: bool = False) -> str:
         return ""
     if ci.degenerate:
         return f"{ci.scenes} scene{'' if ci.scenes == 1 else 's'}"
+    from sgpred.evaluation.uncertainty import few_mark
+
     fmt = "+.3f" if signed else ".3f"
-    return f"[{ci.lo:{fmt}}, {ci.hi:{fmt}}]"
+    return f"[{ci.lo:{fmt}}, {ci.hi:{fmt}}]{few_mark(ci)}"
 
 
 def _cells(label: str, row: Row, runs: str, diff: float | None, diff_ci: SceneInterval | None) -> list[str]:
@@ -351,16 +357,23 @@ def _tables(report: Ablation) -> list[tuple[str, list[list[str]]]]:
     for f in report.families:
         body = [_cells(v.label, v.row, str(len(v.runs)), v.l1_diff, v.diff_ci) for v in f.variants]
         out.append((f.title, body))
-    for dataset in dict.fromkeys(b.dataset for b in report.baselines):
-        rows = [b for b in report.baselines if b.dataset == dataset]
-        out.append(
-            (f"Baselines, {dataset}", [_cells(b.model + "*" * b.peeks, b, "", None, None) for b in rows])
-        )
+    for dataset, group in dict.fromkeys((b.dataset, b.group) for b in report.baselines):
+        rows = [b for b in report.baselines if (b.dataset, b.group) == (dataset, group)]
+        title = f"Baselines, {dataset}" + ("" if group == "all" else f" [{group}]")
+        out.append((title, [_cells(b.model + "*" * b.peeks, b, "", None, None) for b in rows]))
     return out
+
+
+def _all_intervals(report: Ablation) -> list[SceneInterval]:
+    """Every interval the report shows: the variants' and their differences', the baselines'."""
+    rows = [v.row for f in report.families for v in f.variants] + list(report.baselines)
+    diffs = [v.diff_ci for f in report.families for v in f.variants]
+    return [ci for ci in [*(r.l1_ci for r in rows), *diffs] if ci is not None]
 
 
 def _notes(report: Ablation) -> list[str]:
     from sgpred.evaluation.report import PEEK_NOTE
+    from sgpred.evaluation.uncertainty import few_scenes_note
 
     out = [
         "L1, MSE, FDE_3: mean ± std over seeds (runs: how many); ΔL1: L1 - the reference's L1 "
@@ -372,6 +385,7 @@ def _notes(report: Ablation) -> list[str]:
             f"L1 CI: {ci.level * 100:g}% scene bootstrap (B = {ci.resamples}); ΔL1 CI: paired, the same "
             "scene draws for variant and reference (excluding 0: a difference beyond the scenes' noise)."
         )
+    out += few_scenes_note(_all_intervals(report))
     if not any(f.reference for f in report.families):
         out.append(
             f"no family has a reference run ({REFERENCE_LABEL}: every relation, edge data, default graphs)."
@@ -425,6 +439,7 @@ def variant_dicts(report: Ablation) -> list[dict[str, Any]]:
             head: dict[str, Any] = {
                 "family": f.model,
                 "dataset": f.dataset,
+                "group": f.group,
                 "tested_on": f.tested_on,
                 "variant": v.label,
             }
@@ -432,7 +447,8 @@ def variant_dicts(report: Ablation) -> list[dict[str, Any]]:
             diff = {"l1_diff": _plain(v.l1_diff), "l1_diff_ci": _ci_list(v.diff_ci)}
             out.append(head | _metric_dict(v.row) | diff | v.factors)
     for b in report.baselines:
-        head = {"family": "baselines", "dataset": b.dataset, "tested_on": b.tested_on, "variant": b.model}
+        head = {"family": "baselines", "dataset": b.dataset, "group": b.group, "tested_on": b.tested_on}
+        head["variant"] = b.model
         out.append(head | {"runs": [b.run], "peeks": b.peeks} | _metric_dict(b))
     return out
 
@@ -447,6 +463,8 @@ def _metric_dict(row: Row) -> dict[str, Any]:
         "l1_ci": _ci_list(ci),
         "ci_level": None if ci is None else ci.level,
         "ci_resamples": None if ci is None else ci.resamples,
+        "ci_scenes": None if ci is None else ci.scenes,
+        "ci_few_scenes": None if ci is None else ci.few_scenes,
     }
 
 
@@ -454,13 +472,14 @@ def format_json(rows: Sequence[Row], *, split: str = "test", results=None, meta=
     """``families``: each family's variants (factors, metrics, intervals); ``baselines``; ``report_notes``."""
     report = build_ablation(rows, results)
     entries = variant_dicts(report)
-    families: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    families: dict[tuple[str, str, str, str], list[dict[str, Any]]] = {}
     for e in entries:
         if e["family"] != "baselines":
-            families.setdefault((e["family"], e["dataset"], e["tested_on"]), []).append(e)
+            families.setdefault((e["family"], e["dataset"], e["group"], e["tested_on"]), []).append(e)
     body: dict[str, Any] = {"report": "ablation", "split": split, **(meta or {})}
     body["families"] = [
-        {"model": m, "dataset": d, "tested_on": t, "variants": v} for (m, d, t), v in families.items()
+        {"model": m, "dataset": d, "group": g, "tested_on": t, "variants": v}
+        for (m, d, g, t), v in families.items()
     ]
     body["baselines"] = [e for e in entries if e["family"] == "baselines"]
     body["report_notes"] = _notes(report)
@@ -470,6 +489,7 @@ def format_json(rows: Sequence[Row], *, split: str = "test", results=None, meta=
 CSV_COLUMNS = (
     "family", "dataset", "tested_on", "variant", "reference", "runs", "seeds", "n", "l1", "l1_std", "mse",
     "mse_std", "fde3", "fde3_std", "l1_diff", "l1_ci", "l1_diff_ci", "ci_level", "ci_resamples",
+    "ci_scenes", "ci_few_scenes", "group",
     *TRAIN_FACTORS, *GRAPH_FACTORS,
 )  # fmt: skip
 

@@ -82,7 +82,8 @@ def apply_constant(nodes: pd.DataFrame, constant: Mapping[str, float]) -> pd.Dat
     if missing:
         raise DataError(f"baseline has no constant for dataset(s) {missing}")
     pred = np.array([constant[d] for d in datasets], dtype=np.float64)[codes]
-    out = nodes.loc[:, [c for c in PREDICTION_COLUMNS if c != "pred"]].copy()
+    keep = [c for c in PREDICTION_COLUMNS if c != "pred"] + [c for c in ("location",) if c in nodes.columns]
+    out = nodes.loc[:, keep].copy()  # eval's location column (sgpred.evaluation.locations) kept
     out.insert(list(PREDICTION_COLUMNS).index("pred"), "pred", pred)
     return out.reset_index(drop=True)
 

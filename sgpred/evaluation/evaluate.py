@@ -52,6 +52,7 @@ from sgpred.evaluation.baselines import (
     predict_baseline,
     selection_of_run,
 )
+from sgpred.evaluation.locations import add_locations, graphs_locations
 from sgpred.evaluation.other_data import (
     AUTO,
     OtherData,
@@ -717,6 +718,7 @@ def evaluate(
     graphs = None if graphs_dir is None else Path(graphs_dir)
     cache_path = None if cache_dir is None else Path(cache_dir)
     tables = NodeTables(flats=_FLATS)
+    scored: list[Path] = []  # the graphs folders scored: the scenes' locations come from their indexes
     try:
         others = _plan_others(model_dirs, configs, graphs, split)
         base_dirs = _own_baselines(base_dirs, graphs, split)
@@ -734,6 +736,7 @@ def evaluate(
                     )
                 else:
                     entry = _match_baselines(result, path, config, scoring.where(config), sets, ev, tables)
+                scored.append(others[path].graphs if path in others else scoring.where(config))
                 entry.used = True
                 result.refs = {k: v.constant for k, v in entry.results.items()}
                 result.set_label = next(iter(entry.results.values())).set_label  # its baselines' set
@@ -741,6 +744,9 @@ def evaluate(
     finally:
         _FLATS.clear()  # eval's splits go with it
     ev.results.extend(_shown_baselines(sets))
+    known = graphs_locations([*scored, *([graphs] if graphs is not None else [])])
+    for r in ev.results:
+        add_locations(r.preds, known)  # eval --by location (sgpred.evaluation.locations)
     ev.split = _split_label([others.get(p) for p in model_dirs], ev.split)
     if not ev.results:
         raise DataError("nothing to evaluate: no model runs and no baselines", path=runs_dir)

@@ -21,7 +21,6 @@ On other data (``OtherData``):
 from __future__ import annotations
 
 import hashlib
-import re
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
@@ -128,16 +127,18 @@ def short_path(path: str | Path) -> str:
     return str(Path(*parts[-2:])) if len(parts) >= 2 else str(path)
 
 
-_NUMBERED = re.compile(r"^(?P<stem>.+?)_(?:case)?\d+$")
-
-
 def summarise(scenes: Iterable[str], most: int = 4) -> str:
-    """``n scenes`` and, per recording place (the scene id less its trailing number), how many (e.g.
-    ``46 scenes (DR_USA_Roundabout_FT ×46)``); at most ``most`` places named."""
+    """``n scenes`` and, per location (the scene id less its trailing number:
+    ``sgpred.evaluation.locations.location_from_scene_id``), how many (e.g. ``46 scenes
+    (DR_USA_Roundabout_FT ×46)``); ``most`` locations named, and all of them when only one more would be
+    left out (a "+1 more" would take the room of its name)."""
+    from sgpred.evaluation.locations import location_from_scene_id
+
     ids = [scene_of(str(s)) for s in scenes]
-    places = Counter((m["stem"] if (m := _NUMBERED.match(s)) else s) for s in ids)
-    shown = [place if n == 1 else f"{place} ×{n}" for place, n in sorted(places.items())[:most]]
-    more = f", +{len(places) - most} more" if len(places) > most else ""
+    places = Counter(location_from_scene_id(s) for s in ids)
+    named = len(places) if len(places) <= most + 1 else most
+    shown = [place if n == 1 else f"{place} ×{n}" for place, n in sorted(places.items())[:named]]
+    more = f", +{len(places) - named} more" if len(places) > named else ""
     return f"{len(ids)} scene{'' if len(ids) == 1 else 's'} ({', '.join(shown)}{more})"
 
 

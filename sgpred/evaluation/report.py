@@ -34,9 +34,29 @@ import pandas as pd
 
 from sgpred.evaluation.ablation import ABLATION_EXTENSIONS, ABLATION_FORMATTERS
 from sgpred.evaluation.baselines import BY_KEY, apply_constant
-from sgpred.evaluation.metrics import ALL, EGO, OTHERS, TYPE_PREFIX, MetricAccumulator, Metrics
+from sgpred.evaluation.locations import locations_of
+from sgpred.evaluation.metrics import (
+    ALL,
+    EGO,
+    GROUP_BY,
+    LOCATION_PREFIX,
+    OTHERS,
+    SCENE_PREFIX,
+    TYPE_PREFIX,
+    Metrics,
+    Sums,
+)
 from sgpred.evaluation.targets import format_horizons, format_lateral
-from sgpred.evaluation.uncertainty import SceneInterval, SceneSums, grouped_scene_sums, l1_interval
+from sgpred.evaluation.uncertainty import (
+    FEW_SCENES,
+    SceneInterval,
+    SceneSums,
+    few_mark,
+    few_scenes_note,
+    few_scenes_warning,
+    grouped_scene_sums,
+    l1_interval,
+)
 
 DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet", "argoverse2": "Argoverse 2"}
 REFERENCES = ("auto", "zero", "mean-train", "mean")
@@ -128,33 +148,54 @@ def display_model_name(config: Mapping) -> str:
     return f"{name} ({', '.join(extra)})" if extra else name
 
 
-def metrics_by_group(preds: pd.DataFrame, by_type: bool) -> dict[tuple[str, str], Metrics]:
-    """(dataset, group) -> Metrics; groups are ``all`` and, with ``by_type``, types and ego/others."""
+def group_by(by: bool | Sequence[str]) -> tuple[str, ...]:
+    """``by`` as the GROUP_BY names it holds, in that order (True: type, the old ``by_type``)."""
+    if isinstance(by, bool):
+        return ("type",) if by else ()
+    unknown = [b for b in by if b not in GROUP_BY]
+    if unknown:
+        raise ValueError(f"groups are {', '.join(GROUP_BY)}, not {unknown[0]!r}")
+    return tuple(b for b in GROUP_BY if b in by)
+
+
+def _values_masks(prefix: str, values: np.ndarray) -> dict[str, np.ndarray]:
+    return {prefix + str(v): values == v for v in np.unique(values)}
+
+
+def group_masks(part: pd.DataFrame, by: bool | Sequence[str]) -> dict[str, np.ndarray | None]:
+    """The report's groups of one dataset's prediction rows -> their (N,) masks (None: every row):
+    ``all``; with ``by`` type, each agent type and ego / others; location, each location
+    (sgpred.evaluation.locations); scene, each scene. In report order."""
+    names = group_by(by)
+    masks: dict[str, np.ndarray | None] = {ALL: None}
+    if "type" in names:
+        masks.update(_values_masks(TYPE_PREFIX, part["agent_type"].to_numpy().astype(str)))
+        ego = part["is_ego"].to_numpy().astype(bool)
+        masks.update({group: m for group, m in ((EGO, ego), (OTHERS, ~ego)) if m.any()})
+    if "location" in names:
+        masks.update(_values_masks(LOCATION_PREFIX, locations_of(part).to_numpy().astype(str)))
+    if "scene" in names:
+        masks.update(_values_masks(SCENE_PREFIX, part["scene"].to_numpy().astype(str)))
+    return masks
+
+
+def metrics_by_group(preds: pd.DataFrame, by: bool | Sequence[str]) -> dict[tuple[str, str], Metrics]:
+    """(dataset, group) -> Metrics; the groups of ``group_masks`` (``by`` True: by type, as before)."""
     out: dict[tuple[str, str], Metrics] = {}
     for dataset, part in preds.groupby("dataset", sort=True):
-        acc = MetricAccumulator()
-        acc.update(
-            part["pred"].to_numpy(),
-            part["label"].to_numpy(),
-            agent_type=part["agent_type"].to_numpy() if by_type else None,
-            is_ego=part["is_ego"].to_numpy() if by_type else None,
-        )
-        for group, m in acc.results().items():
-            out[(str(dataset), group)] = m
+        err = part["pred"].to_numpy(np.float64) - part["label"].to_numpy(np.float64)
+        for group, mask in group_masks(part, by).items():
+            e = err if mask is None else err[mask]
+            sums = Sums(int(e.size), float(np.abs(e).sum()), float(np.square(e).sum()))
+            out[(str(dataset), group)] = sums.metrics()
     return out
 
 
-def scene_sums_by_group(preds: pd.DataFrame, by_type: bool) -> dict[tuple[str, str], SceneSums]:
+def scene_sums_by_group(preds: pd.DataFrame, by: bool | Sequence[str]) -> dict[tuple[str, str], SceneSums]:
     """(dataset, group) -> the group's per-scene sums: the groups of ``metrics_by_group``."""
     out: dict[tuple[str, str], SceneSums] = {}
     for dataset, part in preds.groupby("dataset", sort=True):
-        masks: dict[str, np.ndarray | None] = {ALL: None}
-        if by_type:
-            types = part["agent_type"].to_numpy().astype(str)
-            masks.update({TYPE_PREFIX + str(t): types == t for t in np.unique(types)})
-            ego = part["is_ego"].to_numpy().astype(bool)
-            masks.update({group: m for group, m in ((EGO, ego), (OTHERS, ~ego)) if m.any()})
-        for group, sums in grouped_scene_sums(part, masks).items():
+        for group, sums in grouped_scene_sums(part, group_masks(part, by)).items():
             out[(str(dataset), group)] = sums
     return out
 
@@ -181,6 +222,7 @@ def build_rows(
     results: Sequence[RunResult],
     *,
     by_type: bool = False,
+    by: Sequence[str] = (),
     reference: str = "auto",
     seeds: bool = True,
     bootstrap: int = 0,
@@ -189,12 +231,14 @@ def build_rows(
     """Report rows in Table 1 order (per dataset: models, then Mean, Mean (train), Zero).
 
     A model's improvement is computed against its ``refs`` (the constants of the baselines matched to
-    it) applied to the model's own nodes, per metric and group. With ``seeds``, the rows of runs that
+    it) applied to the model's own nodes, per metric and group (``by``: type, location, scene; see
+    ``group_masks``; ``by_type``: by type too). With ``seeds``, the rows of runs that
     differ only in their seed become one row of their mean and spread (``seed_plan``). ``bootstrap`` B
     > 0: every row (and per-seed row) gets ``l1_ci``, the ``level`` interval of its L1 from B
     resamples of the test scenes (``sgpred.evaluation.uncertainty``); 0: none, the rows as before.
     """
-    rows = _score_rows(results, by_type, reference, sums=bootstrap > 0)
+    groups = group_by([*by, *(["type"] if by_type else [])])
+    rows = _score_rows(results, groups, reference, sums=bootstrap > 0)
     named = _tell_apart(rows)
     siblings = seed_siblings(results) if seeds else {}
     if siblings:
@@ -215,17 +259,19 @@ def with_intervals(rows: Sequence[Row], *, n: int = 1000, level: float = 0.95) -
     return [one(row) for row in rows]
 
 
-def _score_rows(results: Sequence[RunResult], by_type: bool, reference: str, sums: bool = False) -> list[Row]:
+def _score_rows(
+    results: Sequence[RunResult], by: Sequence[str], reference: str, sums: bool = False
+) -> list[Row]:
     """One row per run, dataset and group, in Table 1 order (within a dataset)."""
     if reference not in REFERENCES:
         raise ValueError(f"reference must be one of {REFERENCES}")
     candidates = AUTO_REFERENCE if reference == "auto" else (reference,)
     rows: list[Row] = []
     for r in sorted(results, key=_order_key):
-        ours = metrics_by_group(r.preds, by_type)
-        scenes = scene_sums_by_group(r.preds, by_type) if sums else {}
+        ours = metrics_by_group(r.preds, by)
+        scenes = scene_sums_by_group(r.preds, by) if sums else {}
         refs = {
-            k: metrics_by_group(apply_constant(r.preds, r.refs[k]), by_type)
+            k: metrics_by_group(apply_constant(r.preds, r.refs[k]), by)
             for k in candidates
             if r.kind == "model" and k in r.refs
         }
@@ -471,7 +517,7 @@ def _ci(interval: SceneInterval | None) -> str:
         return ""
     if interval.degenerate:
         return f"{interval.scenes} scene{'' if interval.scenes == 1 else 's'}"
-    return f"[{interval.lo:.3f}, {interval.hi:.3f}]"
+    return f"[{interval.lo:.3f}, {interval.hi:.3f}]{few_mark(interval)}"
 
 
 def _intervals(rows: Sequence[Row]) -> list[SceneInterval]:
@@ -544,7 +590,12 @@ def _notes(rows: Sequence[Row], star: str) -> list[str]:
     notes = [f"{star} {PEEK_NOTE}"] if any(r.peeks for r in rows) else []
     notes += [SEEDS_NOTE] if any(r.aggregated for r in rows) else []
     intervals = _intervals(rows)
-    return notes + ([ci_note(intervals[0])] if intervals else [])
+    return notes + ([ci_note(intervals[0]), *few_scenes_note(intervals)] if intervals else [])
+
+
+def interval_warning(rows: Sequence[Row]) -> str | None:
+    """eval's warning when an interval of ``rows`` rests on too few test scenes (marked in the report)."""
+    return few_scenes_warning(_intervals(rows))
 
 
 def format_table(
@@ -596,7 +647,7 @@ DATA_COLUMNS = ("trained_on", "tested_on")  # eval on other data only
 EXTRA_FIELDS = ("seeds", "std", "seed_rows", "l1_ci", "scene_sums", *DATA_COLUMNS)  # not plain columns
 BASE_FIELDS = tuple(f.name for f in fields(Row) if f.name not in EXTRA_FIELDS)
 SPREAD_COLUMNS = ("seeds", *(f"{name}_std" for name in SPREAD_FIELDS), "seed_runs")
-CI_COLUMNS = ("l1_ci_lo", "l1_ci_hi", "ci_level", "ci_resamples", "ci_scenes")
+CI_COLUMNS = ("l1_ci_lo", "l1_ci_hi", "ci_level", "ci_resamples", "ci_scenes", "ci_few_scenes")
 
 
 def _plain(v: Any) -> Any:
@@ -616,7 +667,7 @@ def rows_as_dicts(rows: Sequence[Row]) -> list[dict]:
             d.update({k: getattr(row, k) for k in DATA_COLUMNS})
         if row.l1_ci is not None:
             ci = row.l1_ci
-            values = (ci.lo, ci.hi, ci.level, ci.resamples, ci.scenes)
+            values = (ci.lo, ci.hi, ci.level, ci.resamples, ci.scenes, ci.few_scenes)
             d.update({k: _plain(v) for k, v in zip(CI_COLUMNS, values, strict=True)})
         if row.aggregated:
             d["seeds"] = list(row.seeds)
@@ -649,6 +700,8 @@ def format_json(rows: Sequence[Row], *, split: str = "test", reference: str = "a
     if intervals:
         body["interval"] = {"level": intervals[0].level, "resamples": intervals[0].resamples}
         body["interval"]["note"] = ci_note(intervals[0])
+        body["interval"]["few_scenes"] = FEW_SCENES  # rows with ci_few_scenes: fewer test scenes than this
+        body["interval"]["few_scenes_note"] = " ".join(few_scenes_note(intervals)) or None
     body["rows"] = rows_as_dicts(rows)
     if any(row.aggregated for row in rows):
         body["per_seed_rows"] = rows_as_dicts(per_seed_rows(rows))

@@ -175,7 +175,8 @@ class EvalOptions:
 
     split: str = "auto"  # test; on other data (sgpred.evaluation.other_data) all; or train, val, all
     report: str = "table"
-    by_type: bool = False
+    by: tuple[str, ...] = ()  # extra rows per type, location and / or scene (report.group_masks)
+    by_type: bool = False  # the same as "type" in ``by`` (the older option)
     reference: str = "auto"
     device: str = "auto"
     cache: bool = True
@@ -183,6 +184,13 @@ class EvalOptions:
     per_seed: bool = False  # table / markdown / csv: each seed group's per-seed rows under its mean ± std
     bootstrap: int = 1000  # resamples of the test scenes for each row's L1 interval; 0: no interval column
     ci: float = 0.95  # the interval's level
+
+    @property
+    def groups(self) -> tuple[str, ...]:
+        """What the rows are grouped by beside "all" (``by``, and type with ``by_type``), in order."""
+        from sgpred.evaluation.metrics import GROUP_BY
+
+        return tuple(g for g in GROUP_BY if g in self.by or (g == "type" and self.by_type))
 
     def validate(self) -> EvalOptions:
         from sgpred.evaluation.evaluate import check_split
@@ -194,6 +202,12 @@ class EvalOptions:
             raise OptionError("reference", f"must be auto, zero or mean-train, not {self.reference!r}")
         check_split(self.split)
         check_bool("by_type", self.by_type)
+        from sgpred.evaluation.metrics import GROUP_BY
+
+        if isinstance(self.by, str) or not isinstance(self.by, tuple | list):
+            raise OptionError("by", f"must be a list of {', '.join(GROUP_BY)}, not {self.by!r}")
+        for name in self.by:
+            check_choice("by", name, GROUP_BY)
         check_bool("cache", self.cache)
         check_bool("include_unfinished", self.include_unfinished)
         check_bool("per_seed", self.per_seed)
@@ -262,7 +276,7 @@ def run_eval(
     """
     from sgpred.evaluation.ablation import printed_table
     from sgpred.evaluation.evaluate import evaluate
-    from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, rows_as_dicts
+    from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, interval_warning, rows_as_dicts
     from sgpred.io import atomic_path
     from sgpred.training.loop import pick_device
 
@@ -284,17 +298,19 @@ def run_eval(
     )
     rows = build_rows(
         ev.results,
-        by_type=options.by_type,
+        by=options.groups,
         reference=options.reference,
         bootstrap=options.bootstrap,
         level=options.ci,
     )
+    few = interval_warning(rows)  # intervals over too few test scenes: marked in the report, and said here
+    ev.notes += [few] if few else []
     gps = ev.graphs_per_second()
     meta = {"graphs_per_s": gps if gps == gps else None, "notes": ev.notes}
-    split, reference, by_type = ev.split, options.reference, options.by_type  # split: auto resolved
+    split, reference, by_type = ev.split, options.reference, bool(options.groups)  # split: auto resolved
     per_seed = options.per_seed
     text = FORMATTERS[options.report](
-        rows, split=split, reference=reference, meta=meta, by_type=by_type, per_seed=per_seed,
+        rows, split=split, reference=reference, meta=meta, by_type=by_type, per_seed=per_seed, by=options.groups,
         results=ev.results, runs=runs_dir, graphs=graphs,  # the horizons / lateral reports read these
         bootstrap=options.bootstrap, ci=options.ci,  # for reports that make their own L1 intervals
     )  # fmt: skip

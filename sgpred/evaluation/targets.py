@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -41,13 +41,14 @@ if TYPE_CHECKING:  # report.py registers this module's formatters: it is importe
 
 PAPER_COLUMN = "a@1s"  # what a run on the paper's y predicts
 KEYS = ["scene", "frame", "track_id"]
+GROUP_COLUMNS = ("agent_type", "is_ego", "location")  # what eval --by groups the nodes by (beside scene)
 
 
 def run_columns(r: RunResult) -> dict[str, pd.DataFrame]:
     """Label column -> (dataset, scene, frame, track_id, pred, label) of the nodes labelled there."""
     df = r.preds
     names = [c.removeprefix(TARGET_PRED) for c in df.columns if c.startswith(TARGET_PRED)]
-    keep = ["dataset", *KEYS]
+    keep = ["dataset", *KEYS, *(c for c in GROUP_COLUMNS if c in df.columns)]  # eval --by's columns too
     if not names:
         return {PAPER_COLUMN: df[[*keep, "pred", "label"]]}
     out = {}
@@ -94,10 +95,12 @@ def _cell(values: Sequence[float], digits: int = 3) -> str:
 
 @dataclass(frozen=True)
 class Resampling:
-    """eval's ``--bootstrap`` (resamples; 0: no interval column) and ``--ci`` (level) for these reports."""
+    """eval's ``--bootstrap`` (resamples; 0: no interval column) and ``--ci`` (level) for these reports;
+    ``shown``: the intervals written so far (for the few-scenes footnote)."""
 
     n: int = 1000
     level: float = 0.95
+    shown: list = field(default_factory=list, compare=False)
 
     def header(self, what: str) -> list[str]:
         return [f"{what} {self.level * 100:g}% CI"] if self.n > 0 else []
@@ -106,14 +109,42 @@ class Resampling:
 def _interval(tables: Sequence[pd.DataFrame], boot: Resampling) -> list[str]:
     """The scene-bootstrap interval of L1 over the seeds' tables ("1 scene" when it has none); no cell
     when the interval is off."""
-    from sgpred.evaluation.uncertainty import scene_bootstrap
+    from sgpred.evaluation.uncertainty import few_mark, l1_interval
 
     if boot.n <= 0:
         return []
-    lo, hi = scene_bootstrap(list(tables), n=boot.n, level=boot.level)
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        return ["1 scene"]
-    return [f"[{lo:.3f}, {hi:.3f}]"]  # as report.py writes an interval
+    ci = l1_interval(list(tables), n=boot.n, level=boot.level)
+    boot.shown.append(ci)
+    if ci.degenerate:
+        return [f"{ci.scenes} scene{'' if ci.scenes == 1 else 's'}"]
+    return [f"[{ci.lo:.3f}, {ci.hi:.3f}]{few_mark(ci)}"]  # as report.py writes an interval
+
+
+def grouped_tables(
+    tables: Sequence[pd.DataFrame], by: Sequence[str]
+) -> list[tuple[str, list[pd.DataFrame], list[np.ndarray | None]]]:
+    """(group, the tables' rows of it, their masks) for "all" and, with eval's ``by``, each type,
+    location or scene (``report.group_masks``) that one of the seeds' ``tables`` holds."""
+    from sgpred.evaluation.report import group_masks
+
+    if not by:
+        return [("all", list(tables), [None] * len(tables))]
+    per_table = [group_masks(df, by) for df in tables]
+    names = list(dict.fromkeys(g for masks in per_table for g in masks))
+    out = []
+    for g in names:
+        masks: list[np.ndarray | None] = [
+            None if g == "all" else m.get(g, np.zeros(len(df), bool))
+            for df, m in zip(tables, per_table, strict=True)
+        ]
+        out.append((g, [df if m is None else df[m] for df, m in zip(tables, masks, strict=True)], masks))
+    return out
+
+
+def _few_notes(boot: Resampling) -> list[str]:
+    from sgpred.evaluation.uncertainty import few_scenes_note
+
+    return few_scenes_note(boot.shown)
 
 
 def _markdown(title: str, header: Sequence[str], body: Sequence[Sequence[str]], notes: Sequence[str]) -> str:
@@ -161,9 +192,14 @@ def _constant_l1(tables: Sequence[pd.DataFrame], const: Sequence[Mapping[str, fl
 
 
 def horizon_rows(
-    results: Sequence[RunResult], runs: Path | None = None, boot: Resampling = Resampling()
+    results: Sequence[RunResult],
+    runs: Path | None = None,
+    boot: Resampling | None = None,
+    by: Sequence[str] = (),
 ) -> list[list[str]]:
-    """The horizons report's cells: per model row and column, the model, Zero and Mean (train)."""
+    """The horizons report's cells: per model row and column (and with ``by`` per group: a Group cell
+    after the model's), the model, Zero and Mean (train)."""
+    boot = boot or Resampling()
     body = []
     for name, members in _groups(results):
         per_run = [run_columns(r) for r in members]
@@ -171,16 +207,18 @@ def horizon_rows(
         for column in columns:
             have = [(r, cols[column]) for r, cols in zip(members, per_run, strict=True) if column in cols]
             h = _horizon(column)
-            tables = [df for _, df in have]
-            ms = [horizon_metrics(df["pred"].to_numpy(), df["label"].to_numpy(), h) for df in tables]
-            zero = [horizon_metrics(np.zeros(len(df)), df["label"].to_numpy(), h) for df in tables]
-            means = _constant_l1(tables, [train_means(r, column, runs) for r, _ in have])
-            seeds = str(len(have)) if len(have) > 1 else ""
-            body.append([
-                name, column, f"{h:g}", _cell([m.l1 for m in ms]), *_interval(tables, boot), _cell([m.mse for m in ms]),
-                _cell([m.fde3 for m in ms]), _cell([z.l1 for z in zero]), _cell([z.mse for z in zero]),
-                _cell([z.fde3 for z in zero]), _cell(means), str(int(np.mean([m.n for m in ms]))), seeds,
-            ])  # fmt: skip
+            means_by_run = [train_means(r, column, runs) for r, _ in have]
+            for group, tables, _ in grouped_tables([df for _, df in have], by):
+                ms = [horizon_metrics(df["pred"].to_numpy(), df["label"].to_numpy(), h) for df in tables]
+                zero = [horizon_metrics(np.zeros(len(df)), df["label"].to_numpy(), h) for df in tables]
+                means = _constant_l1(tables, means_by_run)
+                seeds = str(len(have)) if len(have) > 1 else ""
+                body.append([
+                    name, *([group] if by else []), column, f"{h:g}", _cell([m.l1 for m in ms]), *_interval(tables, boot),
+                    _cell([m.mse for m in ms]), _cell([m.fde3 for m in ms]), _cell([z.l1 for z in zero]),
+                    _cell([z.mse for z in zero]), _cell([z.fde3 for z in zero]), _cell(means),
+                    str(int(np.mean([m.n for m in ms]))), seeds,
+                ])  # fmt: skip
     return body
 
 
@@ -195,12 +233,18 @@ HORIZON_NOTES = (
 
 def format_horizons(rows: Sequence[Any] = (), *, results: Sequence[RunResult] = (), split: str = "test",
                     runs: str | Path | None = None, bootstrap: int = 1000, ci: float = 0.95,
-                    **_: object) -> str:  # fmt: skip
-    """``eval --report horizons``: Markdown table of every model run's label columns a@h."""
+                    by: Sequence[str] = (), **_: object) -> str:  # fmt: skip
+    """``eval --report horizons``: Markdown table of every model run's label columns a@h (with eval's
+    ``by``, a row per group too)."""
     boot = Resampling(bootstrap, ci)
-    body = horizon_rows(results, None if runs is None else Path(runs), boot)
-    header = HORIZON_LEFT + boot.header("L1") + HORIZON_RIGHT
-    return _markdown(f"Horizons ({split} split)", header, body, HORIZON_NOTES)
+    body = horizon_rows(results, None if runs is None else Path(runs), boot, by)
+    header = _with_group(HORIZON_LEFT, by) + boot.header("L1") + HORIZON_RIGHT
+    return _markdown(f"Horizons ({split} split)", header, body, [*HORIZON_NOTES, *_few_notes(boot)])
+
+
+def _with_group(left: Sequence[str], by: Sequence[str]) -> list[str]:
+    """The left columns with a Group column after Model when eval groups the rows (``by``)."""
+    return [left[0], *(["Group"] if by else []), *left[1:]]
 
 
 # ------------------------------------------------------------------------------------------- lateral
@@ -284,12 +328,21 @@ def _graphs_of(r: RunResult, graphs: str | Path | None) -> tuple[str, float]:
     return path, float(period)
 
 
-def lateral_metrics(preds: pd.DataFrame, fut: Futures, h: float, lon: np.ndarray, lat: np.ndarray) -> dict:
+def lateral_metrics(
+    preds: pd.DataFrame,
+    fut: Futures,
+    h: float,
+    lon: np.ndarray,
+    lat: np.ndarray,
+    rows: np.ndarray | None = None,
+) -> dict:
     """L1 / MSE per component, ADE / FDE from the integration and the formula's FDE over horizon h, on
-    the rows with both component labels and every step to h recorded."""
+    the rows with both component labels and every step to h recorded (of ``rows``, a mask, when given:
+    one group of eval --by)."""
     steps = int(round(h * 1000.0 / fut.period_ms))
     y_lon, y_lat = fut.labels[f"label:a_lon@{h:g}s"], fut.labels[f"label:a_lat@{h:g}s"]
     ok = np.isfinite(y_lon) & np.isfinite(y_lat) & fut.future_mask[:, :steps].all(axis=1)
+    ok = ok if rows is None else ok & rows
     taus = np.arange(1, steps + 1) * fut.period_ms / 1000.0
     disp = integrate_displacement(fut.speed[ok], lon[ok], lat[ok], taus)
     ade, fde = displacement_errors(disp, fut.future[ok, :steps])
@@ -324,11 +377,16 @@ LATERAL_KEYS = ("l1_lon", "l1_lat", "mse_lon", "mse_lat", "ade", "fde", "fde_for
 
 
 def lateral_rows(
-    results: Sequence[RunResult], graphs: str | Path | None = None, boot: Resampling = Resampling()
+    results: Sequence[RunResult],
+    graphs: str | Path | None = None,
+    boot: Resampling | None = None,
+    by: Sequence[str] = (),
 ) -> list[list[str]]:
-    """The lateral report's cells: per model row and horizon, the model and Zero (constant velocity)."""
+    """The lateral report's cells: per model row and horizon (and with ``by`` per group: a Group cell
+    after the model's), the model and Zero (constant velocity)."""
+    boot = boot or Resampling()
     tables = FutureTables()
-    body = []
+    body: list[list[str]] = []
     for name, members in _groups(results):
         per_run = []
         for r in members:
@@ -337,22 +395,36 @@ def lateral_rows(
             per_run.append((r, fut, run_components(r)))
         for h in sorted({h for _, _, comps in per_run for h in comps}):
             have = [(r, fut, comps[h]) for r, fut, comps in per_run if h in comps]
-            model = [lateral_metrics(r.preds.reset_index(drop=True), fut, h, *pl) for r, fut, pl in have]
-            zeros = [lateral_metrics(r.preds.reset_index(drop=True), fut, h, np.zeros(len(fut.speed)),
-                                     np.zeros(len(fut.speed))) for r, fut, _ in have]  # fmt: skip
-            seeds = str(len(have)) if len(have) > 1 else ""
-            zero_name = "Zero (constant velocity) [" + name.rsplit(" [", 1)[-1]
-            for label, ms in ((name, model), (zero_name, zeros)):
-                cells = [label, f"{h:g}", *(_cell([m[k] for m in ms]) for k in LATERAL_KEYS)]
-                body.append(
-                    cells
-                    + [
-                        *_interval([m["table"] for m in ms], boot),
-                        str(int(np.mean([m["n"] for m in ms]))),
-                        seeds,
-                    ]
-                )
+            frames = [r.preds.reset_index(drop=True) for r, _, _ in have]
+            for group, _, masks in grouped_tables(frames, by):
+                _lateral_group(body, name, group if by else None, h, have, frames, masks, boot)
     return body
+
+
+def _lateral_group(
+    body: list[list[str]],
+    name: str,
+    group: str | None,
+    h: float,
+    have: list,
+    frames: list[pd.DataFrame],
+    masks: list[np.ndarray | None],
+    boot: Resampling,
+) -> None:
+    """The model's and Zero's rows of one horizon and group (None: no Group cell) appended to ``body``."""
+    runs = list(zip(frames, have, masks, strict=True))
+    model = [lateral_metrics(df, fut, h, pl[0], pl[1], rows=m) for df, (_, fut, pl), m in runs]
+    zero = [np.zeros(len(fut.speed)) for _, (_, fut, _), _ in runs]
+    zeros = [
+        lateral_metrics(df, fut, h, z, z, rows=m) for (df, (_, fut, _), m), z in zip(runs, zero, strict=True)
+    ]
+    seeds = str(len(have)) if len(have) > 1 else ""
+    zero_name = "Zero (constant velocity) [" + name.rsplit(" [", 1)[-1]
+    for label, ms in ((name, model), (zero_name, zeros)):
+        cells = [label, *([] if group is None else [group]), f"{h:g}"]
+        cells += [_cell([m[k] for m in ms]) for k in LATERAL_KEYS]
+        cells += _interval([m["table"] for m in ms], boot)
+        body.append([*cells, str(int(np.mean([m["n"] for m in ms]))), seeds])
 
 
 LATERAL_LEFT = ["Model", "h (s)", "L1 lon", "L1 lat", "MSE lon", "MSE lat", "ADE (m)", "FDE (m)",
@@ -367,9 +439,11 @@ LATERAL_NOTES = (
 
 def format_lateral(rows: Sequence[Any] = (), *, results: Sequence[RunResult] = (), split: str = "test",
                    graphs: str | Path | None = None, bootstrap: int = 1000, ci: float = 0.95,
-                   **_: object) -> str:  # fmt: skip
-    """``eval --report lateral``: Markdown table per model run and horizon (graphs built with --lateral)."""
+                   by: Sequence[str] = (), **_: object) -> str:  # fmt: skip
+    """``eval --report lateral``: Markdown table per model run and horizon (graphs built with --lateral;
+    with eval's ``by``, a row per group too)."""
     boot = Resampling(bootstrap, ci)
-    body = lateral_rows(results, graphs, boot)
-    header = LATERAL_LEFT + boot.header("error") + ["nodes", "seeds"]
-    return _markdown(f"Lateral component ({split} split)", header, body, LATERAL_NOTES)
+    body = lateral_rows(results, graphs, boot, by)
+    header = _with_group(LATERAL_LEFT, by) + boot.header("error") + ["nodes", "seeds"]
+    notes = [*LATERAL_NOTES, *_few_notes(boot)]
+    return _markdown(f"Lateral component ({split} split)", header, body, notes)

@@ -22,6 +22,13 @@ multinomial draw and two matrix products, no pandas per resample. Deterministic 
 
 One scene: every resample is that scene, the interval would be zero wide and say nothing, so it is
 (NaN, NaN) and ``SceneInterval.degenerate`` is True; the report writes "1 scene" instead.
+
+Few scenes (2 to ``FEW_SCENES`` - 1): the interval is computed but not to be trusted. S scenes allow only
+C(2S - 1, S) distinct resamples (3 for two scenes, 126 for five), and a percentile bootstrap over few
+clusters covers the truth less often than its level says (its spread is that of the S scenes at hand,
+which few scenes underestimate). ``SceneInterval.few_scenes`` marks such an interval: every report
+writes ``FEW_MARK`` beside it with ``few_scenes_note`` and eval warns. Ten is a rule of thumb (cluster
+bootstraps are usually asked to have tens of clusters), not a measured coverage.
 """
 
 from __future__ import annotations
@@ -35,6 +42,8 @@ import numpy as np
 import pandas as pd
 
 SCENE_KEY = ("dataset", "scene")
+FEW_SCENES = 10  # an interval over fewer test scenes than this is marked (module docstring)
+FEW_MARK = "†"
 _CHUNK_CELLS = 1 << 22  # resamples are drawn in blocks of at most this many (resample, scene) weights
 
 
@@ -71,9 +80,42 @@ class SceneInterval:
         return self.scenes < 2 or not (math.isfinite(self.lo) and math.isfinite(self.hi))
 
     @property
+    def few_scenes(self) -> bool:
+        """An interval over 2 to FEW_SCENES - 1 scenes: computed, but too few to trust (marked)."""
+        return not self.degenerate and self.scenes < FEW_SCENES
+
+    @property
     def excludes_zero(self) -> bool:
         """For a difference: the interval lies wholly on one side of 0 (the difference is not noise)."""
         return not self.degenerate and (self.lo > 0 or self.hi < 0)
+
+
+def few_mark(interval: SceneInterval | None) -> str:
+    """FEW_MARK (after a space) beside an interval over too few scenes, else nothing."""
+    return f" {FEW_MARK}" if interval is not None and interval.few_scenes else ""
+
+
+def few_scenes_note(intervals: Sequence[SceneInterval], mark: str = FEW_MARK) -> list[str]:
+    """The reports' footnote when an interval is marked (none otherwise)."""
+    few = [ci.scenes for ci in intervals if ci.few_scenes]
+    if not few:
+        return []
+    return [
+        f"{mark} from only {min(few)}{'' if min(few) == max(few) else f'-{max(few)}'} test scenes (fewer "
+        f"than {FEW_SCENES}): too few for a scene bootstrap to be trusted; the interval is likely too "
+        "narrow (more test scenes: a larger test fraction or more recordings)."
+    ]
+
+
+def few_scenes_warning(intervals: Sequence[SceneInterval]) -> str | None:
+    """eval's warning for the marked intervals (None when there is none)."""
+    few = [ci.scenes for ci in intervals if ci.few_scenes]
+    if not few:
+        return None
+    return (
+        f"{len(few)} L1 interval{'s rest' if len(few) > 1 else ' rests'} on fewer than {FEW_SCENES} test "
+        f"scenes (as few as {min(few)}), marked {FEW_MARK}: too few for a scene bootstrap to be trusted"
+    )
 
 
 def scene_sums(preds: pd.DataFrame, mask: np.ndarray | None = None) -> SceneSums:

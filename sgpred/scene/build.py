@@ -576,8 +576,9 @@ def _tensor(a: np.ndarray):
     return torch.from_numpy(np.array(a, copy=True))
 
 
-def index_rows(shard: GraphShard, split: str | None, shard_rel: str) -> pd.DataFrame:
-    """The index.parquet rows of one shard."""
+def index_rows(shard: GraphShard, split: str | None, shard_rel: str, location: str = "") -> pd.DataFrame:
+    """The index.parquet rows of one shard (``location``: the track table's, "" when none; eval --by
+    location reads it, sgpred.evaluation.locations)."""
     nodes = np.diff(shard.node_ptr.numpy())
     edges = np.diff(shard.edge_ptr.numpy())
     labelled = (
@@ -598,6 +599,7 @@ def index_rows(shard: GraphShard, split: str | None, shard_rel: str) -> pd.DataF
             "edges": edges.astype(np.int64),
             "labelled": labelled.astype(np.int64),
             "split": pd.Series([split] * g, dtype="string"),
+            "location": pd.Series([location] * g, dtype="string"),
         }
     )
 
@@ -621,7 +623,7 @@ def build_scene(job: SceneJob) -> SceneResult:
             lanes_dir.mkdir(parents=True, exist_ok=True)
             lanes.save(lanes_dir / f"{job.scene}.npz")
         rel = Path(job.shard).parent.name + "/" + Path(job.shard).name
-        result.index = index_rows(shard, job.split, rel)
+        result.index = index_rows(shard, job.split, rel, job.location)
         result.counts = counts
         result.notes = notes
     except SgpredError as exc:
@@ -713,7 +715,7 @@ def write_index(results: list[SceneResult], out_dir: Path) -> pd.DataFrame:
 def index_rows_empty() -> pd.DataFrame:
     cols = {"dataset": "string", "scene": "string", "frame": "int64", "timestamp_ms": "int64",
             "shard": "string", "graph": "int64", "nodes": "int64", "edges": "int64",
-            "labelled": "int64", "split": "string"}  # fmt: skip
+            "labelled": "int64", "split": "string", "location": "string"}  # fmt: skip
     return pd.DataFrame({c: pd.Series(dtype=t) for c, t in cols.items()})
 
 

@@ -18,7 +18,7 @@ format info, index.parquet, shards/<scene>.pt), so tests run without the graph b
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -181,8 +181,10 @@ def write_graphs_folder(
     *,
     splits: dict[str, str] | None = None,
     info: dict | None = None,
+    locations: Mapping[str, str] | None = None,
 ) -> Path:
-    """Write ``shards`` as a graphs folder (the build-graphs layout). ``splits``: scene -> official split."""
+    """Write ``shards`` as a graphs folder (the build-graphs layout). ``splits``: scene -> official split;
+    ``locations``: scene -> location (the index's column, as build-graphs writes it; none: no column)."""
     import pandas as pd
 
     from sgpred.workspace import Stage
@@ -207,6 +209,7 @@ def write_graphs_folder(
                     "labelled": lab[g],
                     "split": (splits or {}).get(s.scene),
                 }
+                | ({} if locations is None else {"location": locations.get(s.scene, "")})
             )
     stage = Stage(root, "build-graphs", {"synthetic": True}, inputs={"shards": str(len(shards))})
     with stage.writing() as run:
@@ -232,14 +235,16 @@ def make_graphs_folder(
     seed: int = 0,
     dataset: str = "synth",
     info: dict | None = None,
+    locations: Mapping[str, str] | None = None,
     **kw,
 ) -> Path:
-    """A graphs folder of ``scenes`` synthetic scenes (``scene00`` ...); ``info`` overrides the manifest's."""
+    """A graphs folder of ``scenes`` synthetic scenes (``scene00`` ...); ``info`` overrides the manifest's;
+    ``locations``: scene -> the index's location (none: no location column)."""
     shards = [
         make_shard(f"scene{k:02d}", frames, seed=seed * 1000 + k, dataset=dataset, **kw)
         for k in range(scenes)
     ]
-    return write_graphs_folder(root, shards, info=info)
+    return write_graphs_folder(root, shards, info=info, locations=locations)
 
 
 def shard_from_frames(frames: Sequence[dict], *, scene: str = "tiny", dataset: str = "synth") -> GraphShard:

@@ -1,0 +1,94 @@
+"""The values of the CLI's choice options, as enums: ``--help`` then shows them (``[single|recurrent]``),
+shell completion offers them and click refuses any other value in one line (exit 2).
+
+They repeat the library's tuples (``sgpred.models.MODEL_KINDS``, ``sgpred.training.config.DEVICES``, ...)
+because importing those modules would slow ``sgpred --help``; tests/cli/test_choices.py checks that each
+enum still equals its library tuple. A command passes ``choice_value(option)`` (the plain string) on.
+"""
+
+from __future__ import annotations
+
+from enum import Enum, StrEnum
+from typing import Any
+
+
+class ModelKind(StrEnum):
+    single = "single"
+    recurrent = "recurrent"
+
+
+class ConvKind(StrEnum):
+    nnconv = "nnconv"
+    gatv2 = "gatv2"
+    pyg_nnconv = "pyg-nnconv"
+
+
+class SampleOrder(StrEnum):
+    random = "random"
+    block = "block"
+
+
+class Target(StrEnum):
+    auto = "auto"
+    all = "all"
+    ego = "ego"
+    focal = "focal"
+    scored = "scored"
+
+
+class Device(StrEnum):
+    auto = "auto"
+    cpu = "cpu"
+    cuda = "cuda"
+
+
+class SplitBy(StrEnum):
+    scene = "scene"
+    time = "time"
+
+
+class EventLogKind(StrEnum):
+    tensorboard = "tensorboard"
+
+
+class EvalSplit(StrEnum):
+    auto = "auto"
+    train = "train"
+    val = "val"
+    test = "test"
+    all = "all"
+
+
+class Report(StrEnum):
+    table = "table"
+    markdown = "markdown"
+    csv = "csv"
+    json = "json"
+    horizons = "horizons"
+    lateral = "lateral"
+    ablation = "ablation"
+    ablation_markdown = "ablation-markdown"
+    ablation_csv = "ablation-csv"
+    ablation_json = "ablation-json"
+
+
+class Reference(StrEnum):
+    auto = "auto"
+    zero = "zero"
+    mean_train = "mean-train"
+
+
+class GroupBy(StrEnum):
+    type = "type"
+    location = "location"
+    scene = "scene"
+
+
+class ExportFormat(StrEnum):
+    graphml = "graphml"
+    json = "json"
+
+
+def choice_value(value: Any) -> Any:
+    """An enum option's plain string (None and other values as they are), for the library."""
+    return value.value if isinstance(value, Enum) else value
