@@ -102,6 +102,7 @@ class Manifest:
     duration_s: float = 0.0
     fingerprint: str = ""
     outputs: dict[str, dict[str, Any]] = field(default_factory=dict)  # empty: not recorded (sgpred 0.1)
+    warnings: list[str] = field(default_factory=list)  # the stage's warnings when it wrote the folder
 
     @classmethod
     def load(cls, folder: str | Path) -> Manifest | None:
@@ -124,6 +125,8 @@ class Manifest:
         data = asdict(self)
         if not self.outputs:
             del data["outputs"]  # a manifest without a record reads as before
+        if not self.warnings:
+            del data["warnings"]
         return data
 
 
@@ -313,11 +316,13 @@ def output_lock(out_dir: str | Path) -> Iterator[None]:
 
 @dataclass
 class StageRun:
-    """Handed to the body of a stage: write outputs under ``path``; fill ``counts`` and ``info``."""
+    """Handed to the body of a stage: write outputs under ``path``; fill ``counts``, ``info`` and the
+    ``warnings`` of the build (kept in the manifest, so that a skip can report them again)."""
 
     path: Path
     counts: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
 
 
 class Stage:
@@ -436,7 +441,13 @@ class Stage:
             duration_s=round(time.time() - start, 3),
             fingerprint=hashlib.sha256(_canonical(body).encode()).hexdigest()[:16],
             outputs=record_outputs(run.path),
+            warnings=[str(w) for w in run.warnings],
         )
+
+    @property
+    def built_warnings(self) -> tuple[str, ...]:
+        """The warnings recorded when the folder was written (a skip reports them again)."""
+        return tuple(self.manifest.warnings) if self.manifest is not None else ()
 
 
 def require_stage_output(folder: str | Path, stage: str | tuple[str, ...], hint: str) -> Manifest:

@@ -216,9 +216,13 @@ def summary(title: str, rows: Mapping[str, Any]) -> None:
     _summary_console().print(table)
 
 
-def skipped(stage: str, out_dir: Path) -> None:
+def skipped(stage: str, out_dir: Path, built_warnings: int = 0) -> None:
+    """The line of a skipped stage; ``built_warnings``: how many warnings its build had (shown again)."""
+    when_built = (
+        f"; {built_warnings} warning{'' if built_warnings == 1 else 's'} when built" if built_warnings else ""
+    )
     _summary_console().print(
-        f"{stage}: inputs and parameters unchanged, skipped ({out_dir}); use --force to rerun"
+        f"{stage}: inputs and parameters unchanged, skipped{when_built} ({out_dir}); use --force to rerun"
     )
 
 
@@ -319,7 +323,7 @@ def show_result(result: StageResult, title: str, rows: Mapping[str, Any] | None 
             if message not in session.shown:
                 warn(message)
         if result.skipped:
-            skipped(title, result.output)
+            skipped(title, result.output, int(result.info.get("warnings_when_built", 0) or 0))
         elif rows is not None:
             summary(title, rows)
     record_result(result)

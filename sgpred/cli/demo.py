@@ -25,6 +25,8 @@ Examples:
 
   sgpred -w /tmp/demo --seed 3 demo --epochs 40
 
+  sgpred demo --threads 1   (a busy machine: one thread per training)
+
   sgpred -w /tmp/demo eval --runs /tmp/demo/interaction/runs --report markdown
 """
 
@@ -43,9 +45,17 @@ WORKSPACES = ("interaction", "pandaset", "argoverse2")
 
 
 def pipeline(
-    ws: Path, *, seed: int, epochs: int, recordings: int, sequences: int, scenarios: int = 8
+    ws: Path,
+    *,
+    seed: int,
+    epochs: int,
+    recordings: int,
+    sequences: int,
+    scenarios: int = 8,
+    threads: int | None = None,
 ) -> list[tuple[str, list[str]]]:
-    """The stage command lines of the demo, as (title, argv) pairs, global options included."""
+    """The stage command lines of the demo, as (title, argv) pairs, global options included
+    (``threads``: each training's ``--threads``; None: train's default)."""
     inter, panda, av2 = (ws / name for name in WORKSPACES)
     steps: list[tuple[str, list[str]]] = []
 
@@ -73,7 +83,16 @@ def pipeline(
         stage(f"{label}: build-graphs", work, "build-graphs")
         stage(f"{label}: baselines", work, "baselines")
         for model in models:
-            stage(f"{label}: train {' '.join(model[1:])}", work, "train", *model, "--epochs", str(epochs))
+            extra = () if threads is None else ("--threads", str(threads))
+            stage(
+                f"{label}: train {' '.join(model[1:])}",
+                work,
+                "train",
+                *model,
+                "--epochs",
+                str(epochs),
+                *extra,
+            )
     return steps
 
 
@@ -83,6 +102,13 @@ def demo_command(
     recordings: int = typer.Option(6, "--recordings", min=3, help="INTERACTION-format recordings (scenes)."),
     sequences: int = typer.Option(10, "--sequences", min=3, help="PandaSet-format sequences (scenes)."),
     scenarios: int = typer.Option(8, "--scenarios", min=3, help="Argoverse 2-format scenarios (scenes)."),
+    threads: int | None = typer.Option(
+        None,
+        "--threads",
+        min=0,
+        help="CPU threads of each training, as train --threads (what train's busy-machine warning "
+        "suggests)  [default: train's]",
+    ),
 ) -> None:
     """Run the demo's stage commands in-process, showing each, then eval over all runs."""
     from sgpred.cli import invoke
@@ -93,7 +119,13 @@ def demo_command(
     st = state(ctx)
     ws = check_writable(st.ws.root, folder=True)  # a workspace that is a file: one line, before any stage
     steps = pipeline(
-        ws, seed=st.seed, epochs=epochs, recordings=recordings, sequences=sequences, scenarios=scenarios
+        ws,
+        seed=st.seed,
+        epochs=epochs,
+        recordings=recordings,
+        sequences=sequences,
+        scenarios=scenarios,
+        threads=threads,
     )
     for title, argv in steps:
         console.rule(f"[bold]{title}")

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from sgpred.cli.choices import ExportFormat, choice_value
+
 EPILOG = (
     "Examples:\n\n"
     "  sgpred export DR_USA_Roundabout_FT_000 120 --out ft.graphml\n\n"
@@ -32,10 +34,8 @@ GraphsOpt = Annotated[
     Path | None, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")
 ]
 FormatOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--format", metavar="graphml|json", help="File format (default: by --out's suffix, else graphml)."
-    ),
+    ExportFormat | None,
+    typer.Option("--format", help="File format (default: by --out's suffix, else graphml)."),
 ]
 OutOpt = Annotated[
     Path | None,
@@ -68,7 +68,9 @@ def export_command(
     st = state(ctx)
     if out is not None and str(out) == "-":
         reserve_stdout("--out -")  # standard output holds the graph alone (refused under --json)
-    result = api.export(scene, frame, workspace=st.ws, frames=frames, graphs=graphs, format=fmt, out=out)
+    result = api.export(
+        scene, frame, workspace=st.ws, frames=frames, graphs=graphs, format=choice_value(fmt), out=out
+    )
     record_result(result)  # for --json and -v
     if result.info["stdout"]:
         typer.echo(result.info["text"], nl=False)

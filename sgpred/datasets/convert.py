@@ -54,7 +54,8 @@ def run_convert(
     """Convert the raw files under ``root`` with ``adapter`` into ``out`` (default WORKSPACE/tracks).
 
     ``options``: the adapter's options dataclass, or a mapping of its fields (None: the defaults).
-    Skipped (status "skipped", no warnings) when the output's manifest has the same parameters and
+    Skipped (status "skipped", the warnings of the conversion that wrote it again, ``info``
+    ``warnings_when_built`` their number) when the output's manifest has the same parameters and
     input fingerprints, unless ``force``. Refuses (UsageError) an output folder that is not a stage
     output, and one converted from another dataset unless ``force``.
     """
@@ -74,14 +75,15 @@ def run_convert(
     stage = Stage(out_dir, STAGE, adapter.params(root, options), inputs=adapter.input_fingerprints(plan))
     check_output(stage)  # a file, a parent that is a file, no permission: one line before any work
     if not force and stage.up_to_date():
-        return _result(stage, "skipped", (), start)
+        return _result(stage, "skipped", stage.built_warnings, start)
     with stage.writing() as run:
         results = convert_units(adapter, plan, options, run.path, workers, progress)
         write_scenes_table(scene_rows(adapter, results), run.path)
         summary = adapter.summarize(plan, options, results)
         run.counts.update(summary.counts)
         run.info.update({**summary.info, "sources": [str(p) for p in plan.sources]})
-    return _result(stage, "done", (*plan.warnings, *summary.warnings), start)
+        run.warnings = [*plan.warnings, *summary.warnings]
+    return _result(stage, "done", tuple(run.warnings), start)
 
 
 def _with_cache(options: Any, workspace: str | Path | Workspace | None) -> Any:
@@ -112,5 +114,5 @@ def _result(stage: Stage, status: Status, warnings: tuple[str, ...], start: floa
         counts=manifest.counts,
         warnings=warnings,
         elapsed_s=time.perf_counter() - start,
-        info=manifest.info,
+        info=manifest.info | ({"warnings_when_built": len(warnings)} if status == "skipped" else {}),
     )

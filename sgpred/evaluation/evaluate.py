@@ -484,7 +484,7 @@ def _model_result(
     if unfinished_epochs(path, config) is not None:  # included with include_unfinished: marked
         name = f"{name[:-1]}, unfinished)" if name.endswith(")") else f"{name} (unfinished)"
     return RunResult(
-        path.name, name, "model", preds, seconds, wall_seconds=wall, cached=cached, config=config
+        path.name, name, "model", preds, seconds, wall_seconds=wall, cached=cached, config=config, folder=path
     )
 
 

@@ -27,6 +27,7 @@ import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -84,6 +85,7 @@ class RunResult:
     config: dict[str, Any] = field(default_factory=dict)  # model: its config.json (groups seed siblings)
     trained_on: str = ""  # eval on other data (sgpred.evaluation.other_data): the data that trained it
     tested_on: str = ""  # ... and the data it is scored on ("" on a run's own graphs)
+    folder: Path | None = None  # model: its run folder (eval logs its test metrics there, --log tensorboard)
 
     @property
     def graphs(self) -> int:

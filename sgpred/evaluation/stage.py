@@ -248,6 +248,25 @@ def _eval_counts(ev: Evaluation) -> dict[str, Any]:
     }
 
 
+def _log_to_tensorboard(ev: Evaluation, rows: Sequence[Any]) -> None:
+    """The test metrics of each run trained with ``--log tensorboard`` into its TensorBoard log (its
+    "all" row on its own graphs; sgpred.training.run_folder.log_test_metrics)."""
+    from sgpred.evaluation.metrics import ALL
+    from sgpred.evaluation.report import per_seed_rows
+    from sgpred.training.run_folder import log_test_metrics
+
+    own = {(r.run, r.dataset): r for r in per_seed_rows(rows) if r.group == ALL and not r.tested_on}
+    for result in ev.models:
+        row = next((r for (run, _), r in own.items() if run == result.run), None)
+        if row is None or result.folder is None:
+            continue
+        metrics = {"l1": row.l1, "mse": row.mse, "fde3": row.fde3}
+        metrics |= (
+            {"l1_improvement_pct": row.l1_improvement_pct} if row.l1_improvement_pct is not None else {}
+        )
+        log_test_metrics(result.folder, result.config, ev.split, metrics)
+
+
 def run_eval(
     ws: Workspace,
     options: EvalOptions,
@@ -303,6 +322,7 @@ def run_eval(
         bootstrap=options.bootstrap,
         level=options.ci,
     )
+    _log_to_tensorboard(ev, rows)
     few = interval_warning(rows)  # intervals over too few test scenes: marked in the report, and said here
     ev.notes += [few] if few else []
     gps = ev.graphs_per_second()

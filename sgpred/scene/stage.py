@@ -108,13 +108,16 @@ def run_build_graphs(
     check_output(stage)
     if not force and stage.up_to_date():
         counts = stage.manifest.counts if stage.manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info={"input": str(in_dir.resolve())})
+        built = stage.built_warnings  # the build's warnings, again (and how many, for the summary)
+        skip_info = {"input": str(in_dir.resolve()), "warnings_when_built": len(built)}
+        return StageResult(STAGE, "skipped", out_dir, counts=counts, warnings=built, info=skip_info)
 
     start = time.perf_counter()
     with stage.writing() as run:
         results = build_all_scenes(in_dir, run.path, ws.lanes_cache, params, workers, progress)
         write_index(results, run.path)
         tot = totals(results)
+        run.warnings = list(build_warnings(results, tot))
         run.counts.update(tot)
         run.info.update(manifest_info(params, results))
         run.info["input"] = str(in_dir.resolve())
@@ -128,7 +131,7 @@ def run_build_graphs(
         "done",
         out_dir,
         counts=tot,
-        warnings=build_warnings(results, tot),
+        warnings=tuple(run.warnings),
         elapsed_s=elapsed,
         info=info,
     )

@@ -51,6 +51,7 @@ from sgpred.training.run_folder import (
     RunStart,
     check_event_log,
     check_existing,
+    final_metrics,
     finished_summary,
     plot_loss,
     recorded_threads,
@@ -723,6 +724,18 @@ def _checkpoint(run: Training, improved: bool) -> None:
         plot_loss(run.run_dir, state.history, run.run_dir.name)
 
 
+def _log_hparams(run: Training, summary: dict[str, Any]) -> None:
+    """``--log tensorboard``: the run's config as hparams with its final metrics (eval adds the test
+    metrics later, sgpred.training.run_folder.log_test_metrics)."""
+    if run.cfg.log is None:
+        return
+    log = EventLog(run.run_dir, run.cfg.log, first_epoch=run.state.epoch + 1)
+    try:
+        log.hparams(run.resolved["train"], final_metrics(summary))
+    finally:
+        log.close()
+
+
 def _finish(run: Training) -> dict[str, Any]:
     """The final summary, metrics, loss plot and manifest of a finished run."""
     state = run.state
@@ -746,5 +759,6 @@ def _finish(run: Training) -> dict[str, Any]:
     if run.writes:
         write_metrics(run.run_dir, state.history, summary)
         plot_loss(run.run_dir, state.history, run.run_dir.name)
+        _log_hparams(run, summary)
         write_manifest(run.run_dir, run.resolved, summary)
     return summary

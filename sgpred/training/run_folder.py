@@ -10,7 +10,10 @@
     metrics.json    the same rows plus a summary (best epoch, finished, stop reason)
     loss.png        train and validation L1 per epoch
     manifest.json   written when the run finishes (stage "train")
-    events.out.tfevents.*   with ``--log tensorboard``: the metrics rows as TensorBoard scalars
+    events.out.tfevents.*   with ``--log tensorboard``: the metrics rows as TensorBoard scalars;
+                    hparams/ once finished: the run's hparams (its config) with its final metrics
+    eval/           with ``--log tensorboard``, written by ``sgpred eval``: the test metrics as
+                    scalars (at the best epoch), eval/hparams/ the hparams with them (HParams tab)
 
 A run is identified by config.json's ``identity`` (sgpred.training.config.identity: what it learns, the
 graphs and the split), not by a workspace ``Stage`` manifest: an unfinished run must stay in place to
@@ -19,8 +22,11 @@ be resumed, so it is written file by file (each atomically) rather than renamed 
 
 from __future__ import annotations
 
+import json
+import math
 import shutil
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
@@ -199,9 +205,68 @@ class EventLog:
         self.writer.add_scalar("time_s", row["time_s"], global_step=row["epoch"])
         self.writer.flush()
 
+    def hparams(self, config: Mapping[str, Any], metrics: Mapping[str, float]) -> None:
+        """The run's hyperparameters (its train config) beside its final ``metrics`` (HParams tab)."""
+        if self.writer is None:
+            return
+        values = {f"hparam/{k}": float(v) for k, v in metrics.items() if _finite(v)}
+        self.writer.add_hparams(hparam_values(config), values, run_name="hparams")  # a sub-run, as torch does
+        self.writer.flush()
+
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+
+
+def _finite(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def hparam_values(config: Mapping[str, Any]) -> dict[str, bool | int | float | str]:
+    """A train config as TensorBoard hparams: numbers, strings and bools as they are, the rest
+    (None, lists) as text."""
+    out: dict[str, bool | int | float | str] = {}
+    for key, value in sorted(config.items()):
+        plain = isinstance(value, bool | int | float | str) and not (
+            isinstance(value, float) and not math.isfinite(value)
+        )
+        out[key] = value if plain else json.dumps(value, default=str)
+    return out
+
+
+def final_metrics(summary: Mapping[str, Any]) -> dict[str, float]:
+    """What a finished run's hparams are shown with: best validation L1, its epoch, the epochs run, the
+    training time."""
+    keys = {"best_val_l1": "best_val_l1", "best_epoch": "best_epoch", "epochs_run": "epochs_run",
+            "train_time_s": "train_time_s"}  # fmt: skip
+    return {name: float(summary[key]) for name, key in keys.items() if _finite(summary.get(key))}
+
+
+def log_test_metrics(
+    run_dir: Path, config: Mapping[str, Any], split: str, metrics: Mapping[str, float]
+) -> Path | None:
+    """eval's figures of a run trained with ``--log tensorboard`` (None otherwise, and when the package
+    is missing): ``<split>/<metric>`` scalars at the run's best epoch and the hparams with them and the
+    final ones, in ``run_dir/eval`` (another TensorBoard run beside the training's)."""
+    train = config.get("train") or {}
+    if train.get("log") != "tensorboard":
+        return None
+    try:
+        check_event_log("tensorboard")
+    except OptionError:
+        return None
+    summary = run_summary(run_dir)
+    step = int(summary.get("best_epoch") or 0)
+    log = EventLog(run_dir / "eval", "tensorboard", first_epoch=step)
+    try:
+        assert log.writer is not None
+        for key, value in metrics.items():
+            if _finite(value):
+                log.writer.add_scalar(f"{split}/{key}", float(value), global_step=step)
+        log.hparams(train, {**final_metrics(summary), **{f"{split}_{k}": v for k, v in metrics.items()}})
+    finally:
+        log.close()
+    return run_dir / "eval"
 
 
 def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
