@@ -239,3 +239,55 @@ def test_eval_warns_of_intervals_over_few_scenes(workspace: Path, sgpred_cli):
     assert 2 <= test_scenes < FEW_SCENES  # 15% of 20 scenes
     assert any(f"fewer than {FEW_SCENES} test scenes" in w for w in result["warnings"]), result["warnings"]
     assert FEW_MARK in result["info"]["table"]
+
+
+def test_the_lateral_report_has_rows_per_location(monkeypatch):
+    """lateral_rows per group: each group's metrics are those of its nodes alone (the futures come from
+    graphs built with --lateral; here made up, one recorded step per 100 ms)."""
+    from sgpred.evaluation import targets
+
+    model = _results()[0]
+    n = len(model.preds)
+    rng = np.random.default_rng(1)
+    fut = targets.Futures(
+        speed=rng.uniform(0, 10, n), future=rng.normal(0, 1, (n, 10, 2)), future_mask=np.ones((n, 10), bool),
+        labels={"label:a_lon@1s": rng.normal(0, 1, n), "label:a_lat@1s": rng.normal(0, 1, n)}, period_ms=100.0,
+    )  # fmt: skip
+    monkeypatch.setattr(targets, "_graphs_of", lambda r, graphs: ("graphs", 100.0))
+    monkeypatch.setattr(targets.FutureTables, "align", lambda self, graphs, preds, period: fut)
+    plain = targets.lateral_rows([model], boot=targets.Resampling(0))
+    grouped = targets.lateral_rows([model], boot=targets.Resampling(0), by=("location",))
+    assert [row[1] for row in grouped] == [
+        "all",
+        "all",
+        "location:DR_A",
+        "location:DR_A",
+        "location:DR_B",
+        "location:DR_B",
+    ]
+    assert [row[:1] + row[2:] for row in grouped[:2]] == plain  # "all": the rows without --by
+    in_a = model.preds["scene"].str.startswith("DR_A").to_numpy()
+    lon = model.preds["pred"].to_numpy()
+    alone = targets.lateral_metrics(model.preds[in_a].reset_index(drop=True), targets.Futures(
+        fut.speed[in_a], fut.future[in_a], fut.future_mask[in_a], {k: v[in_a] for k, v in fut.labels.items()}, 100.0,
+    ), 1.0, lon[in_a], np.zeros(in_a.sum()))  # fmt: skip
+    assert grouped[2][3] == f"{alone['l1_lon']:.3f}" and grouped[2][-2] == str(int(in_a.sum()))
+    text = targets.format_lateral(results=[model], by=("location",), bootstrap=50)
+    assert "| Model | Group | h (s) |" in text and f"{FEW_MARK} from only 4 test scenes" in text
+
+
+def test_seed_siblings_by_location_average_their_seeds_per_location():
+    def seed_run(k: int) -> RunResult:
+        config = {"train": {"model": "single", "seq": 1, "seed": k, "name": f"single-seed{k}"}, "graphs": {}}
+        return RunResult(
+            f"single-seed{k}", "Single Step", "model", _preds(0.3 + 0.1 * k, k), refs=REFS, config=config
+        )
+
+    runs = [seed_run(0), seed_run(1)]
+    rows = build_rows(runs, by=["location"], bootstrap=50)
+    located = {r.group: r for r in rows}
+    assert set(located) == {"all", "location:DR_A", "location:DR_B"}
+    row = located["location:DR_B"]
+    assert row.seeds == (0, 1)
+    singles = [build_rows([r], by=["location"])[2].l1 for r in runs]
+    assert row.l1 == pytest.approx(np.mean(singles))
