@@ -61,7 +61,7 @@ class Family:
     dataset: str
     tested_on: str = ""
     variants: list[Variant] = field(default_factory=list)
-    group: str = "all"  # eval --by: the nodes of one type, location or scene (report.group_masks)
+    group: str = "all"  # eval --by: the nodes of one type, location or scene (report.group_labels)
 
     @property
     def title(self) -> str:

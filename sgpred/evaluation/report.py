@@ -160,36 +160,49 @@ def group_by(by: bool | Sequence[str]) -> tuple[str, ...]:
     return tuple(b for b in GROUP_BY if b in by)
 
 
-def _values_masks(prefix: str, values: np.ndarray) -> dict[str, np.ndarray]:
-    return {prefix + str(v): values == v for v in np.unique(values)}
-
-
-def group_masks(part: pd.DataFrame, by: bool | Sequence[str]) -> dict[str, np.ndarray | None]:
-    """The report's groups of one dataset's prediction rows -> their (N,) masks (None: every row):
-    ``all``; with ``by`` type, each agent type and ego / others; location, each location
-    (sgpred.evaluation.locations); scene, each scene. In report order."""
+def group_labels(part: pd.DataFrame, by: bool | Sequence[str]) -> list[np.ndarray]:
+    """Each grouping that ``by`` asks for, as the (N,) group name of every prediction row of ``part``:
+    with type, the agent type (``type:car``) and ego / others; location, the location
+    (``location:DR_USA_Roundabout_FT``, sgpred.evaluation.locations); scene, the scene (``scene:<id>``).
+    Labels rather than masks: a report by scene of 25,000 scenarios costs one pass, not one per scene."""
     names = group_by(by)
-    masks: dict[str, np.ndarray | None] = {ALL: None}
+    out = []
     if "type" in names:
-        masks.update(_values_masks(TYPE_PREFIX, part["agent_type"].to_numpy().astype(str)))
-        ego = part["is_ego"].to_numpy().astype(bool)
-        masks.update({group: m for group, m in ((EGO, ego), (OTHERS, ~ego)) if m.any()})
+        out.append(np.char.add(TYPE_PREFIX, part["agent_type"].to_numpy().astype(str)))
+        out.append(np.where(part["is_ego"].to_numpy().astype(bool), EGO, OTHERS))
     if "location" in names:
-        masks.update(_values_masks(LOCATION_PREFIX, locations_of(part).to_numpy().astype(str)))
+        out.append(np.char.add(LOCATION_PREFIX, locations_of(part).to_numpy().astype(str)))
     if "scene" in names:
-        masks.update(_values_masks(SCENE_PREFIX, part["scene"].to_numpy().astype(str)))
-    return masks
+        out.append(np.char.add(SCENE_PREFIX, part["scene"].to_numpy().astype(str)))
+    return out
+
+
+def group_indices(part: pd.DataFrame, by: bool | Sequence[str]) -> dict[str, np.ndarray | None]:
+    """The report's groups of one dataset's prediction rows -> their row positions (None: every row):
+    ``all``, then the groups of ``group_labels`` (each grouping's names sorted). In report order."""
+    out: dict[str, np.ndarray | None] = {ALL: None}
+    for labels in group_labels(part, by):
+        out.update({str(k): v for k, v in pd.Series(np.arange(len(labels))).groupby(labels).indices.items()})
+    return out
 
 
 def metrics_by_group(preds: pd.DataFrame, by: bool | Sequence[str]) -> dict[tuple[str, str], Metrics]:
-    """(dataset, group) -> Metrics; the groups of ``group_masks`` (``by`` True: by type, as before)."""
+    """(dataset, group) -> Metrics; the groups of ``group_indices`` (``by`` True: by type, as before)."""
     out: dict[tuple[str, str], Metrics] = {}
     for dataset, part in preds.groupby("dataset", sort=True):
         err = part["pred"].to_numpy(np.float64) - part["label"].to_numpy(np.float64)
-        for group, mask in group_masks(part, by).items():
-            e = err if mask is None else err[mask]
-            sums = Sums(int(e.size), float(np.abs(e).sum()), float(np.square(e).sum()))
-            out[(str(dataset), group)] = sums.metrics()
+        out[(str(dataset), ALL)] = Sums(
+            int(err.size), float(np.abs(err).sum()), float(np.square(err).sum())
+        ).metrics()
+        for labels in group_labels(part, by):
+            names, codes = np.unique(labels, return_inverse=True)
+            count = np.bincount(codes, minlength=len(names))
+            abs_sum = np.bincount(codes, weights=np.abs(err), minlength=len(names))
+            sq_sum = np.bincount(codes, weights=np.square(err), minlength=len(names))
+            for k, name in enumerate(names):
+                out[(str(dataset), str(name))] = Sums(
+                    int(count[k]), float(abs_sum[k]), float(sq_sum[k])
+                ).metrics()
     return out
 
 
@@ -197,8 +210,10 @@ def scene_sums_by_group(preds: pd.DataFrame, by: bool | Sequence[str]) -> dict[t
     """(dataset, group) -> the group's per-scene sums: the groups of ``metrics_by_group``."""
     out: dict[tuple[str, str], SceneSums] = {}
     for dataset, part in preds.groupby("dataset", sort=True):
-        for group, sums in grouped_scene_sums(part, group_masks(part, by)).items():
-            out[(str(dataset), group)] = sums
+        out[(str(dataset), ALL)] = grouped_scene_sums(part, {ALL: None})[ALL]
+        for labels in group_labels(part, by):
+            for group, sums in grouped_scene_sums(part, labels=labels).items():
+                out[(str(dataset), group)] = sums
     return out
 
 

@@ -123,21 +123,20 @@ def _interval(tables: Sequence[pd.DataFrame], boot: Resampling) -> list[str]:
 def grouped_tables(
     tables: Sequence[pd.DataFrame], by: Sequence[str]
 ) -> list[tuple[str, list[pd.DataFrame], list[np.ndarray | None]]]:
-    """(group, the tables' rows of it, their masks) for "all" and, with eval's ``by``, each type,
-    location or scene (``report.group_masks``) that one of the seeds' ``tables`` holds."""
-    from sgpred.evaluation.report import group_masks
+    """(group, the tables' rows of it, their row positions; None: all) for "all" and, with eval's
+    ``by``, each type, location or scene (``report.group_indices``) that one of the seeds' ``tables``
+    holds."""
+    from sgpred.evaluation.report import group_indices
 
     if not by:
         return [("all", list(tables), [None] * len(tables))]
-    per_table = [group_masks(df, by) for df in tables]
-    names = list(dict.fromkeys(g for masks in per_table for g in masks))
+    per_table = [group_indices(df, by) for df in tables]
+    names = list(dict.fromkeys(g for rows in per_table for g in rows))
     out = []
+    none: np.ndarray = np.zeros(0, np.int64)
     for g in names:
-        masks: list[np.ndarray | None] = [
-            None if g == "all" else m.get(g, np.zeros(len(df), bool))
-            for df, m in zip(tables, per_table, strict=True)
-        ]
-        out.append((g, [df if m is None else df[m] for df, m in zip(tables, masks, strict=True)], masks))
+        at: list[np.ndarray | None] = [None if g == "all" else rows.get(g, none) for rows in per_table]
+        out.append((g, [df if i is None else df.iloc[i] for df, i in zip(tables, at, strict=True)], at))
     return out
 
 
@@ -337,12 +336,13 @@ def lateral_metrics(
     rows: np.ndarray | None = None,
 ) -> dict:
     """L1 / MSE per component, ADE / FDE from the integration and the formula's FDE over horizon h, on
-    the rows with both component labels and every step to h recorded (of ``rows``, a mask, when given:
-    one group of eval --by)."""
+    the rows with both component labels and every step to h recorded (of ``rows``, positions, when
+    given: one group of eval --by)."""
     steps = int(round(h * 1000.0 / fut.period_ms))
     y_lon, y_lat = fut.labels[f"label:a_lon@{h:g}s"], fut.labels[f"label:a_lat@{h:g}s"]
     ok = np.isfinite(y_lon) & np.isfinite(y_lat) & fut.future_mask[:, :steps].all(axis=1)
-    ok = ok if rows is None else ok & rows
+    if rows is not None:
+        ok &= np.isin(np.arange(len(ok)), rows)
     taus = np.arange(1, steps + 1) * fut.period_ms / 1000.0
     disp = integrate_displacement(fut.speed[ok], lon[ok], lat[ok], taus)
     ade, fde = displacement_errors(disp, fut.future[ok, :steps])

@@ -124,23 +124,49 @@ def scene_sums(preds: pd.DataFrame, mask: np.ndarray | None = None) -> SceneSums
     return grouped_scene_sums(preds, {"": mask})[""]
 
 
-def grouped_scene_sums(preds: pd.DataFrame, masks: Mapping[str, np.ndarray | None]) -> dict[str, SceneSums]:
-    """``scene_sums`` of several node groups of one table (group -> (N,) bool mask, None: every node),
-    with the scenes found once: a report's groups (all, per type, ego / others) cost one pass."""
+def grouped_scene_sums(
+    preds: pd.DataFrame,
+    masks: Mapping[str, np.ndarray | None] | None = None,
+    *,
+    labels: np.ndarray | None = None,
+) -> dict[str, SceneSums]:
+    """``scene_sums`` of several node groups of one table, with the scenes found once: ``masks`` (group ->
+    (N,) bool, None: every node; a report's few groups), or ``labels`` (N,) the group of each node (one
+    pass however many groups: a report by scene). Groups in mask order, labels sorted."""
     if len(preds) == 0:
-        return {g: SceneSums((), np.zeros(0), np.zeros(0)) for g in masks}
+        return {g: SceneSums((), np.zeros(0), np.zeros(0)) for g in (masks or {})}
     err = np.abs(preds["pred"].to_numpy(np.float64) - preds["label"].to_numpy(np.float64))
     (d_codes, datasets), (s_codes, scenes) = (pd.factorize(preds[c], sort=True) for c in SCENE_KEY)
     pairs, codes = np.unique(d_codes.astype(np.int64) * len(scenes) + s_codes, return_inverse=True)
-    keys = [(str(datasets[p // len(scenes)]), str(scenes[p % len(scenes)])) for p in pairs]
+    names = [np.asarray(u, dtype=object).astype(str).tolist() for u in (datasets, scenes)]  # fast to index
+    keys = [(names[0][p // len(scenes)], names[1][p % len(scenes)]) for p in pairs.tolist()]
+    if labels is not None:
+        return _labelled_scene_sums(labels, codes, err, keys)
     out = {}
-    for group, mask in masks.items():
+    for group, mask in (masks or {}).items():
         c, e = (codes, err) if mask is None else (codes[mask], err[mask])
         count = np.bincount(c, minlength=len(pairs)).astype(np.float64)
         abs_sum = np.bincount(c, weights=e, minlength=len(pairs))
         present = np.flatnonzero(count)
         out[group] = SceneSums(tuple(keys[i] for i in present), abs_sum[present], count[present])
     return out
+
+
+def _labelled_scene_sums(
+    labels: np.ndarray, codes: np.ndarray, err: np.ndarray, keys: Sequence[tuple[str, str]]
+) -> dict[str, SceneSums]:
+    """Per group of ``labels`` (N,): its scenes' sums, from one sparse (group, scene) count."""
+    names, groups = np.unique(labels, return_inverse=True)
+    cells, at = np.unique(groups.astype(np.int64) * len(keys) + codes, return_inverse=True)  # sorted
+    count: np.ndarray = np.bincount(at).astype(np.float64)
+    abs_sum: np.ndarray = np.bincount(at, weights=err)
+    group_of: np.ndarray = cells // len(keys)
+    scene_of: np.ndarray = cells % len(keys)
+    bounds = np.asarray(np.searchsorted(group_of, np.arange(len(names) + 1)))
+    return {
+        str(name): SceneSums(tuple(keys[i] for i in scene_of[lo:hi]), abs_sum[lo:hi], count[lo:hi])
+        for name, lo, hi in zip(names, bounds[:-1].tolist(), bounds[1:].tolist(), strict=True)
+    }
 
 
 def _check(n: int, level: float) -> None:
