@@ -187,6 +187,8 @@ def test_a_skip_reports_the_warnings_of_the_build_again(sgpred_cli, synth_tracks
     assert code == 0, err
     built = json.loads(out)
     assert built["status"] == "done" and built["warnings"], built
+    index = pd.read_parquet(ws / "graphs" / "index.parquet")  # and the index names each graph's location
+    assert set(index["location"]) == set(scenes["location"]) == {"SYN_Merge_Crossing"}
     code, out, err = sgpred_cli("-w", ws, "--json", "build-graphs", "--allow-missing-maps")
     again = json.loads(out)
     assert again["status"] == "skipped" and again["warnings"] == built["warnings"]
