@@ -248,23 +248,24 @@ def _eval_counts(ev: Evaluation) -> dict[str, Any]:
     }
 
 
-def _log_to_tensorboard(ev: Evaluation, rows: Sequence[Any]) -> None:
+def _log_to_tensorboard(ev: Evaluation, rows: Sequence[Any], split: str) -> None:
     """The test metrics of each run trained with ``--log tensorboard`` into its TensorBoard log (its
     "all" row on its own graphs; sgpred.training.run_folder.log_test_metrics)."""
+    from sgpred.evaluation.evaluate import own_split
     from sgpred.evaluation.metrics import ALL
     from sgpred.evaluation.report import per_seed_rows
     from sgpred.training.run_folder import log_test_metrics
 
-    own = {(r.run, r.dataset): r for r in per_seed_rows(rows) if r.group == ALL and not r.tested_on}
+    own = {r.run: r for r in per_seed_rows(rows) if r.group == ALL and not r.tested_on and not r.peeks}
     for result in ev.models:
-        row = next((r for (run, _), r in own.items() if run == result.run), None)
+        row = own.get(result.run)
         if row is None or result.folder is None:
             continue
         metrics = {"l1": row.l1, "mse": row.mse, "fde3": row.fde3}
         metrics |= (
             {"l1_improvement_pct": row.l1_improvement_pct} if row.l1_improvement_pct is not None else {}
         )
-        log_test_metrics(result.folder, result.config, ev.split, metrics)
+        log_test_metrics(result.folder, result.config, own_split(split), metrics)
 
 
 def run_eval(
@@ -322,7 +323,7 @@ def run_eval(
         bootstrap=options.bootstrap,
         level=options.ci,
     )
-    _log_to_tensorboard(ev, rows)
+    _log_to_tensorboard(ev, rows, options.split)
     few = interval_warning(rows)  # intervals over too few test scenes: marked in the report, and said here
     ev.notes += [few] if few else []
     gps = ev.graphs_per_second()
