@@ -139,7 +139,9 @@ class GraphShard:
             ) from exc
         if not isinstance(data, dict):
             raise SchemaError(f"not a sgpred shard (expected a dict of tensors); {REBUILD}", path=path)
-        return cls.from_dict(data, source=path)
+        shard = cls.from_dict(data, source=path)
+        vars(shard)["_source"] = Path(path)  # for the repr only: not a field, so never saved
+        return shard
 
     def node_slice(self, g: int) -> slice:
         return slice(int(self.node_ptr[g]), int(self.node_ptr[g + 1]))
@@ -148,22 +150,38 @@ class GraphShard:
         return slice(int(self.edge_ptr[g]), int(self.edge_ptr[g + 1]))
 
     def graph(self, g: int):
-        """Graph g as a torch_geometric ``Data`` (x, edge_index, edge_attr, y, y_mask, track, ...)."""
-        from torch_geometric.data import Data
+        """Graph g as a torch_geometric ``Data``: the model's ``x``, ``edge_index``, ``edge_attr``,
+        ``y`` and ``y_mask``; per node ``track`` (index into ``track_ids``), ``track_id`` (the ids
+        themselves, a list of str), ``agent_type`` (AGENT_TYPES code), ``is_ego``, ``pos`` (m),
+        ``speed`` (m/s), ``heading`` (rad), ``target_role``; per edge ``edge_type`` (int64 index of
+        EDGE_TYPES: 0 lon, 1 lat, 2 int); per graph ``dataset``, ``scene`` (str) and ``frame`` (int).
 
+        The per-node tensors are what ``torch_geometric.utils.to_networkx(data, node_attrs=[...])``
+        reads, so the graph goes to networkx with its speeds and headings; ``sgpred.export`` makes
+        the richer MultiDiGraph (one typed edge per relation)."""
         ns, es = self.node_slice(g), self.edge_slice(g)
-        return Data(
-            x=self.x[ns],
-            edge_index=self.edge_index[:, es],
-            edge_attr=self.edge_attr[es],
-            y=self.y[ns],
-            y_mask=self.y_mask[ns],
-            track=self.track[ns],
-            agent_type=self.agent_type[ns],
-            is_ego=self.is_ego[ns],
-            pos=self.pos[ns],
-            target_role=self.roles()[ns],
-            frame=int(self.frame[g]),
+        nodes = {name: getattr(self, name)[ns] for name in GRAPH_NODE_FIELDS}
+        return graph_data(
+            nodes | {"target_role": self.roles()[ns]},
+            self.edge_index[:, es],
+            self.edge_attr[es],
+            edge_features=self.edge_features,
+            track_ids=self.track_ids,
+            place=(self.dataset, self.scene, int(self.frame[g])),
+        )
+
+    def edge_types(self, edges: slice | None = None) -> torch.Tensor:
+        """(M,) int64 relation type of each edge (of ``edges``), an index of EDGE_TYPES: the type
+        column of ``edge_attr`` that is set (one per edge; build-graphs writes one edge per relation)."""
+        return edge_type_codes(self.edge_attr if edges is None else self.edge_attr[edges], self.edge_features)
+
+    def __repr__(self) -> str:
+        """Short: the scene and its sizes, not every tensor."""
+        source = vars(self).get("_source")
+        where = "" if source is None else f", path={str(source)!r}"
+        return (
+            f"GraphShard(dataset={self.dataset!r}, scene={self.scene!r}, graphs={self.num_graphs}, "
+            f"nodes={int(self.node_ptr[-1])}, edges={int(self.edge_ptr[-1])}{where})"
         )
 
     def roles(self) -> torch.Tensor:
@@ -173,6 +191,44 @@ class GraphShard:
         if self.target_role is not None:
             return self.target_role
         return torch.zeros(len(self.y), dtype=torch.int8)
+
+
+GRAPH_NODE_FIELDS = ("x", "y", "y_mask", "track", "agent_type", "is_ego", "pos", "speed", "heading")
+
+
+def graph_data(
+    nodes: dict[str, torch.Tensor],
+    edge_index: torch.Tensor,
+    edge_attr: torch.Tensor,
+    *,
+    edge_features: list[str],
+    track_ids: list[str],
+    place: tuple[str, str, int],
+    **extra: Any,
+) -> Any:
+    """One graph as a torch_geometric ``Data`` (see ``GraphShard.graph``): the per-node tensors
+    ``nodes`` (``track`` indexing ``track_ids``), the edges, and ``place`` = (dataset, scene, frame);
+    adds ``track_id`` and ``edge_type``. ``extra``: further attributes (the training data's ``target``)."""
+    from torch_geometric.data import Data
+
+    dataset, scene, frame = place
+    return Data(
+        edge_index=edge_index,
+        edge_attr=edge_attr,
+        **nodes,
+        track_id=[track_ids[t] for t in nodes["track"].tolist()],
+        edge_type=edge_type_codes(edge_attr, edge_features),
+        dataset=dataset,
+        scene=scene,
+        frame=frame,
+        **extra,
+    )
+
+
+def edge_type_codes(edge_attr: torch.Tensor, edge_features: list[str]) -> torch.Tensor:
+    """(M,) int64 relation type of each row of ``edge_attr`` (columns ``edge_features``), an index of
+    EDGE_TYPES: the type column that is set (build-graphs writes one edge per relation)."""
+    return edge_attr[:, [edge_features.index(t) for t in EDGE_TYPES]].argmax(dim=1)
 
 
 REBUILD = "rebuild with `sgpred build-graphs --force`"
