@@ -59,6 +59,13 @@ class EvalSplit(StrEnum):
     all = "all"
 
 
+class PredictSplit(StrEnum):
+    train = "train"
+    val = "val"
+    test = "test"
+    all = "all"
+
+
 class Report(StrEnum):
     table = "table"
     markdown = "markdown"

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from sgpred.cli.choices import Device, PredictSplit, choice_value
+
 HELP = """Write a trained run's predictions: one row per predicted node of the split.
 
 Examples:
@@ -38,8 +40,8 @@ GraphsOpt = Annotated[
     ),
 ]
 RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-SplitOpt = Annotated[str, typer.Option("--split", help="train | val | test | all")]
-DeviceOpt = Annotated[str, typer.Option("--device", help="auto (CUDA when available) | cpu | cuda")]
+SplitOpt = Annotated[PredictSplit, typer.Option("--split", help="all: every scene (other data)")]
+DeviceOpt = Annotated[Device, typer.Option("--device", help="auto: CUDA when available")]
 UnfinishedOpt = Annotated[
     bool, typer.Option("--include-unfinished", help="Also an interrupted run (its best.pt so far).")
 ]
@@ -55,14 +57,15 @@ def predict_command(
     out: OutOpt = None,
     graphs: GraphsOpt = None,
     runs: RunsOpt = None,
-    split: SplitOpt = "test",
-    device: DeviceOpt = "auto",
+    split: SplitOpt = PredictSplit.test,
+    device: DeviceOpt = Device.auto,
     include_unfinished: UnfinishedOpt = False,
 ) -> None:
     from sgpred import api
     from sgpred.cli._common import record_result, reserve_stdout, show_result, state, warn
 
     st = state(ctx)
+    split, device = choice_value(split), choice_value(device)
     to_stdout = out is not None and str(out) == "-"
     if to_stdout:
         reserve_stdout("--out -")  # the CSV alone on stdout; refused beside --json

@@ -54,6 +54,7 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
     """(command, flag) -> the values the library accepts there."""
     from sgpred.evaluation.evaluate import EVAL_SPLITS
     from sgpred.evaluation.metrics import GROUP_BY
+    from sgpred.evaluation.predictions import PREDICT_SPLITS
     from sgpred.evaluation.report import FORMATTERS
     from sgpred.evaluation.stage import EVAL_REFERENCES
     from sgpred.executor import _ENGINES as ENGINES
@@ -78,6 +79,8 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
         (("eval",), "--device"): DEVICES,
         (("eval",), "--by"): GROUP_BY,
         (("export",), "--format"): tuple(FORMATS),
+        (("predict",), "--split"): PREDICT_SPLITS,
+        (("predict",), "--device"): DEVICES,
         ((), "--executor"): tuple(ENGINES),
     }
 
