@@ -121,7 +121,7 @@ def test_the_cli_option_chooses_the_engine_for_the_session(tmp_path: Path, monke
     assert used == [2]
     assert isinstance(make_executor(2), executor.ProcessPoolEngine)  # the option was that invocation's
     assert run(["--executor", "dask", "dedup"]) == 2
-    assert "'dask' is not one of 'serial', 'process', 'ray'" in capsys.readouterr().err
+    assert "--executor must be one of serial, process, ray, not 'dask'" in capsys.readouterr().err
 
 
 def test_an_error_names_the_unit_by_its_scene_scenario_or_sequence() -> None:

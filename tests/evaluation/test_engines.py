@@ -96,9 +96,9 @@ def _cache_tables(cache_dir: Path, runs: Path) -> dict[str, bytes]:
     from sgpred.evaluation.cache import _stem
 
     return {
-        run.name: (cache_dir / f"{_stem(run, 'test')}.parquet").read_bytes()
+        run.name: (cache_dir / f"{_stem(cache_dir, run, 'test')}.parquet").read_bytes()
         for run in sorted(runs.iterdir())
-        if (cache_dir / f"{_stem(run, 'test')}.parquet").exists()
+        if (cache_dir / f"{_stem(cache_dir, run, 'test')}.parquet").exists()
     }
 
 
@@ -126,7 +126,7 @@ def test_a_parallel_eval_without_the_cache_leaves_no_tables_behind(workspace, se
 def test_a_runs_error_in_a_worker_comes_back_as_itself(workspace, serial, tmp_path) -> None:
     from sgpred.errors import DataError
 
-    runs = tmp_path / "runs"
+    runs = workspace / f"runs-{tmp_path.name}"  # beside runs-base: its runs name the graphs relative to it
     shutil.copytree(workspace / "runs-base", runs)
     split = json.loads((runs / "rec-a" / "split.json").read_text())
     split["test"] = ["no-such-scene"]
