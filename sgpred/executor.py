@@ -13,13 +13,14 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import logging
+import math
 import multiprocessing as mp
 import os
 import signal
 import sys
-import threading
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol, TypeVar
 
 from sgpred.errors import OptionError, SgpredError, UsageError
@@ -46,42 +47,157 @@ class SerialExecutor:
             yield fn(item)
 
 
-class ProcessPoolEngine:
-    """A local process pool (spawned workers: safe beside torch's threads)."""
+POOL_RETRIES = 1
+"""Fresh pools a process-pool map starts after a worker died (killed, out of memory), rerunning the units
+not finished; a unit's own exception is never retried."""
 
-    def __init__(self, workers: int):
+
+class ProcessPoolEngine:
+    """A local process pool (spawned workers: safe beside torch's threads).
+
+    A worker that dies breaks the whole pool (concurrent.futures); the map then starts a fresh pool for
+    the units not finished, ``retries`` times, saying so on the ``sgpred`` logger, and after that raises
+    an ExecutorError naming the unit the dead worker was running. Ctrl-C, SIGTERM (``sgpred.interrupts``),
+    an error in a unit or the caller closing the map ends every worker at once (``_stop``); workers also
+    end with the process that started them, whatever ends it (``_init_worker``)."""
+
+    def __init__(self, workers: int, *, retries: int = POOL_RETRIES):
         self.workers = workers
+        self.retries = retries
 
     def map(self, fn: Callable[[T], R], items: Iterable[T]) -> Iterator[R]:
         items = list(items)
         if len(items) <= 1:
             yield from map(fn, items)
             return
+        results: dict[int, Any] = {}  # finished units not yet handed out
+        todo = list(range(len(items)))  # units not yet handed out, in input order
+        for attempt in range(self.retries + 1):
+            with _Pool(min(self.workers, len(todo)), len(items)) as pool:
+                futures = {i: pool.submit(fn, i, items[i]) for i in todo if i not in results}
+                try:
+                    while todo:
+                        i = todo[0]
+                        value = results.pop(i) if i in results else futures[i].result()
+                        todo.pop(0)
+                        yield value
+                    return
+                except BrokenProcessPool:
+                    results.update(_finished(futures))
+                    unit, how = pool.casualty(todo, items)
+            if attempt == self.retries or _interrupted():
+                raise ExecutorError(f"{unit} failed after {attempt + 1} attempts: its worker process {how}")
+            again = len([i for i in todo if i not in results])
+            logger.warning(f"{unit}: its worker process {how}; running the {again} unfinished units again")
+
+
+def _finished(futures: dict[int, Any]) -> dict[int, Any]:
+    """The results of the units whose future finished before the pool broke."""
+    return {i: f.result() for i, f in futures.items() if f.done() and f.exception() is None}
+
+
+def _interrupted() -> bool:
+    from sgpred import interrupts
+
+    return interrupts.pending()
+
+
+class _Pool:
+    """One ProcessPoolExecutor of a map: its workers record which unit each runs (``started``), so that
+    the unit of a worker that died can be named; leaving the block ends every worker (``_stop``)."""
+
+    def __init__(self, workers: int, units: int):
         ctx = mp.get_context("spawn")
-        pool = ProcessPoolExecutor(
-            max_workers=min(self.workers, len(items)), mp_context=ctx, initializer=_ignore_interrupts
+        self.started = ctx.RawArray("q", units)  # unit -> pid of the worker that last started it
+        self.pool = ProcessPoolExecutor(
+            max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(self.started,)
         )
+        self.processes: dict[int, Any] = {}
+
+    def submit(self, fn: Callable[[Any], Any], i: int, item: Any) -> Any:
+        future = self.pool.submit(_pool_unit, fn, i, item)
+        self.processes.update(getattr(self.pool, "_processes", None) or {})  # private: the only handle
+        return future
+
+    def casualty(self, todo: list[int], items: list[Any]) -> tuple[str, str]:
+        """(the unit a dead worker was running, how it died), for the error or warning line."""
+        self.pool.shutdown(wait=True)  # the broken pool ends and reaps its workers: every exit code known
+        dead = {pid: p.exitcode for pid, p in self.processes.items() if p.exitcode not in (None, 0)}
+        # the pool ends the other workers with SIGTERM once one died: prefer another cause of death
+        culprits = {pid: c for pid, c in dead.items() if c != -signal.SIGTERM} or dead
+        running = [i for i in todo if self.started[i] in culprits]
+        i = running[0] if running else todo[0]
+        code = culprits.get(self.started[i])
+        return f"unit {i + 1} of {len(items)} ({unit_name(items[i])})", _death(code)
+
+    def __enter__(self) -> _Pool:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if exc[0] is None:
+            self.pool.shutdown(wait=True)
+        else:  # Ctrl-C, SIGTERM, an error in a unit, the caller closing the map, a dead worker
+            _stop(self.pool, self.processes.values())
+
+
+def _death(code: int | None) -> str:
+    if code is None:
+        return "died"
+    if code < 0:
         try:
-            yield from pool.map(fn, items)
-        except BaseException:  # Ctrl-C, an error in a unit, or the caller closing the generator
-            _stop(pool)
-            raise
-        pool.shutdown(wait=True)
+            name = signal.Signals(-code).name
+        except ValueError:
+            name = "an unknown signal"
+        return f"was killed by signal {-code} ({name})"
+    return f"exited with code {code}"
 
 
-def _ignore_interrupts() -> None:
-    """In a worker: Ctrl-C is the parent's to handle (it stops the pool), so workers print no traceback."""
+_started: Any = None  # in a worker: the pool's ``started`` array
+
+
+def _init_worker(started: Any) -> None:
+    """In a worker: Ctrl-C is the parent's to handle (it stops the pool), so workers print no traceback;
+    the worker dies with its parent (Linux), even one killed outright; it notes the unit it starts."""
+    global _started
+    _started = started
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent()
 
 
-def _stop(pool: ProcessPoolExecutor) -> None:
+def _die_with_parent() -> None:
+    """SIGKILL to this process when its parent dies (Linux's PR_SET_PDEATHSIG; elsewhere nothing)."""
+    if not sys.platform.startswith("linux"):
+        return
+    import ctypes
+
+    with contextlib.suppress(OSError, AttributeError):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    parent = mp.parent_process()
+    if parent is not None and os.getppid() != parent.pid:  # it died before the prctl
+        os._exit(1)
+
+
+def _pool_unit(fn: Callable[[T], R], i: int, item: T) -> R:
+    """In a worker: note that it runs unit ``i``, then run it."""
+    if _started is not None:
+        _started[i] = os.getpid()
+    return fn(item)
+
+
+def _stop(pool: ProcessPoolExecutor, processes: Iterable[Any]) -> None:
     """Cancel what has not started and end the workers now, without waiting for their current unit."""
-    processes = list(getattr(pool, "_processes", {}).values())  # private, but the only handle on them
+    processes = [*processes, *getattr(pool, "_processes", {}).values()]
     pool.shutdown(wait=False, cancel_futures=True)
     for process in processes:
-        process.terminate()
+        with contextlib.suppress(Exception):
+            process.terminate()
     for process in processes:
-        process.join(timeout=5)
+        with contextlib.suppress(Exception):
+            process.join(timeout=5)
+            if process.exitcode is None:
+                process.kill()
+                process.join(timeout=5)
 
 
 class ExecutorError(SgpredError):
@@ -117,38 +233,72 @@ def _import_ray() -> Any:
     return ray
 
 
+RAY_CONNECT_TIMEOUT_S = 5.0
+"""How long the driver tries to reach the Ray cluster RAY_ADDRESS names before it gives up (--ray-timeout)."""
+
+_ray_options: dict[str, Any] = {"timeout": RAY_CONNECT_TIMEOUT_S, "verbose": False}
+
+
+def configure_ray(*, timeout: float | None = None, verbose: bool | None = None) -> None:
+    """The connect timeout (seconds) and whether Ray's own log lines reach the terminal (the CLI's
+    --ray-timeout and -v); None leaves a setting as it is."""
+    if timeout is not None:
+        from sgpred.options import check_float
+
+        _ray_options["timeout"] = check_float("ray_timeout", timeout, positive=True)
+    if verbose is not None:
+        _ray_options["verbose"] = bool(verbose)
+
+
 def connect_ray(workers: int) -> Any:
-    """The ``ray`` module, initialised: as it is, else on the cluster ``RAY_ADDRESS`` names, else a new
-    local Ray of ``workers`` CPUs (no dashboard, errors only in the logs)."""
+    """The ``ray`` module, initialised: as it is, else on the cluster ``RAY_ADDRESS`` names (an
+    ExecutorError when it does not answer within the connect timeout), else a new local Ray of ``workers``
+    CPUs (no dashboard; Ray's log lines off the terminal unless ``configure_ray(verbose=True)``). SIGTERM
+    then unwinds the driver as Ctrl-C does (``sgpred.interrupts``; Ray's core worker would abort with a
+    stack dump), and a local Ray is shut down with the driver."""
+    from sgpred import interrupts
+
     ray = _import_ray()
     if ray.is_initialized():
         return ray
     address = os.environ.get("RAY_ADDRESS") or None
+    timeout = float(_ray_options["timeout"])
     os.environ.setdefault("RAY_IGNORE_UNHANDLED_ERRORS", "1")  # tasks left behind by a failed map
-    quiet: dict[str, Any] = {"logging_level": logging.ERROR, "log_to_driver": False}
+    verbose = bool(_ray_options["verbose"])
+    quiet: dict[str, Any] = {"logging_level": logging.INFO if verbose else logging.ERROR}
+    quiet["log_to_driver"] = verbose
+    where = f"the Ray cluster at RAY_ADDRESS={address}" if address else "a local Ray"
     try:
         if address is None:
             ray.init(address="local", num_cpus=workers, include_dashboard=False, **quiet)
         else:
+            _check_answers(address, timeout)
+            # the GCS connect retries about once a second: as many as the timeout has seconds
+            os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(max(1, math.ceil(timeout))))
             ray.init(address=address, **quiet)
+    except OSError as exc:
+        raise ExecutorError(
+            f"{where} does not answer within {timeout:g} s ({exc.strerror or exc}); start it, correct "
+            "RAY_ADDRESS (or unset it for a local Ray), or give --ray-timeout more seconds"
+        ) from None
     except (ConnectionError, RuntimeError, ValueError) as exc:
-        where = f"the Ray cluster at RAY_ADDRESS={address}" if address else "a local Ray"
         raise ExecutorError(f"could not start {where}: {_first_line(exc)}") from exc
-    _quiet_driver()
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _terminate)  # Ray's core worker would abort with a stack dump
+    if not verbose:
+        _quiet_driver()
+    interrupts.install()
     return ray
 
 
-_terminated = False
+def _check_answers(address: str, timeout: float) -> None:
+    """Raise the OSError of a TCP connection to ``address`` (host:port, or ray://host:port) that is
+    refused or not accepted within ``timeout`` seconds; other forms (auto) are left to Ray."""
+    import socket
 
-
-def _terminate(signum: int, frame: Any) -> None:
-    """SIGTERM on a Ray driver: unwind as Ctrl-C does (Ray's waits stop only for KeyboardInterrupt; a map
-    that sees it cancels its tasks and exits with 143; the output folder is removed on the way out)."""
-    global _terminated
-    _terminated = True
-    raise KeyboardInterrupt
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return
+    with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+        pass
 
 
 def _quiet_driver() -> None:
@@ -196,10 +346,8 @@ class RayEngine:
         try:
             for i, item in enumerate(items):
                 yield self._result(ray, window.ready(i), f"unit {i + 1} of {len(items)} ({unit_name(item)})")
-        except BaseException:  # Ctrl-C, a failed unit, or the caller closing the generator
+        except BaseException:  # Ctrl-C, SIGTERM, a failed unit, or the caller closing the generator
             window.cancel()
-            if _terminated:
-                raise SystemExit(128 + signal.SIGTERM) from None
             raise
 
     def _result(self, ray: Any, ref: Any, unit: str) -> Any:

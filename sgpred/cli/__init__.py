@@ -5,7 +5,8 @@ Only typer and the thin stage modules are imported at start-up; each command imp
 
 ``main`` runs one command line: global options may also follow the stage name (``sgpred build-graphs -w
 work``); library errors, file-system errors and Ctrl-C become one line on stderr and an exit code (1 data,
-2 usage, 130 interrupted); under ``--json`` stdout gets one JSON object, whatever happened.
+2 usage, 130 interrupted by Ctrl-C, 143 by SIGTERM: ``sgpred.interrupts`` makes SIGTERM unwind as Ctrl-C
+does); under ``--json`` stdout gets one JSON object, whatever happened.
 """
 
 from __future__ import annotations
@@ -85,7 +86,7 @@ app = typer.Typer(
         "  sgpred train --model recurrent --seq 15\n\n"
         "  sgpred eval --report table\n\n"
         "Global options may also follow the stage name. Exit codes: 0 done or skipped, 1 bad data or files,\n"
-        "2 bad usage, 130 interrupted."
+        "2 bad usage, 130 interrupted (Ctrl-C), 143 terminated (SIGTERM)."
     ),
     no_args_is_help=True,
     add_completion=True,
@@ -105,6 +106,9 @@ EXECUTOR_HELP = (
     "Engine of the per-unit stages (convert, dedup, build-graphs): serial, process (a local pool of -j"
     " processes) or ray (-j tasks on the Ray cluster RAY_ADDRESS names, else a local Ray of -j CPUs)."
     " Default: serial for -j 1, else process. See docs/cluster.md."
+)
+RAY_TIMEOUT_HELP = (
+    "Seconds to reach the Ray cluster RAY_ADDRESS names before giving up (exit 1)  [default: 5]."
 )
 
 
@@ -137,6 +141,9 @@ def _root(
         help="Fail (exit 1) instead of waiting while another sgpred writes the same output.",
     ),
     executor: ExecutorName = typer.Option(None, "--executor", envvar="SGPRED_EXECUTOR", help=EXECUTOR_HELP),
+    ray_timeout: float = typer.Option(
+        None, "--ray-timeout", envvar="SGPRED_RAY_TIMEOUT", metavar="SECONDS", help=RAY_TIMEOUT_HELP
+    ),
     version: bool = typer.Option(
         False, "--version", callback=_version, is_eager=True, help="Show the version."
     ),
@@ -150,6 +157,7 @@ def _root(
         json_output=json_output,
         no_wait=no_wait,
         executor=None if executor is None else ExecutorName(executor).value,
+        ray_timeout=ray_timeout,
     )
     activate(ctx.obj)
 
@@ -285,6 +293,7 @@ def _invoke(cli: Any, argv: list[str]) -> int:
 
 def _run(cli: Any, argv: list[str]) -> tuple[int, str | None]:
     """``_invoke`` with every failure a user can cause turned into (exit code, its one line)."""
+    from sgpred import interrupts
     from sgpred.errors import SgpredError
 
     click = _click()
@@ -292,8 +301,10 @@ def _run(cli: Any, argv: list[str]) -> tuple[int, str | None]:
         return _invoke(cli, argv), None
     except SgpredError as exc:
         return _fail(exc.exit_code, error_text(exc))
-    except (KeyboardInterrupt, typer.Abort):
-        return _fail(EXIT_INTERRUPTED, "interrupted; no partial output was kept", prefix="")
+    except interrupts.Interrupted as exc:  # a command that said what it kept (train: the last epoch)
+        return _fail(exc.exit_code, exc.message, prefix="")
+    except (KeyboardInterrupt, typer.Abort) as exc:  # Ctrl-C, or SIGTERM (interrupts.Terminated)
+        return _fail(interrupts.exit_code(exc), "interrupted; no partial output was kept", prefix="")
     except OSError as exc:
         if exc.errno == errno.EPIPE:  # stdout closed early (sgpred ... | head): quietly
             sys.stdout = sys.stderr
@@ -306,6 +317,7 @@ def _run(cli: Any, argv: list[str]) -> tuple[int, str | None]:
 
 def run(argv: list[str]) -> int:
     """``sgpred ARGV`` as a shell runs it: the exit code (see the module docstring)."""
+    from sgpred import interrupts
     from sgpred.cli import _common
 
     cli = typer.main.get_command(app)
@@ -313,7 +325,7 @@ def run(argv: list[str]) -> int:
     if complete is not None:
         complete({}, "sgpred", None)  # exits when the shell asks for completions
     args, command = hoist_global_options(cli, list(argv))
-    with _common.cli_session():
+    with interrupts.terminate_as_interrupt(), _common.cli_session():
         code, error = _run(cli, args)
         _common.print_session_json(command or "sgpred", code, error)
     return code

@@ -44,6 +44,7 @@ class AppState:
     json_output: bool = False  # --json: the summary as one JSON object on stdout, nothing else there
     no_wait: bool = False  # --no-wait: fail instead of waiting for another sgpred writing the same folder
     executor: str | None = None  # --executor: the engine of the per-unit stages (None: by --workers)
+    ray_timeout: float | None = None  # --ray-timeout: seconds to reach RAY_ADDRESS (None: the default)
 
     @classmethod
     def create(
@@ -57,11 +58,12 @@ class AppState:
         json_output: bool = False,
         no_wait: bool = False,
         executor: str | None = None,
+        ray_timeout: float | None = None,
     ) -> AppState:
         from sgpred.workspace import Workspace
 
         root = Workspace.resolve(workspace).root
-        return cls(root, seed, workers, quiet, verbose, json_output, no_wait, executor)
+        return cls(root, seed, workers, quiet, verbose, json_output, no_wait, executor, ray_timeout)
 
     @property
     def ws(self):  # -> sgpred.workspace.Workspace (imported lazily)
@@ -74,6 +76,7 @@ class AppState:
         flags = [("--quiet", self.quiet), ("--verbose", self.verbose), ("--json", self.json_output)]
         args = [name for name, on in flags if on] + (["--no-wait"] if self.no_wait else [])
         args += ["--executor", self.executor] if self.executor else []
+        args += ["--ray-timeout", str(self.ray_timeout)] if self.ray_timeout is not None else []
         return [*args, "--workers", str(self.workers)]
 
 
@@ -108,14 +111,15 @@ def current_state() -> AppState:
 
 
 def activate(st: AppState) -> None:
-    """Called by the root callback: ``st`` becomes the session's state; --json, --no-wait and --executor
-    apply."""
-    from sgpred.executor import set_default_engine
+    """Called by the root callback: ``st`` becomes the session's state; --json, --no-wait, --executor,
+    --ray-timeout and -v (Ray's own log lines) apply."""
+    from sgpred.executor import configure_ray, set_default_engine
     from sgpred.workspace import set_lock_wait
 
     session.state = st
     set_lock_wait(not st.no_wait)
     set_default_engine(st.executor)
+    configure_ray(timeout=st.ray_timeout, verbose=st.verbose)
     if st.json_output and session.stdout is None:
         session.stdout = sys.stdout
         sys.stdout = sys.stderr  # anything else a command prints goes to stderr
@@ -149,9 +153,10 @@ def cli_session() -> Iterator[Session]:
         logger.removeHandler(handler)
         if session.stdout is not None:
             sys.stdout = session.stdout
-        from sgpred.executor import set_default_engine
+        from sgpred.executor import RAY_CONNECT_TIMEOUT_S, configure_ray, set_default_engine
 
-        set_default_engine(None)  # --executor was this invocation's
+        set_default_engine(None)  # --executor, --ray-timeout and -v were this invocation's
+        configure_ray(timeout=RAY_CONNECT_TIMEOUT_S, verbose=False)
 
 
 def reserve_stdout(what: str) -> None:
@@ -390,21 +395,29 @@ def result_json(result: StageResult, notes: Iterable[str] = ()) -> dict[str, Any
 
 
 def session_json(command: str, code: int, error: str | None) -> dict[str, Any]:
-    """The one object of --json: a stage's result; several (the demo) under "results"; an error's
-    message and exit code when it failed."""
+    """The one object of --json, with the exit code whatever happened: a stage's result; several (the
+    demo) under "results"; the error's message and ``status`` "error" or "interrupted" when it failed."""
     results = [result_json(r) for r in session.results]
-    if len(results) == 1 and error is None:
+    if len(results) == 1 and error is None and code == 0:
         only = results[0]
         only["warnings"] = [*dict.fromkeys([*session.notes, *only["warnings"]])]
-        return only
-    status = "done" if error is None else ("interrupted" if code == 130 else "error")
-    obj: dict[str, Any] = {"stage": command, "status": status, "exit_code": code}
+        return {**only, "exit_code": code}
+    obj: dict[str, Any] = {"stage": command, "status": exit_status(code), "exit_code": code}
     if error is not None:
         obj["error"] = error
     if results:
         obj["results"] = results
     obj["warnings"] = [*dict.fromkeys(session.notes)]
     return obj
+
+
+def exit_status(code: int) -> str:
+    """The ``status`` of --json for an exit code: done, interrupted (130 Ctrl-C, 143 SIGTERM) or error."""
+    from sgpred.interrupts import EXIT_INTERRUPTED, EXIT_TERMINATED
+
+    if code == 0:
+        return "done"
+    return "interrupted" if code in (EXIT_INTERRUPTED, EXIT_TERMINATED) else "error"
 
 
 def print_session_json(command: str, code: int, error: str | None) -> None:

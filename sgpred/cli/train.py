@@ -270,9 +270,9 @@ TRAIN_OPTIONS = (
 def _run(
     st: AppState, paths: dict[str, Any], options: dict[str, Any], *, resume: bool, force: bool
 ) -> StageResult:
-    """``sgpred.api.train`` with progress bars; Ctrl-C says what last.pt holds (exit 130)."""
-    from sgpred import api
-    from sgpred.cli._common import error_console, progress_callback
+    """``sgpred.api.train`` with progress bars; Ctrl-C or SIGTERM says what last.pt holds (exit 130/143)."""
+    from sgpred import api, interrupts
+    from sgpred.cli._common import progress_callback
     from sgpred.training.sweep import SWEEP_TASK, SweepError
 
     epochs: list[int] = []  # the epoch task's reports: the first is the start, later ones finished epochs
@@ -292,16 +292,16 @@ def _run(
     except SweepError as exc:  # the runs' table, then the one error line naming the failed run
         _show(exc.result)
         raise
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C or SIGTERM: say what is kept (main prints it, exit 130/143)
         finished = epochs[-1] if len(epochs) > 1 else 0
-        error_console.print(
+        raise interrupts.Interrupted(
             "interrupted; finished runs are kept: continue the sweep with the same command and --resume"
             if swept
             else f"interrupted; last.pt holds epoch {finished}: continue with the same command and --resume"
             if finished
-            else "interrupted before the first epoch ended; nothing to resume"
-        )
-        raise typer.Exit(130) from None
+            else "interrupted before the first epoch ended; nothing to resume",
+            interrupts.exit_code(exc),
+        ) from None
 
 
 def _show(result: StageResult) -> None:
