@@ -41,11 +41,13 @@ def slow(item):
     return i
 
 if __name__ == "__main__":
+    from sgpred import interrupts
+
     try:
         list(make_executor(2, "ray").map(slow, [(sys.argv[1], i) for i in range(4)]))
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM (interrupts.Terminated)
         print("interrupted", file=sys.stderr)
-        sys.exit(130)
+        sys.exit(interrupts.exit_code(exc))
 """
 
 
@@ -199,14 +201,14 @@ def test_a_units_data_error_comes_back_as_itself_without_a_retry(local_ray: str,
 
 @pytest.mark.parametrize(
     "signum, code, said",
-    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "")],
+    [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "interrupted")],
     ids=["int", "term"],
 )
 def test_ctrl_c_cancels_the_outstanding_tasks(
     local_ray: str, tmp_path: Path, signum: int, code: int, said: str
 ) -> None:
     # a second driver on the module's Ray (RAY_ADDRESS): Ctrl-C ends it with one line and frees the CPUs;
-    # SIGTERM too, silently, with 143 (not Ray's abort with a stack dump)
+    # SIGTERM too, as the same KeyboardInterrupt, with 143 (not Ray's abort with a stack dump)
     script = tmp_path / "stall.py"
     script.write_text(STALL)
     env = {**os.environ, "RAY_ADDRESS": local_ray}

@@ -221,6 +221,36 @@ def test_a_worker_killed_again_is_one_line_naming_its_scene(prepared, tmp_path, 
     _assert_nothing_left_running(run_env)
 
 
+POOL = """
+import os, signal, sys, time
+from pathlib import Path
+from sgpred.executor import make_executor
+
+DIR = Path(sys.argv[1])
+
+def unit(i):  # no torch here: a worker starts in a fraction of a second
+    (DIR / f"started-{i}").touch()
+    time.sleep(120)
+
+if __name__ == "__main__":
+    list(make_executor(2).map(unit, range(4)))
+"""
+
+
+def test_the_workers_of_a_pool_die_with_a_parent_killed_outright(tmp_path, run_env) -> None:
+    # kill -9 leaves the parent no chance to clean up: its workers end themselves (and then the
+    # resource tracker, whose pipe they held open)
+    script = tmp_path / "pool.py"
+    script.write_text(POOL)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(tmp_path / "fault")], env=run_env, start_new_session=True
+    )
+    _wait_started(proc, tmp_path / "fault", 2)
+    proc.kill()
+    proc.wait(timeout=30)
+    _assert_nothing_left_running(run_env)
+
+
 # --- SIGTERM and SIGINT ------------------------------------------------------------------------------------
 
 PARENT, GROUP = "parent", "group"  # the signal to the sgpred process alone (timeout), or to its group
@@ -267,7 +297,8 @@ def test_sigterm_and_sigint_end_the_stage_its_workers_and_its_lock(
         resumed = _start(tmp_path, run_env, "", "-w", ws, "-q", *args, "--resume")
         _, err = resumed.communicate(timeout=300)
         assert resumed.returncode == 0, err
-        assert json.loads((ws / "runs" / "cut" / "metrics.json").read_text())["epochs_run"] == 3
+        summary = json.loads((ws / "runs" / "cut" / "metrics.json").read_text())["summary"]
+        assert summary["finished"] and summary["epochs_run"] == 3
 
 
 # --- Ray ---------------------------------------------------------------------------------------------------
@@ -297,3 +328,20 @@ def test_a_ray_address_nothing_listens_on_is_one_line_within_the_timeout(prepare
     assert not (ws / "graphs").exists()
     _assert_no_leftovers(ws)
     _assert_nothing_left_running(run_env)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGTERM], ids=["term"])
+def test_an_interrupted_driver_of_a_local_ray_leaves_none_of_rays_processes(
+    prepared, tmp_path, run_env, signum
+) -> None:
+    pytest.importorskip("ray")
+    ws = _workspace(prepared, tmp_path, without=("graphs",))
+    proc = _start(tmp_path, run_env, "stall", "-w", ws, "--executor", "ray", "-j", "2", "build-graphs")
+    _wait_started(proc, tmp_path / "fault", 2)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signum, err
+    assert _one_line(err) == INTERRUPTED
+    assert not (ws / "graphs").exists()
+    _assert_no_leftovers(ws)
+    _assert_nothing_left_running(run_env, wait_s=60)  # the raylet, the GCS, its workers and agents
