@@ -23,6 +23,7 @@ from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol, TypeVar
 
+from sgpred import interrupts
 from sgpred.errors import OptionError, SgpredError, UsageError
 
 logger = logging.getLogger(__name__)
@@ -71,35 +72,29 @@ class ProcessPoolEngine:
             yield from map(fn, items)
             return
         results: dict[int, Any] = {}  # finished units not yet handed out
-        todo = list(range(len(items)))  # units not yet handed out, in input order
+        first = 0  # the units from ``first`` on are not handed out yet (they are, in input order)
         for attempt in range(self.retries + 1):
+            todo = range(first, len(items))
             with _Pool(min(self.workers, len(todo)), len(items)) as pool:
                 futures = {i: pool.submit(fn, i, items[i]) for i in todo if i not in results}
                 try:
-                    while todo:
-                        i = todo[0]
-                        value = results.pop(i) if i in results else futures[i].result()
-                        todo.pop(0)
+                    for i in todo:
+                        value = results.pop(i) if i in results else futures.pop(i).result()
+                        first = i + 1
                         yield value
                     return
                 except BrokenProcessPool:
                     results.update(_finished(futures))
-                    unit, how = pool.casualty(todo, items)
-            if attempt == self.retries or _interrupted():
+                    unit, how = pool.casualty(range(first, len(items)), items)
+            if attempt == self.retries or interrupts.pending():
                 raise ExecutorError(f"{unit} failed after {attempt + 1} attempts: its worker process {how}")
-            again = len([i for i in todo if i not in results])
+            again = len(items) - first - len(results)
             logger.warning(f"{unit}: its worker process {how}; running the {again} unfinished units again")
 
 
 def _finished(futures: dict[int, Any]) -> dict[int, Any]:
     """The results of the units whose future finished before the pool broke."""
     return {i: f.result() for i, f in futures.items() if f.done() and f.exception() is None}
-
-
-def _interrupted() -> bool:
-    from sgpred import interrupts
-
-    return interrupts.pending()
 
 
 class _Pool:
@@ -119,7 +114,7 @@ class _Pool:
         self.processes.update(getattr(self.pool, "_processes", None) or {})  # private: the only handle
         return future
 
-    def casualty(self, todo: list[int], items: list[Any]) -> tuple[str, str]:
+    def casualty(self, todo: range, items: list[Any]) -> tuple[str, str]:
         """(the unit a dead worker was running, how it died), for the error or warning line."""
         self.pool.shutdown(wait=True)  # the broken pool ends and reaps its workers: every exit code known
         dead = {pid: p.exitcode for pid, p in self.processes.items() if p.exitcode not in (None, 0)}
@@ -256,8 +251,6 @@ def connect_ray(workers: int) -> Any:
     CPUs (no dashboard; Ray's log lines off the terminal unless ``configure_ray(verbose=True)``). SIGTERM
     then unwinds the driver as Ctrl-C does (``sgpred.interrupts``; Ray's core worker would abort with a
     stack dump), and a local Ray is shut down with the driver."""
-    from sgpred import interrupts
-
     ray = _import_ray()
     if ray.is_initialized():
         return ray

@@ -117,12 +117,12 @@ def activate(st: AppState) -> None:
     from sgpred.workspace import set_lock_wait
 
     session.state = st
+    if st.json_output and session.stdout is None:  # first: a bad option below is reported as JSON too
+        session.stdout = sys.stdout
+        sys.stdout = sys.stderr  # anything else a command prints goes to stderr
     set_lock_wait(not st.no_wait)
     set_default_engine(st.executor)
     configure_ray(timeout=st.ray_timeout, verbose=st.verbose)
-    if st.json_output and session.stdout is None:
-        session.stdout = sys.stdout
-        sys.stdout = sys.stderr  # anything else a command prints goes to stderr
 
 
 class _NoteHandler(logging.Handler):

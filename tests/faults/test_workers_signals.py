@@ -301,6 +301,20 @@ def test_sigterm_and_sigint_end_the_stage_its_workers_and_its_lock(
         assert summary["finished"] and summary["epochs_run"] == 3
 
 
+def test_json_carries_the_status_and_exit_code_of_every_exit_path(sgpred_cli, tmp_path) -> None:
+    # done and skipped (exit 0), an error (1), and a command that ends with an exit code of its own
+    ws = tmp_path / "ws"
+    synth = ("-w", ws, "--json", "synth", "interaction", "--duration", "2")
+    for status in ("done", "skipped"):
+        code, out, _ = sgpred_cli(*synth)
+        assert (code, json.loads(out)["status"], json.loads(out)["exit_code"]) == (0, status, 0)
+    code, out, _ = sgpred_cli("-w", ws, "--json", "build-graphs", "--tracks", tmp_path / "none")
+    assert (code, json.loads(out)["status"], json.loads(out)["exit_code"]) == (1, "error", 1)
+    code, out, _ = sgpred_cli("-w", ws, "--json", "--ray-timeout", "0", "build-graphs")
+    assert (code, json.loads(out)["status"], json.loads(out)["exit_code"]) == (2, "error", 2)
+    assert json.loads(out)["error"] == "--ray-timeout must be positive, got 0"
+
+
 # --- Ray ---------------------------------------------------------------------------------------------------
 
 
