@@ -260,22 +260,18 @@ def connect_ray(workers: int) -> Any:
     verbose = bool(_ray_options["verbose"])
     quiet: dict[str, Any] = {"logging_level": logging.INFO if verbose else logging.ERROR}
     quiet["log_to_driver"] = verbose
-    where = f"the Ray cluster at RAY_ADDRESS={address}" if address else "a local Ray"
+    if address is not None:
+        _check_answers(address, timeout)
+        # the GCS connect retries about once a second: as many as the timeout has seconds
+        os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(max(1, math.ceil(timeout))))
     try:
         if address is None:
             ray.init(address="local", num_cpus=workers, include_dashboard=False, **quiet)
         else:
-            _check_answers(address, timeout)
-            # the GCS connect retries about once a second: as many as the timeout has seconds
-            os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(max(1, math.ceil(timeout))))
             ray.init(address=address, **quiet)
-    except OSError as exc:
-        raise ExecutorError(
-            f"{where} does not answer within {timeout:g} s ({exc.strerror or exc}); start it, correct "
-            "RAY_ADDRESS (or unset it for a local Ray), or give --ray-timeout more seconds"
-        ) from None
     except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise ExecutorError(f"could not start {where}: {_first_line(exc)}") from exc
+        what = f"connect to the Ray cluster at RAY_ADDRESS={address}" if address else "start a local Ray"
+        raise ExecutorError(f"could not {what}: {_first_line(exc)}") from exc
     if not verbose:
         _quiet_driver()
     interrupts.install()
@@ -283,15 +279,22 @@ def connect_ray(workers: int) -> Any:
 
 
 def _check_answers(address: str, timeout: float) -> None:
-    """Raise the OSError of a TCP connection to ``address`` (host:port, or ray://host:port) that is
-    refused or not accepted within ``timeout`` seconds; other forms (auto) are left to Ray."""
+    """An ExecutorError in one line when a TCP connection to ``address`` (host:port, or ray://host:port)
+    is refused or not accepted within ``timeout`` seconds; other forms (auto) are left to Ray."""
     import socket
 
     host, _, port = address.removeprefix("ray://").rpartition(":")
     if not host or not port.isdigit():
         return
-    with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
-        pass
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        raise ExecutorError(
+            f"the Ray cluster at RAY_ADDRESS={address} does not answer ({exc.strerror or exc}; waited at "
+            f"most {timeout:g} s); start it, correct RAY_ADDRESS (or unset it for a local Ray), or give "
+            "--ray-timeout more seconds"
+        ) from None
 
 
 def _quiet_driver() -> None:
