@@ -38,12 +38,14 @@ DRIVER = """
 import os, signal, sys, time
 from pathlib import Path
 
+import sgpred.dedup
 import sgpred.scene.stage
 import sgpred.training.distributed
 import sgpred.training.loop
 
 FAULT, DIR = os.environ["FAULT"], Path(os.environ["FAULT_DIR"])
 real_build = sgpred.scene.stage.build_scene
+real_dedup = sgpred.dedup.dedup_job
 real_step = sgpred.training.loop.train_step
 real_ddp_step = sgpred.training.distributed.ddp_step
 
@@ -53,7 +55,7 @@ def stall():
     time.sleep(120)
 
 
-def build_scene(job):  # a pool worker's unit of build-graphs, faulty as FAULT says
+def faulty(job):  # in a pool worker, before a unit of build-graphs or dedup: as FAULT says
     if FAULT == "kill-once" and not (DIR / "killed").exists():
         (DIR / "killed").touch()
         os.kill(os.getpid(), signal.SIGKILL)
@@ -61,7 +63,16 @@ def build_scene(job):  # a pool worker's unit of build-graphs, faulty as FAULT s
         os.kill(os.getpid(), signal.SIGKILL)
     if FAULT == "stall":
         stall()
+
+
+def build_scene(job):
+    faulty(job)
     return real_build(job)
+
+
+def dedup_job(job):
+    faulty(job)
+    return real_dedup(job)
 
 
 def in_epoch_2():  # the run's last.pt holds epoch 1
@@ -81,6 +92,7 @@ def ddp_step(*args, **kwargs):
 
 
 sgpred.scene.stage.build_scene = build_scene
+sgpred.dedup.dedup_job = dedup_job
 sgpred.training.loop.train_step = train_step
 sgpred.training.distributed.ddp_step = ddp_step
 
@@ -204,9 +216,12 @@ def test_a_killed_pool_worker_is_retried_once_and_the_stage_finishes(prepared, t
     _assert_nothing_left_running(run_env)
 
 
-def test_a_worker_killed_again_is_one_line_naming_its_scene(prepared, tmp_path, run_env) -> None:
+@pytest.mark.parametrize(
+    "stage, out", [("build-graphs", "graphs"), ("dedup", "tracks-dedup")], ids=["build-graphs", "dedup"]
+)
+def test_a_worker_killed_again_is_one_line_naming_its_scene(prepared, tmp_path, run_env, stage, out) -> None:
     ws = _workspace(prepared, tmp_path, without=("graphs",))
-    proc = _start(tmp_path, run_env, f"kill {SCENES[1]}", "-w", ws, "-j", "2", "build-graphs")
+    proc = _start(tmp_path, run_env, f"kill {SCENES[1]}", "-w", ws, "-j", "2", stage)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 1, err
     lines = [line for line in err.strip().splitlines() if line.strip()]
@@ -216,7 +231,7 @@ def test_a_worker_killed_again_is_one_line_naming_its_scene(prepared, tmp_path, 
         "by signal 9 (SIGKILL)"
     ), err
     assert lines[0].startswith(f"warning: unit 2 of 3 (scene {SCENES[1]}): its worker process was killed")
-    assert not (ws / "graphs").exists()
+    assert not (ws / out).exists()
     _assert_no_leftovers(ws)
     _assert_nothing_left_running(run_env)
 
