@@ -141,7 +141,7 @@ def _root(
         help="Fail (exit 1) instead of waiting while another sgpred writes the same output.",
     ),
     executor: ExecutorName = typer.Option(None, "--executor", envvar="SGPRED_EXECUTOR", help=EXECUTOR_HELP),
-    ray_timeout: float = typer.Option(
+    ray_timeout: float | None = typer.Option(
         None, "--ray-timeout", envvar="SGPRED_RAY_TIMEOUT", metavar="SECONDS", help=RAY_TIMEOUT_HELP
     ),
     version: bool = typer.Option(
