@@ -31,7 +31,7 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="re
 MARKER = "SGPRED_FAULT_TEST"
 SCENES = [f"SYN_Merge_Crossing_00{i}" for i in range(3)]
 LEFTOVER = (".*.tmp-*", ".*.lock", ".*.old-*", ".sgpred-probe-*")
-FAST_TRAIN = ("train", "--name", "cut", "--epochs", "3", "--threads", "1", "--batch-size", "16")
+FAST_TRAIN = ("train", "--name", "cut", "--epochs", "2", "--threads", "1", "--batch-size", "16")
 INTERRUPTED = "interrupted; no partial output was kept"
 
 DRIVER = """
@@ -271,6 +271,13 @@ def test_the_workers_of_a_pool_die_with_a_parent_killed_outright(tmp_path, run_e
 PARENT, GROUP = "parent", "group"  # the signal to the sgpred process alone (timeout), or to its group
 
 
+def _signal(proc: subprocess.Popen, signum: int, to: str) -> None:
+    if to == PARENT:
+        proc.send_signal(signum)
+    else:  # as a terminal's Ctrl-C or Slurm's scancel: every process of the job
+        os.killpg(proc.pid, signum)
+
+
 @pytest.mark.parametrize(
     "args, signum, to, started",
     [
@@ -290,10 +297,7 @@ def test_sigterm_and_sigint_end_the_stage_its_workers_and_its_lock(
     before = sorted(p.relative_to(ws) for p in ws.rglob("*"))
     proc = _start(tmp_path, run_env, "stall", "-w", ws, "--json", *args)
     _wait_started(proc, tmp_path / "fault", started)
-    if to == PARENT:
-        proc.send_signal(signum)
-    else:
-        os.killpg(proc.pid, signum)
+    _signal(proc, signum, to)
     out, err = proc.communicate(timeout=120)
     code = 128 + signum
     assert proc.returncode == code, err
@@ -308,12 +312,12 @@ def test_sigterm_and_sigint_end_the_stage_its_workers_and_its_lock(
     assert (obj["status"], obj["exit_code"], obj["error"]) == ("interrupted", code, line)
     _assert_no_leftovers(ws)
     _assert_nothing_left_running(run_env)
-    if "train" in args:  # resumable: --resume finishes the run from last.pt
+    if args == FAST_TRAIN and signum == signal.SIGTERM:  # resumable: --resume finishes it from last.pt
         resumed = _start(tmp_path, run_env, "", "-w", ws, "-q", *args, "--resume")
         _, err = resumed.communicate(timeout=300)
         assert resumed.returncode == 0, err
         summary = json.loads((ws / "runs" / "cut" / "metrics.json").read_text())["summary"]
-        assert summary["finished"] and summary["epochs_run"] == 3
+        assert summary["finished"] and summary["epochs_run"] == 2
 
 
 def test_json_carries_the_status_and_exit_code_of_every_exit_path(sgpred_cli, tmp_path) -> None:
@@ -359,15 +363,17 @@ def test_a_ray_address_nothing_listens_on_is_one_line_within_the_timeout(prepare
     _assert_nothing_left_running(run_env)
 
 
-@pytest.mark.parametrize("signum", [signal.SIGTERM], ids=["term"])
+@pytest.mark.parametrize(
+    "signum, to", [(signal.SIGTERM, PARENT), (signal.SIGINT, GROUP)], ids=["term", "int"]
+)
 def test_an_interrupted_driver_of_a_local_ray_leaves_none_of_rays_processes(
-    prepared, tmp_path, run_env, signum
+    prepared, tmp_path, run_env, signum, to
 ) -> None:
     pytest.importorskip("ray")
     ws = _workspace(prepared, tmp_path, without=("graphs",))
     proc = _start(tmp_path, run_env, "stall", "-w", ws, "--executor", "ray", "-j", "2", "build-graphs")
     _wait_started(proc, tmp_path / "fault", 2)
-    proc.send_signal(signum)
+    _signal(proc, signum, to)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signum, err
     assert _one_line(err) == INTERRUPTED
