@@ -23,7 +23,7 @@ from typer.core import TyperArgument, TyperGroup
 from sgpred import __version__
 from sgpred.cli._common import AppState, activate, console, error_console
 
-EXIT_DATA, EXIT_USAGE, EXIT_INTERRUPTED = 1, 2, 130
+EXIT_DATA, EXIT_USAGE = 1, 2  # interrupted: sgpred.interrupts (130 Ctrl-C, 143 SIGTERM)
 
 
 class _Argument(TyperArgument):
