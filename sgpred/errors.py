@@ -35,6 +35,16 @@ class DataError(SgpredError):
     """Input data is missing, malformed or inconsistent (exit code 1)."""
 
 
+class DiskFullError(DataError):
+    """A file could not be written for want of room: a full disk (ENOSPC), an exhausted quota (EDQUOT)
+    or a file-size limit (EFBIG: ``ulimit -f``). ``path`` names the file or folder that was not written;
+    the previous version of it, written atomically, is still in place (sgpred.io.atomic_path)."""
+
+
+class TrainingDiverged(SgpredError):
+    """A training run stopped because its loss (or validation L1) became non-finite (exit code 1)."""
+
+
 class SchemaError(DataError):
     """A table or artifact does not have the layout or version this sgpred expects."""
 

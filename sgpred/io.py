@@ -4,11 +4,17 @@
 and renames it into place. A process killed outright (kill -9, power loss) leaves that folder behind;
 the next atomic write into the same folder removes the temporary folders of processes of this host that
 are gone (once per folder and process), and says so in a warning on the ``sgpred`` logger.
+
+A write that fails for want of room (a full disk, an exhausted quota, a file-size limit) fails as one
+``DiskFullError`` naming the output, whatever wrote it (``atomic_path`` maps the errno, and renames a
+temporary path in the error to the output's path); the previous version of the output stays in place.
+``save_torch`` is ``torch.save`` through ``atomic_path``.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import json
 import logging
@@ -18,8 +24,11 @@ import shutil
 import socket
 import tempfile
 from collections.abc import Iterator
+from io import BytesIO
 from pathlib import Path
 from typing import Any
+
+from sgpred.errors import DataError, DiskFullError, SgpredError
 
 log = logging.getLogger("sgpred")
 
@@ -86,18 +95,51 @@ def sweep_once(folder: str | Path) -> list[str]:
     return remove_stale_temps(folder)
 
 
+# errno -> (what ran out, what to do), as the one-line error says them
+NO_ROOM = {
+    errno.ENOSPC: ("the disk is full (No space left on device)", "free some space"),
+    errno.EDQUOT: ("the disk quota is exhausted (Disk quota exceeded)", "free some of the quota"),
+    errno.EFBIG: ("file too large for this process's file-size limit (ulimit -f)", "raise the limit"),
+}
+
+
+def no_room(exc: OSError, path: str | Path) -> DiskFullError | None:
+    """The ``DiskFullError`` of a write to ``path`` that failed with ``exc`` for want of room; None when
+    ``exc`` is another error."""
+    if exc.errno not in NO_ROOM:
+        return None
+    what, todo = NO_ROOM[exc.errno]
+    return DiskFullError(f"not written: {what}; {todo} and rerun (any previous version is kept)", path=path)
+
+
+def _renamed(exc: SgpredError, tmp: Path, path: Path) -> SgpredError:
+    """``exc`` naming ``path`` where it names a file under the temporary output ``tmp`` (an output
+    written inside another one, as a shard inside the graphs folder): the path the user knows."""
+    if exc.path is not None and (exc.path == str(tmp) or exc.path.startswith(f"{tmp}{os.sep}")):
+        exc.path = str(path) + exc.path[len(str(tmp)) :]
+    return exc
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``, else delete it.
 
     Works for files and folders (an existing folder at ``path`` is replaced). Stale temporary outputs of
-    dead processes in the same folder are removed first (see the module docstring).
+    dead processes in the same folder are removed first (see the module docstring). A write that fails
+    for want of room raises a ``DiskFullError`` naming ``path`` (or the file under it); an sgpred error
+    that names a file under the temporary path names it under ``path`` instead.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    sweep_once(path.parent)
-    prefix = f".{path.name}.tmp-{host_tag()}-{os.getpid()}-"
-    tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        sweep_once(path.parent)
+        prefix = f".{path.name}.tmp-{host_tag()}-{os.getpid()}-"
+        tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=path.parent))
+    except OSError as exc:
+        full = no_room(exc, path)
+        if full is None:
+            raise
+        raise full from exc
     target = tmp / path.name
     try:
         yield target
@@ -108,8 +150,28 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             target.rename(path)
         else:
             os.replace(target, path)
+    except SgpredError as exc:
+        _renamed(exc, target, path)
+        raise
+    except OSError as exc:
+        named = path if exc.filename is None else Path(os.fsdecode(exc.filename))
+        full = no_room(exc, named)
+        if full is None:
+            raise
+        raise _renamed(full, target, path) from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def save_torch(path: str | Path, obj: Any) -> None:
+    """``torch.save(obj)`` to ``path``, atomically. Serialised in memory first: torch's own file writer
+    turns a failed write (a full disk) into a RuntimeError without its errno; Python's file keeps it."""
+    import torch
+
+    buffer = BytesIO()
+    torch.save(obj, buffer)
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
+        f.write(buffer.getbuffer())
 
 
 def write_json(path: str | Path, obj: Any) -> None:
@@ -130,8 +192,6 @@ def check_writable(path: str | Path, *, folder: bool) -> Path:
     Nothing is left behind: the nearest existing parent is probed with a temporary folder that is removed
     at once (the missing parents are made later, by :func:`atomic_path`).
     """
-    from sgpred.errors import DataError
-
     path = Path(path)
     if folder and path.exists() and not path.is_dir():
         raise DataError("is a file, not a folder; give a folder for this output", path=path)

@@ -16,6 +16,7 @@ from pathlib import Path
 import pandas as pd
 
 from sgpred import __version__
+from sgpred.errors import DataError, DiskFullError
 from sgpred.io import atomic_path, read_json, write_json
 
 
@@ -64,11 +65,24 @@ def load(cache_dir: Path, run_dir: Path, split: str, key: str) -> tuple[pd.DataF
         return None
 
 
+NO_CACHE = "`sgpred eval --no-cache` evaluates without the cache"
+
+
 def save(cache_dir: Path, run_dir: Path, split: str, key: str, preds: pd.DataFrame, meta: dict) -> Path:
-    """Store a run's predictions (atomically: a reader sees the old entry or the new one); the table's path."""
-    cache_dir.mkdir(parents=True, exist_ok=True)
+    """Store a run's predictions (atomically: a reader sees the old entry or the new one); the table's path.
+
+    A cache that cannot be written (a read-only workspace, a full disk) is one error that names it and
+    says how to evaluate without it."""
     path = cache_dir / f"{_stem(run_dir, split)}.parquet"
-    with atomic_path(path) as tmp:
-        preds.to_parquet(tmp, index=False)
-    write_json(cache_dir / f"{_stem(run_dir, split)}.json", {"key": key, **meta})
+    try:
+        cache_dir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(path) as tmp:
+            preds.to_parquet(tmp, index=False)
+        write_json(cache_dir / f"{_stem(run_dir, split)}.json", {"key": key, **meta})
+    except DiskFullError as exc:
+        raise DiskFullError(f"{exc.message}; {NO_CACHE}", path=exc.path) from exc
+    except OSError as exc:
+        raise DataError(
+            f"eval's prediction cache cannot be written ({exc.strerror or exc}); {NO_CACHE}", path=cache_dir
+        ) from exc
     return path

@@ -161,12 +161,30 @@ def unfinished_epochs(run_dir: Path, config: dict[str, Any]) -> str | None:
     return f"epoch {summary.get('epochs_run', 0)} of at most {config['train'].get('epochs', '?')}"
 
 
+RETRAIN_LOWER_LR = "train it again with a lower learning rate (`sgpred train --lr`)"
+
+
+def diverged(run_dir: Path) -> str | None:
+    """How a run's training diverged (its loss became non-finite), None when it did not."""
+    from sgpred.training.run_folder import divergence, run_summary
+
+    return divergence(run_summary(run_dir))
+
+
 def _leave_out_unfinished(
     model_dirs: list[Path], configs: dict[Path, dict[str, Any]], named: bool, ev: Evaluation
 ) -> list[Path]:
-    """The finished runs (unfinished ones: a note; named, an error); marks for the included ones."""
+    """The finished runs (unfinished or diverged ones: a note; named, an error); marks for the included
+    ones."""
     keep = []
     for path in model_dirs:
+        how = diverged(path)
+        if how is not None:
+            problem = f"run diverged ({how}); {RETRAIN_LOWER_LR}"
+            if named:
+                raise DataError(problem, path=path)
+            ev.notes.append(f"{path.name} left out: {problem}")
+            continue
         where = unfinished_epochs(path, configs[path])
         if where is None:
             keep.append(path)
@@ -188,6 +206,8 @@ def _model_configs(model_dirs: Sequence[Path]) -> dict[Path, dict[str, Any]]:
 def _check_checkpoints(model_dirs: Sequence[Path]) -> None:
     """Refuse a run to score that has no best.pt (before any slow prediction)."""
     for p in model_dirs:
+        if not (p / "best.pt").exists() and (how := diverged(p)) is not None:
+            raise DataError(f"run diverged ({how}) before it had a checkpoint; {RETRAIN_LOWER_LR}", path=p)
         if not (p / "best.pt").exists():
             raise DataError(
                 "run has no checkpoint (best.pt); train or `sgpred train --resume` it, or name the runs to evaluate",

@@ -119,12 +119,9 @@ class GraphShard:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (temporary name, then rename)."""
-        import torch
+        from sgpred.io import save_torch
 
-        from sgpred.io import atomic_path
-
-        with atomic_path(path) as tmp:
-            torch.save(self.to_dict(), tmp)
+        save_torch(path, self.to_dict())
 
     @classmethod
     def load(cls, path: str | Path) -> GraphShard:

@@ -51,7 +51,7 @@ import numpy as np
 import torch
 
 from sgpred import __version__
-from sgpred.errors import DataError
+from sgpred.errors import DataError, DiskFullError
 from sgpred.io import atomic_path, read_json, write_json
 from sgpred.scene.reader import GraphsFolder, parse_part
 from sgpred.scene.tensors import GraphShard
@@ -155,6 +155,12 @@ def open_store(folder: GraphsFolder, scenes: list[str], root: Path) -> FlatGraph
         except PermissionError:  # as an unwritable cache above: the store is an optimisation
             _warn_unwritable(root)
             return FlatGraphs.concat([folder.part(scene) for scene in scenes])
+        except DiskFullError as exc:  # the store is a cache: it may go elsewhere, or be left out
+            raise DiskFullError(
+                f"{exc.message}; or set {ENV_STORE} to another folder, or {ENV_STORE}=off to load the "
+                "graphs into memory",
+                path=exc.path,
+            ) from exc
         except OSError as exc:
             raise DataError(
                 f"cannot write the flat store ({exc.strerror or exc}); free space, set {ENV_STORE} "

@@ -31,8 +31,8 @@ from typing import Any
 import torch
 
 from sgpred import __version__
-from sgpred.errors import DataError, OptionError
-from sgpred.io import atomic_path, check_writable, write_json
+from sgpred.errors import DataError, OptionError, TrainingDiverged
+from sgpred.io import check_writable, save_torch, write_json
 from sgpred.models import build_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
 from sgpred.training import distributed
@@ -47,6 +47,7 @@ from sgpred.training.data import (
 )
 from sgpred.training.flatstore import sequential_reads
 from sgpred.training.run_folder import (
+    DIVERGED,
     EventLog,
     RunStart,
     check_event_log,
@@ -55,6 +56,7 @@ from sgpred.training.run_folder import (
     plot_loss,
     recorded_threads,
     start_fresh,
+    write_diverged,
     write_manifest,
     write_metrics,
 )
@@ -223,11 +225,6 @@ def predict_samples(
         nodes.append(batch.last_nodes[batch.target])
         preds.append(pred[batch.target])
     return torch.cat(nodes).cpu(), torch.cat(preds).cpu()
-
-
-def save_checkpoint(path: Path, payload: dict[str, Any]) -> None:
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
 
 
 RETRAIN = "retrain with `sgpred train --force`"
@@ -634,6 +631,8 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     perm = run.sampler.epoch(run.shuffle).to(run.device)
     for k, rows in enumerate(perm.split(run.batch_size)):
         t_batch, step_sum, n = _step(run, rows)
+        if run.group is None:  # ranks: at the epoch's end, where they all see the same sums
+            _check_finite(run, "train L1", step_sum, f"epoch {epoch}, batch {k + 1} of {n_batches}")
         t_batches += t_batch
         abs_sum += step_sum
         count += n
@@ -641,11 +640,13 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
             cb.on_batch(k + 1, n_batches)
     if run.group is not None:
         abs_sum, count = run.group.sum([abs_sum, count])
+    _check_finite(run, "train L1", abs_sum, f"epoch {epoch}")
     epoch_time = time.perf_counter() - t0
     if run.group is None:
         val = evaluate(run.model, run.val_s, run.cfg.eval_batch_size)
     else:
         val = _evaluate_shared(run)
+    _check_finite(run, "validation L1", val["l1"], f"epoch {epoch}")
     run.sched.step(val["l1"])
     graphs = len(run.train_s) * run.train_s.seq_len
     run.train_time += epoch_time
@@ -659,6 +660,29 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
         "load_s": t_batches,
         "graphs_per_s": graphs / max(epoch_time, 1e-9),
     }
+
+
+def _check_finite(run: Training, what: str, value: float, where: str) -> None:
+    """Stop a run whose loss turned non-finite, at once: its metrics say where (rank 0 writes them),
+    its checkpoints stay those of its last finite epoch, and a TrainingDiverged says what to change."""
+    if math.isfinite(value):
+        return
+    state = run.state
+    how = f"{what} became {value} in {where}"
+    if run.writes:
+        summary = state.summary(
+            stop_reason=DIVERGED, finished=False, train_time=run.train_time, graphs=run.graphs_seen
+        )
+        write_diverged(run.run_dir, state.history, {**summary, DIVERGED: how})
+    kept = (
+        f"last.pt (epoch {state.epoch}) and best.pt (epoch {state.best_epoch}) are kept"
+        if state.epoch
+        else "no epoch had finished, so it has no checkpoint"
+    )
+    raise TrainingDiverged(
+        f"the run diverged: {how}; train it again with a lower --lr (this run's: {run.cfg.lr:g}); {kept}",
+        path=run.run_dir,
+    )
 
 
 def _step(run: Training, rows: torch.Tensor) -> tuple[float, float, int]:
@@ -692,7 +716,7 @@ def _checkpoint(run: Training, improved: bool) -> None:
     """best.pt when the epoch improved, last.pt and the metrics always, the loss plot every 10 epochs."""
     state, mcfg = run.state, run.resolved["model_config"]
     if improved:
-        save_checkpoint(
+        save_torch(
             run.run_dir / "best.pt",
             {
                 "format": CHECKPOINT_FORMAT,
@@ -702,7 +726,7 @@ def _checkpoint(run: Training, improved: bool) -> None:
                 "val_l1": state.best_val,
             },
         )
-    save_checkpoint(
+    save_torch(
         run.run_dir / "last.pt",
         {
             "format": CHECKPOINT_FORMAT,

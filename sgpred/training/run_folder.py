@@ -15,10 +15,15 @@
 A run is identified by config.json's ``identity`` (sgpred.training.config.identity: what it learns, the
 graphs and the split), not by a workspace ``Stage`` manifest: an unfinished run must stay in place to
 be resumed, so it is written file by file (each atomically) rather than renamed into place at the end.
+
+A run whose loss turned non-finite stops (sgpred.training.loop): its metrics keep the finite epochs,
+with the summary's stop reason "diverged" and ``diverged`` saying where; it has no manifest, keeps the
+checkpoints of its last finite epoch, and the next ``sgpred train`` of it starts afresh.
 """
 
 from __future__ import annotations
 
+import math
 import shutil
 import time
 from pathlib import Path
@@ -33,6 +38,8 @@ METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "grap
 
 RunStart = Literal["new", "resume", "skipped"]
 
+DIVERGED = "diverged"  # the stop reason of a run whose loss turned non-finite
+
 
 def run_summary(run_dir: Path) -> dict[str, Any]:
     """metrics.json's summary ({} when there is none): finished, stop_reason, epochs_run, ..."""
@@ -43,6 +50,18 @@ def run_summary(run_dir: Path) -> dict[str, Any]:
     return summary if isinstance(summary, dict) else {}
 
 
+def divergence(summary: dict[str, Any]) -> str | None:
+    """How a run diverged (e.g. "train L1 became nan in epoch 3"), from its metrics summary; None when
+    it did not. A run of an earlier sgpred that finished without a finite validation L1 diverged too."""
+    if summary.get("stop_reason") == DIVERGED:
+        return str(summary.get(DIVERGED) or "its loss became non-finite")
+    best = summary.get("best_val_l1")
+    if summary.get("finished") and isinstance(best, float) and not math.isfinite(best):
+        epochs = summary.get("epochs_run", 0)
+        return f"no finite validation L1 in its {epochs} epoch{'' if epochs == 1 else 's'}"
+    return None
+
+
 def check_existing(
     run_dir: Path, resolved: dict, *, resume: bool, force: bool, ident: dict | None = None
 ) -> RunStart:
@@ -50,7 +69,8 @@ def check_existing(
 
     ``ident``: what ``resolved["identity"]`` hashes; with it, a run that differs only by a larger
     maximum of epochs (``grown_epochs``) continues with ``resume`` (an early-stopped one is skipped:
-    more epochs would change nothing)."""
+    more epochs would change nothing). A run that diverged is "new" (retrained, whatever its old
+    configuration) unless ``resume``."""
     from sgpred.training.config import grown_epochs
 
     cfg_path = run_dir / "config.json"
@@ -60,6 +80,10 @@ def check_existing(
         return "new"
     old = read_json(cfg_path)
     summary = run_summary(run_dir)
+    how = divergence(summary)
+    if how is not None and not resume:  # retrained, whatever its configuration (e.g. a lower --lr)
+        log.warning(f"{run_dir} holds a run that diverged ({how}); training it afresh")
+        return "new"
     if "train" in old and not summary.get("finished") and not (run_dir / "last.pt").exists():
         return "new"  # a run stopped before its first epoch ended: nothing in it to keep
     if old.get("identity") != resolved["identity"]:
@@ -120,6 +144,13 @@ def write_metrics(run_dir: Path, history: list[dict], summary: dict) -> None:
     with atomic_path(run_dir / "metrics.csv") as tmp:
         tmp.write_text("\n".join(lines) + "\n")
     write_json(run_dir / "metrics.json", {"epochs": history, "summary": summary})
+
+
+def write_diverged(run_dir: Path, history: list[dict], summary: dict) -> None:
+    """The metrics of a run that diverged (its finite epochs; ``summary`` says where it diverged), and no
+    manifest: it is not finished."""
+    write_metrics(run_dir, history, summary)
+    (run_dir / "manifest.json").unlink(missing_ok=True)
 
 
 def plot_loss(run_dir: Path, history: list[dict], title: str) -> None:
