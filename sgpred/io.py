@@ -145,11 +145,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         yield target
         if not target.exists():
             raise FileNotFoundError(f"nothing was written to {target}")
-        if path.is_dir() and target.is_dir():
-            path.rename(tmp / ".previous")  # removed with the temporary folder below
-            target.rename(path)
-        else:
-            os.replace(target, path)
+        _rename_into_place(target, path, tmp)
     except SgpredError as exc:
         _renamed(exc, target, path)
         raise
@@ -161,6 +157,20 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         raise _renamed(full, target, path) from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _rename_into_place(target: Path, path: Path, tmp: Path) -> None:
+    """``target`` renamed onto ``path`` (a folder replacing a folder; a file where a folder is, or a
+    folder where a file is: a DataError naming ``path``, not the temporary name)."""
+    if path.is_dir() and target.is_dir():
+        path.rename(tmp / ".previous")  # removed with the temporary folder
+        target.rename(path)
+    elif path.is_dir():
+        raise DataError("is a folder; give a file name for this output", path=path)
+    elif target.is_dir() and path.exists():
+        raise DataError("is a file, not a folder; give a folder for this output", path=path)
+    else:
+        os.replace(target, path)
 
 
 def save_torch(path: str | Path, obj: Any) -> None:

@@ -152,3 +152,36 @@ def _on_lane(lanes, k: int, s: float) -> tuple[np.ndarray, float]:
     d = line[j + 1] - line[j]
     t = (s - arc[j]) / max(arc[j + 1] - arc[j], 1e-9)
     return line[j] + t * d, float(np.arctan2(d[1], d[0]))
+
+
+@pytest.fixture
+def generated_av2(tmp_path):
+    """Two generated scenarios (raw folder, workspace), not yet converted."""
+    raw = tmp_path / "raw"
+    api.synth("argoverse2", raw, scenarios=2, vehicles=3)
+    return raw, tmp_path / "ws"
+
+
+def test_a_missing_map_says_where_argoverse2_looks_for_it(generated_av2, sgpred_cli):
+    raw, ws = generated_av2
+    missing = sorted(raw.rglob("log_map_archive_*.json"))[0]
+    missing.unlink()
+    api.convert("argoverse2", raw, workspace=ws)
+    code, _, err = sgpred_cli("-w", ws, "build-graphs")
+    assert code == 1 and f"scene {missing.parent.name} has no map" in err, err
+    assert "put its log_map_archive_<scenario id>.json beside its scenario file and convert again" in err
+    assert "--maps" not in err  # an option `convert argoverse2` does not have
+
+
+def test_a_map_point_that_is_not_finite_names_its_lane(generated_av2, sgpred_cli):
+    raw, ws = generated_av2
+    map_file = sorted(raw.rglob("log_map_archive_*.json"))[0]
+    doc = json.loads(map_file.read_text())
+    segments = doc["lane_segments"]
+    lane = next(iter(segments.values())) if isinstance(segments, dict) else segments[0]
+    lane["centerline"][1]["x"] = float("nan")
+    map_file.write_text(json.dumps(doc))
+    api.convert("argoverse2", raw, workspace=ws)
+    code, _, err = sgpred_cli("-w", ws, "build-graphs")
+    assert code == 1 and err.startswith(f"error: {map_file} [lane {lane['id']} centerline]: "), err
+    assert "non-finite point" in err, err

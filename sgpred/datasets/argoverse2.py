@@ -458,6 +458,7 @@ class Argoverse2Adapter:
     name = DATASET
     options_type = ConvertOptions
     convert_unit = staticmethod(convert_job)
+    map_hint = f"put its {MAP_PREFIX}<scenario id>.json beside its scenario file and convert again"
 
     def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
         return {

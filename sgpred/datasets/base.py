@@ -66,6 +66,7 @@ class DatasetAdapter(Protocol[Opts, P, J, R]):
 
     name: str  # registry name and the ``dataset`` column, e.g. "interaction"
     options_type: type[Opts]  # a frozen dataclass that validates itself when built
+    map_hint: str  # how a scene gets its map, for build-graphs' error when one is missing
 
     def params(self, root: Path, options: Opts) -> dict[str, Any]:
         """The manifest parameters: a rerun with equal parameters and inputs is skipped."""

@@ -864,6 +864,7 @@ class InteractionAdapter:
     name = DATASET
     options_type = ConvertOptions
     convert_unit = staticmethod(convert_job)
+    map_hint = "convert with --maps naming its folder of <location>.osm maps"
 
     def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
         """The parameters; for an archive also the cache its maps are extracted to (their paths are in

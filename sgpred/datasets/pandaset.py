@@ -612,6 +612,7 @@ class PandaSetAdapter:
     name = DATASET
     options_type = ConvertOptions
     convert_unit = staticmethod(convert_job)
+    map_hint = "PandaSet has no lane maps"  # its scenes have no location, so none is ever missing
 
     def params(self, root: Path, options: ConvertOptions) -> dict[str, Any]:
         return params(root, options)

@@ -616,7 +616,9 @@ def _fit_other(
             path=own,
         )
     train = sel.nodes(own, "train", columns=MEAN_COLUMNS, tables=tables)
-    test = tables.get(other.graphs, other.scenes, target=sel.target, every=sel.every, part=other.split)
+    test = tables.get(  # on the run's own label column (train --horizon / --lateral), as its predictions
+        other.graphs, other.scenes, target=sel.target, every=sel.every, part=other.split, label=sel.label
+    )
     consts = transfer_constants(train, test)
     trained = {
         "zero": "nothing (a constant 0)",

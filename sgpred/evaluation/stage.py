@@ -263,12 +263,15 @@ def run_eval(
     from sgpred.evaluation.ablation import printed_table
     from sgpred.evaluation.evaluate import evaluate
     from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, rows_as_dicts
-    from sgpred.io import atomic_path
+    from sgpred.io import atomic_path, check_writable
     from sgpred.training.loop import pick_device
 
     t0 = time.perf_counter()
     options.validate()
     check_int("workers", workers, minimum=1)
+    target = _report_file(out, ws.reports, options.report)
+    if target is not None:  # before any prediction: a folder, or a parent that cannot be written
+        check_writable(target, folder=False)
     runs_dir = Path(runs) if runs is not None else ws.runs
     ev = evaluate(
         runs_dir,
@@ -298,7 +301,6 @@ def run_eval(
         results=ev.results, runs=runs_dir, graphs=graphs,  # the horizons / lateral reports read these
         bootstrap=options.bootstrap, ci=options.ci,  # for reports that make their own L1 intervals
     )  # fmt: skip
-    target = _report_file(out, ws.reports, options.report)
     if target is not None:
         with atomic_path(target) as tmp:
             tmp.write_text(text)

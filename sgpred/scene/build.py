@@ -229,6 +229,14 @@ def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, 
     return lanes
 
 
+def map_hint(dataset: str) -> str:
+    """How a scene of ``dataset`` gets its map (its adapter says; a dataset sgpred does not know: a
+    general hint)."""
+    from sgpred.datasets import DATASETS, get_adapter
+
+    return get_adapter(dataset).map_hint if dataset in DATASETS else "convert it with its map"
+
+
 def scene_lanes(job: SceneJob, df: pd.DataFrame, counts: dict, notes: list[str]) -> LaneGraph:
     """The lane graph of a scene: its map, or inferred lanes when it has none (see module docstring)."""
     cache = Path(job.lanes_cache) if job.lanes_cache else None
@@ -240,14 +248,14 @@ def scene_lanes(job: SceneJob, df: pd.DataFrame, counts: dict, notes: list[str])
         else:
             try:
                 return _map_lanes(path, cache)
-            except SgpredError as exc:
+            except SgpredError as exc:  # keeps the lane (key) the map's error names
                 problem = DataError(
-                    f"map of scene {job.scene} unusable: {exc.message}", path=exc.path or path
+                    f"map of scene {job.scene} unusable: {exc.message}", path=exc.path or path, key=exc.key
                 )
     elif job.location:
         problem = DataError(
             f"scene {job.scene} has no map for location {job.location!r} "
-            "(convert with --maps, or build with --allow-missing-maps to infer lanes)",
+            f"({map_hint(job.dataset)}, or build with --allow-missing-maps to infer lanes)",
             path=scene_file(job.tracks, job.dataset, job.scene),
         )
     if problem is not None:

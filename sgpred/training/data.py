@@ -196,10 +196,10 @@ def run_label_columns(horizon: str | None, lateral: bool, names: list[str]) -> t
     if horizon is None and not lateral:
         return None
     if not names:
+        build = "--lateral" if horizon is None else "--horizons ..." + (" --lateral" if lateral else "")
         raise OptionError(
             "lateral" if horizon is None else "horizon",
-            "needs graphs with label columns; build them with `sgpred build-graphs --horizons ...` "
-            "(and --lateral for the frame components)",
+            f"needs graphs with label columns; build them with `sgpred build-graphs {build}`",
         )
     components = ("a_lon", "a_lat") if lateral else ("a",)
     horizons = sorted({h for c, h in map(parse_target, names) if c == components[0]})

@@ -221,6 +221,27 @@ def _run_scenes(run_dir: Path, folder: Any, split: str) -> list[str]:
     return select_scenes(folder, scenes, source=run_dir / "split.json")
 
 
+def check_label_columns(run_dir: Path, cfg: dict[str, Any], folder: Any) -> None:
+    """Refuse graphs without the label columns a run trained on (``train --horizon`` / ``--lateral``),
+    in one line naming the run, the graphs and the build-graphs options that make them (the train
+    options themselves were not given to the command that predicts)."""
+    from sgpred.scene.targets import parse_target
+
+    wanted = list(cfg.get("labels", {}).get("columns", []))
+    have = list(folder.target_names or [])
+    missing = [c for c in wanted if c not in have]
+    if not missing:
+        return
+    horizons = ",".join(dict.fromkeys(f"{parse_target(c)[1]:g}" for c in wanted))
+    lateral = " --lateral" if any(parse_target(c)[0] != "a" for c in wanted) else ""
+    raise DataError(
+        f"run {run_dir.name} predicts the label columns {', '.join(wanted)}, which these graphs lack "
+        f"(they have {', '.join(have) or 'none'}); score it on graphs built with "
+        f"`sgpred build-graphs --horizons {horizons}{lateral}`",
+        path=folder.root,
+    )
+
+
 def predict_run(
     run_dir: str | Path,
     graphs_dir: str | Path | None = None,
@@ -257,6 +278,7 @@ def predict_run(
     flats = flats or FlatCache()
     folder = flats.open(graphs_dir)
     check_same_layout(folder, cfg["graphs"], what=f"run {run_dir.name}")
+    check_label_columns(run_dir, cfg, folder)
     if scenes is None:
         scenes = _run_scenes(run_dir, folder, split)
     else:

@@ -249,3 +249,35 @@ def test_out_dash_beside_json_is_a_usage_error(ws: Path, sgpred_cli, tmp_path, m
     code, out, err = sgpred_cli("--json", "-w", ws, "eval", "--report", "json", "--out", "-")
     assert code == 2 and "--json and --out - both write to standard output" in (out + err)
     assert "Traceback" not in err and not (tmp_path / "-").exists()
+
+
+@pytest.mark.parametrize("report", ["table", "markdown"])
+def test_out_naming_a_folder_is_refused_naming_it_before_any_prediction(ws: Path, sgpred_cli, report: str):
+    folder = ws / "a-folder"
+    folder.mkdir()
+    code, _, err = sgpred_cli("-w", ws, "eval", "--report", report, "--out", folder)
+    assert _one_error_line(code, err) == f"error: {folder}: is a folder; give a file name for this output"
+    assert not (ws / "cache" / "eval").exists()  # refused before any run was predicted
+    assert not [p for p in ws.iterdir() if ".tmp-" in p.name]
+
+
+def test_a_read_only_workspace_s_cache_failure_says_how_to_do_without(ws: Path, sgpred_cli, monkeypatch):
+    """Root ignores a folder's permissions, so the file system's refusal is simulated where the cache
+    writes (its temporary folder); with --no-cache the same evaluation works."""
+    import tempfile
+
+    real = tempfile.mkdtemp
+    cache = ws / "cache" / "eval"
+
+    def read_only(*args, dir=None, **kwargs):
+        if dir is not None and Path(dir).is_relative_to(cache):
+            raise PermissionError(13, "Permission denied", str(dir))
+        return real(*args, dir=dir, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkdtemp", read_only)
+    code, _, err = sgpred_cli("-w", ws, "eval", "single")
+    line = _one_error_line(code, err)
+    assert line.startswith(f"error: {cache}: eval's prediction cache cannot be written (Permission denied)")
+    assert line.endswith("`sgpred eval --no-cache` evaluates without the cache"), line
+    code, out, err = sgpred_cli("-w", ws, "eval", "single", "--no-cache")
+    assert code == 0 and "Single Step" in out, err

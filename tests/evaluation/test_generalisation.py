@@ -209,3 +209,53 @@ def test_leave_one_location_out_through_the_api(tmp_path: Path):
         assert all(f"DR_{p}" in model["trained_on"] for p in pair) and f"DR_{held}" not in model["trained_on"]
         labels[held] = model["trained_on"]
     assert len(set(labels.values())) == 3
+
+
+# --- a --lateral run on other data -------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def lateral(tmp_path_factory) -> Path:
+    """Workspace A (graphs built with --lateral, and a ``train --lateral`` run on them) and B: the same
+    synthetic recordings under another location name (so none of A's scenes), built with --lateral
+    (B/graphs) and without (B/graphs-plain)."""
+    import shutil
+
+    root = tmp_path_factory.mktemp("lateral")
+    raw_a, raw_b = root / "raw-a", root / "raw-b"
+    api.synth("interaction", raw_a, duration=8.0, vehicles=5, pedestrians=0, recordings=3)
+    shutil.copytree(raw_a, raw_b)
+    (raw_b / "recorded_trackfiles" / "SYN_Merge_Crossing").rename(raw_b / "recorded_trackfiles" / "SYN_Other")
+    (raw_b / "maps" / "SYN_Merge_Crossing.osm").rename(raw_b / "maps" / "SYN_Other.osm")
+    for ws, raw in ((root / "A", raw_a), (root / "B", raw_b)):
+        api.convert("interaction", raw, workspace=ws)
+        api.build_graphs(workspace=ws, lateral=True)
+    api.build_graphs(workspace=root / "B", out=root / "B" / "graphs-plain")
+    api.train(workspace=root / "A", lateral=True, epochs=1, threads=1, batch_size=16)
+    return root
+
+
+def test_a_lateral_run_is_scored_on_another_workspace_s_lateral_graphs(lateral: Path):
+    result = api.evaluate(
+        ["single-bs16-lateral"], workspace=lateral / "A", graphs=lateral / "B" / "graphs", cache=False,
+        bootstrap=0,
+    )  # fmt: skip
+    ev = result.info["evaluation"]
+    run = next(r for r in ev.results if r.run == "single-bs16-lateral")
+    assert set(run.preds["scene"].astype(str)) == {f"SYN_Other_{k:03d}" for k in range(3)}
+    assert run.tested_on.startswith("B/graphs (all)")
+    refit = {r.baseline: r for r in ev.results if r.kind == "baseline"}
+    assert len(refit["zero"].preds) == len(run.preds)  # the baselines are scored on the run's very nodes
+    # on the run's own label column: the recorded longitudinal component, not the paper's speed change
+    frame = run.preds.merge(refit["zero"].preds, on=["dataset", "scene", "frame", "track_id"])
+    assert (frame["label_x"] == frame["label_y"]).all()
+
+
+def test_a_lateral_run_on_graphs_without_its_label_columns_names_the_run_and_the_build_option(
+    lateral: Path, sgpred_cli
+):
+    plain = lateral / "B" / "graphs-plain"
+    code, _, err = sgpred_cli("-w", lateral / "A", "eval", "single-bs16-lateral", "--graphs", plain)
+    assert code == 1 and "Traceback" not in err, err
+    assert err.startswith(f"error: {plain}: run single-bs16-lateral predicts the label columns a_lon@1s"), err
+    assert "`sgpred build-graphs --horizons 1 --lateral`" in err and "--lateral asks" not in err, err
