@@ -61,6 +61,7 @@ from sgpred.evaluation.other_data import (
     transfer_constants,
 )
 from sgpred.evaluation.report import RunResult, display_model_name
+from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split
 
@@ -391,7 +392,8 @@ def predict_unit(job: _PredictJob) -> _Predicted:
     if in_driver or job.scratch is None:
         return _Predicted(seconds, wall, None, preds)
     path = job.scratch / f"{job.run_dir.name}-{os.getpid()}-{time.monotonic_ns()}.parquet"
-    preds.to_parquet(path, index=False)
+    with atomic_path(path) as tmp:  # a full disk: one DiskFullError naming it
+        preds.to_parquet(tmp, index=False)
     return _Predicted(seconds, wall, path, None, scratch=True)
 
 
