@@ -1,8 +1,9 @@
-"""The paper's models: Single Step GNN and the recurrent GNN + LSTM, built from a plain config dict.
+"""The paper's models: Single Step GNN and the recurrent GNN + LSTM, built from a plain config dict;
+and the trajectory forecaster (sgpred.models.forecast), which reuses the recurrent one's encoder.
 
 Checkpoints hold ``state_dict`` and this config only (never pickled classes)::
 
-    model = build_model(config)          # config: {"model": "single" | "recurrent", "node_dim": ..., ...}
+    model = build_model(config)          # config: {"model": "single" | "recurrent" | "forecast", ...}
     pred = model(batch)                  # batch: sgpred.training.data.Batch -> (nodes of the last step,)
                                          # or (nodes, outputs) for config["outputs"] > 1
 """
@@ -13,7 +14,9 @@ from typing import Any
 
 import torch
 
-MODEL_KINDS = ("single", "recurrent")
+MODEL_KINDS = ("single", "recurrent", "forecast")
+# what a forecast model's config holds besides the graph encoder's keys (sgpred.models.forecast)
+FORECAST_KEYS = ("node_columns", "observed", "horizon", "modes", "period_s")
 CONV_KINDS = ("nnconv", "gatv2", "pyg-nnconv")
 
 
@@ -30,11 +33,13 @@ def model_config(
     edge_data: bool = True,
     heads: int = 1,
     outputs: int = 1,
+    forecast: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """The plain dict a model is rebuilt from (stored in config.json and every checkpoint).
 
     ``outputs``: the values phi predicts per node (a multi-output run's label columns, ``train
-    --horizon all`` / ``--lateral``); recorded only when not 1, so the paper's models keep their config."""
+    --horizon all`` / ``--lateral``); recorded only when not 1, so the paper's models keep their config.
+    ``forecast``: the FORECAST_KEYS of a forecast model (its cases' H, T, K; the kept node columns)."""
     from sgpred.errors import OptionError
     from sgpred.options import check_choice
 
@@ -56,6 +61,7 @@ def model_config(
         "conv": conv,
         "edge_data": bool(edge_data),
         "heads": int(heads),
+        **({key: (forecast or {})[key] for key in FORECAST_KEYS} if model == "forecast" else {}),
     }
 
 
@@ -64,6 +70,10 @@ def build_model(config: dict[str, Any]) -> torch.nn.Module:
         from sgpred.models.single import SingleStep
 
         return SingleStep(config)
+    if config["model"] == "forecast":
+        from sgpred.models.forecast import ForecastModel
+
+        return ForecastModel(config)
     from sgpred.models.recurrent import Recurrent
 
     return Recurrent(config)
