@@ -36,6 +36,7 @@ __all__ = [
     "TrainConfig",
     "Workspace",
     "baselines",
+    "build_cases",
     "build_graphs",
     "convert",
     "dedup",
@@ -187,6 +188,55 @@ def build_graphs(
     with engine_scope(executor):
         return run_build_graphs(
             ws, params, tracks=tracks, out=out, force=force, workers=workers, progress=progress
+        )
+
+
+# --- cases ---
+
+
+def build_cases(
+    *,
+    workspace: WorkspaceLike = None,
+    graphs: str | Path | None = None,
+    out: str | Path | None = None,
+    stride: int = 10,
+    every: int = 1,
+    targets: str = "auto",
+    seed: int = 0,
+    fractions: str | Sequence[float] = (0.7, 0.15, 0.15),
+    force: bool = False,
+    workers: int = 1,
+    executor: str | None = None,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Cut the forecasting cases (sgpred.forecast.cases) from the graphs: 10 observed + 30 predicted
+    frames (Argoverse 2: 50 + 60), targets fully observed vehicles (Argoverse 2: focal; ``targets``
+    auto, vehicles, focal or scored), one every ``stride`` frames, then every ``every``-th case; the
+    split is train's for ``seed`` and ``fractions``. Reads ``graphs`` (default WORKSPACE/graphs), writes
+    ``out`` (default WORKSPACE/cases). ``counts``: cases, cases_train / _val / _test, scenes,
+    scenes_without_cases, target_tracks, short_tracks, cases_without_lanes.
+    """
+    from sgpred.executor import engine_scope
+    from sgpred.forecast.cases import CaseParams
+    from sgpred.forecast.stage import run_cases
+    from sgpred.training.splits import check_fractions, parse_fractions
+
+    params = CaseParams(
+        stride=stride,
+        every=every,
+        targets=targets,
+        seed=seed,
+        fractions=check_fractions(parse_fractions(fractions)),
+    )
+    with engine_scope(executor):
+        return run_cases(
+            Workspace.of(workspace),
+            params,
+            graphs=graphs,
+            out=out,
+            force=force,
+            workers=workers,
+            progress=progress,
         )
 
 

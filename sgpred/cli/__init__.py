@@ -159,6 +159,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("sgpred.cli.convert", "convert"),
     ("sgpred.cli.dedup", "dedup"),
     ("sgpred.cli.graphs", "build-graphs"),
+    ("sgpred.cli.cases", "cases"),
     ("sgpred.cli.render", "render"),
     ("sgpred.cli.export", "export"),
     ("sgpred.cli.train", "train"),
