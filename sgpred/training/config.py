@@ -108,7 +108,9 @@ class TrainConfig:
 
         ``origins`` maps the keys that came from a config file to that file, which errors then name."""
         validate(self, origins or {})
-        seq = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
+        seq: int | None = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
+        if self.model == "forecast":
+            seq = None  # the cases' observed frames (sgpred.forecast.train_cases)
         relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
         horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
         return replace(
@@ -117,7 +119,7 @@ class TrainConfig:
 
     def default_name(self) -> str:
         """``single``, ``single-noedge``, ``recurrent5``; non-default options and --dataset are appended."""
-        name = "single" if self.model == "single" else f"recurrent{self.seq}"
+        name = {"single": "single", "forecast": "forecast"}.get(self.model, f"recurrent{self.seq}")
         if not self.edge_data:
             name += "-noedge"
         if self.relations is not None:  # -noedges, -rel-lon-int (sgpred.training.relations)
@@ -256,6 +258,8 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
             check_int(key, getattr(cfg, key), minimum=least, path=at(key))
     if cfg.model == "single" and cfg.seq not in (None, 1):
         raise OptionError("seq", "applies to the recurrent model only", path=at("seq"))
+    if cfg.model == "forecast":
+        check_forecast_options(cfg, at)
     check_float("lr", cfg.lr, positive=True, path=at("lr"))
     check_float("clip", cfg.clip, positive=True, path=at("clip"))
     if check_float("lr_factor", cfg.lr_factor, positive=True, path=at("lr_factor")) >= 1:
@@ -277,6 +281,23 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     check_bool("lateral", cfg.lateral, path=at("lateral"))
     if cfg.horizon is not None:
         horizon_option(cfg.horizon, path=at("horizon"))
+
+
+def check_forecast_options(cfg: TrainConfig, at: Any) -> None:
+    """The options the forecast model does not take: its window is the cases' (H observed frames,
+    consecutive), its targets are the cases', its cases are shuffled one by one."""
+    for key, fine in (
+        ("seq", None),
+        ("stride", 1),
+        ("batch_chunk", None),
+        ("horizon", None),
+        ("lateral", False),
+        ("order", "random"),
+        ("split_by", "scene"),
+        ("target", "auto"),
+    ):
+        if getattr(cfg, key) != fine:
+            raise OptionError(key, "does not apply to the forecast model (its cases set it)", path=at(key))
 
 
 SWEEP_TABLE = "sweep"  # a config file's table of values per option, read by sgpred.training.sweep

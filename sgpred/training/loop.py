@@ -147,8 +147,10 @@ def masked_l1(pred: torch.Tensor, batch) -> tuple[torch.Tensor, int]:
 def train_step(
     model: torch.nn.Module, batch, opt: torch.optim.Optimizer, clip: float
 ) -> tuple[torch.Tensor, int]:
-    """One optimiser step on ``batch``: L1 loss, backward, gradient-norm clipping, step -> (loss, nodes)."""
-    loss, n = masked_l1(model(batch), batch)
+    """One optimiser step on ``batch``: L1 loss (a model's own ``training_loss``: the forecaster's),
+    backward, gradient-norm clipping, step -> (loss, nodes or cases)."""
+    own_loss = getattr(model, "training_loss", None)
+    loss, n = own_loss(batch) if own_loss is not None else masked_l1(model(batch), batch)
     opt.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
@@ -161,7 +163,10 @@ def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[
     """L1 and MSE summed over every labelled target node of ``samples`` (then divided once).
 
     ``batch_size`` counts graphs (a recurrent sample of T frames is T graphs), bounding memory.
-    A multi-output run: the mean over its columns of each column's L1 and MSE."""
+    A multi-output run: the mean over its columns of each column's L1 and MSE. Forecast cases
+    (sgpred.forecast.model_data): ``l1`` is their minADE_K (m)."""
+    if getattr(samples, "forecast", False):
+        return samples.evaluate(model, batch_size)
     if samples.flat.y_multi is not None:
         abs_k, sq_k, count_k = column_error_sums(model, samples, batch_size)
         n = count_k.clamp(min=1)
@@ -269,10 +274,17 @@ def sample_window(cfg: TrainConfig) -> int:
     return (int(cfg.seq or 1) - 1) * cfg.stride + 1
 
 
-def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dict, dict]:
-    """Open the graphs, choose the dataset, target and split; returns (folder, split, resolved config,
-    what the identity hashes)."""
+def prepare(
+    cfg: TrainConfig, graphs_dir: Path, cases_dir: Path | None = None
+) -> tuple[GraphsFolder, dict, dict, dict]:
+    """Open the graphs (and a forecast run's cases, default the graphs' sibling ``cases``), choose the
+    dataset, target and split; returns (folder, split, resolved config, what the identity hashes)."""
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
+    cases = None
+    if cfg.model == "forecast":
+        from sgpred.forecast.train_cases import open_run_cases
+
+        cases = open_run_cases(cases_dir or Path(graphs_dir).parent / "cases", folder)
     target = resolve_target(cfg.target, folder.datasets)
     labels = run_label_columns(cfg.horizon, cfg.lateral, folder.target_names)
     gap = time_gap(sample_window(cfg), label_frames(folder, labels)) if cfg.split_by == "time" else 0
@@ -290,6 +302,7 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
         edge_data=cfg.edge_data,
         heads=cfg.heads,
         outputs=len(labels[0]) if labels else 1,
+        forecast=None if cases is None else cases.model_keys,
     )
     resolved: dict[str, Any] = {
         "train": cfg.to_dict(),
@@ -315,6 +328,9 @@ def prepare(cfg: TrainConfig, graphs_dir: Path) -> tuple[GraphsFolder, dict, dic
         resolved["labels"] = {"columns": labels[0], "primary": labels[1]}
     ident = dict(resolved["train"])
     ident.update(graphs_fingerprint=folder.fingerprint, layout=folder.layout(), split=split)
+    if cases is not None:  # a forecast run: its cases are an input like the graphs
+        resolved["cases"] = {"path": str(cases.path.resolve()), "fingerprint": cases.fingerprint}
+        ident.update(cases_fingerprint=cases.fingerprint)
     resolved["identity"] = identity(ident)
     return folder, split, resolved, ident
 
@@ -331,6 +347,10 @@ def label_frames(folder: GraphsFolder, labels: tuple[list[str], str] | None) -> 
 
 
 def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target: str, split: str) -> Samples:
+    if train_cfg["model"] == "forecast":  # the split's cases joined to their graphs
+        from sgpred.forecast.train_cases import forecast_split
+
+        return forecast_split(folder, scenes, train_cfg, split)  # type: ignore[return-value]
     flat = load_flat(folder, scenes, relations=train_cfg.get("relations"))
     flat = apply_run_labels(flat, train_cfg)  # --horizon / --lateral: the label columns it trains on
     return make_samples(
@@ -429,8 +449,10 @@ def train(
     resume: bool = False,
     force: bool = False,
     callbacks: Callbacks | None = None,
+    cases: str | Path | None = None,
 ) -> TrainResult:
-    """Train (or resume, or skip) the run ``runs_dir/<name>``; see the module docstring."""
+    """Train (or resume, or skip) the run ``runs_dir/<name>``; see the module docstring. ``cases``: a
+    forecast run's cases folder (default: ``cases`` beside the graphs folder)."""
     cb = callbacks or Callbacks()
     group = distributed.current()
     if group is not None and not group.writes:
@@ -438,9 +460,11 @@ def train(
     cfg = cfg.resolved()
     if cfg.log is not None:
         check_event_log(cfg.log)  # before anything is written
-    folder, split, resolved, ident = prepare(cfg, Path(graphs_dir))
+    folder, split, resolved, ident = prepare(cfg, Path(graphs_dir), None if cases is None else Path(cases))
     if group is not None and len(resolved.get("labels", {}).get("columns", ())) > 1:
         raise OptionError("horizon", "a multi-output run (several label columns) trains in one process only")
+    if group is not None and cfg.model == "forecast":
+        raise OptionError("nproc", "the forecast model trains in one process only")
     name = cfg.name or cfg.default_name()
     resolved["train"]["name"] = name
     run_dir = Path(runs_dir) / name
@@ -525,8 +549,11 @@ def _set_up(
     choose the batching, and write config.json (rank 0); with ranks, meet them and join DDP."""
     t_load = time.perf_counter()
     target = resolved["target_resolved"]
-    train_s = samples_for(folder, split["train"], resolved["train"], target, "train")
-    val_s = samples_for(folder, split["val"], resolved["train"], target, "val")
+    train_cfg = resolved["train"]
+    if "cases" in resolved:  # a forecast run reads its cases folder
+        train_cfg = {**train_cfg, "cases_path": resolved["cases"]["path"]}
+    train_s = samples_for(folder, split["train"], train_cfg, target, "train")
+    val_s = samples_for(folder, split["val"], train_cfg, target, "val")
     load_s = time.perf_counter() - t_load
     run = _build(cfg, run_dir, resolved, device, train_s, val_s)
     run.load_s = load_s
@@ -558,8 +585,9 @@ def _build(
     """A fresh model (normalisation fitted on the training split), optimizer, scheduler and shuffle."""
     model = build_model(resolved["model_config"])
     if cfg.normalize:
+        fit = getattr(model, "fit_normalization", None) or model.encoder.fit_normalization
         with sequential_reads(train_s.flat):  # a mapped store read front to back
-            model.encoder.fit_normalization(train_s.flat.x, train_s.flat.edge_attr)
+            fit(train_s.flat.x, train_s.flat.edge_attr)
     model.to(device)
     train_s.to(device)
     val_s.to(device)
@@ -586,7 +614,8 @@ def _choose_batching(run: Training) -> None:
     cfg, train_s = run.cfg, run.train_s
     run.batch_size = cfg.batch_size or auto_batch_size(len(train_s))
     run.resolved["batch_size_resolved"] = run.batch_size
-    run.batch_chunk = cfg.batch_chunk or auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
+    chunk = 1 if cfg.model == "forecast" else auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
+    run.batch_chunk = cfg.batch_chunk or chunk  # forecast cases are shuffled one by one
     run.resolved["batch_chunk_resolved"] = run.batch_chunk
     run.sampler = EpochSampler(train_s, run.batch_chunk, cfg.order)
 

@@ -94,6 +94,8 @@ def train_stage(
     grid = sweep_spec(config_file, sweep, seeds, options)
     if grid:
         configs = plan_sweep(grid, base=config, config_file=config_file, options=options)
+        for planned in configs[:1]:
+            ensure_cases(ws, planned, graphs_dir, progress)
         return run_sweep(
             configs,
             graphs=graphs_dir,
@@ -105,10 +107,24 @@ def train_stage(
             progress=progress,
         )
     cfg = build_config(config_file, base=config, **options)
+    ensure_cases(ws, cfg, graphs_dir, progress)
     result = train_one(
         cfg, graphs_dir, runs_dir, resume=resume, force=force, progress=progress, warn_load=True
     )
     return replace(result, elapsed_s=time.perf_counter() - start)
+
+
+def ensure_cases(ws: Workspace, cfg: TrainConfig, graphs: Path, progress: ProgressCallback | None) -> None:
+    """A forecast run's cases (the folder ``cases`` beside the graphs): cut through the cases stage with
+    its defaults and the run's split when there are none, so that build-graphs -> train works as it is;
+    existing cases are the user's (train checks that they belong to these graphs)."""
+    if cfg.model != "forecast" or (graphs.parent / "cases" / "manifest.json").exists():
+        return
+    from sgpred.forecast.cases import CaseParams
+    from sgpred.forecast.stage import run_cases
+
+    params = CaseParams(seed=cfg.seed, fractions=tuple(cfg.fractions))  # type: ignore[arg-type]
+    run_cases(ws, params, graphs=graphs, out=graphs.parent / "cases", progress=progress)
 
 
 def train_one(
