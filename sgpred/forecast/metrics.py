@@ -63,7 +63,7 @@ def last_valid(future_mask: np.ndarray) -> np.ndarray:
 def ade(trajectories: np.ndarray, future: np.ndarray, future_mask: np.ndarray) -> np.ndarray:
     """(C, K) mean L2 error of each mode over the valid steps."""
     err = errors(trajectories, future)
-    w = future_mask[:, None, :].astype(np.float64)
+    w: np.ndarray = future_mask[:, None, :].astype(np.float64)
     return (err * w).sum(axis=2) / np.maximum(w.sum(axis=2), 1.0)
 
 
@@ -152,7 +152,9 @@ def case_metrics(
 
     minADE_1, minFDE_1, minADE_6, minFDE_6, MR_6 (INTERPRET), FDE_1@1s ... FDE_6@3s (minFDE_1 / _6 at
     1, 2, 3 s, where the horizon reaches them); with ``argoverse2`` also MR_6@2m and brier-minFDE_6."""
-    t, f, fm = forecast.trajectories.astype(np.float64), future.astype(np.float64), future_mask.astype(bool)
+    t: np.ndarray = np.asarray(forecast.trajectories, dtype=np.float64)
+    f: np.ndarray = np.asarray(future, dtype=np.float64)
+    fm: np.ndarray = np.asarray(future_mask, dtype=bool)
     out: dict[str, np.ndarray] = {}
     for k in (1, 6):
         out[f"minADE_{k}"] = min_ade(t, f, fm, k)
