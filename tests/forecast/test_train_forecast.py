@@ -6,6 +6,7 @@ import json
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -71,3 +72,36 @@ def test_graph_options_apply(graphs_ws, options, suffix) -> None:
 def test_options_the_cases_set_are_refused(graphs_ws, key, value) -> None:
     with pytest.raises(OptionError, match=key):
         api.train(workspace=graphs_ws, model="forecast", **QUICK, **{key: value})
+
+
+def _cases(ws: Path, scene_index: int = 0):
+    from sgpred.forecast.cases import open_cases
+
+    folder = open_cases(ws / "cases")
+    return folder.shard(folder.scenes[scene_index])
+
+
+def test_predictions_follow_the_contract_in_any_batching(graphs_ws, trained) -> None:
+    from sgpred.forecast.predict import load_forecaster
+
+    cases = _cases(graphs_ws)
+    whole = load_forecaster(trained).predict(cases)
+    c = len(cases.frame)
+    assert whole.trajectories.shape == (c, 6, 30, 2) and whole.probabilities.shape == (c, 6)
+    assert whole.trajectories.dtype == np.float32 and whole.probabilities.dtype == np.float32
+    assert np.allclose(whole.probabilities.sum(1), 1, atol=1e-5)
+    assert (np.diff(whole.probabilities, axis=1) <= 0).all()  # most probable first
+    small = load_forecaster(trained, batch_size=3).predict(cases)
+    assert np.allclose(small.trajectories, whole.trajectories, atol=1e-4)
+    assert np.allclose(small.probabilities, whole.probabilities, atol=1e-5)
+
+
+def test_load_forecaster_refuses_a_run_of_another_model(tmp_path) -> None:
+    from sgpred.errors import DataError
+    from sgpred.forecast.predict import load_forecaster
+
+    run = tmp_path / "single"
+    run.mkdir()
+    (run / "config.json").write_text(json.dumps({"model_config": {"model": "single"}}))
+    with pytest.raises(DataError, match="not a forecast run"):
+        load_forecaster(run)
