@@ -463,6 +463,7 @@ def render(
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
     progress: ProgressCallback | None = None,
+    forecast: str | Path | None = None,
 ) -> StageResult:
     """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
     (who hears) to j coloured by type and labelled with their distance.
@@ -472,7 +473,9 @@ def render(
     ``map_file``, else the graphs' per-scene lanes, else the scene's Lanelet2 map (from ``tracks``,
     default the workspace's), else lanes inferred from the tracks. ``edges``: the relation types to
     draw ("lon,int" or a sequence; default all); ``labels=False``: no distance labels (by default a
-    label is drawn where it overlaps nothing). ``output``: the file or folder written;
+    label is drawn where it overlaps nothing). ``forecast``: a forecast run (name in WORKSPACE/runs or
+    folder): the frame's cases' predicted modes with their probabilities and the ground truth are
+    drawn over the graph (one frame only). ``output``: the file or folder written;
     ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
     """
     from sgpred.render import render_scene
@@ -490,6 +493,7 @@ def render(
         edges=edges,
         labels=labels,
         progress=progress,
+        forecast=forecast,
     )
 
 

@@ -19,7 +19,7 @@ here prints; errors are DataError / OptionError (by option key).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -553,8 +553,15 @@ def _figure():
     return fig, ax
 
 
-def render_frame(view: SceneView, frame: int, out: str | Path, options: DrawOptions = DrawOptions()) -> Path:
-    """Write one frame as PNG or SVG (by the file's suffix)."""
+def render_frame(
+    view: SceneView,
+    frame: int,
+    out: str | Path,
+    options: DrawOptions = DrawOptions(),
+    overlay: Callable[[object], object] | None = None,
+) -> Path:
+    """Write one frame as PNG or SVG (by the file's suffix); ``overlay(ax)`` draws more on top (the
+    forecasts of ``--forecast``, sgpred.forecast.render_modes)."""
     out = check_out(out, several=False)
     g = view.graph_of_frame(frame)
     import matplotlib.pyplot as plt
@@ -567,6 +574,8 @@ def render_frame(view: SceneView, frame: int, out: str | Path, options: DrawOpti
         draw_background(ax, view, extent, options.edges)
         fig.tight_layout()  # before the graph: its labels are placed in the final pixels
         draw_graph(ax, view, g, extent, options)
+        if overlay is not None:
+            overlay(ax)
         with atomic_path(out) as tmp:
             fig.savefig(tmp, format=out.suffix.lower()[1:])
     finally:
@@ -645,12 +654,16 @@ def render_scene(
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
     progress: ProgressCallback | None = None,
+    forecast: str | Path | None = None,
 ) -> StageResult:
     """The render stage: one frame of ``scene`` as PNG / SVG, or ``frames`` (``"A:B"`` or (A, B),
     inclusive) as a GIF or a PNG folder, into ``out`` (default WORKSPACE/renders/<scene>_<frame>.png or
     <scene>_<A>-<B>.gif). ``graphs`` default WORKSPACE/graphs, ``tracks`` (box sizes, the scene's map)
     the workspace's latest tracks, ``map_file`` a Lanelet2 map that overrides the scene's; ``edges`` the
     relation types to draw ("lon,int", default all), ``labels`` False: no distance labels on the edges.
+
+    ``forecast``: a forecast run (name or folder) whose predicted modes, with their probabilities, and
+    the ground truth of the frame's cases are drawn over it (one frame only; sgpred.forecast.render_modes).
 
     ``counts["frames"]``: frames drawn; ``info["lanes"]``: where the lanes came from.
     """
@@ -666,6 +679,7 @@ def render_scene(
         target = Path(out) if out is not None else ws.renders / f"{scene}_{frame}.png"
     else:
         target = Path(out) if out is not None else ws.renders / f"{scene}_{span[0]}-{span[1]}.gif"
+    overlay = _forecast_overlay(ws, forecast, graphs_dir, scene, frame, span)
     check_out(target, several=span is not None)  # refuse before the slow loading
     check_writable(target, folder=span is not None and target.suffix.lower() != ".gif")
     view = load_scene_view(
@@ -673,9 +687,23 @@ def render_scene(
     )
     if span is None:
         assert frame is not None  # refused above
-        path, n = render_frame(view, check_int("frame", frame), target, options), 1
+        path, n = render_frame(view, check_int("frame", frame), target, options, overlay), 1
     else:
         path, n = render_frames(view, *span, target, fps=fps, progress=progress, options=options)
     return StageResult(
         "render", "done", path, {"frames": n}, (), time.perf_counter() - t0, {"lanes": view.lanes_source}
     )
+
+
+def _forecast_overlay(
+    ws: Workspace, forecast: str | Path | None, graphs_dir: Path, scene: str, frame: int | None, span
+) -> Callable[[object], object] | None:
+    """``render --forecast RUN``'s drawing of the frame's forecasts (None without it); checked first."""
+    if forecast is None:
+        return None
+    if span is not None or frame is None:
+        raise OptionError("forecast", "draws the forecasts of one frame: give FRAME, not --frames")
+    from sgpred.forecast.render_modes import draw_forecast, forecast_run
+
+    run = forecast_run(ws.runs, forecast)
+    return lambda ax: draw_forecast(ax, run, graphs_dir.parent / "cases", scene, frame)

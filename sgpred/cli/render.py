@@ -13,6 +13,7 @@ EPILOG = (
     "  sgpred render DR_USA_Roundabout_FT_000 120 --out ft.svg --edges lon,lat\n\n"
     "  sgpred render DR_USA_Roundabout_FT_000 --frames 100:160 --out ft.gif --no-labels\n\n"
     "  sgpred render pandaset_001 --frames 0:79 --out frames/\n\n"
+    "  sgpred render DR_USA_Roundabout_FT_000 120 --forecast forecast\n\n"
     "Draws lane bounds and centerlines, participants as oriented boxes with their track ids, and each\n"
     "edge e_ij as an arrow from i (who hears) to j, coloured by type (lon blue, lat green, int red),\n"
     "labelled with its distance in m (and its probability when below 1) where the label overlaps\n"
@@ -58,6 +59,16 @@ LabelsOpt = Annotated[
     bool, typer.Option("--labels/--no-labels", help="Distance labels on the edges (track ids stay).")
 ]
 
+ForecastOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--forecast",
+        metavar="RUN",
+        help="A forecast run (name or folder): draw its predicted modes (with probabilities) and the "
+        "ground truth of the frame's cases.",
+    ),
+]
+
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, epilog=EPILOG)(render)
@@ -75,6 +86,7 @@ def render(
     fps: FpsOpt = 10.0,
     edges: EdgesOpt = None,
     labels: LabelsOpt = True,
+    forecast: ForecastOpt = None,
 ) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
     from sgpred import api
@@ -98,6 +110,7 @@ def render(
             edges=edges,
             labels=labels,
             progress=progress,
+            forecast=forecast,
         )
     lanes = result.info["lanes"]
     if frames is None:

@@ -105,3 +105,19 @@ def test_load_forecaster_refuses_a_run_of_another_model(tmp_path) -> None:
     (run / "config.json").write_text(json.dumps({"model_config": {"model": "single"}}))
     with pytest.raises(DataError, match="not a forecast run"):
         load_forecaster(run)
+
+
+def test_render_draws_the_forecast_of_a_frame(graphs_ws, trained, sgpred_cli) -> None:
+    cases = _cases(graphs_ws)
+    frame = int(cases.frame[0])
+    out = graphs_ws / "renders" / "forecast.png"
+    plain = api.render(cases.scene, frame, workspace=graphs_ws, out=graphs_ws / "renders" / "plain.png")
+    result = api.render(cases.scene, frame, workspace=graphs_ws, out=out, forecast=trained.name)
+    assert result.output == out and out.stat().st_size > 0
+    assert out.read_bytes() != plain.output.read_bytes()  # something more was drawn
+    code, _, err = sgpred_cli(
+        "-w", str(graphs_ws), "render", cases.scene, str(frame + 1), "--forecast", trained.name
+    )
+    assert code == 1 and "no forecast case at frame" in err and len(err.strip().splitlines()) == 1
+    code, _, err = sgpred_cli("-w", str(graphs_ws), "render", cases.scene, str(frame), "--forecast", "nope")
+    assert code == 1 and "no run 'nope'" in err
