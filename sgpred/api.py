@@ -392,6 +392,9 @@ def evaluate(
     per_seed: bool = False,
     bootstrap: int = 1000,
     ci: float = 0.95,
+    cases: str | Path | None = None,
+    submission: str | Path | None = None,
+    submission_of: str | None = None,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
@@ -416,9 +419,31 @@ def evaluate(
     ``bootstrap``: each row's L1 ``ci`` interval from that many resamples of the test scenes (0: none).
     ``workers`` / ``executor``: model runs predicted side by side, each a unit (as ``build_graphs``'s)
     with cores / ``workers`` torch threads; the engine does not change the report or the cache.
+
+    ``report`` forecast, forecast-markdown, forecast-csv or forecast-json: the forecasting report
+    instead (sgpred.forecast.evaluation): the forecast baselines and forecast runs on the ``cases``
+    folder's split (default WORKSPACE/cases, cut from ``graphs`` first when missing or stale);
+    ``info["rows"]`` holds minADE_6, minFDE_6, MR_6, minADE_1, ... per row; ``submission``: also write
+    the INTERPRET submission zip of ``submission_of`` (default: the lowest minFDE_6).
     """
     from sgpred.evaluation.stage import EvalOptions, run_eval
     from sgpred.executor import engine_scope
+    from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
+
+    if is_forecast_report(report):
+        fc_options = ForecastEvalOptions(
+            report=report, split=split, bootstrap=bootstrap, ci=ci, include_unfinished=include_unfinished
+        )
+        with engine_scope(executor):
+            return run_forecast_eval(
+                Workspace.of(workspace), fc_options, [str(r) for r in runs], runs=runs_dir, graphs=graphs,
+                cases=cases, out=out, submission=submission, submission_of=submission_of, workers=workers,
+                progress=progress,
+            )  # fmt: skip
+    if submission is not None or submission_of is not None:
+        from sgpred.errors import UsageError
+
+        raise UsageError("--submission is written by the forecasting report: add --report forecast")
 
     options = EvalOptions(
         split=split,

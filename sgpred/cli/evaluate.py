@@ -55,7 +55,8 @@ ReportOpt = Annotated[
         "--report",
         "-r",
         help="table | markdown | csv | json | horizons | lateral | ablation (per model, each ablated "
-        "relation / factor a row; ablation-markdown, -csv, -json: WORKSPACE/reports/ablation.<ext>)",
+        "relation / factor a row; ablation-markdown, -csv, -json: WORKSPACE/reports/ablation.<ext>) | "
+        "forecast (trajectories: minADE / minFDE / MR; forecast-markdown, -csv, -json: reports/forecast.<ext>)",
     ),
 ]
 OutOpt = Annotated[
@@ -81,6 +82,20 @@ ReferenceOpt = Annotated[
     str,
     typer.Option(
         "--reference", help="Improvement over: auto (better of zero, mean-train) | zero | mean-train"
+    ),
+]
+CasesOpt = Annotated[
+    Path | None, typer.Option("--cases", help="--report forecast: cases folder  [default: WORKSPACE/cases]")
+]
+SubmissionOpt = Annotated[
+    Path | None,
+    typer.Option("--submission", help="--report forecast: also write the INTERPRET submission zip here."),
+]
+SubmissionOfOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--submission-of",
+        help="The predictor of --submission (a run, or baseline-cv-lane ...)  [default: best minFDE_6]",
     ),
 ]
 DeviceOpt = Annotated[str, typer.Option("--device", help="auto (CUDA when available, as train) | cpu | cuda")]
@@ -112,6 +127,9 @@ def eval_command(
     per_seed: PerSeedOpt = False,
     bootstrap: BootstrapOpt = 1000,
     ci: CiOpt = 0.95,
+    cases: CasesOpt = None,
+    submission: SubmissionOpt = None,
+    submission_of: SubmissionOfOpt = None,
 ) -> None:
     from sgpred import api
     from sgpred.cli._common import record_result, reserve_stdout, state
@@ -136,6 +154,9 @@ def eval_command(
             per_seed=per_seed,
             bootstrap=bootstrap,
             ci=ci,
+            cases=cases,
+            submission=submission,
+            submission_of=submission_of,
             workers=st.workers,
             progress=progress,
         )
@@ -148,6 +169,9 @@ def eval_command(
         record_result(result)
         return
     typer.echo(result.info["table"], nl=False)
+    if "evaluation" not in result.info:  # the forecasting report
+        _show_forecast(result)
+        return
     _show(result, result.info["evaluation"].split)  # auto resolved
 
 
@@ -188,4 +212,22 @@ def _show(result: StageResult, split: str) -> None:
         "evaluation graphs/s (incl. loading)": c["graphs_per_s_wall"],
         "report": str(path) if path is not None else "(stdout)",
     }
+    show_result(result, "eval", rows)
+
+
+def _show_forecast(result: StageResult) -> None:
+    """The forecasting report's warnings and summary (predictors, cases, files written)."""
+    from sgpred.cli._common import show_result
+
+    c, info = result.counts, result.info
+    rows: dict[str, object] = {
+        "predictors (models + baselines)": f"{c['models']} + {c['baselines']}",
+        f"{info['split']} cases (scenes)": f"{c['cases']:,} ({c['scenes']})",
+        "report": str(info["report_path"]) if info["report_path"] is not None else "(printed)",
+    }
+    if c.get("model_cases_per_s") is not None:
+        rows["model cases / s"] = c["model_cases_per_s"]
+    if "submission" in info:
+        sub = info["submission"]
+        rows["submission"] = f"{sub['path']} ({sub['predictor']}, {sum(sub['rows'].values()):,} rows)"
     show_result(result, "eval", rows)

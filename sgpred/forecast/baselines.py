@@ -19,7 +19,7 @@ period, v = (h[H-1] - h[H-2]) / dt.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -133,7 +133,7 @@ def along_lanes(lanes: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return start + (d - s0)[..., None] * u + offset[:, :, None, None] * n
 
 
-BASELINES: dict[str, type] = {
+BASELINES: dict[str, Any] = {
     cls.name: cls for cls in (ConstantVelocity, LaneConstantVelocity, ConstantAcceleration)
 }
 

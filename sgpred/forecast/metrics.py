@@ -150,7 +150,7 @@ def case_metrics(
 ) -> dict[str, np.ndarray]:
     """Every metric of the report, per case: name -> (C,) float64 (misses as 0 / 1).
 
-    minADE_1, minFDE_1, minADE_6, minFDE_6, MR_6 (INTERPRET), FDE_1@1s ... FDE_6@3s (minFDE_1 / _6 at
+    minADE_1, minFDE_1, MR_1, minADE_6, minFDE_6, MR_6 (INTERPRET), FDE_1@1s ... FDE_6@3s (minFDE_1 / _6 at
     1, 2, 3 s, where the horizon reaches them); with ``argoverse2`` also MR_6@2m and brier-minFDE_6."""
     t: np.ndarray = np.asarray(forecast.trajectories, dtype=np.float64)
     f: np.ndarray = np.asarray(future, dtype=np.float64)
@@ -159,7 +159,7 @@ def case_metrics(
     for k in (1, 6):
         out[f"minADE_{k}"] = min_ade(t, f, fm, k)
         out[f"minFDE_{k}"] = min_fde(t, f, fm, k)
-    out["MR_6"] = interpret_miss(t, f, fm, speed, 6).astype(np.float64)
+        out[f"MR_{k}"] = interpret_miss(t, f, fm, speed, k).astype(np.float64)
     for k in (1, 6):
         for seconds in (1, 2, 3):
             step = int(round(seconds / period_s)) - 1

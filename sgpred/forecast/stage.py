@@ -225,3 +225,28 @@ def run_cases(
         elapsed_s=time.perf_counter() - start,
         info={"graphs": str(graphs_dir)},
     )
+
+
+def ensure_cases(
+    ws: Workspace,
+    *,
+    graphs: str | Path | None = None,
+    cases: str | Path | None = None,
+    workers: int = 1,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """The cases that train and eval read, cut through the stage when needed: with the folder's own
+    parameters when it has some (so a ``sgpred cases --stride 5`` folder is kept, and rebuilt with
+    them when the graphs changed), else with the defaults. Skipped when up to date."""
+    from sgpred.workspace import Manifest
+
+    out_dir = Path(cases) if cases is not None else ws.root / "cases"
+    try:
+        manifest = Manifest.load(out_dir)
+    except DataError:
+        manifest = None
+    params = CaseParams()
+    if manifest is not None and manifest.stage == STAGE:
+        known = {k: v for k, v in manifest.params.items() if k in CaseParams.__dataclass_fields__}
+        params = CaseParams(**{**known, "fractions": tuple(known.get("fractions", params.fractions))})
+    return run_cases(ws, params, graphs=graphs, out=out_dir, workers=workers, progress=progress)
