@@ -98,6 +98,16 @@ def write_baseline(
     write_json(folder / "split.json", {k: list(v) for k, v in split.items()})
 
 
+def is_forecast_run(run_dir: str | Path) -> bool:
+    """A run of the trajectory forecaster (``train --model forecast``): scored by ``eval --report
+    forecast`` (sgpred.forecast), not by the acceleration reports."""
+    path = Path(run_dir) / "config.json"
+    try:
+        return read_json(path).get("model_config", {}).get("model") == "forecast"
+    except (OSError, json.JSONDecodeError, AttributeError):
+        return False
+
+
 def is_baseline(run_dir: str | Path) -> bool:
     path = Path(run_dir) / "config.json"
     if not path.exists():
@@ -458,7 +468,7 @@ def unmatched_runs(runs_dir: Path) -> list[str]:
     stored = {baseline_selection(p).identity() for p in runs if is_baseline(p)}
     out = []
     for p in runs:
-        if is_baseline(p):
+        if is_baseline(p) or is_forecast_run(p):
             continue
         try:
             identity = selection_of_run(p).identity()

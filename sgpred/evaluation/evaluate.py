@@ -49,6 +49,7 @@ from sgpred.evaluation.baselines import (
     baseline_selection,
     constants,
     is_baseline,
+    is_forecast_run,
     predict_baseline,
     selection_of_run,
 )
@@ -126,14 +127,21 @@ def _run_dirs(runs_dir: Path, names: Sequence[str]) -> list[Path]:
                 path = runs_dir / name
             if not (path / "config.json").exists():
                 raise DataError("no such run (no config.json)", path=path)
+            if is_forecast_run(path):
+                raise UsageError(
+                    f"run {path.name} is a forecast run; score it with `sgpred eval --report forecast`"
+                )
             out.append(path)
         return out
     found = []
-    if runs_dir.is_dir():
+    if runs_dir.is_dir():  # forecast runs have their own report (--report forecast)
         found = sorted(
             p
             for p in runs_dir.iterdir()
-            if p.is_dir() and not p.name.startswith(".") and (p / "config.json").exists()
+            if p.is_dir()
+            and not p.name.startswith(".")
+            and (p / "config.json").exists()
+            and not is_forecast_run(p)
         )
     if not found:
         raise DataError(f"no runs here; {hint}", path=runs_dir)

@@ -121,3 +121,22 @@ def test_render_draws_the_forecast_of_a_frame(graphs_ws, trained, sgpred_cli) ->
     assert code == 1 and "no forecast case at frame" in err and len(err.strip().splitlines()) == 1
     code, _, err = sgpred_cli("-w", str(graphs_ws), "render", cases.scene, str(frame), "--forecast", "nope")
     assert code == 1 and "no run 'nope'" in err
+
+
+def test_chain_with_default_options_through_the_cli(forecast_ws, tmp_path, sgpred_cli) -> None:
+    """build-graphs (the fixture) -> train --model forecast -> eval --report forecast, no cases step."""
+    ws = tmp_path / "ws"
+    shutil.copytree(forecast_ws, ws, ignore=shutil.ignore_patterns("cases", "runs", "reports"))
+    code, _, err = sgpred_cli("-w", str(ws), "train", "--model", "forecast", "--epochs", "2")
+    assert code == 0, err
+    code, out, err = sgpred_cli("-w", str(ws), "--json", "eval", "--report", "forecast")
+    assert code == 0, err
+    rows = json.loads(out)["info"]["rows"]
+    model_rows = [r for r in rows if r["kind"] == "model" and r["run"] == "forecast"]
+    assert model_rows and all(0 < r["minADE_6"] <= r["minADE_1"] for r in model_rows)
+
+
+def test_table1_eval_leaves_forecast_runs_to_their_report(graphs_ws, trained, sgpred_cli) -> None:
+    code, _, err = sgpred_cli("-w", str(graphs_ws), "eval", trained.name)
+    assert code == 2 and "is a forecast run" in err and "--report forecast" in err
+    assert len(err.strip().splitlines()) == 1
