@@ -17,7 +17,9 @@ HELP = """Run the whole pipeline on generated data and print the paper's Table 1
 Generate (synth), convert, dedup (PandaSet), build-graphs, baselines, train Single Step, Single Step
 without edge data and Recurrent5, then eval, for an INTERACTION-format scenario (Lanelet2 map, IDM
 traffic) and a PandaSet-format one (cuboids with the two lidars' duplicates); Single Step and Recurrent5
-on Argoverse 2-format scenarios (vector maps, an intersection). A few minutes on 2 cores.
+on Argoverse 2-format scenarios (vector maps, an intersection). Then the trajectory forecaster on the
+INTERACTION part (train --model forecast for a few epochs, eval --report forecast: minADE / minFDE / MR
+over six modes against the forecast baselines). A few minutes on 2 cores.
 
 Examples:
 
@@ -40,6 +42,7 @@ MODELS: tuple[tuple[str, ...], ...] = (
 )
 AV2_MODELS: tuple[tuple[str, ...], ...] = (MODELS[0], MODELS[2])  # a small third part: no ablation
 WORKSPACES = ("interaction", "pandaset", "argoverse2")
+FORECAST_EPOCHS = 5  # at most: the forecast part is a few seconds
 
 
 def pipeline(
@@ -74,6 +77,8 @@ def pipeline(
         stage(f"{label}: baselines", work, "baselines")
         for model in models:
             stage(f"{label}: train {' '.join(model[1:])}", work, "train", *model, "--epochs", str(epochs))
+    quick = str(min(epochs, FORECAST_EPOCHS))  # the cases are cut on the way (train builds them)
+    stage("INTERACTION: train forecast", inter, "train", "--model", "forecast", "--epochs", quick)
     return steps
 
 
@@ -87,6 +92,7 @@ def demo_command(
     """Run the demo's stage commands in-process, showing each, then eval over all runs."""
     from sgpred.cli import invoke
     from sgpred.cli._common import console, state
+    from sgpred.evaluation.baselines import is_forecast_run
     from sgpred.io import check_writable
     from sgpred.workspace import Workspace
 
@@ -105,7 +111,10 @@ def demo_command(
         str(p)
         for work in WORKSPACES
         for p in sorted(Workspace(ws / work).runs.iterdir())
-        if not p.name.startswith(".")
+        if not p.name.startswith(".") and not is_forecast_run(p)
     ]
     if code := invoke(["--workspace", str(ws), "eval", *runs, "--report", "markdown"]):
+        raise typer.Exit(code)
+    console.rule("[bold]Forecasting (INTERACTION, six modes)")
+    if code := invoke(["--workspace", str(ws / WORKSPACES[0]), "eval", "--report", "forecast"]):
         raise typer.Exit(code)

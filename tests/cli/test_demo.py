@@ -92,3 +92,10 @@ def test_a_workspace_that_is_a_file_is_one_line_and_exit_1(sgpred_cli, tmp_path:
     assert (
         sorted(p.name for p in tmp_path.iterdir()) == ["afile"] and (tmp_path / "afile").read_text() == "keep"
     )
+
+
+def test_the_forecast_part_trains_the_forecaster_briefly_on_interaction(tmp_path: Path):
+    steps = pipeline(tmp_path, seed=0, epochs=30, recordings=3, sequences=3)
+    forecast = [argv for _, argv in steps if "forecast" in argv]
+    assert len(forecast) == 1 and forecast[0][1] == str(tmp_path / "interaction")
+    assert forecast[0][4:] == ["train", "--model", "forecast", "--epochs", "5"]
