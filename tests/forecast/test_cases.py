@@ -204,3 +204,12 @@ def test_real_argoverse2_focal_case(shared_data, tmp_path):
     assert cases.history.shape == (1, 50, 2) and cases.future.shape == (1, 60, 2)
     assert cases.lane_spacing_m == pytest.approx(6.0)
     assert int(cases.lane_mask.sum()) == 2
+    # the chain's last step on it: its metrics, with Argoverse 2's MR at 2 m and brier-minFDE
+    rows = api.evaluate(workspace=ws, report="forecast", bootstrap=0).info["rows"]
+    assert [r["cases"] for r in rows] == [1, 1, 1]
+    for r in rows:
+        assert {"MR_6@2m", "brier-minFDE_6", "minFDE_6"} <= set(r)
+        assert r["brier-minFDE_6"] >= r["minFDE_6"]
+    # the focal car brakes to a stop: constant acceleration is far closer than constant velocity
+    by = {r["run"]: r for r in rows}
+    assert by["baseline-ca"]["minFDE_6"] < 1.0 < 5.0 < by["baseline-cv"]["minFDE_6"]

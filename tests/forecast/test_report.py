@@ -258,3 +258,16 @@ def test_submission_path_that_cannot_be_written(forecast_ws, tmp_path, sgpred_cl
 def test_submission_needs_the_forecast_report(forecast_ws, sgpred_cli, tmp_path):
     code, out, err = sgpred_cli("-w", forecast_ws, "eval", "--submission", tmp_path / "s.zip")
     assert code == 2 and "--report forecast" in err
+
+
+def test_chain_builds_the_cases_itself(tmp_path, sgpred_cli):
+    """build-graphs -> eval --report forecast with default options: eval cuts the cases first."""
+    ws = tmp_path / "ws"
+    api.synth("interaction", ws / "raw", workspace=ws, duration=10.0, vehicles=5, pedestrians=0, recordings=3)
+    api.convert("interaction", ws / "raw", workspace=ws)
+    api.build_graphs(workspace=ws)
+    code, out, err = sgpred_cli("-w", ws, "eval", "--report", "forecast", "--bootstrap", "10")
+    assert code == 0, err
+    assert (ws / "cases" / "manifest.json").exists() and "constant velocity along the lane" in out
+    again = api.build_cases(workspace=ws)
+    assert again.skipped
