@@ -143,8 +143,8 @@ def forecast_samples(
     """The cases of ``shards`` (CaseShard-like: scene, observed, frame, graph, node, track and the
     CASE_TENSORS) joined to ``flat`` (the graphs of their scenes, loaded by ``load_flat``).
 
-    ``every``: keep the cases whose frame is a multiple of ``every`` frames after its scene's first
-    graph (train's ``--every``, as for the other models' target frames)."""
+    ``every``: keep the cases of every ``every``-th distinct case frame of a scene (train's ``--every``:
+    the cases are already cut at a stride, so the frames are thinned in their own spacing)."""
     scene_of = {name: k for k, name in enumerate(flat.scenes)}
     graph_start = _scene_starts(flat)
     last, local, keep = [], [], []
@@ -152,8 +152,8 @@ def forecast_samples(
         if shard.scene not in scene_of:
             raise DataError(f"cases of scene {shard.scene} have no graphs; rebuild the cases")
         k = scene_of[shard.scene]
-        first_frame = int(flat.frame[graph_start[k]])
-        rows = np.nonzero((np.asarray(shard.frame) - first_frame) % every == 0)[0]
+        rank = np.unique(np.asarray(shard.frame), return_inverse=True)[1].reshape(-1)
+        rows = np.nonzero(rank % every == 0)[0]
         gid = graph_start[k] + torch.as_tensor(shard.graph)[rows]
         node = int(flat.node_ptr[graph_start[k]]) + torch.as_tensor(shard.node)[rows]
         _check_join(flat, shard, gid, node, rows)

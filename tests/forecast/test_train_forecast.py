@@ -140,3 +140,20 @@ def test_table1_eval_leaves_forecast_runs_to_their_report(graphs_ws, trained, sg
     code, _, err = sgpred_cli("-w", str(graphs_ws), "eval", trained.name)
     assert code == 2 and "is a forecast run" in err and "--report forecast" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_every_keeps_every_kth_case_frame(graphs_ws, trained) -> None:
+    from sgpred.forecast.cases import open_cases
+    from sgpred.forecast.model_data import forecast_samples
+    from sgpred.scene.reader import open_graphs
+    from sgpred.training.data import load_flat
+
+    cases = open_cases(graphs_ws / "cases")
+    scene = cases.scenes[0]
+    shard = cases.shard(scene)
+    flat = load_flat(open_graphs(graphs_ws / "graphs"), [scene], store=False)
+    frames = sorted(set(shard.frame.tolist()))
+    kept = forecast_samples(flat, [shard], every=2)
+    kept_frames = set(flat.frame[kept.windows.seq[kept.case_window, -1]].tolist())
+    assert kept_frames == set(frames[::2])
+    assert len(kept) == int(sum((shard.frame == f).sum() for f in frames[::2]))
