@@ -34,15 +34,17 @@ class Forecaster:
         self.name = name
         self.batch_size = batch_size
         self._flat: tuple[str, Any] | None = None  # the last scene's graphs
+        self._scenes = frozenset(graphs.index["scene"].astype(str).unique())
 
     def __repr__(self) -> str:
         return f"Forecaster({self.name!r}, {self.model!r})"
 
-    def _graphs_of(self, scene: str):
+    def scene_graphs(self, scene: str, *, reload: bool = False):
+        """The FlatGraphs of one scene (the run's relations), kept for the next call of the same scene."""
         from sgpred.training.data import load_flat
 
-        if self._flat is None or self._flat[0] != scene:
-            if scene not in set(self.graphs.index["scene"].astype(str)):
+        if reload or self._flat is None or self._flat[0] != scene:
+            if scene not in self._scenes:
                 raise DataError(f"the run's graphs have no scene {scene!r}", path=self.graphs.root)
             self._flat = (scene, load_flat(self.graphs, [scene], store=False, relations=self.relations))
         return self._flat[1]
@@ -56,7 +58,7 @@ class Forecaster:
         k, t = int(self.model.config["modes"]), int(self.model.config["horizon"])
         if len(cases.frame) == 0:
             return Forecast(np.zeros((0, k, t, 2), np.float32), np.zeros((0, k), np.float32))
-        samples = forecast_samples(self._graphs_of(cases.scene), [cases], split=cases.scene)
+        samples = forecast_samples(self.scene_graphs(cases.scene), [cases], split=cases.scene)
         trajectories, probabilities = [], []
         for rows in torch.arange(len(samples)).split(self.batch_size):
             traj, logits = self.model(samples.batch(rows))
