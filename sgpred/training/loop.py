@@ -631,6 +631,8 @@ def _run_epochs(run: Training, cb: Callbacks) -> None:
                 "batches": run.num_batches,
                 "train_samples": len(run.train_s),
                 "val_samples": len(run.val_s),
+                # what train_l1 / val_l1 hold: the forecaster's loss and validation minADE_6 (m)
+                "metrics": ("loss", "minADE_6") if run.cfg.model == "forecast" else ("L1", "L1"),
             }
         )
     run.t_run = time.perf_counter()

@@ -31,12 +31,13 @@ BATCH_TASK = "batches"
 def progress_callbacks(progress: ProgressCallback, *, warn_load: bool = False) -> Callbacks:
     """The loop's hooks reported as an epoch task and a batch task (see the module docstring);
     ``warn_load``: warn at the start when the machine's load says the run's threads are oversubscribed."""
-    seen: dict[str, Any] = {"task": "train", "epochs": None, "batches": None}
+    seen: dict[str, Any] = {"task": "train", "epochs": None, "batches": None, "metrics": None}
 
     def on_start(info: dict) -> None:
         if warn_load:
             _warn_load()
         seen.update(task=f"train {info['name']}", epochs=info["epochs"], batches=info["batches"])
+        seen["metrics"] = info.get("metrics", ("L1", "L1"))
         status = f"{info['train_samples']} train / {info['val_samples']} val samples"
         progress(seen["task"], info["start_epoch"], info["epochs"], status)
         progress(BATCH_TASK, 0, info["batches"])
@@ -46,8 +47,9 @@ def progress_callbacks(progress: ProgressCallback, *, warn_load: bool = False) -
 
     def on_epoch(row: dict) -> None:
         progress(BATCH_TASK, 0, seen["batches"])
+        train_name, val_name = seen.get("metrics") or ("L1", "L1")
         status = (
-            f"train L1 {row['train_l1']:.4f}  val L1 {row['val_l1']:.4f}  lr {row['lr']:.1e}  "
+            f"train {train_name} {row['train_l1']:.4f}  val {val_name} {row['val_l1']:.4f}  lr {row['lr']:.1e}  "
             f"time {row['time_s']:.1f} s"
         )
         progress(seen["task"], row["epoch"], seen["epochs"], status)

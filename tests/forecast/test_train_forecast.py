@@ -157,3 +157,14 @@ def test_every_keeps_every_kth_case_frame(graphs_ws, trained) -> None:
     kept_frames = set(flat.frame[kept.windows.seq[kept.case_window, -1]].tolist())
     assert kept_frames == set(frames[::2])
     assert len(kept) == int(sum((shard.frame == f).sum() for f in frames[::2]))
+
+
+def test_progress_names_the_forecast_metrics(graphs_ws) -> None:
+    statuses: list[str] = []
+
+    def progress(task, done, total, status=None):
+        if status and task.startswith("train"):
+            statuses.append(status)
+
+    api.train(workspace=graphs_ws, model="forecast", name="forecast-progress", progress=progress, **QUICK)
+    assert "val minADE_6" in statuses[-1] and "train loss" in statuses[-1]
