@@ -5,7 +5,10 @@ that frame (the recurrent model's window, ``Samples`` of ``seq = H``) with the t
 last one, and (b) its case tensors (history, lanes, and for the loss the future). Cases of one frame
 share one window: the windows are the distinct last frames, so a batch runs the graph convolution
 once per distinct frame and the LSTM once per participant of each window (``Samples.batch``), and each
-case picks its target's state out of its window's last step (``ForecastBatch.target_pos``).
+case's target is found in its window's last step (``ForecastBatch.target_pos``). Only the targets' LSTM
+states are needed, so the batch lays out the packed LSTM over the targets' presences alone
+(``pack_take``: about a tenth of a window's participants), and the epochs take cases in chunks of
+consecutive cases (``seq``: the cases of one frame are neighbours), so a batch holds fewer windows.
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import torch
 
 from sgpred.errors import DataError
 from sgpred.training.data import Batch, FlatGraphs, Samples
+from sgpred.training.slots import pack
 
 # the case fields the model reads (inputs) and the loss compares with (future)
 CASE_TENSORS = ("history", "history_mask", "lanes", "lane_prob", "lane_mask", "future", "future_mask")
@@ -63,8 +67,13 @@ class ForecastBatch:
     windows' last-step nodes, and the case tensors."""
 
     graphs: Batch
-    target_pos: torch.Tensor  # (C,) into graphs' last-step positions (graphs.last_rank's rows)
+    target_pos: torch.Tensor  # (C,) into graphs' last-step positions
     cases: CaseTensors
+    # the packed LSTM over the targets' own presences (sgpred.training.slots.pack): rows of the
+    # convolution output, updates per step, and each case's rank in that layout
+    pack_take: torch.Tensor
+    pack_sizes: list[int]
+    case_rank: torch.Tensor  # (C,)
 
 
 @dataclass
@@ -79,6 +88,11 @@ class ForecastSamples:
 
     def __len__(self) -> int:
         return len(self.case_window)
+
+    @property
+    def seq(self) -> torch.Tensor:
+        """(C, H) each case's window (the EpochSampler orders and chunks cases by its last frame)."""
+        return self.windows.seq.index_select(0, self.case_window)
 
     @property
     def flat(self) -> FlatGraphs:
@@ -103,7 +117,8 @@ class ForecastSamples:
         sizes = flat.node_ptr.index_select(0, last + 1) - flat.node_ptr.index_select(0, last)
         start = torch.cumsum(sizes, 0) - sizes  # each window's first last-step position
         pos = start.index_select(0, inv) + self.case_local.index_select(0, rows)
-        return ForecastBatch(graphs=graphs, target_pos=pos, cases=self.cases.take(rows))
+        take, sizes, rank = target_pack(graphs, pos)
+        return ForecastBatch(graphs, pos, self.cases.take(rows), take, sizes, rank)
 
     @torch.no_grad()
     def evaluate(self, model: torch.nn.Module, batch_size: int) -> dict[str, float]:
@@ -120,6 +135,21 @@ class ForecastSamples:
             fde_sum += float(fde.sum())
         n = max(len(self), 1)
         return {"l1": ade_sum / n, "min_fde": fde_sum / n, "nodes": len(self)}
+
+
+def target_pack(graphs: Batch, target_pos: torch.Tensor) -> tuple[torch.Tensor, list[int], torch.Tensor]:
+    """The packed LSTM layout of the C targets alone: (rows of the convolution output (n,), updates per
+    step, each case's rank (C,)). A target's presences are the positions of its slot (window, track)."""
+    slot = graphs.slot
+    target_slot = slot.index_select(0, graphs.step_ptr[-2] + target_pos)  # (C,) distinct
+    case_of_slot = torch.full((graphs.num_slots,), -1, dtype=torch.int64, device=slot.device)
+    case_of_slot[target_slot] = torch.arange(len(target_pos), device=slot.device)
+    case = case_of_slot.index_select(0, slot)
+    positions = torch.nonzero(case >= 0).squeeze(1)  # step-major
+    src, sizes, rank = pack(case.index_select(0, positions), len(target_pos))
+    rows = positions.index_select(0, src)
+    take = rows if graphs.take is None else graphs.take.index_select(0, rows)
+    return take, sizes, rank
 
 
 def min_ade_fde(

@@ -98,7 +98,7 @@ class ForecastModel(nn.Module):
         h_graph: the target's LSTM state after the H frames (Recurrent's packed LSTM); the rest as in
         the module docstring."""
         cases = batch.cases
-        h_graph = self.graph_state(batch.graphs, batch.target_pos)  # (C, hidden)
+        h_graph = self.graph_state(batch)  # (C, hidden)
         h_hist = self.history(self._history_features(cases.history, cases.history_mask))  # (C, hidden)
         agent = torch.cat([h_graph, torch.relu(h_hist)], dim=1)
         context = self._lane_context(agent, cases.lanes, cases.lane_prob, cases.lane_mask)  # (C, 2D)
@@ -112,14 +112,16 @@ class ForecastModel(nn.Module):
         trajectories, logits = self(batch)
         return forecast_loss(trajectories, logits, batch.cases.future, batch.cases.future_mask), len(logits)
 
-    def graph_state(self, graphs, target_pos: torch.Tensor) -> torch.Tensor:
-        """The LSTM state of each target after its last observed frame: (C, hidden)."""
+    def graph_state(self, batch) -> torch.Tensor:
+        """The LSTM state of each target after its last observed frame: (C, hidden). The convolution
+        runs on every distinct frame's graph, the LSTM over the targets' presences only."""
+        graphs = batch.graphs
         x = graphs.x.index_select(1, self.node_columns)
         z = self.encoder(x, graphs.edge_index, graphs.edge_attr)  # each distinct frame once
         cell = self.lstm
         gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
-        last_h = packed_lstm(gates_x, cell.weight_hh, graphs.pack_sizes, graphs.pack_take)
-        return last_h.index_select(0, graphs.last_rank.index_select(0, target_pos))
+        last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes, batch.pack_take)
+        return last_h.index_select(0, batch.case_rank)
 
     def _history_features(self, history: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
         """(C, H, 2), (C, H) -> (C, 5H): positions, per-step velocities (m/s), the mask; masked to 0."""

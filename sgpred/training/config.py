@@ -289,7 +289,6 @@ def check_forecast_options(cfg: TrainConfig, at: Any) -> None:
     for key, fine in (
         ("seq", None),
         ("stride", 1),
-        ("batch_chunk", None),
         ("horizon", None),
         ("lateral", False),
         ("order", "random"),

@@ -63,6 +63,7 @@ from sgpred.training.splits import make_split, split_method, time_gap
 from sgpred.workspace import output_lock
 
 CHECKPOINT_FORMAT = 1
+FORECAST_CHUNK = 8  # a forecast run's default sampler chunk: about one frame's cases (INTERACTION)
 
 
 def pick_device(name: str) -> torch.device:
@@ -614,8 +615,13 @@ def _choose_batching(run: Training) -> None:
     cfg, train_s = run.cfg, run.train_s
     run.batch_size = cfg.batch_size or auto_batch_size(len(train_s))
     run.resolved["batch_size_resolved"] = run.batch_size
-    chunk = 1 if cfg.model == "forecast" else auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
-    run.batch_chunk = cfg.batch_chunk or chunk  # forecast cases are shuffled one by one
+    # forecast cases: chunks of consecutive cases (those of one frame share its window)
+    chunk = (
+        FORECAST_CHUNK
+        if cfg.model == "forecast"
+        else auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
+    )
+    run.batch_chunk = cfg.batch_chunk or chunk
     run.resolved["batch_chunk_resolved"] = run.batch_chunk
     run.sampler = EpochSampler(train_s, run.batch_chunk, cfg.order)
 

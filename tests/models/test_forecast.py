@@ -150,3 +150,23 @@ def test_the_model_learns_the_synthetic_futures(samples) -> None:
         opt.step()
     after = data.evaluate(model, 512)["l1"]
     assert after < 0.7 * before
+
+
+def test_the_targets_only_lstm_equals_the_lstm_of_every_participant(samples) -> None:
+    """The batch packs the LSTM over the targets' presences alone; the state is the one the full
+    recurrent layout (every participant of the windows' last frames) gives the target."""
+    from sgpred.models.packed_lstm import packed_lstm
+
+    data, shard = samples
+    torch.manual_seed(0)
+    model = build_model(_config(shard)).eval()
+    batch = data.batch(torch.tensor([5, 1, 7, 2, 11]))
+    graphs = batch.graphs
+    with torch.no_grad():
+        z = model.encoder(graphs.x.index_select(1, model.node_columns), graphs.edge_index, graphs.edge_attr)
+        cell = model.lstm
+        gates = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
+        every = packed_lstm(gates, cell.weight_hh, graphs.pack_sizes, graphs.pack_take)
+        expected = every[graphs.last_rank[batch.target_pos]]
+        assert torch.allclose(model.graph_state(batch), expected, atol=1e-6)
+    assert len(batch.pack_take) < len(graphs.pack_take)  # fewer LSTM rows than every participant's
