@@ -323,7 +323,7 @@ def _show(result: StageResult) -> None:
             "epochs run": s.get("epochs_run", 0),
             "stopped by": s.get("stop_reason", ""),
             "best epoch": s.get("best_epoch", 0),
-            "best val L1 (m/s²)": float(s.get("best_val_l1", float("nan"))),
+            f"best val {s.get('val_metric', 'L1 (m/s²)')}": float(s.get("best_val_l1", float("nan"))),
             "train samples": s.get("train_samples", 0),
             "batch size": s.get("batch_size", 0),
             "training time (s)": float(s.get("train_time_s", 0.0)),

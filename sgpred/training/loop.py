@@ -780,6 +780,8 @@ def _finish(run: Training) -> dict[str, Any]:
     )
     if run.group is not None:
         summary["world_size"] = run.group.world
+    if run.cfg.model == "forecast":  # what best_val_l1 holds (the other models: L1, m/s^2)
+        summary["val_metric"] = "minADE_6 (m)"
     if run.writes:
         write_metrics(run.run_dir, state.history, summary)
         plot_loss(run.run_dir, state.history, run.run_dir.name)

@@ -168,3 +168,10 @@ def test_progress_names_the_forecast_metrics(graphs_ws) -> None:
 
     api.train(workspace=graphs_ws, model="forecast", name="forecast-progress", progress=progress, **QUICK)
     assert "val minADE_6" in statuses[-1] and "train loss" in statuses[-1]
+
+
+def test_the_summary_names_the_validation_metric(graphs_ws, trained, sgpred_cli) -> None:
+    args = ("train", "--model", "forecast", "--epochs", "1", "--threads", "1", "--name", "forecast-cli")
+    code, out, err = sgpred_cli("-w", str(graphs_ws), *args)
+    assert code == 0, err
+    assert "best val minADE_6 (m)" in out and "m/s²" not in out
