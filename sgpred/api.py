@@ -283,6 +283,10 @@ def train(
     threads, elapsed_s; error when it failed), ``counts`` runs, trained, resumed, skipped, failed. A
     failed run does not stop the others; ``sgpred.training.sweep.SweepError`` then names it.
 
+    ``model="forecast"`` trains the trajectory forecaster (sgpred.models.forecast) on the cases of the
+    run's training scenes (WORKSPACE/cases, cut through ``build_cases`` with its defaults when there are
+    none); its validation metric, ``best_val_l1``, is minADE_6 in metres (docs/forecasting.md "Model").
+
     ``nproc`` > 1 trains one run with DDP on that many local processes, this one rank 0 (under torchrun
     the ranks are torchrun's and ``nproc`` stays 1): the batch size is the global batch; rank 0 alone
     writes and reports; ``counts["world_size"]`` and ``info["rank"]`` say so (docs/cluster.md).
