@@ -39,6 +39,12 @@ def last_velocity(history: np.ndarray, period_s: float, back: int = 0) -> np.nda
     return (history[:, h - 1 - back] - history[:, h - 2 - back]) / period_s
 
 
+def observed(cases: CaseShard) -> tuple[np.ndarray, float, np.ndarray]:
+    """(history (C, H, 2) float64, period s, last velocity (C, 2)) of the cases."""
+    hist = cases.history.numpy().astype(np.float64)
+    return hist, cases.period_s, last_velocity(hist, cases.period_s)
+
+
 def times(horizon: int, period_s: float) -> np.ndarray:
     """(T,) seconds after the last observed step of each future step."""
     return period_s * np.arange(1, horizon + 1)
@@ -55,8 +61,8 @@ class ConstantVelocity:
     title = "constant velocity"
 
     def predict(self, cases: CaseShard) -> Forecast:
-        v = last_velocity(cases.history.numpy().astype(np.float64), cases.period_s)
-        t = times(cases.horizon, cases.period_s)
+        _, dt, v = observed(cases)
+        t = times(cases.horizon, dt)
         return single_mode(v[:, None, :] * t[None, :, None])
 
 
@@ -65,9 +71,7 @@ class ConstantAcceleration:
     title = "constant acceleration"
 
     def predict(self, cases: CaseShard) -> Forecast:
-        hist = cases.history.numpy().astype(np.float64)
-        dt = cases.period_s
-        v = last_velocity(hist, dt)
+        hist, dt, v = observed(cases)
         k = min(ACCEL_STEPS, hist.shape[1] - 2)
         speed = np.linalg.norm(v, axis=1)
         a = (
@@ -88,9 +92,7 @@ class LaneConstantVelocity:
     title = "constant velocity along the lane"
 
     def predict(self, cases: CaseShard) -> Forecast:
-        hist = cases.history.numpy().astype(np.float64)
-        dt = cases.period_s
-        v = last_velocity(hist, dt)
+        _, dt, v = observed(cases)
         dist = np.linalg.norm(v, axis=1)[:, None] * times(cases.horizon, dt)[None, :]  # (C, T)
         lanes = cases.lanes.numpy().astype(np.float64)[:, :MODES]
         mask = cases.lane_mask.numpy()[:, :MODES]

@@ -163,26 +163,17 @@ class CaseShard:
         return shard
 
     def save(self, path: str | Path) -> None:
-        import torch
+        from sgpred.scene.tensors import save_tensor_dict
 
-        from sgpred.io import atomic_path
-
-        with atomic_path(path) as tmp:
-            torch.save(self.to_dict(), tmp)
+        save_tensor_dict(self.to_dict(), path)
 
     @classmethod
     def load(cls, path: str | Path) -> CaseShard:
-        import torch
+        from sgpred.scene.tensors import load_tensor_dict
 
-        from sgpred.scene.tensors import torch_load_problem
-
-        try:
-            data = torch.load(path, weights_only=True, map_location="cpu")
-        except Exception as exc:  # corrupt, foreign, or holding code
-            raise SchemaError(f"not a sgpred cases shard ({torch_load_problem(exc)}); rebuild with "
-                              "`sgpred cases --force`", path=path) from exc  # fmt: skip
-        if not isinstance(data, dict):
-            raise SchemaError("not a sgpred cases shard (expected a dict)", path=path)
+        data = load_tensor_dict(
+            path, what="sgpred cases shard", rebuild="rebuild with `sgpred cases --force`"
+        )
         return cls.from_dict(data, source=path)
 
 

@@ -162,12 +162,10 @@ def _num(x: float | None, digits: int = 3) -> str:
 
 
 def _ci(ci: SceneInterval | None, signed: bool = False) -> str:
-    if ci is None:
-        return "-"
-    if ci.degenerate:
-        return f"{ci.scenes} scene"
-    fmt = "+.3f" if signed else ".3f"
-    return f"[{ci.lo:{fmt}}, {ci.hi:{fmt}}]"
+    """An interval as the ablation report writes it ("[lo, hi]", "1 scene"), "-" without one."""
+    from sgpred.evaluation.ablation import _interval
+
+    return _interval(ci, signed) or "-"
 
 
 def header(rows: Sequence[ForecastRow], level: float) -> list[str]:
