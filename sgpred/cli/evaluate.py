@@ -132,7 +132,7 @@ def eval_command(
     submission_of: SubmissionOfOpt = None,
 ) -> None:
     from sgpred import api
-    from sgpred.cli._common import record_result, reserve_stdout, state
+    from sgpred.cli._common import reserve_stdout, state
 
     st = state(ctx)
     if out is not None and str(out) == "-":
@@ -160,9 +160,14 @@ def eval_command(
             workers=st.workers,
             progress=progress,
         )
-    if result.info["stdout"]:  # --out -: standard output holds the report alone; notes go to stderr
-        from sgpred.cli._common import warn
+    _print(result)
 
+
+def _print(result: StageResult) -> None:
+    """The report (alone on stdout with --out -, its notes on stderr), else the table and the summary."""
+    from sgpred.cli._common import record_result, warn
+
+    if result.info["stdout"]:  # --out -: standard output holds the report alone; notes go to stderr
         typer.echo(result.info["text"], nl=False)
         for message in result.warnings:
             warn(message)
