@@ -10,10 +10,15 @@ period, v = (h[H-1] - h[H-2]) / dt.
   (0.4 s: one step's difference of 10 Hz positions is mostly noise); a braking target stops where its
   speed reaches 0 instead of reversing.
 - ``LaneConstantVelocity`` (``cv-lane``): one mode per lane hypothesis (up to 6, ranked by the
-  hypotheses' probabilities, normalised to sum to 1): the target moves |v| t along the hypothesis'
-  centerline points, keeping the signed lateral offset it has from the lane at the last observed step
-  (so a car on the side of a wide roundabout lane stays on that side). A case without a lane gets the
-  constant-velocity mode. Modes are padded to 6 with copies of the first at probability 0, which no
+  hypotheses' probabilities, normalised to sum to 1): the target moves |v| t along the course of the
+  hypothesis' centerline, starting where it is and in its heading: the centerline's displacement from
+  its first point (the target's projection), rotated so that its first segment points along the
+  target's heading. So the mode turns where the lane turns, but a car beside the centerline of a wide
+  lanelet (DR_USA_Roundabout_FT's are up to 18 m wide; the projection can lie 7 m away, its direction
+  tens of degrees off) neither jumps onto it nor heads off along its direction. (Moving along the
+  centerline itself with the target's lateral offset kept was measured worse on interaction-full's
+  validation split: minADE_1 2.44 m against 2.07 m, minFDE_6 3.67 against 3.65.) A case without a lane
+  gets the constant-velocity mode. Modes are padded to 6 with copies of the first at probability 0, which no
   min-over-modes metric can prefer.
 """
 
@@ -117,22 +122,22 @@ class LaneConstantVelocity:
 
 
 def along_lanes(lanes: np.ndarray, dist: np.ndarray) -> np.ndarray:
-    """(C, L, T, 2) positions ``dist`` (C, T) metres along each lane polyline ``lanes`` (C, L, P, 2) from
-    its first point, keeping the origin's signed lateral offset from it (see the module docstring);
-    past the last point the polyline is extended along its last segment."""
+    """(C, L, T, 2) positions ``dist`` (C, T) metres along each lane polyline ``lanes`` (C, L, P, 2),
+    from the target (the origin) in its heading (+x): the lane's course from its first point, rotated so
+    that its first segment points along +x (see the module docstring); past the last point the polyline
+    is extended along its last segment."""
     seg = np.diff(lanes, axis=2)  # (C, L, P-1, 2)
     seg_len = np.linalg.norm(seg, axis=-1)
     arc = np.concatenate([np.zeros(lanes.shape[:2] + (1,)), np.cumsum(seg_len, axis=2)], axis=2)
     unit = seg / np.maximum(seg_len, 1e-9)[..., None]
-    normal = np.stack([-unit[..., 1], unit[..., 0]], axis=-1)  # left of the driving direction
-    offset = np.einsum("clk,clk->cl", -lanes[:, :, 0], normal[:, :, 0])  # origin (0, 0) minus the start
     d = dist[:, None, :]  # (C, 1, T)
     idx = (arc[:, :, None, 1:-1] <= d[..., None]).sum(axis=-1)  # (C, L, T) segment of each distance
-    take = lambda a: np.take_along_axis(a, idx[..., None], axis=2)  # noqa: E731
     start = np.take_along_axis(lanes, idx[..., None], axis=2)
     s0 = np.take_along_axis(arc, idx, axis=2)
-    u, n = take(unit), take(normal)
-    return start + (d - s0)[..., None] * u + offset[:, :, None, None] * n
+    on_lane = start + (d - s0)[..., None] * np.take_along_axis(unit, idx[..., None], axis=2)
+    rel = on_lane - lanes[:, :, :1]  # the course from the lane's first point
+    c, s = unit[:, :, :1, 0], unit[:, :, :1, 1]  # cos, sin of the first segment's direction
+    return np.stack([c * rel[..., 0] + s * rel[..., 1], -s * rel[..., 0] + c * rel[..., 1]], axis=-1)
 
 
 BASELINES: dict[str, Any] = {

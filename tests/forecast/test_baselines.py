@@ -1,6 +1,6 @@
 """The forecasting baselines on hand-made histories and lanes: constant velocity, constant acceleration
-(and its stop), constant velocity along each lane hypothesis (offset kept, turns followed, ranking,
-padding, the no-lane fallback)."""
+(and its stop), constant velocity along each lane hypothesis (from the target, turns followed, a
+misaligned centerline, ranking, padding, the no-lane fallback)."""
 
 from __future__ import annotations
 
@@ -49,11 +49,27 @@ def straight_lane(y: float, points: int = 20, spacing: float = 3.0) -> np.ndarra
     return np.stack([spacing * np.arange(points), np.full(points, y)], axis=1)
 
 
-def test_lane_mode_keeps_the_lateral_offset(make_cases):
-    """Lane 0.5 m to the right of the target: it goes on along x at 10 m/s and stays 0.5 m left of it."""
+def test_lane_mode_starts_at_the_target(make_cases):
+    """Lane 0.5 m to the right of the target: it goes on along x at 10 m/s from where it is."""
     lanes = straight_lane(-0.5)[None, None]
     fc = LaneConstantVelocity().predict(make_cases(history_at(10.0), lanes, [[1.0]]))
     np.testing.assert_allclose(fc.trajectories[0, 0], np.stack([10 * STEPS, np.zeros(30)], 1), atol=1e-4)
+
+
+def test_lane_mode_follows_the_course_not_a_misaligned_centerline(make_cases):
+    """The centerline's first point 7 m to the right, its direction 60 degrees off (a wide lanelet):
+    the mode goes on in the target's heading, then turns left by 90 degrees where the lane does (after
+    20 m: at 10 m/s, from 2 s on)."""
+    a = np.radians(-60.0)
+    first = np.array([0.0, -7.0])
+    along = np.array([np.cos(a), np.sin(a)])
+    left = np.array([-np.sin(a), np.cos(a)])
+    lane = np.stack([first + along * 20 * u for u in np.linspace(0, 1, 5)] +
+                    [first + along * 20 + left * 5 * k for k in range(1, 4)])  # fmt: skip
+    fc = LaneConstantVelocity().predict(make_cases(history_at(10.0), lane[None, None], [[1.0]]))
+    np.testing.assert_allclose(fc.trajectories[0, 0, 9], [10.0, 0.0], atol=1e-4)
+    np.testing.assert_allclose(fc.trajectories[0, 0, 19], [20.0, 0.0], atol=1e-4)
+    np.testing.assert_allclose(fc.trajectories[0, 0, 29], [20.0, 10.0], atol=1e-4)
 
 
 def test_lane_mode_follows_a_turn_and_extends_past_the_end(make_cases):
@@ -72,7 +88,7 @@ def test_lane_modes_ranked_and_padded(make_cases):
     fc = LaneConstantVelocity().predict(make_cases(history_at(5.0), lanes, [[0.2, 0.6]]))
     assert fc.trajectories.shape == (1, 6, 30, 2)
     np.testing.assert_allclose(fc.probabilities[0], [0.75, 0.25, 0, 0, 0, 0], atol=1e-6)
-    # the target keeps its offset: 3 m left of the right lane, i.e. on y = 0 for both
+    # both start at the target and run along x
     np.testing.assert_allclose(fc.trajectories[0, 0, -1], [15.0, 0.0], atol=1e-4)
     for k in range(2, 6):
         np.testing.assert_array_equal(fc.trajectories[0, k], fc.trajectories[0, 0])
