@@ -213,3 +213,19 @@ def test_real_argoverse2_focal_case(shared_data, tmp_path):
     # the focal car brakes to a stop: constant acceleration is far closer than constant velocity
     by = {r["run"]: r for r in rows}
     assert by["baseline-ca"]["minFDE_6"] < 1.0 < 5.0 < by["baseline-cv"]["minFDE_6"]
+
+
+def test_ensure_cases_keeps_the_folders_own_options(forecast_ws, tmp_path):
+    """What train and eval call: a folder cut with --stride 5 stays so (skipped while current); without
+    a folder, the defaults."""
+    from sgpred.forecast.stage import ensure_cases
+    from sgpred.workspace import Workspace
+
+    ws = Workspace(forecast_ws)
+    out = tmp_path / "c"
+    api.build_cases(workspace=forecast_ws, out=out, stride=5)
+    again = ensure_cases(ws, cases=out)
+    assert again.skipped and (open_cases(out).index["frame"] % 5 == 0).all()
+    assert open_cases(out).params["stride"] == 5
+    fresh = ensure_cases(ws, cases=tmp_path / "d")
+    assert not fresh.skipped and open_cases(tmp_path / "d").params["stride"] == 10
