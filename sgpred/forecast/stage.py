@@ -210,8 +210,8 @@ def run_cases(
                 raise DataError(res.error[0], path=res.error[1])
             results.append(res)
         if not any(r.index is not None for r in results):
-            raise DataError("no forecasting case in these graphs: no target is observed for the whole "
-                            "window (observed + predicted frames)", path=graphs_dir)  # fmt: skip
+            raise DataError(f"no forecasting case in these graphs: no target ({params.targets}) is observed "
+                            "for the whole window (observed + predicted frames)", path=graphs_dir)  # fmt: skip
         index = write_index(results, run.path)
         tot = totals(results, index)
         run.counts.update(tot)

@@ -119,12 +119,27 @@ class GraphShard:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (temporary name, then rename)."""
-        save_tensor_dict(self.to_dict(), path)
+        import torch
+
+        from sgpred.io import atomic_path
+
+        with atomic_path(path) as tmp:
+            torch.save(self.to_dict(), tmp)
 
     @classmethod
     def load(cls, path: str | Path) -> GraphShard:
         """Read a shard with torch's safe loader; anything else is one SchemaError naming the file."""
-        return cls.from_dict(load_tensor_dict(path, what="sgpred shard", rebuild=REBUILD), source=path)
+        import torch
+
+        try:
+            data = torch.load(path, weights_only=True, map_location="cpu")
+        except Exception as exc:  # corrupt, foreign, or holding code: never torch's multi-line advice
+            raise SchemaError(
+                f"not a sgpred shard ({torch_load_problem(exc)}); {REBUILD}", path=path
+            ) from exc
+        if not isinstance(data, dict):
+            raise SchemaError(f"not a sgpred shard (expected a dict of tensors); {REBUILD}", path=path)
+        return cls.from_dict(data, source=path)
 
     def node_slice(self, g: int) -> slice:
         return slice(int(self.node_ptr[g]), int(self.node_ptr[g + 1]))
@@ -163,30 +178,6 @@ class GraphShard:
 REBUILD = "rebuild with `sgpred build-graphs --force`"
 
 
-def save_tensor_dict(data: dict[str, Any], path: str | Path) -> None:
-    """``torch.save`` a dict of tensors and plain values atomically (temporary name, then rename)."""
-    import torch
-
-    from sgpred.io import atomic_path
-
-    with atomic_path(path) as tmp:
-        torch.save(data, tmp)
-
-
-def load_tensor_dict(path: str | Path, *, what: str, rebuild: str) -> dict[str, Any]:
-    """A dict saved by ``save_tensor_dict``, read with torch's safe loader; anything else (corrupt,
-    foreign, holding code) is one SchemaError naming the file, ``what`` it should be and how to ``rebuild``."""
-    import torch
-
-    try:
-        data = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as exc:  # never torch's multi-line advice
-        raise SchemaError(f"not a {what} ({torch_load_problem(exc)}); {rebuild}", path=path) from exc
-    if not isinstance(data, dict):
-        raise SchemaError(f"not a {what} (expected a dict of tensors); {rebuild}", path=path)
-    return data
-
-
 def torch_load_problem(exc: BaseException) -> str:
     """Why ``torch.load(weights_only=True)`` refused a file, in a few words (torch's own text is many
     lines that advise ``weights_only=False``, which would run whatever code the file holds)."""
@@ -207,3 +198,28 @@ def check_layout(info: dict[str, Any], *, source: str | Path) -> None:
             "rebuild with `sgpred build-graphs --force`",
             path=source,
         )
+
+
+def save_tensor_dict(data: dict[str, Any], path: str | Path) -> None:
+    """``torch.save`` a dict of tensors and plain values atomically (temporary name, then rename)."""
+    import torch
+
+    from sgpred.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(data, tmp)
+
+
+def load_tensor_dict(path: str | Path, *, what: str, rebuild: str) -> dict[str, Any]:
+    """A dict saved by ``save_tensor_dict``, read with torch's safe loader (as ``GraphShard.load``
+    reads a shard); anything else (corrupt, foreign, holding code) is one SchemaError naming the file,
+    ``what`` it should be and how to ``rebuild``."""
+    import torch
+
+    try:
+        data = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as exc:  # never torch's multi-line advice
+        raise SchemaError(f"not a {what} ({torch_load_problem(exc)}); {rebuild}", path=path) from exc
+    if not isinstance(data, dict):
+        raise SchemaError(f"not a {what} (expected a dict of tensors); {rebuild}", path=path)
+    return data
