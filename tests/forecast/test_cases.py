@@ -229,3 +229,19 @@ def test_ensure_cases_keeps_the_folders_own_options(forecast_ws, tmp_path):
     assert open_cases(out).params["stride"] == 5
     fresh = ensure_cases(ws, cases=tmp_path / "d")
     assert not fresh.skipped and open_cases(tmp_path / "d").params["stride"] == 10
+
+
+def test_reader_refuses_other_folders_and_damaged_shards(forecast_ws, tmp_path):
+    """open_cases on a graphs folder, and a shard that is not a torch file: one error naming the file."""
+    from sgpred.errors import SchemaError
+
+    with pytest.raises(DataError, match="expected output of cases, found build-graphs"):
+        open_cases(forecast_ws / "graphs")
+    copy = tmp_path / "cases"
+    shutil.copytree(forecast_ws / "cases", copy)
+    folder = open_cases(copy)
+    scene = folder.scenes[0]
+    (copy / "shards" / f"{scene}.pt").write_bytes(b"not a torch file")
+    with pytest.raises(SchemaError, match="not a sgpred cases shard") as info:
+        folder.shard(scene)
+    assert scene in str(info.value) and "\n" not in str(info.value)
