@@ -12,8 +12,10 @@ Shapes (C cases, K modes, T future steps):
 Definitions (per case; a report averages over cases):
 
 - ADE of a mode: the mean L2 error over the valid steps; FDE: the L2 error at the last valid step.
-  minADE_K / minFDE_K: the smallest over the first K modes (each metric takes its own best mode, as
-  av2-api and INTERPRET do). FDE at a horizon (1, 2, 3 s): minFDE_K at that step.
+  minFDE_K: the smallest FDE of the first K modes. minADE_K: for INTERACTION the smallest ADE of
+  them (INTERPRET's evaluation script takes the minimum over modes of the mean distance), for Argoverse
+  2 the ADE of the mode with the smallest FDE (Argoverse's convention: "both min_fde and min_ade
+  correspond to the trajectory which has minimum fde"). FDE at a horizon (1, 2, 3 s): minFDE_K there.
 - MR_K (INTERPRET): the endpoint error of a mode is taken in the frame of the ground-truth heading at
   the last observed step, which is the target frame itself (x longitudinal, y lateral); a mode misses
   when |lateral| > 1 m or |longitudinal| > ``miss_threshold(v)``: 1 m below 1.4 m/s, 1 + (v - 1.4) /
@@ -82,9 +84,21 @@ def endpoint_offsets(
     return np.linalg.norm(diff, axis=-1) if norm else diff
 
 
-def min_ade(trajectories: np.ndarray, future: np.ndarray, future_mask: np.ndarray, k: int) -> np.ndarray:
-    """(C,) minADE_k: the smallest ADE of the first k modes."""
-    return ade(trajectories[:, :k], future, future_mask).min(axis=1)
+def min_ade(
+    trajectories: np.ndarray,
+    future: np.ndarray,
+    future_mask: np.ndarray,
+    k: int,
+    *,
+    by_endpoint: bool = False,
+) -> np.ndarray:
+    """(C,) minADE_k: the smallest ADE of the first k modes; ``by_endpoint``: the ADE of the mode with
+    the smallest FDE (Argoverse's convention)."""
+    a = ade(trajectories[:, :k], future, future_mask)
+    if not by_endpoint:
+        return a.min(axis=1)
+    best = fde(trajectories[:, :k], future, future_mask).argmin(axis=1)
+    return a[np.arange(len(best)), best]
 
 
 def min_fde(trajectories: np.ndarray, future: np.ndarray, future_mask: np.ndarray, k: int) -> np.ndarray:
@@ -151,13 +165,14 @@ def case_metrics(
     """Every metric of the report, per case: name -> (C,) float64 (misses as 0 / 1).
 
     minADE_1, minFDE_1, MR_1, minADE_6, minFDE_6, MR_6 (INTERPRET), FDE_1@1s ... FDE_6@3s (minFDE_1 / _6 at
-    1, 2, 3 s, where the horizon reaches them); with ``argoverse2`` also MR_6@2m and brier-minFDE_6."""
+    1, 2, 3 s, where the horizon reaches them); with ``argoverse2`` also MR_6@2m and brier-minFDE_6, and
+    minADE of the best-endpoint mode (see the module docstring)."""
     t: np.ndarray = np.asarray(forecast.trajectories, dtype=np.float64)
     f: np.ndarray = np.asarray(future, dtype=np.float64)
     fm: np.ndarray = np.asarray(future_mask, dtype=bool)
     out: dict[str, np.ndarray] = {}
     for k in (1, 6):
-        out[f"minADE_{k}"] = min_ade(t, f, fm, k)
+        out[f"minADE_{k}"] = min_ade(t, f, fm, k, by_endpoint=argoverse2)
         out[f"minFDE_{k}"] = min_fde(t, f, fm, k)
         out[f"MR_{k}"] = interpret_miss(t, f, fm, speed, k).astype(np.float64)
     for k in (1, 6):

@@ -134,3 +134,20 @@ def test_case_metrics_names_and_values():
 def test_forecast_refuses_wrong_shapes():
     with pytest.raises(ValueError, match=r"\(C, K, T, 2\)"):
         Forecast(np.zeros((2, 6, 30)), np.zeros((2, 6)))
+
+
+def test_min_ade_by_endpoint_for_argoverse2():
+    """Mode 0 exact but for its last step 3 m off (ADE 0.1, FDE 3), mode 1 1 m to the side (ADE 1,
+    FDE 1): INTERPRET's minADE_6 is 0.1 (mode 0), Argoverse's the ADE of the best-FDE mode, 1."""
+    future = straight(10.0)[None]
+    late = straight(10.0)
+    late[-1, 1] = 3.0
+    traj, mask = one_case(late, straight(10.0, 1.0)), np.ones((1, T), bool)
+    assert min_ade(traj, future, mask, 6) == pytest.approx([0.1])
+    assert min_ade(traj, future, mask, 6, by_endpoint=True) == pytest.approx([1.0])
+    fc = Forecast(traj.astype(np.float32), np.full((1, 2), 0.5, np.float32))
+    speed = np.array([10.0])
+    assert case_metrics(fc, future, mask, speed)["minADE_6"] == pytest.approx([0.1], abs=1e-5)
+    assert case_metrics(fc, future, mask, speed, argoverse2=True)["minADE_6"] == pytest.approx(
+        [1.0], abs=1e-5
+    )
