@@ -198,3 +198,28 @@ def check_layout(info: dict[str, Any], *, source: str | Path) -> None:
             "rebuild with `sgpred build-graphs --force`",
             path=source,
         )
+
+
+def save_tensor_dict(data: dict[str, Any], path: str | Path) -> None:
+    """``torch.save`` a dict of tensors and plain values atomically (temporary name, then rename)."""
+    import torch
+
+    from sgpred.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save(data, tmp)
+
+
+def load_tensor_dict(path: str | Path, *, what: str, rebuild: str) -> dict[str, Any]:
+    """A dict saved by ``save_tensor_dict``, read with torch's safe loader (as ``GraphShard.load``
+    reads a shard); anything else (corrupt, foreign, holding code) is one SchemaError naming the file,
+    ``what`` it should be and how to ``rebuild``."""
+    import torch
+
+    try:
+        data = torch.load(path, weights_only=True, map_location="cpu")
+    except Exception as exc:  # never torch's multi-line advice
+        raise SchemaError(f"not a {what} ({torch_load_problem(exc)}); {rebuild}", path=path) from exc
+    if not isinstance(data, dict):
+        raise SchemaError(f"not a {what} (expected a dict of tensors); {rebuild}", path=path)
+    return data
