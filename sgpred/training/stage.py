@@ -117,16 +117,15 @@ def train_stage(
 
 
 def ensure_cases(ws: Workspace, cfg: TrainConfig, graphs: Path, progress: ProgressCallback | None) -> None:
-    """A forecast run's cases (the folder ``cases`` beside the graphs): cut through the cases stage with
-    its defaults and the run's split when there are none, so that build-graphs -> train works as it is;
-    existing cases are the user's (train checks that they belong to these graphs)."""
-    if cfg.model != "forecast" or (graphs.parent / "cases" / "manifest.json").exists():
+    """A forecast run's cases (the folder ``cases`` beside the graphs), through the cases stage: cut
+    with its defaults when there are none, rebuilt with their own options when the graphs changed,
+    skipped when up to date (sgpred.forecast.stage.ensure_cases, as eval does), so that build-graphs ->
+    train works as it is."""
+    if cfg.model != "forecast":
         return
-    from sgpred.forecast.cases import CaseParams
-    from sgpred.forecast.stage import run_cases
+    from sgpred.forecast.stage import ensure_cases as cut_cases
 
-    params = CaseParams(seed=cfg.seed, fractions=tuple(cfg.fractions))  # type: ignore[arg-type]
-    run_cases(ws, params, graphs=graphs, out=graphs.parent / "cases", progress=progress)
+    cut_cases(ws, graphs=graphs, cases=graphs.parent / "cases", progress=progress)
 
 
 def train_one(
