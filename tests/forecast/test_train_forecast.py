@@ -175,3 +175,11 @@ def test_the_summary_names_the_validation_metric(graphs_ws, trained, sgpred_cli)
     code, out, err = sgpred_cli("-w", str(graphs_ws), *args)
     assert code == 0, err
     assert "best val minADE_6 (m)" in out and "m/s²" not in out
+
+
+def test_a_finished_run_resumes_to_more_epochs(graphs_ws) -> None:
+    options = {**QUICK, "epochs": 1, "name": "forecast-grow"}
+    api.train(workspace=graphs_ws, model="forecast", **options)
+    grown = api.train(workspace=graphs_ws, model="forecast", resume=True, **{**options, "epochs": 2})
+    assert grown.info["run"] == "resumed" and grown.counts["epochs_run"] == 2
+    assert len((grown.output / "metrics.csv").read_text().splitlines()) == 3
