@@ -174,14 +174,21 @@ def _rename_into_place(target: Path, path: Path, tmp: Path) -> None:
 
 
 def save_torch(path: str | Path, obj: Any) -> None:
-    """``torch.save(obj)`` to ``path``, atomically. Serialised in memory first: torch's own file writer
-    turns a failed write (a full disk) into a RuntimeError without its errno; Python's file keeps it."""
+    """``torch.save(obj)`` to ``path``, atomically. torch's own file writer turns a failed write (a full
+    disk) into a RuntimeError without its errno: then the same bytes are written through Python's file,
+    which keeps it (and ``atomic_path`` says what ran out). Saving to the file itself, not a buffer,
+    keeps the bytes what they were (torch names the archive inside after the file)."""
     import torch
 
-    buffer = BytesIO()
-    torch.save(obj, buffer)
-    with atomic_path(path) as tmp, open(tmp, "wb") as f:
-        f.write(buffer.getbuffer())
+    with atomic_path(path) as tmp:
+        try:
+            torch.save(obj, tmp)
+        except RuntimeError:
+            buffer = BytesIO()
+            torch.save(obj, buffer)
+            with open(tmp, "wb") as f:  # raises the OSError with its errno where the write cannot be done
+                f.write(buffer.getbuffer())
+            raise  # the bytes could be written: the fault was not the file system's
 
 
 def write_json(path: str | Path, obj: Any) -> None:

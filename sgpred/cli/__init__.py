@@ -168,6 +168,7 @@ COMMANDS: tuple[tuple[str, str], ...] = (
     ("sgpred.cli.convert", "convert"),
     ("sgpred.cli.dedup", "dedup"),
     ("sgpred.cli.graphs", "build-graphs"),
+    ("sgpred.cli.cases", "cases"),
     ("sgpred.cli.render", "render"),
     ("sgpred.cli.view", "view"),
     ("sgpred.cli.export", "export"),

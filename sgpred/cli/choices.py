@@ -15,6 +15,7 @@ from typing import Any
 class ModelKind(StrEnum):
     single = "single"
     recurrent = "recurrent"
+    forecast = "forecast"
 
 
 class ConvKind(StrEnum):
@@ -77,6 +78,10 @@ class Report(StrEnum):
     ablation_markdown = "ablation-markdown"
     ablation_csv = "ablation-csv"
     ablation_json = "ablation-json"
+    forecast = "forecast"
+    forecast_markdown = "forecast-markdown"
+    forecast_csv = "forecast-csv"
+    forecast_json = "forecast-json"
 
 
 class Reference(StrEnum):

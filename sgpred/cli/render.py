@@ -14,6 +14,7 @@ EPILOG = (
     "  sgpred render DR_USA_Roundabout_FT_000 --frames 100:160 --out ft.gif --no-labels\n\n"
     "  sgpred render pandaset_001 --frames 0:79 --out frames/\n\n"
     "  sgpred render DR_USA_Intersection_MA_000 2686 --around 141 --radius 25 --dpi 200\n\n"
+    "  sgpred render DR_USA_Roundabout_FT_000 120 --forecast forecast\n\n"
     "Draws lane bounds and centerlines, participants as oriented boxes with their track ids, and each\n"
     "edge e_ij as an arrow from i (who hears) to j, coloured by type (lon blue, lat green, int red),\n"
     "labelled with its distance in m (and its probability when below 1) where the label overlaps\n"
@@ -69,6 +70,15 @@ RadiusOpt = Annotated[
     typer.Option("--radius", metavar="M", help="Half the side of the --around view in m (default 30)."),
 ]
 DpiOpt = Annotated[int, typer.Option("--dpi", help="Dots per inch of a PNG (the picture is 7.5 in wide).")]
+ForecastOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--forecast",
+        metavar="RUN",
+        help="A forecast run (name or folder): draw its predicted modes (with probabilities) and the "
+        "ground truth of the frame's cases.",
+    ),
+]
 
 
 def register(app: typer.Typer, name: str) -> None:
@@ -90,6 +100,7 @@ def render(
     around: AroundOpt = None,
     radius: RadiusOpt = None,
     dpi: DpiOpt = 120,
+    forecast: ForecastOpt = None,
 ) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
     from sgpred import api
@@ -116,6 +127,7 @@ def render(
             radius=radius,
             dpi=dpi,
             progress=progress,
+            forecast=forecast,
         )
     lanes = result.info["lanes"]
     if frames is None:

@@ -14,6 +14,7 @@ import hashlib
 import math
 import os
 import resource
+import shutil
 import signal
 import subprocess
 import sys
@@ -146,7 +147,8 @@ def test_eval_that_cannot_write_its_report_fails_in_one_line_and_keeps_the_previ
 
 
 def test_eval_that_cannot_write_its_cache_says_so_and_how_to_do_without(ws: Path):
-    proc = capped(1000, "-w", ws, "eval", **NO_FLAT_STORE)  # a copied workspace: its runs are not cached
+    shutil.rmtree(ws / "cache" / "eval", ignore_errors=True)  # a copy keeps its cache: start without one
+    proc = capped(1000, "-w", ws, "eval", **NO_FLAT_STORE)
     line = error_line(proc)
     named = Path(line.removeprefix("error: ").split(":", 1)[0])
     assert named.parent == ws / "cache" / "eval" and named.suffix == ".parquet", line
