@@ -31,7 +31,8 @@ from typing import TYPE_CHECKING, Any
 from sgpred.errors import UsageError
 
 if TYPE_CHECKING:
-    from sgpred.evaluation.report import Row, RunResult
+    from sgpred.evaluation.report import Row
+    from sgpred.evaluation.run_results import RunResult
     from sgpred.evaluation.uncertainty import SceneInterval
 
 TRAIN_FACTORS = ("relations", "edge_data")  # ablated training options
@@ -61,7 +62,7 @@ class Family:
     dataset: str
     tested_on: str = ""
     variants: list[Variant] = field(default_factory=list)
-    group: str = "all"  # eval --by: the nodes of one type, location or scene (report.group_labels)
+    group: str = "all"  # eval --by: the nodes of one type, location or scene (run_results.group_labels)
 
     @property
     def title(self) -> str:
@@ -149,7 +150,7 @@ def family_key(row: Row, config: Mapping[str, Any], params: Mapping[str, Any] | 
 
 def family_model(config: Mapping[str, Any]) -> str:
     """The display model without the ablations ("Single Step", not "Single Step (no edge data)")."""
-    from sgpred.evaluation.report import display_model_name
+    from sgpred.evaluation.run_results import display_model_name
 
     return display_model_name({**(config.get("train") or {}), "edge_data": True, "no_edge_data": False})
 
@@ -372,7 +373,7 @@ def _all_intervals(report: Ablation) -> list[SceneInterval]:
 
 
 def _notes(report: Ablation) -> list[str]:
-    from sgpred.evaluation.report import PEEK_NOTE
+    from sgpred.evaluation.run_results import PEEK_NOTE
     from sgpred.evaluation.uncertainty import few_scenes_note
 
     out = [

@@ -62,7 +62,7 @@ from sgpred.evaluation.other_data import (
     trained_label,
     transfer_constants,
 )
-from sgpred.evaluation.report import RunResult, display_model_name
+from sgpred.evaluation.run_results import RunResult, display_model_name
 from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split

@@ -175,7 +175,7 @@ class EvalOptions:
 
     split: str = "auto"  # test; on other data (sgpred.evaluation.other_data) all; or train, val, all
     report: str = "table"
-    by: tuple[str, ...] = ()  # extra rows per type, location and / or scene (report.group_labels)
+    by: tuple[str, ...] = ()  # extra rows per type, location and / or scene (run_results.group_labels)
     by_type: bool = False  # the same as "type" in ``by`` (the older option)
     reference: str = "auto"
     device: str = "auto"

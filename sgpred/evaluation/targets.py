@@ -18,7 +18,7 @@ tau = dt, 2 dt, .., h; ADE the mean distance over those steps, FDE at h. A 1-D m
 ``--horizon`` without ``--lateral``) predicts a_lon = its a and a_lat = 0 (it acts along the heading);
 Zero is the constant-velocity prediction. Beside them, the formula |e| h^2 / 2 of the 2-D error.
 
-Seeds: runs that differ only in their seed (sgpred.evaluation.report.seed_siblings) form one row,
+Seeds: runs that differ only in their seed (sgpred.evaluation.run_results.seed_siblings) form one row,
 mean ± std over the seeds, the interval over the seeds' mean L1.
 """
 
@@ -28,16 +28,14 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from sgpred.evaluation.metrics import displacement_errors, horizon_metrics, integrate_displacement
+from sgpred.evaluation.run_results import RunResult, group_indices, seed_siblings
 from sgpred.training.predict import TARGET_LABEL, TARGET_PRED
-
-if TYPE_CHECKING:  # report.py registers this module's formatters: it is imported from there
-    from sgpred.evaluation.report import RunResult
 
 PAPER_COLUMN = "a@1s"  # what a run on the paper's y predicts
 KEYS = ["scene", "frame", "track_id"]
@@ -68,8 +66,6 @@ def _horizon(name: str) -> float:
 
 def _groups(results: Sequence[RunResult]) -> list[tuple[str, list[RunResult]]]:
     """(row name, runs) per model row: a seed group's runs together, the other runs alone, in order."""
-    from sgpred.evaluation.report import seed_siblings
-
     models = [r for r in results if r.kind == "model"]
     siblings = seed_siblings(models)
     groups: dict[str, list[RunResult]] = {}
@@ -124,10 +120,8 @@ def grouped_tables(
     tables: Sequence[pd.DataFrame], by: Sequence[str]
 ) -> list[tuple[str, list[pd.DataFrame], list[np.ndarray | None]]]:
     """(group, the tables' rows of it, their row positions; None: all) for "all" and, with eval's
-    ``by``, each type, location or scene (``report.group_indices``) that one of the seeds' ``tables``
+    ``by``, each type, location or scene (``run_results.group_indices``) that one of the seeds' ``tables``
     holds."""
-    from sgpred.evaluation.report import group_indices
-
     if not by:
         return [("all", list(tables), [None] * len(tables))]
     per_table = [group_indices(df, by) for df in tables]

@@ -17,7 +17,6 @@ from sgpred.evaluation.ablation import format_text as format_ablation
 from sgpred.evaluation.locations import add_locations, index_locations, location_from_scene_id
 from sgpred.evaluation.other_data import summarise
 from sgpred.evaluation.report import (
-    RunResult,
     build_rows,
     format_csv,
     format_json,
@@ -25,6 +24,7 @@ from sgpred.evaluation.report import (
     format_table,
     interval_warning,
 )
+from sgpred.evaluation.run_results import RunResult
 from sgpred.evaluation.targets import format_horizons
 from sgpred.evaluation.uncertainty import FEW_MARK, FEW_SCENES, l1_interval
 

@@ -14,7 +14,6 @@ import pandas as pd
 import pytest
 
 from sgpred.evaluation.report import (
-    RunResult,
     build_rows,
     format_csv,
     format_json,
@@ -22,6 +21,7 @@ from sgpred.evaluation.report import (
     format_table,
     rows_as_dicts,
 )
+from sgpred.evaluation.run_results import RunResult
 from sgpred.evaluation.uncertainty import l1_interval
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -13,15 +13,14 @@ import pandas as pd
 import pytest
 
 from sgpred.evaluation.report import (
-    RunResult,
     build_rows,
     format_csv,
     format_json,
     format_markdown,
     format_table,
     rows_as_dicts,
-    seed_siblings,
 )
+from sgpred.evaluation.run_results import RunResult, seed_siblings
 
 REFS = {"zero": {"interaction": 0.0}, "mean-train": {"interaction": 0.25}, "mean": {"interaction": 0.75}}
 Y = np.array([1.0, -1.0, 2.0, 1.0])

@@ -8,7 +8,8 @@ import pandas as pd
 import pytest
 
 from sgpred.evaluation.metrics import displacement_errors, fde, horizon_metrics, integrate_displacement
-from sgpred.evaluation.report import EXTENSIONS, FORMATTERS, RunResult
+from sgpred.evaluation.report import EXTENSIONS, FORMATTERS
+from sgpred.evaluation.run_results import RunResult
 from sgpred.evaluation.targets import Futures, format_horizons, lateral_metrics, run_columns
 
 
