@@ -28,7 +28,14 @@ import pandas as pd
 
 from sgpred.errors import DataError, SchemaError
 from sgpred.io import read_json, write_json
-from sgpred.training.predict import PREDICTION_COLUMNS, FlatCache, load_run_config, load_run_split
+from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, Baseline
+from sgpred.training.predict import (
+    PREDICTION_COLUMNS,
+    FlatCache,
+    load_run_config,
+    load_run_split,
+    node_columns,
+)
 from sgpred.workspace import record_path
 
 if TYPE_CHECKING:
@@ -36,22 +43,6 @@ if TYPE_CHECKING:
 
 KEY_COLUMNS = ("dataset", "scene", "frame", "track_id")
 MEAN_COLUMNS = ("dataset", "label")  # what ``constants`` reads of the train nodes
-
-
-@dataclass(frozen=True)
-class Baseline:
-    key: str  # folder suffix and config "model"
-    name: str  # display name in the report
-    peeks: bool  # uses the test labels
-
-
-BASELINES: tuple[Baseline, ...] = (
-    Baseline("zero", "Zero", False),
-    Baseline("mean", "Mean", True),
-    Baseline("mean-train", "Mean (train)", False),
-)
-BY_KEY: dict[str, Baseline] = {b.key: b for b in BASELINES}
-BASELINE_PREFIX = "baseline-"
 
 
 def split_digest(split: Mapping[str, Sequence[str]]) -> str:
@@ -141,7 +132,6 @@ def target_nodes(
     """
     from sgpred.scene.reader import parse_part
     from sgpred.training.data import make_samples
-    from sgpred.training.predict import node_columns
 
     flats = flats or FlatCache()
     folder = flats.open(graphs_dir)

@@ -38,9 +38,6 @@ import pandas as pd
 from sgpred.errors import DataError, OptionError, SgpredError, UsageError
 from sgpred.evaluation import cache
 from sgpred.evaluation.baselines import (
-    BASELINE_PREFIX,
-    BASELINES,
-    BY_KEY,
     KEY_COLUMNS,
     MEAN_COLUMNS,
     NodeTables,
@@ -65,6 +62,7 @@ from sgpred.evaluation.other_data import (
 from sgpred.evaluation.run_results import RunResult, display_model_name
 from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
+from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, BY_KEY
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split
 
 Predictor = Callable[..., pd.DataFrame]

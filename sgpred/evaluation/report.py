@@ -32,7 +32,7 @@ import numpy as np
 import pandas as pd
 
 from sgpred.evaluation.ablation import ABLATION_EXTENSIONS, ABLATION_FORMATTERS
-from sgpred.evaluation.baselines import BY_KEY, apply_constant
+from sgpred.evaluation.baselines import apply_constant
 from sgpred.evaluation.metrics import (
     ALL,
     Metrics,
@@ -57,6 +57,7 @@ from sgpred.evaluation.uncertainty import (
     grouped_scene_sums,
     l1_interval,
 )
+from sgpred.training.baseline_kinds import BY_KEY
 
 DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet", "argoverse2": "Argoverse 2"}
 REFERENCES = ("auto", "zero", "mean-train", "mean")

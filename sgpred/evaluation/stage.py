@@ -127,9 +127,10 @@ def fit_baselines(
     that writes its own folders. ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the
     model runs no stored set matches.
     """
-    from sgpred.evaluation.baselines import BASELINES, FitJob, fit_unit, unmatched_runs
+    from sgpred.evaluation.baselines import FitJob, fit_unit, unmatched_runs
     from sgpred.evaluation.evaluate import worker_threads
     from sgpred.executor import make_executor
+    from sgpred.training.baseline_kinds import BASELINES
 
     t0 = time.perf_counter()
     options = options.validate()

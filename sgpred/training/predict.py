@@ -24,6 +24,7 @@ import pandas as pd
 
 from sgpred.errors import DataError, SchemaError, UsageError
 from sgpred.io import read_json
+from sgpred.training.baseline_kinds import BY_KEY
 
 PREDICTION_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "pred", "label")
 
@@ -47,8 +48,6 @@ def load_run_config(run_dir: str | Path, *, baseline: bool = False) -> dict[str,
     except ValueError as exc:
         raise SchemaError(f"unreadable run config: {exc}", path=path) from exc
     if baseline:
-        from sgpred.evaluation.baselines import BY_KEY
-
         if cfg.get("kind") != "baseline" or cfg.get("model") not in BY_KEY:
             raise SchemaError("not a baseline run (config kind/model)", path=path)
         if isinstance(cfg.get("graphs"), str):
