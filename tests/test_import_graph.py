@@ -47,7 +47,6 @@ FOUNDATION_MODULES = (
 # Circles not broken yet (TODO issue 23): each one's modules. Empty is the goal; a new circle always
 # fails, and so does a listed one that is gone (take it off the list).
 KNOWN_CIRCLES: set[frozenset[str]] = {
-    frozenset({"sgpred.training.data", "sgpred.training.flatstore"}),
     frozenset({"sgpred.training.distributed", "sgpred.training.loop"}),
     frozenset({"sgpred.training.stage", "sgpred.training.sweep"}),
 }

@@ -55,7 +55,7 @@ from sgpred.errors import DataError, DiskFullError
 from sgpred.io import atomic_path, read_json, write_json
 from sgpred.scene.reader import GraphsFolder, parse_part
 from sgpred.scene.tensors import GraphShard
-from sgpred.training.data import FlatGraphs, _edges_by_hearer
+from sgpred.training.flat_graphs import FlatGraphs, edges_by_hearer
 from sgpred.workspace import content_hash, output_lock
 
 log = logging.getLogger("sgpred")
@@ -498,7 +498,7 @@ class _TensorFile:
 def _shard_rows(shard: GraphShard, track_offset: int) -> dict[str, torch.Tensor]:
     """One shard's node and edge tensors as FlatGraphs.concat converts them (edges sorted by hearer)."""
     edge_index, edge_attr = shard.edge_index.long(), shard.edge_attr.float()
-    order = _edges_by_hearer(shard.edge_ptr - shard.edge_ptr[0], edge_index)
+    order = edges_by_hearer(shard.edge_ptr - shard.edge_ptr[0], edge_index)
     if order is not None:
         edge_index, edge_attr = edge_index[:, order], edge_attr[order]
     optional = {}

@@ -23,7 +23,7 @@ from sgpred.errors import OptionError
 from sgpred.scene.tensors import EDGE_FEATURES, EDGE_TYPES
 
 if TYPE_CHECKING:
-    from sgpred.training.data import FlatGraphs
+    from sgpred.training.flat_graphs import FlatGraphs
 
 NO_EDGES = "none"
 KEY = "relations"

@@ -15,7 +15,8 @@ from sgpred.scene.reader import open_graphs
 from sgpred.scene.tensors import EDGE_FEATURES, EDGE_TYPES
 from sgpred.synth.graphs import make_shard, with_int_edges, write_graphs_folder
 from sgpred.training.config import build_config, identity
-from sgpred.training.data import FlatGraphs, _edges_by_hearer, load_flat, make_samples
+from sgpred.training.data import load_flat, make_samples
+from sgpred.training.flat_graphs import FlatGraphs, edges_by_hearer
 from sgpred.training.loop import train
 from sgpred.training.predict import predict_run
 from sgpred.training.relations import keep_relations, parse_relations
@@ -124,7 +125,7 @@ def test_edges_of_dropped_types_are_removed(graphs, tmp_path, monkeypatch, relat
     assert torch.equal(kept.edge_ptr[1:] - kept.edge_ptr[:-1], _per_graph(full, wanted))
     assert torch.equal(kept.edge_index, full.edge_index[:, wanted])
     assert torch.equal(kept.edge_attr, full.edge_attr[wanted])
-    assert _edges_by_hearer(kept.edge_ptr, kept.edge_index) is None  # still sorted by hearer
+    assert edges_by_hearer(kept.edge_ptr, kept.edge_index) is None  # still sorted by hearer
     assert kept.x is full.x or torch.equal(kept.x, full.x)  # nodes untouched
     if relations == "none":
         assert kept.edge_index.shape == (2, 0) and int(kept.edge_ptr.max()) == 0
