@@ -25,7 +25,8 @@ from sgpred.models import build_model, model_config
 from sgpred.scene.reader import open_graphs, select_dataset
 from sgpred.training.config import auto_batch_chunk, auto_batch_size
 from sgpred.training.data import load_flat, make_samples, resolve_target
-from sgpred.training.loop import auto_threads, set_determinism, train_step
+from sgpred.training.devices import auto_threads
+from sgpred.training.loop import set_determinism, train_step
 from sgpred.training.sampler import EpochSampler
 from sgpred.training.splits import make_split
 

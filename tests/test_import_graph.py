@@ -44,12 +44,9 @@ FOUNDATION_MODULES = (
     "sgpred.interrupts",
 )
 
-# Circles not broken yet (TODO issue 23): each one's modules. Empty is the goal; a new circle always
-# fails, and so does a listed one that is gone (take it off the list).
-KNOWN_CIRCLES: set[frozenset[str]] = {
-    frozenset({"sgpred.training.distributed", "sgpred.training.loop"}),
-    frozenset({"sgpred.training.stage", "sgpred.training.sweep"}),
-}
+# Circles not broken yet (a TODO naming its issue beside each): each one's modules. Empty is the goal; a
+# new circle always fails, and so does a listed one that is gone (take it off the list).
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 
 @dataclass(frozen=True)

@@ -299,7 +299,7 @@ def run_eval(
     from sgpred.evaluation.evaluate import evaluate
     from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, interval_warning, rows_as_dicts
     from sgpred.io import atomic_path, check_writable
-    from sgpred.training.loop import pick_device
+    from sgpred.training.devices import pick_device
 
     t0 = time.perf_counter()
     options.validate()

@@ -47,11 +47,11 @@ from typing import Any
 import torch
 
 from sgpred.errors import OptionError, SgpredError, UsageError
+from sgpred.training.devices import MAX_AUTO_THREADS, available_cores, pick_device
 
 HOST = "127.0.0.1"  # where the ranks of --nproc meet
 READY_POLL_S = 0.2
 CHILD_REPORT_WAIT_S = 5.0  # how long rank 0 waits for a failed child's message
-MAX_AUTO_THREADS = 4  # as sgpred.training.loop.auto_threads
 
 
 class RankFailed(SgpredError):
@@ -73,13 +73,6 @@ class RankStopped(SystemExit):
 def env_world() -> int:
     """WORLD_SIZE as torchrun sets it (1 without torchrun)."""
     return int(os.environ.get("WORLD_SIZE", "1") or 1)
-
-
-def cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
 
 
 @dataclass
@@ -140,8 +133,6 @@ class Group:
 
     def device(self, name: str) -> torch.device:
         """The rank's device: the CPU, or GPU ``LOCAL_RANK`` (one GPU per local rank)."""
-        from sgpred.training.loop import pick_device
-
         device = pick_device(name)
         if device.type != "cuda":
             return device
@@ -158,7 +149,7 @@ class Group:
         """The default CPU threads of a rank: the cores over the ranks of this machine (at most 4)."""
         if batch_size == 1:
             return 1
-        return max(1, min(cores() // self.local_world, MAX_AUTO_THREADS))
+        return max(1, min(available_cores() // self.local_world, MAX_AUTO_THREADS))
 
     def wrap(self, model: torch.nn.Module) -> torch.nn.Module:
         """``model`` in DDP, its gradients summed over the ranks (not averaged: see the module doc).

@@ -45,6 +45,7 @@ from sgpred.training.data import (
     resolve_target,
     run_label_columns,
 )
+from sgpred.training.devices import auto_threads, pick_device
 from sgpred.training.flatstore import sequential_reads
 from sgpred.training.run_folder import (
     DIVERGED,
@@ -68,36 +69,6 @@ from sgpred.workspace import output_lock
 
 CHECKPOINT_FORMAT = 1
 FORECAST_CHUNK = 8  # a forecast run's default sampler chunk: about one frame's cases (INTERACTION)
-
-
-def pick_device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise OptionError("device", "cuda asked for, but torch sees no CUDA device")
-    return torch.device(name)
-
-
-MAX_AUTO_THREADS = 4
-
-
-def auto_threads(batch_size: int | None = None) -> int:
-    """The CPU threads a run gets by default: the cores this process may use, at most MAX_AUTO_THREADS;
-    one for batch size 1, whose tensors are too small to split.
-
-    Measured on 2 idle cores (docs/training.md): two threads train the default batch sizes 1.3-1.6x
-    faster than one; batch size 1 was at best as fast (within 6%) and, interleaved in one process, 8-15%
-    slower. More than 2 threads were not measured; the cap is a guess that the matrices here (about a
-    thousand rows) gain little from more. Several trainings sharing the cores should each get
-    ``--threads 1``: oversubscribed threads wait for each other.
-    """
-    if batch_size == 1:
-        return 1
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(cores, MAX_AUTO_THREADS))
 
 
 def set_determinism(seed: int, device: torch.device, threads: int = 0) -> int:

@@ -274,7 +274,8 @@ def predict_run(
 
     from sgpred.scene.reader import check_same_layout
     from sgpred.training.data import Samples, apply_run_labels, make_samples
-    from sgpred.training.loop import pick_device, predict_samples
+    from sgpred.training.devices import pick_device
+    from sgpred.training.loop import predict_samples
     from sgpred.training.relations import keep_relations
 
     run_dir = Path(run_dir)

@@ -9,7 +9,7 @@ Progress: the task ``train <run name>`` counts epochs (done = epochs finished, t
 run one at a time, its runs report their epochs and batches as above.
 
 Before its first epoch a run warns (the ``sgpred`` logger, once) when the machine's load average plus
-its threads exceed the cores (``sweep.load_warning``); a sweep warns once, for all its runs.
+its threads exceed the cores (``devices.load_warning``); a sweep warns once, for all its runs.
 """
 
 from __future__ import annotations
@@ -20,53 +20,11 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from sgpred.results import ProgressCallback, StageResult, no_progress
+from sgpred.results import ProgressCallback, StageResult
 from sgpred.training.config import TrainConfig, build_config
-from sgpred.training.loop import Callbacks, train
+from sgpred.training.one_run import train_one
+from sgpred.training.sweep import plan_sweep, run_sweep, sweep_spec
 from sgpred.workspace import Workspace
-
-BATCH_TASK = "batches"
-
-
-def progress_callbacks(progress: ProgressCallback, *, warn_load: bool = False) -> Callbacks:
-    """The loop's hooks reported as an epoch task and a batch task (see the module docstring);
-    ``warn_load``: warn at the start when the machine's load says the run's threads are oversubscribed."""
-    seen: dict[str, Any] = {"task": "train", "epochs": None, "batches": None, "metrics": None}
-
-    def on_start(info: dict) -> None:
-        if warn_load:
-            _warn_load()
-        seen.update(task=f"train {info['name']}", epochs=info["epochs"], batches=info["batches"])
-        seen["metrics"] = info.get("metrics", ("L1", "L1"))
-        status = f"{info['train_samples']} train / {info['val_samples']} val samples"
-        progress(seen["task"], info["start_epoch"], info["epochs"], status)
-        progress(BATCH_TASK, 0, info["batches"])
-
-    def on_batch(done: int, total: int) -> None:
-        progress(BATCH_TASK, done, total)
-
-    def on_epoch(row: dict) -> None:
-        progress(BATCH_TASK, 0, seen["batches"])
-        train_name, val_name = seen.get("metrics") or ("L1", "L1")
-        status = (
-            f"train {train_name} {row['train_l1']:.4f}  val {val_name} {row['val_l1']:.4f}  lr {row['lr']:.1e}  "
-            f"time {row['time_s']:.1f} s"
-        )
-        progress(seen["task"], row["epoch"], seen["epochs"], status)
-
-    return Callbacks(on_start=on_start, on_batch=on_batch, on_epoch=on_epoch)
-
-
-def _warn_load() -> None:
-    """The load warning for a run about to train with the process's torch threads (set by the loop)."""
-    import torch
-
-    from sgpred.training.sweep import load_warning
-    from sgpred.workspace import log
-
-    message = load_warning(torch.get_num_threads())
-    if message:
-        log.warning(message)
 
 
 def train_stage(
@@ -86,8 +44,6 @@ def train_stage(
 ) -> StageResult:
     """Train (or resume, or skip) one run, or each run of a sweep (``seeds``, ``sweep`` or the config
     file's ``[sweep]`` table, ``workers`` runs at a time); see ``sgpred.api.train``."""
-    from sgpred.training.sweep import plan_sweep, run_sweep, sweep_spec
-
     start = time.perf_counter()
     ws = Workspace.of(workspace)
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs
@@ -126,36 +82,6 @@ def ensure_cases(ws: Workspace, cfg: TrainConfig, graphs: Path, progress: Progre
     from sgpred.forecast.stage import ensure_cases as cut_cases
 
     cut_cases(ws, graphs=graphs, cases=graphs.parent / "cases", progress=progress)
-
-
-def train_one(
-    cfg: TrainConfig,
-    graphs: Path,
-    runs: Path,
-    *,
-    resume: bool = False,
-    force: bool = False,
-    progress: ProgressCallback | None = None,
-    warn_load: bool = False,
-) -> StageResult:
-    """Train (or resume, or skip) the run of ``cfg`` (resolved) in ``runs``; its ``StageResult``."""
-    start = time.perf_counter()
-    result = train(
-        cfg,
-        graphs,
-        runs,
-        resume=resume,
-        force=force,
-        callbacks=progress_callbacks(progress or no_progress, warn_load=warn_load),
-    )
-    return StageResult(
-        stage="train",
-        status="skipped" if result.status == "skipped" else "done",
-        output=result.run_dir,
-        counts=result.summary,
-        elapsed_s=time.perf_counter() - start,
-        info={"run": result.status, "name": result.run_dir.name},
-    )
 
 
 def run_state(cfg: TrainConfig, graphs: Path, runs: Path) -> str:

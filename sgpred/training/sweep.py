@@ -41,6 +41,7 @@ from sgpred.training.config import (
     load_config_data,
     read_config_file,
 )
+from sgpred.training.devices import MAX_AUTO_THREADS, auto_threads, available_cores, load_warning
 
 SWEEP_TASK = "sweep"
 # Options that the default run name already shows when they differ from their defaults
@@ -64,7 +65,6 @@ SHOWN_BY_DEFAULT_NAME = frozenset(
     }
 )
 SHORT_KEYS = {"batch_size": "bs", "batch_chunk": "chunk"}  # as default_name writes them
-LOAD_MARGIN = 0.5  # load average an idle machine shows (daemons, the shell) before the warning counts it
 
 
 class SweepError(SgpredError):
@@ -230,14 +230,6 @@ def plan_sweep(
 # ------------------------------------------------------------------------------------- core shares
 
 
-def available_cores() -> int:
-    """The cores this process may run on (its CPU affinity)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 def ray_task_cpus() -> int | None:
     """In a Ray task: the CPUs Ray gave it; None elsewhere."""
     ray = sys.modules.get("ray")
@@ -252,39 +244,12 @@ def ray_task_cpus() -> int | None:
 
 def core_share(concurrent: int, batch_size: int | None = None, *, cores: int | None = None) -> int:
     """Threads for one of ``concurrent`` runs side by side: cores / runs (in a Ray task the CPUs it was
-    given), at least 1, and at most what a lone run takes (``loop.auto_threads``: 1 at batch size 1)."""
-    from sgpred.training.loop import MAX_AUTO_THREADS
-
+    given), at least 1, and at most what a lone run takes (``devices.auto_threads``: 1 at batch size 1)."""
     if batch_size == 1:
         return 1
     task = ray_task_cpus()
     share = task if task is not None else (cores or available_cores()) // max(1, concurrent)
     return max(1, min(share, MAX_AUTO_THREADS))
-
-
-def load_warning(
-    threads: int, *, runs: int = 1, cores: int | None = None, load: float | None = None
-) -> str | None:
-    """The one-line warning when the machine's load average plus ``threads`` (this command's training
-    threads, over ``runs`` runs) exceeds its cores; None when they fit, or when one thread is all it
-    takes (nothing to lower). Measured (docs/training.md): two 2-thread trainings on 2 cores slow each
-    other several times over."""
-    cores = cores or available_cores()
-    if load is None:
-        try:
-            load = os.getloadavg()[0]
-        except OSError:  # no load average on this system
-            return None
-    if threads <= 1 or load + threads <= cores + LOAD_MARGIN:
-        return None
-    if runs == 1:
-        what, hint = f"{threads} threads", f"--threads {max(1, math.floor(cores - load))}"
-    else:
-        what, hint = f"{threads} threads ({runs} runs side by side)", "--threads 1 or a smaller -j"
-    return (
-        f"the load average is {load:.1f} and this training adds {what} on {cores} cores: trainings "
-        f"side by side slow each other down; try {hint}"
-    )
 
 
 def unit_threads(unit: SweepUnit, run_dir: Path, resume: bool) -> int:
@@ -307,8 +272,8 @@ def unit_threads(unit: SweepUnit, run_dir: Path, resume: bool) -> int:
 def train_unit(unit: SweepUnit, progress: ProgressCallback | None = None) -> dict[str, Any]:
     """Train one run of a sweep (in a worker); its outcome as plain values. A failure is returned, not
     raised, so that the other runs go on."""
+    from sgpred.training.one_run import train_one  # lazy: planning a sweep loads no torch
     from sgpred.training.run_folder import recorded_threads
-    from sgpred.training.stage import train_one
 
     start = time.perf_counter()
     name = str(unit.config.name)
@@ -413,7 +378,6 @@ def finished_outcome(cfg: TrainConfig, graphs: Path, runs: Path, *, resume: bool
 def _sweep_load_warning(configs: Sequence[TrainConfig], executor: Any) -> str | None:
     """``load_warning`` for the threads of the runs side by side (none for a Ray cluster's runs)."""
     from sgpred.executor import RayEngine
-    from sgpred.training.loop import auto_threads
 
     cfg, concurrent = configs[0], executor.workers
     if isinstance(executor, RayEngine):

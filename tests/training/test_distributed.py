@@ -166,7 +166,7 @@ def test_torchrun_runs_sgpred_train(graphs, tmp_path):
     summary = json.loads((tmp_path / "runs" / "tr" / "metrics.json").read_text())["summary"]
     assert summary["world_size"] == 2 and summary["finished"]
     config = json.loads((tmp_path / "runs" / "tr" / "config.json").read_text())
-    assert config["runtime"]["threads"] == max(1, min(distributed.cores() // 2, 4))  # cores / ranks
+    assert config["runtime"]["threads"] == max(1, min(distributed.available_cores() // 2, 4))  # cores / ranks
 
 
 def test_nproc_is_refused_under_torchrun_and_beside_a_sweep(graphs, tmp_path, monkeypatch):
