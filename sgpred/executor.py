@@ -2,10 +2,9 @@
 
 ``make_executor(workers)`` gives a serial executor for 1 and a local process pool otherwise;
 ``make_executor(workers, "ray")`` runs the units as Ray tasks (the cluster ``RAY_ADDRESS`` names, else a
-local Ray of ``workers`` CPUs). Another engine plugs in with ``register_executor(name, factory)``. The
-engine a stage uses when it names none is set for a session with ``set_default_engine`` (the CLI's
-``--executor``) or for a block with ``engine_scope``. Results always come back in input order, so a
-stage's output does not depend on the engine.
+local Ray of ``workers`` CPUs). The engine a stage uses when it names none is set for a session with
+``set_default_engine`` (the CLI's ``--executor``) or for a block with ``engine_scope``. Results always
+come back in input order, so a stage's output does not depend on the engine.
 """
 
 from __future__ import annotations
@@ -436,11 +435,6 @@ _ENGINES: dict[str, Callable[[int], Any]] = {
 }
 
 _default_engine: str | None = None
-
-
-def register_executor(name: str, factory: Callable[[int], Executor]) -> None:
-    """Make an engine available to ``make_executor(..., engine=name)``."""
-    _ENGINES[name] = factory
 
 
 def engine_names() -> list[str]:

@@ -98,9 +98,6 @@ class CaseParams:
 
 # ------------------------------------------------------------------------------------------ the shard
 
-TENSOR_FIELDS = ("frame", "timestamp_ms", "graph", "node", "track", "role", "origin", "history",
-                 "history_mask", "future", "future_mask", "speed", "lanes", "lane_prob", "lane_mask")  # fmt: skip
-
 
 @dataclass(frozen=True)
 class CaseShard:

@@ -49,7 +49,6 @@ from sgpred.lanes.graph import ConflictKind, LaneGraph
 from sgpred.scene.matching import LaneMatches, key_runs
 
 LON, LAT, INT = 0, 1, 2
-RELATION_TYPES: tuple[str, ...] = ("lon", "lat", "int")
 
 
 @dataclass(frozen=True)

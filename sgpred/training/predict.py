@@ -179,7 +179,7 @@ def node_columns(flat: Any, node: np.ndarray, columns: Sequence[str] | None = No
         "scene": lambda: string_column(flat.scenes, scene),
         "frame": lambda: flat.frame.numpy()[graph].astype(np.int64),
         "track_id": lambda: string_column(flat.track_names, flat.track.numpy()[node]),
-        "agent_type": lambda: string_column(  # as sgpred.training.data.agent_type_names
+        "agent_type": lambda: string_column(  # codes past AGENT_TYPES read "unknown"
             (*AGENT_TYPES, "unknown"), np.clip(flat.agent_type.numpy()[node], 0, len(AGENT_TYPES))
         ),
         "is_ego": lambda: flat.is_ego.numpy()[node].astype(bool),
