@@ -126,7 +126,7 @@ def _nearest_module(name: str, known: set[str]) -> str:
 
 
 def _marked_lazy(lines: list[str], node: ast.stmt) -> bool:
-    span = lines[node.lineno - 2 : (node.end_lineno or node.lineno)]
+    span = lines[max(0, node.lineno - 2) : (node.end_lineno or node.lineno)]
     return any(LAZY_MARKER in line for line in span)
 
 
