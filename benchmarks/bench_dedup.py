@@ -34,7 +34,7 @@ from sgpred.tracks import to_table, write_scene
 
 def naive_pairs(c: dict, frames: np.ndarray, iou_min: float) -> set[tuple[int, int]]:
     """All-pairs IoU per frame with scalar shapely calls: the baseline."""
-    polys = dd.box_polygons(c["x"], c["y"], c["heading"], c["length"], c["width"])
+    polys = shapely.polygons(dd.box_corners(c["x"], c["y"], c["heading"], c["length"], c["width"]))
     found = set()
     for f in frames:
         rows = np.flatnonzero(c["frame"] == f).tolist()

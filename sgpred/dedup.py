@@ -99,11 +99,6 @@ def box_corners(x, y, heading, length, width) -> np.ndarray:
     return np.stack([centre + lon + lat, centre - lon + lat, centre - lon - lat, centre + lon - lat], axis=1)
 
 
-def box_polygons(x, y, heading, length, width) -> np.ndarray:
-    """Shapely polygons (n,) of oriented rectangles."""
-    return shapely.polygons(box_corners(x, y, heading, length, width))
-
-
 def conflict_pairs(
     corners: np.ndarray, frame: np.ndarray, iou_min: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -34,7 +34,7 @@ def cols(rows):
 
 
 def test_box_corners_area_and_orientation():
-    poly = dd.box_polygons([1.0], [2.0], [math.pi / 2], [4.0], [2.0])[0]
+    poly = shapely.polygons(dd.box_corners([1.0], [2.0], [math.pi / 2], [4.0], [2.0]))[0]
     assert shapely.area(poly) == pytest.approx(8.0)
     minx, miny, maxx, maxy = poly.bounds
     assert (maxx - minx, maxy - miny) == pytest.approx((2.0, 4.0))  # length along +y at heading pi/2
