@@ -8,6 +8,8 @@ from typing import Annotated, Any
 
 import typer
 
+from sgpred.cli.choices import CaseTargets
+
 HELP = """Cut the forecasting cases from the scene graphs (WORKSPACE/graphs -> WORKSPACE/cases).
 
 Examples:
@@ -31,7 +33,8 @@ EveryOpt = Annotated[
     int, typer.Option("--every", min=1, help="Keep every K-th case of a scene (quick runs).")
 ]
 TargetsOpt = Annotated[
-    str, typer.Option("--targets", help="auto | vehicles | focal | scored (auto: focal for Argoverse 2)")
+    CaseTargets,
+    typer.Option("--targets", help="Whose futures: auto is focal for Argoverse 2, else vehicles."),
 ]
 FractionsOpt = Annotated[str, typer.Option("--fractions", help="Train,val,test shares (as train).")]
 SeedOpt = Annotated[int | None, typer.Option("--seed", help="Split seed (default: the global --seed).")]
@@ -46,13 +49,14 @@ def cases_command(
     out: OutOpt = None,
     stride: StrideOpt = 10,
     every: EveryOpt = 1,
-    targets: TargetsOpt = "auto",
+    targets: TargetsOpt = CaseTargets.auto,
     fractions: FractionsOpt = "0.7,0.15,0.15",
     seed: SeedOpt = None,
     force: ForceOpt = False,
 ) -> None:
     from sgpred import api
     from sgpred.cli._common import progress_callback, show_result, state
+    from sgpred.cli.choices import choice_value
 
     st = state(ctx)
     with progress_callback(st) as progress:
@@ -62,7 +66,7 @@ def cases_command(
             out=out,
             stride=stride,
             every=every,
-            targets=targets,
+            targets=choice_value(targets),
             seed=st.seed if seed is None else seed,
             fractions=fractions,
             force=force,

@@ -84,6 +84,13 @@ class Report(StrEnum):
     forecast_json = "forecast-json"
 
 
+class CaseTargets(StrEnum):
+    auto = "auto"
+    vehicles = "vehicles"
+    focal = "focal"
+    scored = "scored"
+
+
 class Reference(StrEnum):
     auto = "auto"
     zero = "zero"

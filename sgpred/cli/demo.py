@@ -81,12 +81,12 @@ def pipeline(
     raw = str(av2 / "raw")
     stage("Argoverse 2: generate", av2, "synth", "argoverse2", raw, "--scenarios", str(scenarios))
     stage("Argoverse 2: convert", av2, "convert", "argoverse2", raw)
+    extra = () if threads is None else ("--threads", str(threads))
     parts = (("INTERACTION", inter, MODELS), ("PandaSet", panda, MODELS), ("Argoverse 2", av2, AV2_MODELS))
     for label, work, models in parts:
         stage(f"{label}: build-graphs", work, "build-graphs")
         stage(f"{label}: baselines", work, "baselines")
         for model in models:
-            extra = () if threads is None else ("--threads", str(threads))
             stage(
                 f"{label}: train {' '.join(model[1:])}",
                 work,
@@ -97,17 +97,7 @@ def pipeline(
                 *extra,
             )
     quick = str(min(epochs, FORECAST_EPOCHS))  # the cases are cut on the way (train builds them)
-    forecast_threads = () if threads is None else ("--threads", str(threads))
-    stage(
-        "INTERACTION: train forecast",
-        inter,
-        "train",
-        "--model",
-        "forecast",
-        "--epochs",
-        quick,
-        *forecast_threads,
-    )
+    stage("INTERACTION: train forecast", inter, "train", "--model", "forecast", "--epochs", quick, *extra)
     return steps
 
 

@@ -101,11 +101,11 @@ def scene_table(graphs_dir: Path, ws: Workspace) -> pd.DataFrame:
     """scenes.parquet of the tracks the graphs were built from (the manifest's input), for locations and
     maps; an empty table when it is gone."""
     from sgpred.tracks import read_scenes
-    from sgpred.workspace import Manifest
+    from sgpred.workspace import Manifest, recorded_path
 
     manifest = Manifest.load(graphs_dir)
-    source = (manifest.info or {}).get("input") if manifest is not None else None
-    tracks = Path(source) if isinstance(source, str) else ws.latest_tracks()
+    source = (manifest.info or {}).get("input") if manifest is not None else None  # relative to graphs
+    tracks = recorded_path(source, graphs_dir) if isinstance(source, str) else ws.latest_tracks()
     if not (tracks / "scenes.parquet").exists():
         return pd.DataFrame(columns=["scene", "location", "map_path"])
     return read_scenes(tracks)

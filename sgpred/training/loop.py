@@ -183,7 +183,10 @@ def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[
 def baseline_l1(train_s: Samples, val_s: Samples) -> dict[str, float]:
     """The validation L1 of the constant baselines fitted on the training split (Zero: no acceleration;
     Mean (train): the mean training label), drawn as reference lines on loss.png; {} for a
-    multi-output run or a split without labelled target nodes."""
+    multi-output run, a forecast run (its validation metric is minADE in metres, not an L1 of
+    accelerations) or a split without labelled target nodes."""
+    if not isinstance(train_s, Samples) or not isinstance(val_s, Samples):
+        return {}
     if train_s.flat.y_multi is not None or not len(train_s) or not len(val_s):
         return {}
     train, val = train_s.target_labels().double(), val_s.target_labels().double()

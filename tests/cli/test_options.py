@@ -59,6 +59,8 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
     from sgpred.evaluation.stage import EVAL_REFERENCES
     from sgpred.executor import _ENGINES as ENGINES
     from sgpred.export import FORMATS
+    from sgpred.forecast.cases import TARGETS as CASE_TARGETS
+    from sgpred.forecast.report import FORMATTERS as FORECAST_FORMATTERS
     from sgpred.models import CONV_KINDS, MODEL_KINDS
     from sgpred.training.config import DEVICES, LOGS, SAMPLE_ORDERS, TARGETS
     from sgpred.training.splits import SPLIT_BY
@@ -73,7 +75,7 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
         (("train",), "--log"): LOGS,
         (("baselines",), "--target"): TARGETS,
         (("baselines",), "--split-by"): SPLIT_BY,
-        (("eval",), "--report"): tuple(FORMATTERS),
+        (("eval",), "--report"): (*FORMATTERS, *FORECAST_FORMATTERS),
         (("eval",), "--split"): EVAL_SPLITS,
         (("eval",), "--reference"): EVAL_REFERENCES,
         (("eval",), "--device"): DEVICES,
@@ -81,6 +83,7 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
         (("export",), "--format"): tuple(FORMATS),
         (("predict",), "--split"): PREDICT_SPLITS,
         (("predict",), "--device"): DEVICES,
+        (("cases",), "--targets"): CASE_TARGETS,
         ((), "--executor"): tuple(ENGINES),
     }
 
@@ -99,7 +102,7 @@ def test_a_choice_option_shows_and_completes_its_values(
         item.value for item in option.shell_complete(cmd.make_context("x", [], resilient_parsing=True), "")
     ]
     assert tuple(completed) == tuple(values)  # the CLI's enum is the library's tuple (sgpred.cli.choices)
-    monkeypatch.setenv("COLUMNS", "250")
+    monkeypatch.setenv("COLUMNS", "400")  # eval --report's 14 values on one line
     code, out, _ = sgpred_cli(*path, "--help")
     assert code == 0 and re.search(rf"<(list\[)?{re.escape('|'.join(values))}\]?>", out), out
 
@@ -119,9 +122,10 @@ def test_no_option_lists_its_values_in_its_help_instead_of_its_type():
 @pytest.mark.parametrize(
     ("args", "line"),
     [
-        (("train", "--model", "transformer"), "error: --model must be one of single, recurrent, not 'transformer'"),
+        (("train", "--model", "transformer"), "error: --model must be one of single, recurrent, forecast, not 'transformer'"),
         (("eval", "--report", "pdf"), "error: --report must be one of table, markdown, csv, json, horizons, "
-         "lateral, ablation, ablation-markdown, ablation-csv, ablation-json, not 'pdf'"),
+         "lateral, ablation, ablation-markdown, ablation-csv, ablation-json, forecast, forecast-markdown, "
+         "forecast-csv, forecast-json, not 'pdf'"),
         (("baselines", "--split-by", "week"), "error: --split-by must be one of scene, time, not 'week'"),
         (("--executor", "slurm", "eval"), "error: --executor must be one of serial, process, ray, not 'slurm'"),
     ],
