@@ -169,7 +169,8 @@ def build_graphs(
     out: str | Path | None = None,
     max_distance: float = 50.0,
     node_features: str | Sequence[str] = ("type", "speed"),
-    delta_frames: int = 10,
+    label_horizon: float = 1.0,
+    delta_frames: int | None = None,
     lat_change_only: bool = False,
     allow_missing_maps: bool = False,
     k_nearest: int | None = None,
@@ -181,7 +182,12 @@ def build_graphs(
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Build the scene graphs: per frame, vehicles and bicycles matched to lanes, lon / lat / int
-    relations within ``max_distance`` metres along the road, label a = dv over ``delta_frames`` frames.
+    relations within ``max_distance`` metres along the road, label a = dv over ``label_horizon`` seconds.
+
+    The label horizon is seconds here; each scene gets it in frames of its dataset's registered frame
+    period (``sgpred.datasets.DatasetSpec.frame_period_s``: 10 frames at 10 Hz, 25 at 25 Hz), so a track
+    folder of several datasets has each labelled over the same time. ``delta_frames`` (if given) is the
+    horizon in frames instead, the same at every dataset.
 
     Reads ``tracks`` (default WORKSPACE/tracks-dedup when present, else WORKSPACE/tracks) and the maps
     its scenes name; writes ``out`` (default WORKSPACE/graphs): one shard per scene and index.parquet.
@@ -204,6 +210,7 @@ def build_graphs(
         max_distance=max_distance,
         lat_change_only=lat_change_only,
         delta_frames=delta_frames,
+        label_horizon=label_horizon,
         node_features=node_feature_groups(node_features),
         allow_missing_maps=allow_missing_maps,
         k_nearest=k_nearest,

@@ -1,5 +1,6 @@
-"""`sgpred convert`: one sub-command per registered dataset (sgpred.datasets.DATASETS), each in its own
-module ``sgpred.cli.convert_<dataset>`` exposing ``register(sub, name)``."""
+"""`sgpred convert`: one sub-command per registered dataset (sgpred.datasets.DATASETS), each from the
+module its ``DatasetSpec.cli`` names (``sgpred.cli.convert_<dataset>`` for sgpred's own) exposing
+``register(sub, name)``; a dataset without one gets the generic command (``--opt KEY=VALUE``)."""
 
 from __future__ import annotations
 
@@ -25,12 +26,63 @@ ForceOption = Annotated[
 
 
 def register(app: typer.Typer, name: str) -> None:
-    from sgpred.datasets import dataset_names
+    from sgpred.datasets import specs
 
     sub = typer.Typer(help=HELP, no_args_is_help=True)
-    for dataset in dataset_names():
-        importlib.import_module(f"sgpred.cli.convert_{dataset}").register(sub, dataset)
+    for spec in specs():
+        if spec.cli is not None:
+            importlib.import_module(spec.cli).register(sub, spec.name)
+        else:
+            register_generic(sub, spec.name, spec.display_name)
     app.add_typer(sub, name=name)
+
+
+OptOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--opt", help="An option of the dataset's adapter, KEY=VALUE (VALUE read as JSON, else as text)."
+    ),
+]
+
+
+def register_generic(sub: typer.Typer, name: str, display: str) -> None:
+    """``sgpred convert <name> ROOT [--opt KEY=VALUE ...]`` for a dataset registered without a CLI module."""
+
+    def convert_generic(
+        ctx: typer.Context,
+        root: Annotated[Path, typer.Argument(help=f"{display} folder or file.")],
+        out: OutOption = None,
+        opt: OptOption = None,
+        force: ForceOption = False,
+    ) -> None:
+        run_command(ctx, name, root, out=out, force=force, summary_rows=generic_rows, **parse_opts(opt or []))
+
+    convert_generic.__doc__ = f"Convert {display} recordings to the track table."
+    sub.command(name)(convert_generic)
+
+
+def parse_opts(pairs: list[str]) -> dict[str, Any]:
+    """``--opt KEY=VALUE`` pairs as keyword options (VALUE as JSON where it parses: 3, 1.5, true)."""
+    import json
+
+    from sgpred.errors import UsageError
+
+    options: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--opt must be KEY=VALUE, not {pair!r}")
+        try:
+            options[key.replace("-", "_")] = json.loads(text)
+        except ValueError:
+            options[key.replace("-", "_")] = text
+    return options
+
+
+def generic_rows(result: StageResult, verbose: bool) -> dict[str, Any]:
+    """The summary of a generic convert: the output and the adapter's scalar counts."""
+    scalars = {k: v for k, v in result.counts.items() if isinstance(v, int | float | str)}
+    return {"output": str(result.output), **scalars}
 
 
 def run_command(

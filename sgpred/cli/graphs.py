@@ -36,8 +36,18 @@ MaxDistanceOpt = Annotated[
 NodeFeaturesOpt = Annotated[
     str, typer.Option("--node-features", help="Comma-separated node feature groups, in order.")
 ]
+LabelHorizonOpt = Annotated[
+    float,
+    typer.Option(
+        "--label-horizon",
+        min=0.001,
+        help="Label horizon (s): a = dv over this time, in frames of each scene's dataset "
+        "(10 at 10 Hz, 25 at 25 Hz).",
+    ),
+]
 DeltaFramesOpt = Annotated[
-    int, typer.Option("--delta-frames", min=1, help="Label horizon in frames (10 = 1 s at 10 Hz).")
+    int | None,
+    typer.Option("--delta-frames", min=1, help="Label horizon in frames instead, the same at every dataset."),
 ]
 LatChangeOnlyOpt = Annotated[
     bool, typer.Option("--lat-change-only", help="lat only between lanes with an allowed lane change.")
@@ -84,7 +94,8 @@ def build_graphs_command(
     out: OutOpt = None,
     max_distance: MaxDistanceOpt = 50.0,
     node_features: NodeFeaturesOpt = "type,speed",
-    delta_frames: DeltaFramesOpt = 10,
+    label_horizon: LabelHorizonOpt = 1.0,
+    delta_frames: DeltaFramesOpt = None,
     lat_change_only: LatChangeOnlyOpt = False,
     allow_missing_maps: AllowMissingMapsOpt = False,
     k_nearest: KNearestOpt = None,
@@ -104,6 +115,7 @@ def build_graphs_command(
             out=out,
             max_distance=max_distance,
             node_features=node_features,
+            label_horizon=label_horizon,
             delta_frames=delta_frames,
             lat_change_only=lat_change_only,
             allow_missing_maps=allow_missing_maps,

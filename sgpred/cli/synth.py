@@ -1,4 +1,5 @@
-"""`sgpred synth`: one sub-command per dataset of ``sgpred.synth.DATASETS``, each in cli/synth_<dataset>.py."""
+"""`sgpred synth`: one sub-command per registered dataset with a generator (sgpred.datasets), each in the
+module its ``DatasetSpec.synth_cli`` names (cli/synth_<dataset>.py for sgpred's own)."""
 
 from __future__ import annotations
 
@@ -10,9 +11,10 @@ HELP = "Generate small datasets in the real INTERACTION and PandaSet formats (te
 
 
 def register(app: typer.Typer, name: str) -> None:
-    from sgpred.synth import DATASETS
+    from sgpred.datasets import specs
 
     sub = typer.Typer(help=HELP, no_args_is_help=True)
-    for dataset in DATASETS:
-        importlib.import_module(f"sgpred.cli.synth_{dataset}").register(sub, dataset)
+    for spec in specs():
+        if spec.synth_cli is not None:
+            importlib.import_module(spec.synth_cli).register(sub, spec.name)
     app.add_typer(sub, name=name)

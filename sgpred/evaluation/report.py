@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sgpred.datasets import display_name, specs
 from sgpred.evaluation.ablation import ABLATION_EXTENSIONS, ABLATION_FORMATTERS
 from sgpred.evaluation.baselines import BY_KEY, apply_constant
 from sgpred.evaluation.locations import locations_of
@@ -59,7 +60,6 @@ from sgpred.evaluation.uncertainty import (
     l1_interval,
 )
 
-DATASET_NAMES = {"interaction": "INTERACTION", "pandaset": "PandaSet", "argoverse2": "Argoverse 2"}
 REFERENCES = ("auto", "zero", "mean-train", "mean")
 AUTO_REFERENCE = ("zero", "mean-train")
 PEEK_NOTE = (
@@ -301,7 +301,7 @@ def _score_rows(
             rows.append(
                 Row(
                     model=r.model,
-                    dataset=DATASET_NAMES.get(dataset, dataset),
+                    dataset=display_name(dataset),
                     group=group,
                     n=m.n,
                     l1=m.l1,
@@ -335,8 +335,9 @@ def _tell_apart(rows: Sequence[Row]) -> list[Row]:
 
 
 def _by_dataset(rows: list[Row]) -> list[Row]:
-    """The rows per dataset (INTERACTION, PandaSet, Argoverse 2, then others), keeping their order."""
-    rank = {name: i for i, name in enumerate(DATASET_NAMES.values())}
+    """The rows per dataset (in registry order: INTERACTION, PandaSet, Argoverse 2, then others), keeping
+    their order."""
+    rank = {spec.display_name: i for i, spec in enumerate(specs())}
     return sorted(rows, key=lambda row: (rank.get(row.dataset, len(rank)), row.dataset))
 
 

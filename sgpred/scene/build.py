@@ -24,8 +24,8 @@ node (``y_mask`` False, ``y`` 0).
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +37,7 @@ from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
-from sgpred.scene.targets import parse_horizons, speed_label
+from sgpred.scene.targets import frame_period_ms, parse_horizons, speed_label
 from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, scene_file
 
@@ -57,6 +57,7 @@ NODE_FEATURE_GROUPS: dict[str, tuple[str, ...]] = {
     "lane_position": ("lateral_offset", "to_conflict"),  # m; see sgpred.scene.lane_position
 }
 DEFAULT_NODE_FEATURES: tuple[str, ...] = ("type", "speed")
+DEFAULT_FRAME_PERIOD_MS = 100.0  # an unregistered dataset's scene with no two frames of a track (no labels)
 COLUMNS = ["track_id", "frame", "timestamp_ms", "agent_type", "x", "y", "heading", "vx", "vy", "speed",
            "length", "width", "is_ego", "track_category"]  # fmt: skip
 # track_category -> target_role (sgpred.scene.tensors.TARGET_ROLES); other categories are 0 (none)
@@ -109,24 +110,33 @@ class BuildParams:
 
     max_distance: float = RelationParams.max_distance  # m, relation search bound
     lat_change_only: bool = False
-    delta_frames: int = 10  # label horizon in frames (1 s at 10 Hz)
+    # the label horizon in frames at every dataset (``--delta-frames``); None: ``label_horizon`` seconds,
+    # in frames of each scene's dataset (its registered frame period: 10 at 10 Hz, 25 at 25 Hz)
+    delta_frames: int | None = None
     node_features: tuple[str, ...] = DEFAULT_NODE_FEATURES
     allow_missing_maps: bool = False  # a missing / broken map: infer lanes from the tracks instead
     k_nearest: int | None = None  # keep per node and type the k nearest relations (None: all)
     horizons: tuple[float, ...] = ()  # s: extra label columns a@h (sgpred.scene.targets); () none
     lateral: bool = False  # also a_lon@h, a_lat@h and the future displacement (sgpred.scene.targets)
+    label_horizon: float = 1.0  # s: the paper's label a = dv / dt over this time
+    # (dataset, frames) of the label horizon per dataset of the track folder: set by ``for_datasets``
+    dataset_frames: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:
         """The one check of every option; numbers become float / int (so the manifest is the same)."""
         checked = {
             "max_distance": check_float("max_distance", self.max_distance, positive=True),
             "lat_change_only": check_bool("lat_change_only", self.lat_change_only),
-            "delta_frames": check_int("delta_frames", self.delta_frames, minimum=1),
+            "delta_frames": None
+            if (d := self.delta_frames) is None
+            else check_int("delta_frames", d, minimum=1),
             "node_features": node_feature_groups(self.node_features),
             "allow_missing_maps": check_bool("allow_missing_maps", self.allow_missing_maps),
             "k_nearest": None if (k := self.k_nearest) is None else check_int("k_nearest", k, minimum=1),
             "horizons": parse_horizons(self.horizons),
             "lateral": check_bool("lateral", self.lateral),
+            "label_horizon": check_float("label_horizon", self.label_horizon, positive=True),
+            "dataset_frames": tuple((str(d), int(k)) for d, k in self.dataset_frames),
         }
         for key, value in checked.items():
             object.__setattr__(self, key, value)
@@ -140,10 +150,42 @@ class BuildParams:
     def relation_params(self) -> RelationParams:
         return RelationParams(max_distance=self.max_distance, lat_change_only=self.lat_change_only)
 
+    def label_frames(self, dataset: str, measure: Callable[[], float | None] | None = None) -> int:
+        """Frames of the label horizon at ``dataset``: ``delta_frames`` if given, else ``label_horizon``
+        at the dataset's frame period (as ``for_datasets`` found it, else the registry's, else the ms
+        ``measure()`` returns, e.g. from the timestamps; 100 ms when none is known). An OptionError
+        (key ``label_horizon``) when it is not a whole number of frames."""
+        from sgpred.datasets import frame_period_s
+        from sgpred.scene.targets import horizon_frames
+
+        if self.delta_frames is not None:
+            return self.delta_frames
+        found = dict(self.dataset_frames).get(dataset)
+        if found is not None:
+            return found
+        period = frame_period_s(dataset)
+        ms = period * 1000.0 if period is not None else (measure and measure()) or DEFAULT_FRAME_PERIOD_MS
+        return horizon_frames([self.label_horizon], ms, key="label_horizon")[0]
+
+    def for_datasets(self, datasets: Sequence[str]) -> BuildParams:
+        """These parameters with the label horizon in frames of each of ``datasets`` (registered ones:
+        a track folder's scenes all are, ``scene_jobs`` checks)."""
+        frames = tuple((d, self.label_frames(d)) for d in sorted(set(datasets)))
+        return replace(self, dataset_frames=frames)
+
     def to_dict(self) -> dict[str, Any]:
         """The manifest's parameters; ``k_nearest`` only when set, so that graphs built before the option
-        existed (all relations) are not rebuilt."""
+        existed (all relations) are not rebuilt. The label horizon is recorded as ``delta_frames``, the
+        frames it is at the folder's datasets (one number when they agree, else per dataset; graphs of
+        10 Hz data record 10 as before), or as ``label_horizon`` seconds before ``for_datasets``."""
         d = asdict(self)
+        del d["dataset_frames"]
+        frames = dict(self.dataset_frames)
+        if self.delta_frames is not None or frames:
+            del d["label_horizon"]
+            values = set(frames.values())
+            if self.delta_frames is None:
+                d["delta_frames"] = values.pop() if len(values) == 1 else frames
         if self.k_nearest is None:
             del d["k_nearest"]
         if not self.horizons:  # likewise the label columns (sgpred.scene.targets): only when asked for
@@ -506,7 +548,7 @@ def build_scene_graphs(
 
     edge_ptr, local, attr = scene_edges(rel_index, m, layout, params, counts)
 
-    y, mask = labels(df, params.delta_frames)
+    y, mask = labels(df, params.label_frames(dataset, lambda: frame_period_ms(df)))
     counts["labelled"] = int(mask.sum())
     names = node_feature_names(params.node_features)
     extra = None
@@ -637,6 +679,24 @@ def build_scene(job: SceneJob) -> SceneResult:
 SUM_KEYS = ("rows", "graphs", "edges", "edges_lon", "edges_lat", "edges_int", "vehicles", "matched",
             "unmatched", "nan_heading", "outside_map", "single_participant_frames", "maps_missing",
             "labelled")  # fmt: skip
+
+
+def resolve_label_horizon(params: BuildParams, tracks: Path) -> BuildParams:
+    """``params`` with the label horizon in frames of each dataset of the track folder (``for_datasets``);
+    a DataError for a dataset that is not registered (its frame period is unknown) unless
+    ``delta_frames`` gives the frames. Scenes of datasets with different periods each get their own."""
+    from sgpred.datasets import dataset_names, frame_period_s
+    from sgpred.tracks import read_scenes
+
+    datasets = sorted(set(read_scenes(tracks)["dataset"]))
+    unknown = [d for d in datasets if frame_period_s(d) is None]
+    if unknown and params.delta_frames is None:
+        raise DataError(
+            f"dataset {unknown[0]!r} is not registered, so its frame period is unknown (registered: "
+            f"{', '.join(dataset_names())}); register it (sgpred.datasets.register) or give --delta-frames",
+            path=Path(tracks) / "scenes.parquet",
+        )
+    return params.for_datasets(datasets)
 
 
 def scene_jobs(

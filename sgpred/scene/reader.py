@@ -45,7 +45,7 @@ from sgpred.scene.tensors import GraphShard, check_layout
 from sgpred.workspace import require_stage_output
 
 INDEX_COLUMNS = ("dataset", "scene", "frame")
-DEFAULT_LABEL_HORIZON = 10  # frames; BuildParams.delta_frames when a manifest does not record it
+DEFAULT_LABEL_HORIZON = 10  # frames; the manifest's delta_frames when it does not record one
 _BLOCK = re.compile(r"^(?P<scene>.+)@(?P<first>-?\d+):(?P<last>-?\d+)$")
 
 
@@ -168,6 +168,8 @@ def open_graphs(root: str | Path) -> GraphsFolder:
     if missing:
         raise SchemaError(f"graph index lacks columns {missing}", path=index_path)
     horizon = (manifest.params or {}).get("delta_frames", DEFAULT_LABEL_HORIZON)
+    if isinstance(horizon, dict) and horizon:  # datasets of several frame periods: the longest, for gaps
+        horizon = max(horizon.values())
     return GraphsFolder(
         root=root,
         fingerprint=manifest.fingerprint,

@@ -22,6 +22,7 @@ from sgpred.scene.build import (
     build_scene,
     manifest_info,
     map_fingerprints,
+    resolve_label_horizon,
     scene_jobs,
     totals,
     write_index,
@@ -100,6 +101,7 @@ def run_build_graphs(
     skip, the manifest's); ``warnings`` the scenes' notes and the problem counts (``PROBLEMS``).
     """
     in_dir, out_dir = graph_folders(ws, tracks, out)
+    params = resolve_label_horizon(params, in_dir)  # seconds -> frames of each dataset
     if not ws.lanes_cache.is_dir():  # the lanes cache is written too (e.g. a workspace that is a file)
         check_writable(ws.lanes_cache, folder=True)
     probe = scene_jobs(in_dir, out_dir / "shards", ws.lanes_cache, params)

@@ -103,16 +103,16 @@ def frame_period_ms(df: pd.DataFrame) -> float | None:
     return float(np.median(dts[ok] / dframe[ok]))
 
 
-def horizon_frames(horizons: Sequence[float], period_ms: float) -> list[int]:
-    """Frames per horizon at ``period_ms``; an OptionError (key ``horizons``) for a horizon that is not
-    a whole number of frames (within WHOLE_FRAME_TOLERANCE) or shorter than one frame."""
+def horizon_frames(horizons: Sequence[float], period_ms: float, key: str = "horizons") -> list[int]:
+    """Frames per horizon at ``period_ms``; an OptionError (``key``) for a horizon that is not a whole
+    number of frames (within WHOLE_FRAME_TOLERANCE) or shorter than one frame."""
     out = []
     for h in horizons:
         frames = h * 1000.0 / period_ms
         k = int(round(frames))
         if k < 1 or abs(frames - k) > WHOLE_FRAME_TOLERANCE:
             raise OptionError(
-                "horizons",
+                key,
                 f"has {h:g} s, {frames:.3g} frames at this recording's frame period of {period_ms:g} ms; "
                 "each horizon must be a whole number of frames",
             )

@@ -7,9 +7,6 @@
 - ``sgpred.synth.graphs``: graph shards and graphs folders for tests of the models and training.
 - ``sgpred.synth.stage``: the ``synth`` stage (``sgpred.api.synth``) over the dataset generators.
 
-This module imports nothing heavy: the CLI reads ``DATASETS`` from it at start-up.
+Which dataset has which generator (and command, ``sgpred.cli.synth_<name>``) is the dataset registry's
+``DatasetSpec.synth`` / ``synth_cli`` (sgpred.datasets); ``sgpred.datasets.synth_names()`` lists them.
 """
-
-DATASETS: tuple[str, ...] = ("interaction", "pandaset", "argoverse2")
-"""The datasets ``synth`` generates: each ``sgpred.synth.<name>`` has ``StageOptions`` and ``synth_stage``,
-and ``sgpred.cli.synth_<name>`` its command."""

@@ -411,7 +411,7 @@ def test_build_params_are_checked_by_key_and_their_manifest_dict_is_unchanged():
     from sgpred.cli import error_text
     from sgpred.errors import OptionError
 
-    assert BuildParams().to_dict() == {
+    assert BuildParams().for_datasets(["interaction", "argoverse2"]).to_dict() == {
         "max_distance": 50.0,
         "lat_change_only": False,
         "delta_frames": 10,

@@ -7,9 +7,11 @@ from pathlib import Path
 import pytest
 
 from sgpred import api
+from sgpred.datasets import synth_names
 from sgpred.errors import OptionError, UsageError
-from sgpred.synth import DATASETS
 from sgpred.workspace import MANIFEST, Workspace
+
+DATASETS = synth_names()
 
 TINY = {
     "interaction": {"duration": 8.0, "vehicles": 3, "pedestrians": 1, "recordings": 2},
