@@ -50,7 +50,7 @@ def register_generic(sub: typer.Typer, name: str, display: str) -> None:
 
     def convert_generic(
         ctx: typer.Context,
-        root: Annotated[Path, typer.Argument(help=f"{display} folder or file.")],
+        root: Path = typer.Argument(..., help=f"{display} folder or file."),  # a default: help is not a type
         out: OutOption = None,
         opt: OptOption = None,
         force: ForceOption = False,

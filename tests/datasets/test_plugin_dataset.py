@@ -1,0 +1,210 @@
+"""A third party's dataset: a throw-away adapter in a temporary package, registered through
+``SGPRED_DATASETS`` with no file of sgpred touched, runs convert (CLI) -> build-graphs -> train -> eval.
+
+Its recordings are 25 Hz, so the label horizon (1 s) is 25 frames there, not 10 (0.4 s)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import sgpred.datasets as registry
+from sgpred import api
+from sgpred.datasets import DatasetSpec, dataset_names, display_name, register
+from sgpred.errors import OptionError, UsageError
+from sgpred.scene.build import BuildParams
+from sgpred.scene.reader import load_graphs, open_graphs
+
+TOY_MODULE = '''
+"""Toy recordings: one CSV per scene (t_s,id,x,y,vx,vy) at 25 Hz; the file name's prefix is the split."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from sgpred.datasets import DatasetSpec, register
+from sgpred.datasets.base import ConvertSummary, UnitPlan, walk_files
+
+
+@dataclass(frozen=True)
+class Options:
+    agent_type: str = "car"
+
+
+@dataclass(frozen=True)
+class Job:
+    path: Path
+    out: Path
+    options: Options
+
+
+def convert_unit(job):
+    import numpy as np
+    import pandas as pd
+
+    from sgpred.tracks import to_table, write_scene
+
+    raw = pd.read_csv(job.path)
+    frame = (raw["t_s"] * 25).round().astype("int64")
+    df = pd.DataFrame({
+        "dataset": "toy", "scene": job.path.stem, "location": "", "track_id": raw["id"].astype(str),
+        "frame": frame, "timestamp_ms": frame * 40, "agent_type": job.options.agent_type,
+        "x": raw["x"], "y": raw["y"], "heading": np.arctan2(raw["vy"], raw["vx"]),
+        "vx": raw["vx"], "vy": raw["vy"], "speed": np.hypot(raw["vx"], raw["vy"]),
+        "length": 4.5, "width": 1.8, "is_ego": False,
+    })
+    write_scene(to_table(df, source=job.path), job.out)
+    return {"dataset": "toy", "scene": job.path.stem, "location": "", "map_path": None,
+            "source": str(job.path), "split": job.path.stem.split("_")[0], "tracks": int(raw["id"].nunique()),
+            "rows": len(df), "frames": int(frame.nunique())}
+
+
+class ToyAdapter:
+    name = "toy"
+    options_type = Options
+    convert_unit = staticmethod(convert_unit)
+
+    def params(self, root, options):
+        return {"dataset": "toy", "root": str(Path(root).resolve()), "agent_type": options.agent_type}
+
+    def discover(self, root, options):
+        files = tuple(walk_files(Path(root), lambda name: name.endswith(".csv")))
+        return UnitPlan(Path(root), files, files)
+
+    def input_fingerprints(self, plan):
+        from sgpred.workspace import files_fingerprint
+
+        return {"csv": files_fingerprint(list(plan.sources))}
+
+    def jobs(self, plan, out, options):
+        return [Job(path, Path(out), options) for path in plan.units]
+
+    def scene_rows(self, result):
+        return [result]
+
+    def summarize(self, plan, options, results):
+        return ConvertSummary({"scenes": len(results), "rows": sum(r["rows"] for r in results)})
+
+
+ADAPTER = ToyAdapter()
+register(DatasetSpec("toy", "Toy 25 Hz", 0.04, f"{__name__}:ADAPTER"))
+'''
+
+STEP_AT_S = 4.0  # every toy vehicle drives 10 m/s, then 12 m/s from this time on
+
+
+def write_toy_recordings(root: Path) -> None:
+    """Six 10 s scenes of four vehicles on a straight road (two lanes), 25 Hz; their speed steps up by
+    2 m/s at STEP_AT_S, so the 1 s label just before the step is 2 m/s^2 and the 0.4 s label there 0."""
+    root.mkdir(parents=True)
+    t = np.arange(250) / 25.0
+    speed = np.where(t >= STEP_AT_S - 1e-9, 12.0, 10.0)
+    x = np.concatenate([[0.0], np.cumsum(speed[:-1] / 25.0)])
+    for k, name in enumerate(["train_a", "train_b", "train_c", "train_d", "val_a", "val_b"]):
+        lines = ["t_s,id,x,y,vx,vy"]
+        for vehicle in range(4):
+            start, lane = 15.0 * vehicle + k, 3.5 * (vehicle % 2)
+            lines += [f"{ti:.2f},v{vehicle},{start + xi:.3f},{lane},{v},0" for ti, xi, v in zip(t, x, speed)]
+        (root / f"{name}.csv").write_text("\n".join(lines) + "\n")
+
+
+@pytest.fixture
+def toy_package(tmp_path, monkeypatch):
+    """The package ``toyds`` in tmp_path, on sys.path and in SGPRED_DATASETS; the registry as it was after."""
+    package = tmp_path / "plugins" / "toyds"
+    package.mkdir(parents=True)
+    (package / "__init__.py").write_text(textwrap.dedent(TOY_MODULE))
+    monkeypatch.syspath_prepend(str(package.parent))
+    monkeypatch.setenv(registry.PLUGINS_ENV, "toyds")
+    monkeypatch.setattr(registry, "DATASETS", dict(registry.DATASETS))
+    monkeypatch.setattr(registry, "_loaded_plugins", set())
+    yield package.parent
+    sys.modules.pop("toyds", None)
+
+
+def run_cli(plugins: Path, *args: str) -> subprocess.CompletedProcess[str]:
+    repo = Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(repo), str(plugins)]), "SGPRED_NO_PROGRESS": "1"}
+    return subprocess.run([sys.executable, "-m", "sgpred", *args], env=env, capture_output=True, text=True)
+
+
+def test_a_third_party_dataset_runs_convert_build_train_eval_with_1_s_labels(toy_package, tmp_path):
+    raw, ws = tmp_path / "raw", tmp_path / "ws"
+    write_toy_recordings(raw)
+    assert "toy" in dataset_names() and display_name("toy") == "Toy 25 Hz"
+
+    done = run_cli(toy_package, "-q", "-w", str(ws), "convert", "toy", str(raw), "--opt", "agent_type=car")
+    assert done.returncode == 0, done.stderr
+    assert "toy" in run_cli(toy_package, "convert", "--help").stdout
+
+    built = api.build_graphs(workspace=ws, allow_missing_maps=True)
+    assert built.counts["scenes"] == 6 and built.counts["labelled"] > 0
+    manifest = json.loads((ws / "graphs" / "manifest.json").read_text())
+    assert manifest["params"]["delta_frames"] == 25 and open_graphs(ws / "graphs").label_horizon == 25
+    index, shards = load_graphs(ws / "graphs", ["train_a"])
+    shard = shards["train_a"]
+    frames = np.repeat(shard.frame.numpy(), np.diff(shard.node_ptr.numpy()))
+    y, mask = shard.y.numpy(), shard.y_mask.numpy()
+    for second, label in ((STEP_AT_S - 1.0, 2.0), (STEP_AT_S - 0.5, 2.0), (STEP_AT_S - 1.04, 0.0)):
+        rows = frames == round(second * 25)
+        assert mask[rows].all() and np.allclose(y[rows], label, atol=1e-4), (second, y[rows])
+    assert not mask[frames >= 250 - 25].any()  # the last second has no label 1 s later
+
+    run = api.train(workspace=ws, model="single", epochs=1, hidden=8, edge_hidden=8, phi_hidden=8, threads=1)
+    assert run.status == "done" and math.isfinite(run.counts["best_val_l1"])
+    out = tmp_path / "table.json"
+    api.evaluate([run.output], workspace=ws, report="json", out=out, device="cpu")
+    rows = [r for r in json.loads(out.read_text())["rows"] if r["group"] == "all"]
+    assert {r["dataset"] for r in rows} == {"Toy 25 Hz"} and all(r["n"] > 0 for r in rows)
+
+
+def test_label_horizon_is_seconds_converted_per_dataset(toy_package):
+    registry.load_plugins()
+    both = BuildParams().for_datasets(["toy", "interaction"])
+    assert both.label_frames("toy") == 25 and both.label_frames("interaction") == 10
+    assert both.to_dict()["delta_frames"] == {"interaction": 10, "toy": 25}
+    assert BuildParams(label_horizon=2.0).for_datasets(["toy"]).to_dict()["delta_frames"] == 50
+    assert BuildParams(delta_frames=10).for_datasets(["toy"]).to_dict()["delta_frames"] == 10
+    with pytest.raises(OptionError, match="2.5 frames") as err:
+        BuildParams(label_horizon=0.1).for_datasets(["toy"])
+    assert err.value.key == "label_horizon"
+
+
+@pytest.mark.parametrize(
+    "spec, message",
+    [
+        pytest.param(dict(name="a b"), "must be letters", id="bad-name"),
+        pytest.param(dict(frame_period_s=0), "positive seconds", id="zero-period"),
+        pytest.param(dict(adapter="toyds.ADAPTER"), "module:attribute", id="bad-adapter"),
+    ],
+)
+def test_a_spec_is_checked_when_made(spec, message):
+    fields = dict(name="x", display_name="X", frame_period_s=0.1, adapter="m:A") | spec
+    with pytest.raises(OptionError, match=message):
+        DatasetSpec(**fields)
+
+
+def test_register_refuses_a_name_taken_unless_replace(monkeypatch):
+    monkeypatch.setattr(registry, "DATASETS", dict(registry.DATASETS))
+    other = DatasetSpec("interaction", "Other", 0.04, "m:A")
+    with pytest.raises(UsageError, match="already registered"):
+        register(other)
+    assert register(other, replace=True) is registry.get_spec("interaction")
+
+
+def test_an_unimportable_plugin_is_one_usage_error(monkeypatch):
+    monkeypatch.setenv(registry.PLUGINS_ENV, "no_such_sgpred_plugin")
+    monkeypatch.setattr(registry, "_loaded_plugins", set())
+    with pytest.raises(
+        UsageError, match="SGPRED_DATASETS: cannot import dataset module 'no_such_sgpred_plugin'"
+    ):
+        dataset_names()
