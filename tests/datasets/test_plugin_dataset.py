@@ -113,7 +113,10 @@ def write_toy_recordings(root: Path) -> None:
         lines = ["t_s,id,x,y,vx,vy"]
         for vehicle in range(4):
             start, lane = 15.0 * vehicle + k, 3.5 * (vehicle % 2)
-            lines += [f"{ti:.2f},v{vehicle},{start + xi:.3f},{lane},{v},0" for ti, xi, v in zip(t, x, speed)]
+            lines += [
+                f"{ti:.2f},v{vehicle},{start + xi:.3f},{lane},{v},0"
+                for ti, xi, v in zip(t, x, speed, strict=True)
+            ]
         (root / f"{name}.csv").write_text("\n".join(lines) + "\n")
 
 
