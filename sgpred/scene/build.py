@@ -559,7 +559,7 @@ def build_scene_graphs(
     x = node_features(df, names, lane_count, extra)
     ts = df["timestamp_ms"].to_numpy(np.int64)
     roles = target_roles(df)
-    extra_labels = label_columns(df, params, counts)
+    extra_labels = label_columns(df, params, counts, dataset)
 
     shard = GraphShard(
         dataset=dataset,
@@ -590,14 +590,19 @@ def build_scene_graphs(
     return shard, counts
 
 
-def label_columns(df: pd.DataFrame, params: BuildParams, counts: dict[str, Any]) -> dict[str, Any]:
+def label_columns(
+    df: pd.DataFrame, params: BuildParams, counts: dict[str, Any], dataset: str
+) -> dict[str, Any]:
     """The shard's optional label fields (sgpred.scene.targets) when ``horizons`` or ``lateral`` ask
-    for them, else none; adds ``frame_period_ms`` and ``labelled_<column>`` to ``counts``."""
+    for them, else none, in frames of the dataset's registered frame period (else the measured one);
+    adds ``frame_period_ms`` and ``labelled_<column>`` to ``counts``."""
     if not params.target_horizons:
         return {}
+    from sgpred.datasets import frame_period_s
     from sgpred.scene.targets import scene_targets
 
-    t = scene_targets(df, params.target_horizons, params.lateral)
+    period = frame_period_s(dataset)
+    t = scene_targets(df, params.target_horizons, params.lateral, None if period is None else period * 1000.0)
     counts["frame_period_ms"] = t.period_ms
     for name, column in zip(t.names, t.mask.T, strict=True):
         counts[f"labelled_{name}"] = int(column.sum())

@@ -210,14 +210,18 @@ class SceneTargets:
     period_ms: float | None
 
 
-def scene_targets(df: pd.DataFrame, horizons: Sequence[float], lateral: bool) -> SceneTargets:
+def scene_targets(
+    df: pd.DataFrame, horizons: Sequence[float], lateral: bool, period_ms: float | None = None
+) -> SceneTargets:
     """The label columns of a scene's rows (sorted, with ``tix``: build.prepare_rows) for ``horizons``
-    (seconds) and, with ``lateral``, the frame components and the future displacement."""
+    (seconds) and, with ``lateral``, the frame components and the future displacement. The horizons are
+    frames at ``period_ms`` (the dataset's registered frame period), else at the period measured from
+    the timestamps."""
     names = target_names(horizons, lateral)
     n = len(df)
     values: np.ndarray = np.zeros((n, len(names)), np.float32)
     mask: np.ndarray = np.zeros((n, len(names)), bool)
-    period = frame_period_ms(df)
+    period = period_ms if period_ms is not None else frame_period_ms(df)
     frames = horizon_frames(horizons, period) if period is not None else []
     future = future_mask = None
     psi = frame_heading(df) if lateral else np.zeros(n)

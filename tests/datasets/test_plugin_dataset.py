@@ -149,7 +149,7 @@ def test_a_third_party_dataset_runs_convert_build_train_eval_with_1_s_labels(toy
     assert done.returncode == 0, done.stderr
     assert "toy" in run_cli(toy_package, "convert", "--help").stdout
 
-    built = api.build_graphs(workspace=ws, allow_missing_maps=True)
+    built = api.build_graphs(workspace=ws, allow_missing_maps=True, horizons="1,2")
     assert built.counts["scenes"] == 6 and built.counts["labelled"] > 0
     manifest = json.loads((ws / "graphs" / "manifest.json").read_text())
     assert manifest["params"]["delta_frames"] == 25 and open_graphs(ws / "graphs").label_horizon == 25
@@ -161,6 +161,11 @@ def test_a_third_party_dataset_runs_convert_build_train_eval_with_1_s_labels(toy
         rows = frames == round(second * 25)
         assert mask[rows].all() and np.allclose(y[rows], label, atol=1e-4), (second, y[rows])
     assert not mask[frames >= 250 - 25].any()  # the last second has no label 1 s later
+    assert shard.targets == ["a@1s", "a@2s"] and manifest["info"]["targets"]["frame_period_ms"] == 40
+    assert shard.y_targets is not None and shard.y_targets_mask is not None
+    assert np.array_equal(shard.y_targets_mask[:, 0].numpy(), mask)  # --horizons 1: 25 frames too
+    assert np.allclose(shard.y_targets[:, 0].numpy()[mask], y[mask])
+    assert not shard.y_targets_mask[:, 1].numpy()[frames >= 250 - 50].any()  # 2 s: 50 frames
 
     run = api.train(workspace=ws, model="single", epochs=1, hidden=8, edge_hidden=8, phi_hidden=8, threads=1)
     assert run.status == "done" and math.isfinite(run.counts["best_val_l1"])
