@@ -91,7 +91,8 @@ def convert(
 ) -> StageResult:
     """Convert a dataset's raw files under ``root`` into the common track table (WORKSPACE/tracks or ``out``).
 
-    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset"); ``options``
+    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset", "argoverse2",
+    and datasets registered with ``sgpred.datasets.register`` / ``SGPRED_DATASETS``); ``options``
     are the fields of its adapter's options dataclass: INTERACTION ``maps`` (folder of ``<location>.osm``),
     ``split`` (a validation list, or "auto"), ``no_split``; PandaSet ``max_range``, ``keep_static``,
     ``filter_order``, ``cutoff_hz``, ``ego_length``, ``ego_width``. ``counts`` holds the rows, tracks and

@@ -7,7 +7,8 @@ into the stage's counts, manifest info and warnings. Its parameters are one froz
 validated when built. The stage around it (skip check, foreign-folder refusal, executor, scenes table,
 manifest) is ``sgpred.datasets.convert.run_convert``, shared by every adapter.
 
-A new dataset is one module with an adapter object and one line in ``sgpred.datasets.DATASETS``.
+A new dataset is one module with an adapter object and one ``register(DatasetSpec(...))`` line in
+``sgpred/datasets/__init__.py`` (or that call in a third party's module: docs/architecture.md).
 """
 
 from __future__ import annotations
