@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -167,10 +168,15 @@ class BuildParams:
         ms = period * 1000.0 if period is not None else (measure and measure()) or DEFAULT_FRAME_PERIOD_MS
         return horizon_frames([self.label_horizon], ms, key="label_horizon")[0]
 
-    def for_datasets(self, datasets: Sequence[str]) -> BuildParams:
-        """These parameters with the label horizon in frames of each of ``datasets`` (registered ones:
-        a track folder's scenes all are, ``scene_jobs`` checks)."""
-        frames = tuple((d, self.label_frames(d)) for d in sorted(set(datasets)))
+    def for_datasets(
+        self, datasets: Sequence[str], measure: Callable[[str], float | None] | None = None
+    ) -> BuildParams:
+        """These parameters with the label horizon in frames of each of ``datasets``; ``measure(dataset)``
+        gives the period (ms) of a dataset that is not registered."""
+        frames = tuple(
+            (d, self.label_frames(d, None if measure is None else partial(measure, d)))
+            for d in sorted(set(datasets))
+        )
         return replace(self, dataset_frames=frames)
 
     def to_dict(self) -> dict[str, Any]:
@@ -687,21 +693,19 @@ SUM_KEYS = ("rows", "graphs", "edges", "edges_lon", "edges_lat", "edges_int", "v
 
 
 def resolve_label_horizon(params: BuildParams, tracks: Path) -> BuildParams:
-    """``params`` with the label horizon in frames of each dataset of the track folder (``for_datasets``);
-    a DataError for a dataset that is not registered (its frame period is unknown) unless
-    ``delta_frames`` gives the frames. Scenes of datasets with different periods each get their own."""
-    from sgpred.datasets import dataset_names, frame_period_s
+    """``params`` with the label horizon in frames of each dataset of the track folder (``for_datasets``):
+    by its registered frame period; a dataset that is not registered by the period measured from the
+    timestamps of its first scene. Scenes of datasets with different periods each get their own."""
     from sgpred.tracks import read_scenes
 
-    datasets = sorted(set(read_scenes(tracks)["dataset"]))
-    unknown = [d for d in datasets if frame_period_s(d) is None]
-    if unknown and params.delta_frames is None:
-        raise DataError(
-            f"dataset {unknown[0]!r} is not registered, so its frame period is unknown (registered: "
-            f"{', '.join(dataset_names())}); register it (sgpred.datasets.register) or give --delta-frames",
-            path=Path(tracks) / "scenes.parquet",
-        )
-    return params.for_datasets(datasets)
+    scenes = read_scenes(tracks)
+    first = dict(zip(scenes["dataset"][::-1], scenes["scene"][::-1], strict=True))
+
+    def measure(dataset: str) -> float | None:
+        df = read_scene(tracks, dataset, first[dataset], columns=["track_id", "frame", "timestamp_ms"])
+        return frame_period_ms(df.assign(tix=pd.factorize(df["track_id"])[0]))
+
+    return params.for_datasets(list(first), measure)
 
 
 def scene_jobs(

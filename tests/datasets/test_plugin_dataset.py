@@ -20,7 +20,7 @@ import sgpred.datasets as registry
 from sgpred import api
 from sgpred.datasets import DatasetSpec, dataset_names, display_name, register
 from sgpred.errors import OptionError, UsageError
-from sgpred.scene.build import BuildParams
+from sgpred.scene.build import BuildParams, resolve_label_horizon
 from sgpred.scene.reader import load_graphs, open_graphs
 
 TOY_MODULE = '''
@@ -173,6 +173,9 @@ def test_a_third_party_dataset_runs_convert_build_train_eval_with_1_s_labels(toy
     api.evaluate([run.output], workspace=ws, report="json", out=out, device="cpu")
     rows = [r for r in json.loads(out.read_text())["rows"] if r["group"] == "all"]
     assert {r["dataset"] for r in rows} == {"Toy 25 Hz"} and all(r["n"] > 0 for r in rows)
+
+    del registry.DATASETS["toy"]  # a track table of an unregistered dataset: its period measured, 40 ms
+    assert resolve_label_horizon(BuildParams(), ws / "tracks").to_dict()["delta_frames"] == 25
 
 
 def test_label_horizon_is_seconds_converted_per_dataset(toy_package):
