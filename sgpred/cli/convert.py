@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 import typer
 
 if TYPE_CHECKING:
+    from sgpred.datasets import DatasetSpec
     from sgpred.results import StageResult
 
 HELP = "Raw dataset files into the common track table (Parquet, hive-partitioned by dataset and scene)."
@@ -26,15 +27,36 @@ ForceOption = Annotated[
 
 
 def register(app: typer.Typer, name: str) -> None:
-    from sgpred.datasets import specs
-
     sub = typer.Typer(help=HELP, no_args_is_help=True)
-    for spec in specs():
+    for spec in cli_specs():
         if spec.cli is not None:
             importlib.import_module(spec.cli).register(sub, spec.name)
         else:
             register_generic(sub, spec.name, spec.display_name)
     app.add_typer(sub, name=name)
+
+
+_plugin_warned: list[str] = []
+
+
+def cli_specs() -> tuple[DatasetSpec, ...]:
+    """The registered datasets for the sub-commands; a plug-in of ``SGPRED_DATASETS`` that cannot be
+    imported is one warning line at start-up (once), not a traceback: the commands of the others stay,
+    and a stage that reads the registry then stops with that error as a usage error."""
+    from sgpred.datasets import DATASETS, specs
+    from sgpred.errors import UsageError
+
+    try:
+        return specs()
+    except UsageError as exc:
+        if not _plugin_warned:
+            from rich.markup import escape
+
+            from sgpred.cli._common import error_console
+
+            error_console.print(f"[yellow]warning:[/] {escape(str(exc))}", highlight=False, soft_wrap=True)
+            _plugin_warned.append(str(exc))
+        return tuple(DATASETS.values())
 
 
 OptOption = Annotated[
@@ -55,7 +77,15 @@ def register_generic(sub: typer.Typer, name: str, display: str) -> None:
         opt: OptOption = None,
         force: ForceOption = False,
     ) -> None:
-        run_command(ctx, name, root, out=out, force=force, summary_rows=generic_rows, **parse_opts(opt or []))
+        from sgpred.errors import OptionError
+
+        options = parse_opts(opt or [])
+        try:
+            run_command(ctx, name, root, out=out, force=force, summary_rows=generic_rows, **options)
+        except OptionError as exc:
+            if exc.path is None and exc.key in options:  # named as given: --opt KEY=..., not --KEY
+                raise OptionError("opt", f"{exc.key}: {exc.message}") from None
+            raise
 
     convert_generic.__doc__ = f"Convert {display} recordings to the track table."
     sub.command(name)(convert_generic)

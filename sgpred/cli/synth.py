@@ -11,10 +11,10 @@ HELP = "Generate small datasets in the real INTERACTION and PandaSet formats (te
 
 
 def register(app: typer.Typer, name: str) -> None:
-    from sgpred.datasets import specs
+    from sgpred.cli.convert import cli_specs
 
     sub = typer.Typer(help=HELP, no_args_is_help=True)
-    for spec in specs():
+    for spec in cli_specs():
         if spec.synth_cli is not None:
             importlib.import_module(spec.synth_cli).register(sub, spec.name)
     app.add_typer(sub, name=name)

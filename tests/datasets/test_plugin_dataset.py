@@ -148,6 +148,11 @@ def test_a_third_party_dataset_runs_convert_build_train_eval_with_1_s_labels(toy
     done = run_cli(toy_package, "-q", "-w", str(ws), "convert", "toy", str(raw), "--opt", "agent_type=car")
     assert done.returncode == 0, done.stderr
     assert "toy" in run_cli(toy_package, "convert", "--help").stdout
+    bad = run_cli(toy_package, "-w", str(ws), "convert", "toy", str(raw), "--opt", "speed=3")
+    assert (
+        bad.returncode == 2
+        and "--opt speed: is not an option of toy convert; known: agent_type" in bad.stderr
+    )
 
     built = api.build_graphs(workspace=ws, allow_missing_maps=True, horizons="1,2")
     assert built.counts["scenes"] == 6 and built.counts["labelled"] > 0
@@ -219,3 +224,12 @@ def test_an_unimportable_plugin_is_one_usage_error(monkeypatch):
         UsageError, match="SGPRED_DATASETS: cannot import dataset module 'no_such_sgpred_plugin'"
     ):
         dataset_names()
+
+
+def test_an_unimportable_plugin_is_one_warning_line_in_the_cli(monkeypatch, tmp_path):
+    monkeypatch.setenv(registry.PLUGINS_ENV, "no_such_sgpred_plugin")
+    listed = run_cli(tmp_path, "convert", "--help")
+    assert listed.returncode == 0 and "interaction" in listed.stdout and "Traceback" not in listed.stderr
+    assert listed.stderr.count("cannot import dataset module 'no_such_sgpred_plugin'") == 1
+    stage = run_cli(tmp_path, "-w", str(tmp_path / "ws"), "convert", "interaction", str(tmp_path))
+    assert stage.returncode == 2 and "error: SGPRED_DATASETS: cannot import" in stage.stderr
