@@ -40,6 +40,7 @@ __all__ = [
     "TrainConfig",
     "Workspace",
     "baselines",
+    "build_cases",
     "build_graphs",
     "convert",
     "dedup",
@@ -225,6 +226,55 @@ def build_graphs(
         )
 
 
+# --- cases ---
+
+
+def build_cases(
+    *,
+    workspace: WorkspaceLike = None,
+    graphs: str | Path | None = None,
+    out: str | Path | None = None,
+    stride: int = 10,
+    every: int = 1,
+    targets: str = "auto",
+    seed: int = 0,
+    fractions: str | Sequence[float] = (0.7, 0.15, 0.15),
+    force: bool = False,
+    workers: int = 1,
+    executor: str | None = None,
+    progress: ProgressCallback | None = None,
+) -> StageResult:
+    """Cut the forecasting cases (sgpred.forecast.cases) from the graphs: 10 observed + 30 predicted
+    frames (Argoverse 2: 50 + 60), targets fully observed vehicles (Argoverse 2: focal; ``targets``
+    auto, vehicles, focal or scored), one every ``stride`` frames, then every ``every``-th case; the
+    split is train's for ``seed`` and ``fractions``. Reads ``graphs`` (default WORKSPACE/graphs), writes
+    ``out`` (default WORKSPACE/cases). ``counts``: cases, cases_train / _val / _test, scenes,
+    scenes_without_cases, target_tracks, short_tracks, cases_without_lanes.
+    """
+    from sgpred.executor import engine_scope
+    from sgpred.forecast.cases import CaseParams
+    from sgpred.forecast.stage import run_cases
+    from sgpred.training.splits import check_fractions, parse_fractions
+
+    params = CaseParams(
+        stride=stride,
+        every=every,
+        targets=targets,
+        seed=seed,
+        fractions=check_fractions(parse_fractions(fractions)),
+    )
+    with engine_scope(executor):
+        return run_cases(
+            Workspace.of(workspace),
+            params,
+            graphs=graphs,
+            out=out,
+            force=force,
+            workers=workers,
+            progress=progress,
+        )
+
+
 # --- train ---
 
 
@@ -268,6 +318,10 @@ def train(
     ``info["run"]`` "sweep", ``info["runs"]`` each run's outcome (name, status, output, counts,
     threads, elapsed_s; error when it failed), ``counts`` runs, trained, resumed, skipped, failed. A
     failed run does not stop the others; ``sgpred.training.sweep.SweepError`` then names it.
+
+    ``model="forecast"`` trains the trajectory forecaster (sgpred.models.forecast) on the cases of the
+    run's training scenes (WORKSPACE/cases, cut through ``build_cases`` with its defaults when there are
+    none); its validation metric, ``best_val_l1``, is minADE_6 in metres (docs/forecasting.md "Model").
 
     ``nproc`` > 1 trains one run with DDP on that many local processes, this one rank 0 (under torchrun
     the ranks are torchrun's and ``nproc`` stays 1): the batch size is the global batch; rank 0 alone
@@ -381,6 +435,9 @@ def evaluate(
     per_seed: bool = False,
     bootstrap: int = 1000,
     ci: float = 0.95,
+    cases: str | Path | None = None,
+    submission: str | Path | None = None,
+    submission_of: str | None = None,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
@@ -407,9 +464,31 @@ def evaluate(
     ``bootstrap``: each row's L1 ``ci`` interval from that many resamples of the test scenes (0: none).
     ``workers`` / ``executor``: model runs predicted side by side, each a unit (as ``build_graphs``'s)
     with cores / ``workers`` torch threads; the engine does not change the report or the cache.
+
+    ``report`` forecast, forecast-markdown, forecast-csv or forecast-json: the forecasting report
+    instead (sgpred.forecast.evaluation): the forecast baselines and forecast runs on the ``cases``
+    folder's split (default WORKSPACE/cases, cut from ``graphs`` first when missing or stale);
+    ``info["rows"]`` holds minADE_6, minFDE_6, MR_6, minADE_1, ... per row; ``submission``: also write
+    the INTERPRET submission zip of ``submission_of`` (default: the lowest minFDE_6).
     """
     from sgpred.evaluation.stage import EvalOptions, run_eval
     from sgpred.executor import engine_scope
+    from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
+
+    if is_forecast_report(report):
+        fc_options = ForecastEvalOptions(
+            report=report, split=split, bootstrap=bootstrap, ci=ci, include_unfinished=include_unfinished
+        )
+        with engine_scope(executor):
+            return run_forecast_eval(
+                Workspace.of(workspace), fc_options, [str(r) for r in runs], runs=runs_dir, graphs=graphs,
+                cases=cases, out=out, submission=submission, submission_of=submission_of, workers=workers,
+                progress=progress,
+            )  # fmt: skip
+    if submission is not None or submission_of is not None:
+        from sgpred.errors import UsageError
+
+        raise UsageError("--submission is written by the forecasting report: add --report forecast")
 
     options = EvalOptions(
         split=split,
@@ -522,6 +601,7 @@ def render(
     radius: float | None = None,
     dpi: int = 120,
     progress: ProgressCallback | None = None,
+    forecast: str | Path | None = None,
 ) -> StageResult:
     """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
     (who hears) to j coloured by type and labelled with their distance.
@@ -533,8 +613,10 @@ def render(
     draw ("lon,int" or a sequence; default all); ``labels=False``: no distance labels (by default a
     label is drawn where it overlaps nothing). ``around``: a track id, the view a square of ``radius``
     m (default 30) around it; ``dpi``: of a PNG (default 120). A pair related both ways by one type is
-    drawn once; the focal track (Argoverse 2) and the nodes with a label are marked. ``output``: the
-    file or folder written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
+    drawn once; the focal track (Argoverse 2) and the nodes with a label are marked. ``forecast``: a
+    forecast run (name in WORKSPACE/runs or folder): the frame's cases' predicted modes with their
+    probabilities and the ground truth are drawn over the graph (one frame only). ``output``: the file
+    or folder written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
     """
     from sgpred.render import render_scene
 
@@ -554,6 +636,7 @@ def render(
         radius=radius,
         dpi=dpi,
         progress=progress,
+        forecast=forecast,
     )
 
 

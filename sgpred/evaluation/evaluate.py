@@ -49,6 +49,7 @@ from sgpred.evaluation.baselines import (
     baseline_selection,
     constants,
     is_baseline,
+    is_forecast_run,
     predict_baseline,
     selection_of_run,
 )
@@ -62,6 +63,7 @@ from sgpred.evaluation.other_data import (
     transfer_constants,
 )
 from sgpred.evaluation.report import RunResult, display_model_name
+from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split
 
@@ -127,14 +129,21 @@ def _run_dirs(runs_dir: Path, names: Sequence[str]) -> list[Path]:
                 path = runs_dir / name
             if not (path / "config.json").exists():
                 raise DataError("no such run (no config.json)", path=path)
+            if is_forecast_run(path):
+                raise UsageError(
+                    f"run {path.name} is a forecast run; score it with `sgpred eval --report forecast`"
+                )
             out.append(path)
         return out
     found = []
-    if runs_dir.is_dir():
+    if runs_dir.is_dir():  # forecast runs have their own report (--report forecast)
         found = sorted(
             p
             for p in runs_dir.iterdir()
-            if p.is_dir() and not p.name.startswith(".") and (p / "config.json").exists()
+            if p.is_dir()
+            and not p.name.startswith(".")
+            and (p / "config.json").exists()
+            and not is_forecast_run(p)
         )
     if not found:
         raise DataError(f"no runs here; {hint}", path=runs_dir)
@@ -162,12 +171,30 @@ def unfinished_epochs(run_dir: Path, config: dict[str, Any]) -> str | None:
     return f"epoch {summary.get('epochs_run', 0)} of at most {config['train'].get('epochs', '?')}"
 
 
+RETRAIN_LOWER_LR = "train it again with a lower learning rate (`sgpred train --lr`)"
+
+
+def diverged(run_dir: Path) -> str | None:
+    """How a run's training diverged (its loss became non-finite), None when it did not."""
+    from sgpred.training.run_folder import divergence, run_summary
+
+    return divergence(run_summary(run_dir))
+
+
 def _leave_out_unfinished(
     model_dirs: list[Path], configs: dict[Path, dict[str, Any]], named: bool, ev: Evaluation
 ) -> list[Path]:
-    """The finished runs (unfinished ones: a note; named, an error); marks for the included ones."""
+    """The finished runs (unfinished or diverged ones: a note; named, an error); marks for the included
+    ones."""
     keep = []
     for path in model_dirs:
+        how = diverged(path)
+        if how is not None:
+            problem = f"run diverged ({how}); {RETRAIN_LOWER_LR}"
+            if named:
+                raise DataError(problem, path=path)
+            ev.notes.append(f"{path.name} left out: {problem}")
+            continue
         where = unfinished_epochs(path, configs[path])
         if where is None:
             keep.append(path)
@@ -189,6 +216,8 @@ def _model_configs(model_dirs: Sequence[Path]) -> dict[Path, dict[str, Any]]:
 def _check_checkpoints(model_dirs: Sequence[Path]) -> None:
     """Refuse a run to score that has no best.pt (before any slow prediction)."""
     for p in model_dirs:
+        if not (p / "best.pt").exists() and (how := diverged(p)) is not None:
+            raise DataError(f"run diverged ({how}) before it had a checkpoint; {RETRAIN_LOWER_LR}", path=p)
         if not (p / "best.pt").exists():
             raise DataError(
                 "run has no checkpoint (best.pt); train or `sgpred train --resume` it, or name the runs to evaluate",
@@ -372,7 +401,8 @@ def predict_unit(job: _PredictJob) -> _Predicted:
     if in_driver or job.scratch is None:
         return _Predicted(seconds, wall, None, preds)
     path = job.scratch / f"{job.run_dir.name}-{os.getpid()}-{time.monotonic_ns()}.parquet"
-    preds.to_parquet(path, index=False)
+    with atomic_path(path) as tmp:  # a full disk: one DiskFullError naming it
+        preds.to_parquet(tmp, index=False)
     return _Predicted(seconds, wall, path, None, scratch=True)
 
 
@@ -597,7 +627,9 @@ def _fit_other(
             path=own,
         )
     train = sel.nodes(own, "train", columns=MEAN_COLUMNS, tables=tables)
-    test = tables.get(other.graphs, other.scenes, target=sel.target, every=sel.every, part=other.split)
+    test = tables.get(  # on the run's own label column (train --horizon / --lateral), as its predictions
+        other.graphs, other.scenes, target=sel.target, every=sel.every, part=other.split, label=sel.label
+    )
     consts = transfer_constants(train, test)
     trained = {
         "zero": "nothing (a constant 0)",

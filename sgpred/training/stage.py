@@ -31,12 +31,13 @@ BATCH_TASK = "batches"
 def progress_callbacks(progress: ProgressCallback, *, warn_load: bool = False) -> Callbacks:
     """The loop's hooks reported as an epoch task and a batch task (see the module docstring);
     ``warn_load``: warn at the start when the machine's load says the run's threads are oversubscribed."""
-    seen: dict[str, Any] = {"task": "train", "epochs": None, "batches": None}
+    seen: dict[str, Any] = {"task": "train", "epochs": None, "batches": None, "metrics": None}
 
     def on_start(info: dict) -> None:
         if warn_load:
             _warn_load()
         seen.update(task=f"train {info['name']}", epochs=info["epochs"], batches=info["batches"])
+        seen["metrics"] = info.get("metrics", ("L1", "L1"))
         status = f"{info['train_samples']} train / {info['val_samples']} val samples"
         progress(seen["task"], info["start_epoch"], info["epochs"], status)
         progress(BATCH_TASK, 0, info["batches"])
@@ -46,8 +47,9 @@ def progress_callbacks(progress: ProgressCallback, *, warn_load: bool = False) -
 
     def on_epoch(row: dict) -> None:
         progress(BATCH_TASK, 0, seen["batches"])
+        train_name, val_name = seen.get("metrics") or ("L1", "L1")
         status = (
-            f"train L1 {row['train_l1']:.4f}  val L1 {row['val_l1']:.4f}  lr {row['lr']:.1e}  "
+            f"train {train_name} {row['train_l1']:.4f}  val {val_name} {row['val_l1']:.4f}  lr {row['lr']:.1e}  "
             f"time {row['time_s']:.1f} s"
         )
         progress(seen["task"], row["epoch"], seen["epochs"], status)
@@ -94,6 +96,8 @@ def train_stage(
     grid = sweep_spec(config_file, sweep, seeds, options)
     if grid:
         configs = plan_sweep(grid, base=config, config_file=config_file, options=options)
+        for planned in configs[:1]:
+            ensure_cases(ws, planned, graphs_dir, progress)
         return run_sweep(
             configs,
             graphs=graphs_dir,
@@ -105,10 +109,23 @@ def train_stage(
             progress=progress,
         )
     cfg = build_config(config_file, base=config, **options)
+    ensure_cases(ws, cfg, graphs_dir, progress)
     result = train_one(
         cfg, graphs_dir, runs_dir, resume=resume, force=force, progress=progress, warn_load=True
     )
     return replace(result, elapsed_s=time.perf_counter() - start)
+
+
+def ensure_cases(ws: Workspace, cfg: TrainConfig, graphs: Path, progress: ProgressCallback | None) -> None:
+    """A forecast run's cases (the folder ``cases`` beside the graphs), through the cases stage: cut
+    with its defaults when there are none, rebuilt with their own options when the graphs changed,
+    skipped when up to date (sgpred.forecast.stage.ensure_cases, as eval does), so that build-graphs ->
+    train works as it is."""
+    if cfg.model != "forecast":
+        return
+    from sgpred.forecast.stage import ensure_cases as cut_cases
+
+    cut_cases(ws, graphs=graphs, cases=graphs.parent / "cases", progress=progress)
 
 
 def train_one(
