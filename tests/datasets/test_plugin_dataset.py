@@ -70,6 +70,7 @@ def convert_unit(job):
 
 class ToyAdapter:
     name = "toy"
+    map_hint = "toy recordings have no maps"
     options_type = Options
     convert_unit = staticmethod(convert_unit)
 
