@@ -103,16 +103,16 @@ def frame_period_ms(df: pd.DataFrame) -> float | None:
     return float(np.median(dts[ok] / dframe[ok]))
 
 
-def horizon_frames(horizons: Sequence[float], period_ms: float) -> list[int]:
-    """Frames per horizon at ``period_ms``; an OptionError (key ``horizons``) for a horizon that is not
-    a whole number of frames (within WHOLE_FRAME_TOLERANCE) or shorter than one frame."""
+def horizon_frames(horizons: Sequence[float], period_ms: float, key: str = "horizons") -> list[int]:
+    """Frames per horizon at ``period_ms``; an OptionError (``key``) for a horizon that is not a whole
+    number of frames (within WHOLE_FRAME_TOLERANCE) or shorter than one frame."""
     out = []
     for h in horizons:
         frames = h * 1000.0 / period_ms
         k = int(round(frames))
         if k < 1 or abs(frames - k) > WHOLE_FRAME_TOLERANCE:
             raise OptionError(
-                "horizons",
+                key,
                 f"has {h:g} s, {frames:.3g} frames at this recording's frame period of {period_ms:g} ms; "
                 "each horizon must be a whole number of frames",
             )
@@ -210,14 +210,18 @@ class SceneTargets:
     period_ms: float | None
 
 
-def scene_targets(df: pd.DataFrame, horizons: Sequence[float], lateral: bool) -> SceneTargets:
+def scene_targets(
+    df: pd.DataFrame, horizons: Sequence[float], lateral: bool, period_ms: float | None = None
+) -> SceneTargets:
     """The label columns of a scene's rows (sorted, with ``tix``: build.prepare_rows) for ``horizons``
-    (seconds) and, with ``lateral``, the frame components and the future displacement."""
+    (seconds) and, with ``lateral``, the frame components and the future displacement. The horizons are
+    frames at ``period_ms`` (the dataset's registered frame period), else at the period measured from
+    the timestamps."""
     names = target_names(horizons, lateral)
     n = len(df)
     values: np.ndarray = np.zeros((n, len(names)), np.float32)
     mask: np.ndarray = np.zeros((n, len(names)), bool)
-    period = frame_period_ms(df)
+    period = period_ms if period_ms is not None else frame_period_ms(df)
     frames = horizon_frames(horizons, period) if period is not None else []
     future = future_mask = None
     psi = frame_heading(df) if lateral else np.zeros(n)
