@@ -92,7 +92,8 @@ def convert(
 ) -> StageResult:
     """Convert a dataset's raw files under ``root`` into the common track table (WORKSPACE/tracks or ``out``).
 
-    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset"); ``options``
+    ``dataset`` is a name of ``sgpred.datasets.dataset_names()`` ("interaction", "pandaset", "argoverse2",
+    and datasets registered with ``sgpred.datasets.register`` / ``SGPRED_DATASETS``); ``options``
     are the fields of its adapter's options dataclass: INTERACTION ``maps`` (folder of ``<location>.osm``),
     ``split`` (a validation list, or "auto"), ``no_split``; PandaSet ``max_range``, ``keep_static``,
     ``filter_order``, ``cutoff_hz``, ``ego_length``, ``ego_width``. ``counts`` holds the rows, tracks and
@@ -170,7 +171,8 @@ def build_graphs(
     out: str | Path | None = None,
     max_distance: float = 50.0,
     node_features: str | Sequence[str] = ("type", "speed"),
-    delta_frames: int = 10,
+    label_horizon: float = 1.0,
+    delta_frames: int | None = None,
     lat_change_only: bool = False,
     allow_missing_maps: bool = False,
     k_nearest: int | None = None,
@@ -182,7 +184,12 @@ def build_graphs(
     progress: ProgressCallback | None = None,
 ) -> StageResult:
     """Build the scene graphs: per frame, vehicles and bicycles matched to lanes, lon / lat / int
-    relations within ``max_distance`` metres along the road, label a = dv over ``delta_frames`` frames.
+    relations within ``max_distance`` metres along the road, label a = dv over ``label_horizon`` seconds.
+
+    The label horizon is seconds here; each scene gets it in frames of its dataset's registered frame
+    period (``sgpred.datasets.DatasetSpec.frame_period_s``: 10 frames at 10 Hz, 25 at 25 Hz), so a track
+    folder of several datasets has each labelled over the same time. ``delta_frames`` (if given) is the
+    horizon in frames instead, the same at every dataset.
 
     Reads ``tracks`` (default WORKSPACE/tracks-dedup when present, else WORKSPACE/tracks) and the maps
     its scenes name; writes ``out`` (default WORKSPACE/graphs): one shard per scene and index.parquet.
@@ -205,6 +212,7 @@ def build_graphs(
         max_distance=max_distance,
         lat_change_only=lat_change_only,
         delta_frames=delta_frames,
+        label_horizon=label_horizon,
         node_features=node_feature_groups(node_features),
         allow_missing_maps=allow_missing_maps,
         k_nearest=k_nearest,
