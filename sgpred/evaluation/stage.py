@@ -127,9 +127,10 @@ def fit_baselines(
     that writes its own folders. ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the
     model runs no stored set matches.
     """
-    from sgpred.evaluation.baselines import BASELINES, FitJob, fit_unit, unmatched_runs
+    from sgpred.evaluation.baselines import FitJob, fit_unit, unmatched_runs
     from sgpred.evaluation.evaluate import worker_threads
     from sgpred.executor import make_executor
+    from sgpred.training.baseline_kinds import BASELINES
 
     t0 = time.perf_counter()
     options = options.validate()
@@ -175,7 +176,7 @@ class EvalOptions:
 
     split: str = "auto"  # test; on other data (sgpred.evaluation.other_data) all; or train, val, all
     report: str = "table"
-    by: tuple[str, ...] = ()  # extra rows per type, location and / or scene (report.group_labels)
+    by: tuple[str, ...] = ()  # extra rows per type, location and / or scene (run_results.group_labels)
     by_type: bool = False  # the same as "type" in ``by`` (the older option)
     reference: str = "auto"
     device: str = "auto"
@@ -298,7 +299,7 @@ def run_eval(
     from sgpred.evaluation.evaluate import evaluate
     from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, interval_warning, rows_as_dicts
     from sgpred.io import atomic_path, check_writable
-    from sgpred.training.loop import pick_device
+    from sgpred.training.devices import pick_device
 
     t0 = time.perf_counter()
     options.validate()

@@ -24,6 +24,7 @@ import pandas as pd
 
 from sgpred.errors import DataError, SchemaError, UsageError
 from sgpred.io import read_json
+from sgpred.training.baseline_kinds import BY_KEY
 
 PREDICTION_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "pred", "label")
 
@@ -47,8 +48,6 @@ def load_run_config(run_dir: str | Path, *, baseline: bool = False) -> dict[str,
     except ValueError as exc:
         raise SchemaError(f"unreadable run config: {exc}", path=path) from exc
     if baseline:
-        from sgpred.evaluation.baselines import BY_KEY
-
         if cfg.get("kind") != "baseline" or cfg.get("model") not in BY_KEY:
             raise SchemaError("not a baseline run (config kind/model)", path=path)
         if isinstance(cfg.get("graphs"), str):
@@ -180,7 +179,7 @@ def node_columns(flat: Any, node: np.ndarray, columns: Sequence[str] | None = No
         "scene": lambda: string_column(flat.scenes, scene),
         "frame": lambda: flat.frame.numpy()[graph].astype(np.int64),
         "track_id": lambda: string_column(flat.track_names, flat.track.numpy()[node]),
-        "agent_type": lambda: string_column(  # as sgpred.training.data.agent_type_names
+        "agent_type": lambda: string_column(  # codes past AGENT_TYPES read "unknown"
             (*AGENT_TYPES, "unknown"), np.clip(flat.agent_type.numpy()[node], 0, len(AGENT_TYPES))
         ),
         "is_ego": lambda: flat.is_ego.numpy()[node].astype(bool),
@@ -275,7 +274,8 @@ def predict_run(
 
     from sgpred.scene.reader import check_same_layout
     from sgpred.training.data import Samples, apply_run_labels, make_samples
-    from sgpred.training.loop import pick_device, predict_samples
+    from sgpred.training.devices import pick_device
+    from sgpred.training.loop import predict_samples
     from sgpred.training.relations import keep_relations
 
     run_dir = Path(run_dir)
