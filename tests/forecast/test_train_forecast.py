@@ -41,6 +41,7 @@ def test_train_cuts_the_cases_and_records_minade_as_val(graphs_ws, trained) -> N
     assert len(rows) == 1 + QUICK["epochs"]
     best = torch.load(trained / "best.pt", weights_only=True)
     assert 0 < best["val_l1"] < 10  # minADE_6 in metres on the validation cases
+    assert (trained / "loss.png").exists()  # without the L1 baselines of the other models' samples
 
 
 def test_same_seed_same_weights(graphs_ws, trained) -> None:
