@@ -150,7 +150,8 @@ def run_forecast_eval(
     folder = open_cases(built.output)
     split = "test" if options.split == "auto" else options.split
     scenes = split_scenes(folder, split)
-    entries = baseline_entries() + [run_entry(p) for p in run_dirs]
+    graphs_dir = Path(graphs) if graphs is not None else ws.graphs  # the graphs the cases are cut from
+    entries = baseline_entries() + [run_entry(p, graphs_dir) for p in run_dirs]
     shards = load_shards(folder, scenes)
     scored = [score_entry(e, shards, folder.index) for e in tracked(entries, progress, "eval", len(entries))]
     notes += split_overlap_notes(scored, scenes)

@@ -64,8 +64,9 @@ def run_model(run_dir: Path) -> str:
     return str((config.get("train") or {}).get("model", config.get("model", "?")))
 
 
-def run_entry(run_dir: Path) -> Entry:
-    """The Entry of a forecast run (its predictor loaded)."""
+def run_entry(run_dir: Path, graphs: Path | None = None) -> Entry:
+    """The Entry of a forecast run (its predictor loaded), reading the scene graphs of ``graphs``: the
+    folder the scored cases were cut from (eval --graphs OTHER), not the one the run trained on."""
     from sgpred.training.predict import load_run_config
 
     try:
@@ -74,7 +75,7 @@ def run_entry(run_dir: Path) -> Entry:
         raise UsageError(
             "this sgpred cannot load forecast runs (no forecasting model)", path=run_dir
         ) from exc
-    return Entry(run_dir.name, f"Forecast ({run_dir.name})", "model", load_forecaster(run_dir), run_dir,
+    return Entry(run_dir.name, f"Forecast ({run_dir.name})", "model", load_forecaster(run_dir, graphs=graphs), run_dir,
                  load_run_config(run_dir))  # fmt: skip
 
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import shutil
 import sys
 import types
 import zipfile
@@ -141,11 +142,14 @@ def fake_loader(monkeypatch):
     """sgpred.forecast.predict.load_forecaster as forecast-model defines it, standing in here."""
     module = types.ModuleType("sgpred.forecast.predict")
 
-    def load_forecaster(run_dir):
+    def load_forecaster(run_dir, graphs=None):
+        module.graphs_read.append(graphs)
         return Scaled(json.loads((run_dir / "config.json").read_text())["model_config"]["factor"])
 
     module.load_forecaster = load_forecaster
+    module.graphs_read = []
     monkeypatch.setitem(sys.modules, "sgpred.forecast.predict", module)
+    return module
 
 
 def test_forecast_runs_and_relation_ablation(forecast_ws, tmp_path, fake_loader):
@@ -173,6 +177,18 @@ def test_forecast_runs_and_relation_ablation(forecast_ws, tmp_path, fake_loader)
         assert lo <= v["diff_minFDE_6"] <= hi
     text = api.evaluate(workspace=forecast_ws, runs_dir=runs, report="forecast", bootstrap=0).info["text"]
     assert "relation ablation" in text and "Forecast (fc-none)" in text
+
+
+def test_runs_read_the_graphs_the_cases_are_cut_from(forecast_ws, tmp_path, fake_loader):
+    """eval --graphs OTHER: the model reads OTHER's scene graphs (the scored cases'), not its own
+    training graphs (which need not hold the scored scenes: leave one location out)."""
+    other = tmp_path / "other-graphs"
+    shutil.copytree(forecast_ws / "graphs", other)
+    fake_run(tmp_path / "runs", "fc-all", factor=1.0)
+    api.evaluate(workspace=forecast_ws, runs_dir=tmp_path / "runs", report="forecast", bootstrap=0,
+                 graphs=other, cases=tmp_path / "other-cases")  # fmt: skip
+    api.evaluate(workspace=forecast_ws, runs_dir=tmp_path / "runs", report="forecast", bootstrap=0)
+    assert fake_loader.graphs_read == [other, forecast_ws / "graphs"]
 
 
 def test_run_of_another_model_is_refused(forecast_ws, tmp_path, sgpred_cli):
