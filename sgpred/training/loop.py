@@ -574,8 +574,8 @@ def _set_up(
     load_s = time.perf_counter() - t_load
     run = _build(cfg, run_dir, resolved, device, train_s, val_s)
     run.load_s = load_s
-    if "cases" not in resolved and (group is None or group.writes):  # the writer draws loss.png
-        run.baselines = baseline_l1(train_s, val_s)  # L1 lines: not a forecast run's minADE_6 axis
+    if group is None or group.writes:  # the writer draws loss.png
+        run.baselines = baseline_l1(train_s, val_s)
     if resume:
         _restore(run, load_checkpoint(run_dir / "last.pt"))  # every rank reads it
     elif group is None or group.writes:
