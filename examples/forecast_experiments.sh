@@ -8,7 +8,8 @@
 #   2. leave one location out: the forecast model trained on two of the three interaction-full locations
 #      (a workspace of those two only, official split there), scored with the baselines on every
 #      recording of the third (`eval --graphs/--cases` of the whole workspace, `--split all`; the held-out
-#      location's rows of the per-location table are the result).
+#      location's rows of the per-location table are the result), and every fold's run beside the
+#      all-locations run on the official test split (the cost of never seeing the location).
 #
 #   examples/forecast_experiments.sh [WS] [OUT]
 #
@@ -26,6 +27,8 @@
 #   JOBS=2         training runs side by side (each under nice -n 10)
 #   VARIANTS="none noedge lat,int lon,int lon,lat"   the ablation's variants besides the all-relations run
 #                  (none: --relations none; noedge: --no-edge-data; a list: --relations LIST)
+#   REPEAT_SEEDS=1 the all-relations run again with each of these seeds (fc-all-s<k>, its own paired row
+#                  in the ablation table: the run-to-run variation the scene intervals do not hold); "" none
 #   HELD_OUT="FT MA EP0"   the leave-one-location-out folds (FT: DR_USA_Roundabout_FT, MA:
 #                  DR_USA_Intersection_MA, EP0: DR_USA_Intersection_EP0); "" skips the experiment
 #   ABLATION=1     0 skips the ablation
@@ -44,6 +47,7 @@ THREADS=${THREADS:-1}
 SEED=${SEED:-0}
 JOBS=${JOBS:-2}
 VARIANTS=${VARIANTS:-none noedge lat,int lon,int lon,lat}
+REPEAT_SEEDS=${REPEAT_SEEDS-1}
 HELD_OUT=${HELD_OUT-FT MA EP0}
 ABLATION=${ABLATION:-1}
 DATA=${DATA:-../shared/data/interaction-full}
@@ -58,7 +62,7 @@ done
 WS=$(cd "$WS" && pwd)
 mkdir -p "$OUT/logs" "$OUT/reports"
 OUT=$(cd "$OUT" && pwd)
-TRAIN=(train --model forecast --every "$EVERY" --epochs "$EPOCHS" --threads "$THREADS" --seed "$SEED")
+TRAIN=(train --model forecast --every "$EVERY" --epochs "$EPOCHS" --threads "$THREADS")
 
 # One logged command: the command line, the start and end time, the wall time and the load.
 logged() {
@@ -97,7 +101,7 @@ if [ "$ABLATION" = 1 ]; then
     abl="$OUT/abl"
     mkdir -p "$abl"
     [ -d "$abl/cases" ] || cp -r "$WS/cases" "$abl/cases"
-    queue=("abl-all|-w $abl ${TRAIN[*]} --graphs $WS/graphs --name fc-all")
+    queue=("abl-all|-w $abl ${TRAIN[*]} --seed $SEED --graphs $WS/graphs --name fc-all")
     runs=(fc-all)
     for v in $VARIANTS; do
         case $v in
@@ -105,8 +109,12 @@ if [ "$ABLATION" = 1 ]; then
             noedge) opt="--no-edge-data" name=fc-noedge ;;
             *) opt="--relations $v" name="fc-rel-${v//,/-}" ;;
         esac
-        queue+=("abl-${v//,/}|-w $abl ${TRAIN[*]} --graphs $WS/graphs $opt --name $name")
+        queue+=("abl-${v//,/}|-w $abl ${TRAIN[*]} --seed $SEED --graphs $WS/graphs $opt --name $name")
         runs+=("$name")
+    done
+    for k in $REPEAT_SEEDS; do
+        queue+=("abl-all-s$k|-w $abl ${TRAIN[*]} --seed $k --graphs $WS/graphs --name fc-all-s$k")
+        runs+=("fc-all-s$k")
     done
     run_queue "${queue[@]}"
     # The markdown report, and (--json) the summary with every row's numbers in the log.
@@ -131,7 +139,7 @@ if [ -n "$HELD_OUT" ]; then
             --split "$VAL_LIST"
         logged "build-$x-build-graphs" -w "$ws" build-graphs
         logged "build-$x-cases" -w "$ws" cases
-        queue+=("lolo-$x|-w $ws ${TRAIN[*]} --name fc-without-$x")
+        queue+=("lolo-$x|-w $ws ${TRAIN[*]} --seed $SEED --name fc-without-$x")
     done
     run_queue "${queue[@]}"
     for x in $HELD_OUT; do
@@ -141,4 +149,12 @@ if [ -n "$HELD_OUT" ]; then
             --out "$OUT/reports/held-out-$x.md"
         echo "== held out $x: the rows of location $(location "$x") in $OUT/reports/held-out-$x.md"
     done
+    # The cost of never seeing a location, on identical cases: every fold's run (and the all-locations
+    # run fc-all of the ablation, when there is one) on the official test split of the whole workspace;
+    # per location, a fold's run is held out there or in place (the other two: unseen recordings).
+    gap=()
+    [ -f "$OUT/abl/runs/fc-all/best.pt" ] && gap+=("$OUT/abl/runs/fc-all")
+    for x in $HELD_OUT; do gap+=("$OUT/lolo/train-without-$x/runs/fc-without-$x"); done
+    logged lolo-test-split-eval --json -w "$OUT/abl" eval "${gap[@]}" --graphs "$WS/graphs" \
+        --cases "$OUT/abl/cases" --split test --report forecast-markdown --out "$OUT/reports/lolo-test-split.md"
 fi
