@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import DataError, OptionError, UsageError
-from sgpred.evaluation.baselines import is_baseline
+from sgpred.evaluation.baselines import is_baseline, is_forecast_run
 from sgpred.evaluation.evaluate import unfinished_epochs
 from sgpred.results import StageResult
 from sgpred.training.predict import load_run_config, load_run_split
@@ -158,8 +158,11 @@ def run_predict(
     graphs_dir = None if graphs is None else Path(graphs)
     scenes, notes = _given_graphs(run_dir, graphs_dir, options.split)
     warnings += notes
-    preds = predict_run(run_dir, graphs_dir, options.split, options.device, scenes=scenes)
-    table = prediction_table(preds)
+    if is_forecast_run(run_dir):
+        table = forecast_table(ws, run_dir, options.split, graphs_dir)
+    else:
+        preds = predict_run(run_dir, graphs_dir, options.split, options.device, scenes=scenes)
+        table = prediction_table(preds)
     info: dict[str, Any] = {"run": run_dir.name, "split": options.split, "format": fmt, "table": table}
     info.update(stdout=str(out) == STDOUT, columns=list(table.columns))
     if str(out) == STDOUT:
@@ -176,6 +179,58 @@ def run_predict(
         elapsed_s=time.perf_counter() - start,
         info=info,
     )
+
+
+FORECAST_COLUMNS = ("dataset", "scene", "frame", "track", "case_id", "mode", "probability", "step")
+
+
+def forecast_table(ws: Workspace, run_dir: Path, split: str, graphs: Path | None) -> pd.DataFrame:
+    """A forecast run's predictions on the cases of ``split`` (cut when missing, as eval does): one row
+    per case, mode and predicted step, in world coordinates (m)::
+
+        dataset, scene, frame, track, case_id, mode, probability, step, future_frame, x, y, label_x, label_y
+
+    ``frame`` is the case's last observed frame, ``mode`` 1 the most probable (its ``probability``),
+    ``step`` 1..T the predicted frame ``future_frame`` = frame + step; ``label_x`` / ``label_y`` the
+    recorded position there (NaN where the track was not observed). ``graphs``: the scene graphs the
+    cases are cut from (default the run's own)."""
+    import numpy as np
+    import pandas as pd
+
+    from sgpred.forecast.cases import open_cases, to_world
+    from sgpred.forecast.scoring import run_entry, split_scenes
+    from sgpred.forecast.stage import ensure_cases
+    from sgpred.forecast.submission import world_modes
+
+    folder = open_cases(ensure_cases(ws, graphs=graphs).output)
+    entry = run_entry(run_dir, graphs=graphs)
+    parts = []
+    for scene in split_scenes(folder, split):
+        cases = folder.shard(scene)
+        forecast = entry.predictor.predict(cases)
+        pos = world_modes(forecast, cases)  # (C, 6, T, 2), the most probable first
+        c, k, steps, _ = pos.shape
+        truth = to_world(cases.future.numpy().astype(np.float64), cases.origin.numpy().astype(np.float64))
+        truth[~cases.future_mask.numpy()] = np.nan
+        prob = np.zeros((c, k))
+        given = np.asarray(forecast.probabilities)[:, :k]
+        prob[:, : given.shape[1]] = given
+        frame = cases.frame.numpy()
+        shape = (c, k, steps)
+        parts.append(pd.DataFrame({
+            "dataset": cases.dataset, "scene": scene,
+            "frame": np.broadcast_to(frame[:, None, None], shape).ravel(),
+            "track": np.broadcast_to(np.array([cases.track_ids[i] for i in cases.track.tolist()])[:, None, None], shape).ravel(),
+            "case_id": np.broadcast_to(cases.case_id.numpy()[:, None, None], shape).ravel(),
+            "mode": np.broadcast_to(np.arange(1, k + 1)[None, :, None], shape).ravel(),
+            "probability": np.broadcast_to(prob[:, :, None], shape).ravel(),
+            "step": np.broadcast_to(np.arange(1, steps + 1)[None, None, :], shape).ravel(),
+            "future_frame": (frame[:, None, None] + np.arange(1, steps + 1)[None, None, :]).repeat(k, axis=1).ravel(),
+            "x": pos[..., 0].ravel(), "y": pos[..., 1].ravel(),
+            "label_x": np.broadcast_to(truth[:, None, :, 0], shape).ravel(),
+            "label_y": np.broadcast_to(truth[:, None, :, 1], shape).ravel(),
+        }))  # fmt: skip
+    return pd.concat(parts, ignore_index=True)
 
 
 def _counts(table: pd.DataFrame) -> dict[str, int]:

@@ -7,6 +7,7 @@ import shutil
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pytest
 import torch
 
@@ -184,3 +185,39 @@ def test_a_finished_run_resumes_to_more_epochs(graphs_ws) -> None:
     grown = api.train(workspace=graphs_ws, model="forecast", resume=True, **{**options, "epochs": 2})
     assert grown.info["run"] == "resumed" and grown.counts["epochs_run"] == 2
     assert len((grown.output / "metrics.csv").read_text().splitlines()) == 3
+
+
+def test_predict_gives_a_forecast_runs_modes_in_world_coordinates(graphs_ws, trained, sgpred_cli) -> None:
+    """api.predict / sgpred predict of a forecast run: one row per case, mode and step; mode 1 the most
+    probable; the label the recorded future in world coordinates (the cases' own, turned back)."""
+    from sgpred.forecast.cases import open_cases, to_world
+
+    table = api.predict(trained, workspace=graphs_ws)
+    folder = open_cases(graphs_ws / "cases")
+    scenes = folder.split_scenes("test")
+    cases = {s: folder.shard(s) for s in scenes}
+    n_cases, horizon = sum(len(c) for c in cases.values()), next(iter(cases.values())).horizon
+    assert len(table) == n_cases * 6 * horizon
+    assert list(table.columns[:8]) == [
+        "dataset",
+        "scene",
+        "frame",
+        "track",
+        "case_id",
+        "mode",
+        "probability",
+        "step",
+    ]
+    per_mode = table[table["step"] == 1].pivot(index="case_id", columns="mode", values="probability")
+    assert np.allclose(per_mode.sum(axis=1), 1.0, atol=1e-5)
+    assert (per_mode.diff(axis=1).iloc[:, 1:] <= 1e-7).all().all()  # most probable first
+    shard = cases[scenes[0]]
+    truth = to_world(shard.future.numpy().astype(np.float64), shard.origin.numpy().astype(np.float64))
+    first = table[
+        (table["scene"] == scenes[0]) & (table["case_id"] == int(shard.case_id[0])) & (table["mode"] == 1)
+    ]
+    assert np.allclose(first[["label_x", "label_y"]].to_numpy(), truth[0], atol=1e-6)
+    assert (first["future_frame"] - first["frame"]).tolist() == list(range(1, horizon + 1))
+    code, _, err = sgpred_cli("-w", graphs_ws, "predict", trained.name, "--out", graphs_ws / "fc.parquet")
+    assert code == 0, err
+    assert len(pd.read_parquet(graphs_ws / "fc.parquet")) == len(table)
