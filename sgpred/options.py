@@ -9,9 +9,11 @@ before anything is written.
 from __future__ import annotations
 
 import math
-from collections.abc import Collection
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import MISSING, dataclass, field, fields
+from functools import cache, partial
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args, get_type_hints
 
 from sgpred.errors import OptionError
 
@@ -81,3 +83,150 @@ def check_str(key: str, value: Any, *, path: str | Path | None = None) -> str:
     if not isinstance(value, str) or not value:
         raise OptionError(key, f"must be a non-empty string, not {_type_name(value)} {value!r}", path=path)
     return value
+
+
+# ------------------------------------------------------------------------- options declared once
+#
+# A config dataclass declares each option once, as a field made by ``option(...)``: its type and default
+# are the field's, everything else (help, validation, command-line spelling, run name) sits in the
+# field's metadata as an ``Option``. The command line (``sgpred.cli.config_options``), the API keywords,
+# the config-file keys, the sweep axes, the ``[default: ...]`` help text, the validation and the run
+# name are all read from there, so adding an option is one field.
+
+OPTION = "sgpred.option"  # the key of a field's metadata that holds its Option
+
+
+@dataclass(frozen=True)
+class NamePart:
+    """How an option shows in the default run name when it differs from its default.
+
+    ``order`` places it among the parts (fixed by the names earlier versions gave, so they stay the same);
+    ``label(key, value)`` is the suffix (``None``: the base name shows it, as ``recurrent15`` shows seq),
+    ``key`` the option's name or ``short`` (``bs`` for batch_size; a sweep's suffixes use it too);
+    ``sweep_suffix``: a sweep still appends ``-<key><value>`` although the name shows it (horizon and
+    lateral, as the sweeps of earlier versions named their runs)."""
+
+    order: int
+    label: Callable[[str, Any], str] | None = None
+    short: str | None = None
+    sweep_suffix: bool = False
+
+
+def keyed(key: str, value: Any) -> str:
+    """A run-name part ``-<key><value>`` (``-steps2``, ``-bs64``)."""
+    return f"-{key}{value}"
+
+
+def valued(key: str, value: Any) -> str:
+    """A run-name part ``-<value>`` (``-gatv2``, ``-time``)."""
+    return f"-{value}"
+
+
+@dataclass(frozen=True)
+class Option:
+    """Everything about one option besides its type and default (those are its field's)."""
+
+    help: str = ""
+    default_text: str | None = None  # the help's "[default: ...]"; None: the default itself; "": none
+    panel: str | None = None  # the --help panel (None: not on the command line, config file and API only)
+    short: str | None = None  # a one-letter command-line alias, e.g. "-m"
+    minimum: float | None = None  # numbers: the least value
+    positive: bool = False  # numbers: above zero
+    choices: tuple[str, ...] = ()  # text: the values it takes
+    check: Callable[[Any, str | Path | None], Any] | None = None  # a special check, after the type's
+    parse: Callable[[str], Any] | None = None  # the command line's text -> the value (a list, say)
+    name: NamePart | None = None  # whether and how it shows in the default run name
+    later: bool = False  # added after runs existed: left out of their config and identity at its default
+    runtime: bool = False  # changes how a run runs, not what it learns (not part of its identity)
+    model: bool = False  # a model hyper-parameter (passed on to the model's config)
+
+
+def option(default: Any, help: str = "", **spec: Any) -> Any:
+    """A dataclass field declaring an option (``spec``: the fields of ``Option``); a list default is
+    copied per instance."""
+    metadata = {OPTION: Option(help=help, **spec)}
+    if isinstance(default, list):
+        return field(default_factory=partial(list, default), metadata=metadata)
+    return field(default=default, metadata=metadata)
+
+
+@dataclass(frozen=True)
+class Declared:
+    """One declared option of a config dataclass: its name, resolved type, default and Option."""
+
+    name: str
+    type: Any
+    default: Any
+    spec: Option
+
+    @property
+    def optional(self) -> bool:
+        return type(None) in get_args(self.type)
+
+    @property
+    def base_type(self) -> Any:
+        """The type without ``None``: int for ``int | None``; the union itself when several remain."""
+        rest = [t for t in get_args(self.type) if t is not type(None)] if self.optional else [self.type]
+        return rest[0] if len(rest) == 1 else self.type
+
+    def help_text(self) -> str:
+        """The help, then ``[default: ...]``: the declared text, else the default as written."""
+        shown = self.spec.default_text
+        if shown is None and self.default is not None and not isinstance(self.default, bool):
+            shown = default_text(self.default)
+        return f"{self.spec.help}  [default: {shown}]" if shown else self.spec.help
+
+    def check(self, value: Any, path: str | Path | None = None) -> None:
+        """OptionError naming the key for a value of the wrong type or range (strict, as the checks)."""
+        if value is None and self.optional:
+            return
+        kind, spec = self.base_type, self.spec
+        if kind is bool:
+            check_bool(self.name, value, path=path)
+        elif kind is int:
+            least = None if spec.minimum is None else int(spec.minimum)
+            check_int(self.name, value, minimum=least, path=path)
+        elif kind is float:
+            check_float(self.name, value, minimum=spec.minimum, positive=spec.positive, path=path)
+        elif kind is str and spec.choices:
+            check_choice(self.name, value, spec.choices, path=path)
+        elif kind is str and spec.check is None:
+            check_str(self.name, value, path=path)
+        if spec.check is not None:
+            spec.check(value, path)
+
+
+@cache
+def declared(config_type: type) -> tuple[Declared, ...]:
+    """The declared options of a config dataclass, in field order (fields without an Option left out)."""
+    hints = get_type_hints(config_type)
+    out = []
+    for f in fields(config_type):
+        if OPTION in f.metadata:
+            default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[operator]
+            out.append(Declared(f.name, hints[f.name], default, f.metadata[OPTION]))
+    return tuple(out)
+
+
+def validate_options(config: Any, origins: Mapping[str, str | Path] | None = None) -> None:
+    """Every declared option of ``config`` checked; ``origins`` maps keys read from a file to that file."""
+    config_type: type = type(config)
+    for item in declared(config_type):
+        item.check(getattr(config, item.name), (origins or {}).get(item.name))
+
+
+def number_text(value: float) -> str:
+    """A number as names and help write it: 3e-4, 0.5, 128 (exponents for the very small and large)."""
+    if value != 0 and not 1e-2 <= abs(value) < 1e4:
+        mantissa, exponent = f"{value:.6e}".split("e")
+        return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
+    return f"{value:.6g}"
+
+
+def default_text(value: Any) -> str:
+    """A default as --help shows it: 1e-3, 200, nnconv, 0.7,0.15,0.15."""
+    if isinstance(value, float):
+        return number_text(value)
+    if isinstance(value, list | tuple):
+        return ",".join(default_text(v) for v in value)
+    return str(value)

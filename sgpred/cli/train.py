@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import ConvKind, EventLogKind, ModelKind, SampleOrder
-from sgpred.cli.choices import Device as DeviceName
-from sgpred.cli.choices import SplitBy as SplitByName
-from sgpred.cli.choices import Target as TargetName
+from sgpred.cli.config_options import command_signature, config_values, parameter_panels
+from sgpred.training.config import (
+    DATA_PANEL,
+    MODEL_PANEL,
+    OPTIMISATION_PANEL,
+    OUTPUT_PANEL,
+    RUN_PANEL,
+    TrainConfig,
+)
 
 if TYPE_CHECKING:
     from sgpred.cli._common import AppState
@@ -45,255 +51,120 @@ trains one run per combination, -j of them side by side (--executor process or r
 share of the cores unless --threads is given.
 """
 
-CHUNK_HELP = (
-    "Shuffle chunks of K consecutive target frames of a scene (batches then share frames, "
-    "computed once); 1 = plain shuffling  [default: 16 where a sample spans at least 15 target "
-    "spacings (seq*stride/every >= 15), else 8 where neighbouring targets share at least half their "
-    "frames (recurrent, --every <= seq*stride/2), else 1]"
+
+def _extra(name: str, annotation: Any, default: Any = None) -> inspect.Parameter:
+    return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=annotation)
+
+
+# the options of the command that are not TrainConfig fields (the runs' folders, the sweep, processes)
+EXTRA = (
+    _extra(
+        "graphs",
+        Annotated[
+            Path | None,
+            typer.Option(
+                "--graphs", help="Graphs folder  [default: WORKSPACE/graphs]", rich_help_panel=DATA_PANEL
+            ),
+        ],
+    ),
+    _extra(
+        "seeds",
+        Annotated[
+            str | None,
+            typer.Option(
+                "--seeds",
+                help="A sweep: one run per seed, e.g. 0,1,2 (runs <name>-seed<k>; -j side by side)",
+                rich_help_panel=RUN_PANEL,
+            ),
+        ],
+    ),
+    _extra(
+        "nproc",
+        Annotated[
+            int | None,
+            typer.Option(
+                "--nproc",
+                help="Train one run on N local processes with DDP (gloo on the CPU, one GPU each with CUDA); "
+                "--batch-size is the global batch, threads default to cores / N (docs/cluster.md)  [default: 1]",
+                rich_help_panel=RUN_PANEL,
+            ),
+        ],
+    ),
+    _extra(
+        "config",
+        Annotated[
+            Path | None,
+            typer.Option(
+                "--config",
+                "-c",
+                help="JSON or TOML file of options; flags override it.",
+                rich_help_panel=RUN_PANEL,
+            ),
+        ],
+    ),
+    _extra(
+        "resume",
+        Annotated[
+            bool,
+            typer.Option(
+                "--resume",
+                help="Continue an interrupted run from its last.pt (or extend one to a larger --epochs).",
+                rich_help_panel=RUN_PANEL,
+            ),
+        ],
+        False,
+    ),
+    _extra(
+        "force",
+        Annotated[
+            bool,
+            typer.Option(
+                "--force",
+                "-f",
+                help="Retrain even if a finished run with this config exists.",
+                rich_help_panel=RUN_PANEL,
+            ),
+        ],
+        False,
+    ),
+    _extra(
+        "runs",
+        Annotated[
+            Path | None,
+            typer.Option(
+                "--runs", help="Runs folder  [default: WORKSPACE/runs]", rich_help_panel=OUTPUT_PANEL
+            ),
+        ],
+    ),
 )
-# --help panels (typer's rich_help_panel): ~35 options read by what they are about
-MODEL_PANEL = "Model"
-DATA_PANEL = "Data: graphs, split, targets"
-OPTIMISATION_PANEL = "Optimisation"
-RUN_PANEL = "Run: device, threads, seeds, processes"
-OUTPUT_PANEL = "Output and logging"
-
-THREADS_HELP = (
-    "CPU threads (0 = the available cores, at most 4, and 1 for --batch-size 1; a resumed run keeps its "
-    "count)  [default: 0]"
-)
-
-Model = Annotated[
-    ModelKind | None,
-    typer.Option("--model", "-m", help="The paper's models  [default: single]"),
-]
-Seq = Annotated[
-    int | None, typer.Option("--seq", help="Recurrent: scenes per sequence (paper: 5, 10, 15)  [default: 5]")
-]
-Stride = Annotated[
-    int | None,
-    typer.Option("--stride", help="Recurrent: frames between the scenes of a sequence  [default: 1]"),
-]
-NoEdgeData = Annotated[
-    bool, typer.Option("--no-edge-data", help="Ablation: all edge attributes set to zero.")
-]
-Relations = Annotated[
-    str | None,
-    typer.Option(
-        "--relations",
-        help="Ablation: keep only these edge types, e.g. lon,int (of lon, lat, int), or none for no edges "
-        "at all; the others are removed from the graphs  [default: all]",
-    ),
-]
-Horizon = Annotated[
-    str | None,
-    typer.Option(
-        "--horizon",
-        help="Train on the graphs' label column a@H (seconds, one of build-graphs --horizons) instead of "
-        "the 1-s label, or all: one output per horizon  [default: the paper's 1-s y]",
-    ),
-]
-Lateral = Annotated[
-    bool,
-    typer.Option(
-        "--lateral",
-        help="Predict the acceleration in the participant's frame: a_lon and a_lat (graphs built with "
-        "--lateral; with --horizon all, every horizon x component)",
-    ),
-]
-Steps = Annotated[int | None, typer.Option("--steps", help="Message-passing steps  [default: 1]")]
-Conv = Annotated[
-    ConvKind | None,
-    typer.Option(
-        "--conv",
-        help="nnconv (the paper's), gatv2 or pyg-nnconv (torch_geometric's NNConv, slower)  [default: nnconv]",
-    ),
-]
-BatchSize = Annotated[
-    int | None,
-    typer.Option(
-        "--batch-size",
-        "-b",
-        help="Samples per batch; 1 = the paper  [default: 128 for >= 8192 training samples, else 32]",
-    ),
-]
-BatchChunk = Annotated[int | None, typer.Option("--batch-chunk", help=CHUNK_HELP)]
-Order = Annotated[
-    SampleOrder | None,
-    typer.Option(
-        "--order",
-        help="block: windows of shuffled blocks of consecutive samples, for a flat store larger "
-        "than memory (docs/training.md)  [default: random]",
-    ),
-]
-Epochs = Annotated[int | None, typer.Option("--epochs", help="Maximum epochs  [default: 200]")]
-Lr = Annotated[float | None, typer.Option("--lr", help="Adam learning rate  [default: 1e-3]")]
-Patience = Annotated[
-    int | None,
-    typer.Option("--patience", help="Early stop after this many epochs without improvement  [default: 25]"),
-]
-Every = Annotated[int | None, typer.Option("--every", help="Keep every K-th target frame  [default: 1]")]
-Target = Annotated[
-    TargetName | None,
-    typer.Option(
-        "--target",
-        help="auto: ego for PandaSet, all otherwise; focal and scored: "
-        "Argoverse 2's focal track and its scored tracks (the focal one included)",
-    ),
-]
-Dataset = Annotated[
-    str | None, typer.Option("--dataset", help="Train on this dataset's graphs (needed when several).")
-]
-Device = Annotated[
-    DeviceName | None, typer.Option("--device", help="auto: CUDA when torch sees one  [default: auto]")
-]
-Threads = Annotated[int | None, typer.Option("--threads", help=THREADS_HELP)]
-Seed = Annotated[int | None, typer.Option("--seed", help="Seed (default: the global --seed).")]
-Seeds = Annotated[
-    str | None,
-    typer.Option(
-        "--seeds", help="A sweep: one run per seed, e.g. 0,1,2 (runs <name>-seed<k>; -j side by side)"
-    ),
-]
-Nproc = Annotated[
-    int | None,
-    typer.Option(
-        "--nproc",
-        help="Train one run on N local processes with DDP (gloo on the CPU, one GPU each with CUDA); "
-        "--batch-size is the global batch, threads default to cores / N (docs/cluster.md)  [default: 1]",
-    ),
-]
-Config = Annotated[
-    Path | None, typer.Option("--config", "-c", help="JSON or TOML file of options; flags override it.")
-]
-Name = Annotated[
-    str | None, typer.Option("--name", help="Run folder name  [default: from the model, e.g. recurrent15]")
-]
-Graphs = Annotated[Path | None, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")]
-Runs = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-Fractions = Annotated[
-    str | None, typer.Option("--fractions", help="Train,val,test shares  [default: 0.7,0.15,0.15]")
-]
-SplitBy = Annotated[
-    SplitByName | None,
-    typer.Option(
-        "--split-by",
-        help="scene (whole scenes per split) or time (blocks of frames of every scene, gaps between; "
-        "weaker, for a single recording)  [default: scene]",
-    ),
-]
-Log = Annotated[
-    EventLogKind | None,
-    typer.Option("--log", help="tensorboard: event files beside metrics.csv (needs sgpred[tensorboard])"),
-]
-Resume = Annotated[
-    bool,
-    typer.Option(
-        "--resume", help="Continue an interrupted run from its last.pt (or extend one to a larger --epochs)."
-    ),
-]
-Force = Annotated[
-    bool, typer.Option("--force", "-f", help="Retrain even if a finished run with this config exists.")
-]
-
-PANELS: dict[str, tuple[Any, ...]] = {
-    MODEL_PANEL: (Model, Seq, Stride, Steps, Conv, NoEdgeData, Relations, Horizon, Lateral),
-    DATA_PANEL: (Graphs, Dataset, Target, Every, Fractions, SplitBy),
-    OPTIMISATION_PANEL: (Epochs, Lr, Patience, BatchSize, BatchChunk, Order),
-    RUN_PANEL: (Device, Threads, Seed, Seeds, Nproc, Config, Resume, Force),
-    OUTPUT_PANEL: (Name, Runs, Log),
-}
-for _panel, _options in PANELS.items():  # one table instead of a panel argument in each option
-    for _option in _options:
-        _option.__metadata__[0].rich_help_panel = _panel
 
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, help=HELP, no_args_is_help=False)(train_command)
 
 
-def train_command(
-    ctx: typer.Context,
-    model: Model = None,
-    seq: Seq = None,
-    stride: Stride = None,
-    no_edge_data: NoEdgeData = False,
-    relations: Relations = None,
-    horizon: Horizon = None,
-    lateral: Lateral = False,
-    steps: Steps = None,
-    conv: Conv = None,
-    batch_size: BatchSize = None,
-    batch_chunk: BatchChunk = None,
-    order: Order = None,
-    epochs: Epochs = None,
-    lr: Lr = None,
-    patience: Patience = None,
-    every: Every = None,
-    target: Target = None,
-    dataset: Dataset = None,
-    fractions: Fractions = None,
-    split_by: SplitBy = None,
-    device: Device = None,
-    threads: Threads = None,
-    seed: Seed = None,
-    seeds: Seeds = None,
-    nproc: Nproc = None,
-    log: Log = None,
-    config: Config = None,
-    name: Name = None,
-    graphs: Graphs = None,
-    runs: Runs = None,
-    resume: Resume = False,
-    force: Force = False,
-) -> None:
+def train_command(ctx: typer.Context, **given: Any) -> None:
+    """Its options are TrainConfig's declared ones (sgpred.cli.config_options) and EXTRA."""
     from sgpred.cli._common import state
-    from sgpred.cli.choices import choice_value
 
-    given = dict(locals())  # the options as parsed, by TrainConfig field name
     st = state(ctx)
-    options = {key: choice_value(given[key]) for key in TRAIN_OPTIONS}
-    options["edge_data"] = False if no_edge_data else None
-    options["lateral"] = True if lateral else None  # a flag left out keeps the config file's value
-    if seeds is None or seed is not None:  # (--seed beside --seeds: refused by the API)
-        options["seed"] = st.seed if seed is None else seed  # the global --seed beats the config file's
-    if fractions is not None:
-        from sgpred.training.splits import parse_fractions
-
-        options["fractions"] = parse_fractions(fractions)
-    paths = dict(workspace=st.workspace, graphs=graphs, runs=runs, config_file=config)
-    sweep = dict(seeds=seeds, workers=st.workers)
-    ranks = {} if nproc is None else {"nproc": nproc}
-    result = _run(st, paths, options | sweep | ranks, resume=resume, force=force)
+    options = config_values(TrainConfig, given)
+    if given["seeds"] is None or options["seed"] is not None:  # (--seed beside --seeds: refused by the API)
+        options["seed"] = st.seed if options["seed"] is None else options["seed"]  # the global --seed wins
+    paths = dict(
+        workspace=st.workspace, graphs=given["graphs"], runs=given["runs"], config_file=given["config"]
+    )
+    sweep = dict(seeds=given["seeds"], workers=st.workers)
+    ranks = {} if given["nproc"] is None else {"nproc": given["nproc"]}
+    result = _run(st, paths, options | sweep | ranks, resume=given["resume"], force=given["force"])
     if result.info.get("rank"):  # torchrun's ranks other than 0 print nothing: rank 0 shows the run
         raise SystemExit(0)
     _show(result)
 
 
-# The options passed on to sgpred.api.train as they are (edge_data, seed, fractions are converted).
-TRAIN_OPTIONS = (
-    "model",
-    "seq",
-    "stride",
-    "steps",
-    "conv",
-    "batch_size",
-    "batch_chunk",
-    "order",
-    "epochs",
-    "lr",
-    "patience",
-    "every",
-    "target",
-    "dataset",
-    "split_by",
-    "relations",
-    "horizon",
-    "device",
-    "threads",
-    "log",
-    "name",
-)
+PANEL_ORDER = (MODEL_PANEL, DATA_PANEL, OPTIMISATION_PANEL, RUN_PANEL, OUTPUT_PANEL)
+train_command.__signature__ = command_signature(TrainConfig, *EXTRA, panels=PANEL_ORDER)  # type: ignore[attr-defined]
+PANELS = parameter_panels(train_command.__signature__)  # type: ignore[attr-defined]  # (tests read them)
 
 
 def _run(

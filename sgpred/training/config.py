@@ -9,12 +9,12 @@ from __future__ import annotations
 import hashlib
 import json
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
 from sgpred.errors import DataError, OptionError
-from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.options import NamePart, check_bool, declared, keyed, option, validate_options, valued
 from sgpred.training.relations import name_suffix, parse_relations
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
@@ -57,121 +57,33 @@ TARGETS = ("auto", "all", "ego", "focal", "scored")
 LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
 # the epochs' sample order (sgpred.training.sampler): random (shuffled samples or chunks), block
 SAMPLE_ORDERS = ("random", "block")
+# sgpred.models.MODEL_KINDS and CONV_KINDS, written here because importing sgpred.models loads torch
+# (this module is read by `sgpred --help`); tests/cli/test_options.py checks that they are the same
+MODEL_KINDS = ("single", "recurrent", "forecast")
+CONV_KINDS = ("nnconv", "gatv2", "pyg-nnconv")
+SPLIT_BY = ("scene", "time")  # how a split is cut (sgpred.training.splits)
 
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Everything that defines a training run. ``None`` means "derive": seq (1 or 5), name.
-
-    ``resolved()`` validates every field (the one place that does) and fills the derived ones.
-    """
-
-    model: str = "single"
-    seq: int | None = None
-    stride: int = 1
-    edge_data: bool = True
-    steps: int = 1
-    conv: str = "nnconv"
-    hidden: int = 64
-    edge_hidden: int = 32
-    phi_hidden: int = 128
-    heads: int = 1
-    batch_size: int | None = None  # None: auto_batch_size(training samples)
-    batch_chunk: int | None = None  # None: auto_batch_chunk(seq)
-    epochs: int = 200
-    lr: float = 1e-3
-    patience: int = 25
-    lr_patience: int = 10
-    lr_factor: float = 0.1
-    clip: float = 1.0
-    every: int = 1
-    target: str = "auto"
-    dataset: str | None = None
-    normalize: bool = True
-    fractions: list[float] = field(default_factory=lambda: [0.7, 0.15, 0.15])
-    seed: int = 0
-    device: str = "auto"
-    threads: int = 0
-    eval_batch_size: int = 512  # graphs per evaluation batch
-    name: str | None = None
-    split_by: str = "scene"  # "time": blocks of frames of every scene (sgpred.training.splits)
-    log: str | None = None  # "tensorboard": event files beside metrics.csv (recorded, not in the identity)
-    order: str = "random"  # "block": block-shuffled samples, for stores larger than memory (training.sampler)
-    relations: str | list[str] | None = None  # edge types kept (sgpred.training.relations); None: all
-    # the label columns of graphs built with --horizons / --lateral (sgpred.scene.targets) to train on:
-    # None the paper's y; "2" the column a@2s; "all" every horizon, one output each (multi-output)
-    horizon: str | None = None
-    lateral: bool = False  # predict a_lon@h and a_lat@h (two outputs per horizon)
-
-    def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
-        """Validated (OptionError naming the key) with the derived fields filled.
-
-        ``origins`` maps the keys that came from a config file to that file, which errors then name."""
-        validate(self, origins or {})
-        seq: int | None = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
-        if self.model == "forecast":
-            seq = None  # the cases' observed frames (sgpred.forecast.train_cases)
-        relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
-        horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
-        return replace(
-            self, seq=seq, fractions=[float(f) for f in self.fractions], relations=relations, horizon=horizon
-        )
-
-    def default_name(self) -> str:
-        """``single``, ``single-noedge``, ``recurrent5``; non-default options and --dataset are appended."""
-        name = {"single": "single", "forecast": "forecast"}.get(self.model, f"recurrent{self.seq}")
-        if not self.edge_data:
-            name += "-noedge"
-        if self.relations is not None:  # -noedges, -rel-lon-int (sgpred.training.relations)
-            name += name_suffix(parse_relations(self.relations))
-        if self.conv != "nnconv":
-            name += f"-{self.conv}"
-        if self.steps != 1:
-            name += f"-steps{self.steps}"
-        if self.stride != 1:
-            name += f"-stride{self.stride}"
-        if self.every != 1:
-            name += f"-every{self.every}"
-        if self.batch_size is not None:
-            name += f"-bs{self.batch_size}"
-        if self.batch_chunk is not None:
-            name += f"-chunk{self.batch_chunk}"
-        if self.target not in ("auto",):
-            name += f"-{self.target}"
-        if self.dataset:  # an explicit --dataset (a workspace with several datasets)
-            name += f"-{self.dataset}"
-        if self.split_by != "scene":
-            name += f"-{self.split_by}"
-        if self.order != "random":
-            name += f"-{self.order}"
-        if self.horizon is not None:  # -h2s, -hall (sgpred.scene.targets' label columns)
-            name += "-hall" if self.horizon == HORIZON_ALL else f"-h{horizon_option(self.horizon)}s"
-        if self.lateral:
-            name += "-lateral"
-        return name
-
-    def to_dict(self) -> dict[str, Any]:
-        """The fields as plain values; the LATER_FIELDS only where they differ from their defaults."""
-        out = asdict(self)
-        for key, default in LATER_FIELDS.items():
-            if out[key] == default:
-                del out[key]
-        return out
-
-
-# Fields that do not change what is learned (they are recorded, but a run may resume with other values).
-RUNTIME_FIELDS = frozenset({"device", "threads", "eval_batch_size", "name", "log"})
-# Fields added after runs existed, with their defaults: left out of to_dict() (config.json, identity)
-# while at the default, so that the runs made before them keep their config and identity.
-LATER_FIELDS: dict[str, Any] = {
-    "split_by": "scene",
-    "log": None,
-    "relations": None,
-    "order": "random",
-    "horizon": None,
-    "lateral": False,
-}
+# train --help's panels: ~35 options read by what they are about
+MODEL_PANEL = "Model"
+DATA_PANEL = "Data: graphs, split, targets"
+OPTIMISATION_PANEL = "Optimisation"
+RUN_PANEL = "Run: device, threads, seeds, processes"
+OUTPUT_PANEL = "Output and logging"
 HORIZON_ALL = "all"
+
+CHUNK_HELP = (
+    "Shuffle chunks of K consecutive target frames of a scene (batches then share frames, "
+    "computed once); 1 = plain shuffling"
+)
+CHUNK_DEFAULT = (
+    "16 where a sample spans at least 15 target spacings (seq*stride/every >= 15), else 8 where "
+    "neighbouring targets share at least half their frames (recurrent, --every <= seq*stride/2), else 1"
+)
+THREADS_DEFAULT = "0"
+THREADS_HELP = (
+    "CPU threads (0 = the available cores, at most 4, and 1 for --batch-size 1; a resumed run keeps its "
+    "count)"
+)
 
 
 def horizon_option(value: Any, path: str | Path | None = None) -> str:
@@ -188,6 +100,258 @@ def horizon_option(value: Any, path: str | Path | None = None) -> str:
     if not math.isfinite(seconds) or seconds <= 0:
         raise OptionError("horizon", f"must be seconds (e.g. 2) or all, not {value!r}", path=path)
     return f"{seconds:g}"
+
+
+def _check_relations(value: Any, path: str | Path | None) -> None:
+    parse_relations(value, path=path)
+
+
+def _relations_label(key: str, value: Any) -> str:  # -noedges, -rel-lon-int (sgpred.training.relations)
+    return name_suffix(parse_relations(value))
+
+
+def _horizon_label(key: str, value: Any) -> str:  # -h2s, -hall (sgpred.scene.targets' label columns)
+    return "-hall" if value == HORIZON_ALL else f"-h{horizon_option(value)}s"
+
+
+def _check_fractions(value: Any, path: str | Path | None) -> None:
+    from sgpred.training.splits import check_fractions  # lazy: the splits load pandas (sgpred --help)
+
+    check_fractions(value, path=path)
+
+
+def _parse_fractions(text: str) -> list[float]:
+    from sgpred.training.splits import parse_fractions  # lazy: the splits load pandas (sgpred --help)
+
+    return parse_fractions(text)
+
+
+def _check_lr_factor(value: float, path: str | Path | None) -> None:
+    if value >= 1:
+        raise OptionError("lr_factor", f"must be below 1, got {value:g}", path=path)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run. ``None`` means "derive": seq (1 or 5), name.
+
+    Each field is one option, declared here once (``sgpred.options.option``): the ``train`` command's
+    flag, the API keyword, the config-file key and the sweep axis are its name; its help, checks and run
+    name part sit beside it. ``resolved()`` validates every field and fills the derived ones.
+    The field order is config.json's key order: new fields go at the end.
+    """
+
+    model: str = option(
+        "single", "The paper's models", panel=MODEL_PANEL, short="-m", choices=MODEL_KINDS, name=NamePart(0)
+    )
+    seq: int | None = option(
+        None,
+        "Recurrent: scenes per sequence (paper: 5, 10, 15)",
+        default_text=str(DEFAULT_SEQ),
+        panel=MODEL_PANEL,
+        minimum=1,
+        name=NamePart(0),
+    )
+    stride: int = option(
+        1,
+        "Recurrent: frames between the scenes of a sequence",
+        panel=MODEL_PANEL,
+        minimum=1,
+        name=NamePart(5, keyed),
+    )
+    edge_data: bool = option(
+        True,
+        "Ablation: all edge attributes set to zero.",
+        panel=MODEL_PANEL,
+        name=NamePart(1, lambda key, value: "-noedge"),
+        model=True,
+    )
+    steps: int = option(
+        1, "Message-passing steps", panel=MODEL_PANEL, minimum=1, name=NamePart(4, keyed), model=True
+    )
+    conv: str = option(
+        "nnconv",
+        "nnconv (the paper's), gatv2 or pyg-nnconv (torch_geometric's NNConv, slower)",
+        panel=MODEL_PANEL,
+        choices=CONV_KINDS,
+        name=NamePart(3, valued),
+        model=True,
+    )
+    hidden: int = option(64, "Node embedding width", minimum=1, model=True)
+    edge_hidden: int = option(32, "Edge network width", minimum=1, model=True)
+    phi_hidden: int = option(128, "Output network width", minimum=1, model=True)
+    heads: int = option(1, "Attention heads (gatv2)", minimum=1, model=True)
+    batch_size: int | None = option(  # None: auto_batch_size(training samples)
+        None,
+        "Samples per batch; 1 = the paper",
+        default_text=f"{AUTO_BATCH_LARGE} for >= {AUTO_LARGE_FROM} training samples, else {AUTO_BATCH_SMALL}",
+        panel=OPTIMISATION_PANEL,
+        short="-b",
+        minimum=1,
+        name=NamePart(7, keyed, short="bs"),
+    )
+    batch_chunk: int | None = option(  # None: auto_batch_chunk(seq)
+        None,
+        CHUNK_HELP,
+        default_text=CHUNK_DEFAULT,
+        panel=OPTIMISATION_PANEL,
+        minimum=1,
+        name=NamePart(8, keyed, short="chunk"),
+    )
+    epochs: int = option(200, "Maximum epochs", panel=OPTIMISATION_PANEL, minimum=1)
+    lr: float = option(1e-3, "Adam learning rate", panel=OPTIMISATION_PANEL, positive=True)
+    patience: int = option(
+        25, "Early stop after this many epochs without improvement", panel=OPTIMISATION_PANEL, minimum=0
+    )
+    lr_patience: int = option(10, "Epochs without improvement before the learning rate drops", minimum=0)
+    lr_factor: float = option(0.1, "The learning rate's drop factor", positive=True, check=_check_lr_factor)
+    clip: float = option(1.0, "Gradient norm clip", positive=True)
+    every: int = option(
+        1, "Keep every K-th target frame", panel=DATA_PANEL, minimum=1, name=NamePart(6, keyed)
+    )
+    target: str = option(
+        "auto",
+        "auto: ego for PandaSet, all otherwise; focal and scored: "
+        "Argoverse 2's focal track and its scored tracks (the focal one included)",
+        default_text="",
+        panel=DATA_PANEL,
+        choices=TARGETS,
+        name=NamePart(9, valued),
+    )
+    dataset: str | None = option(
+        None,
+        "Train on this dataset's graphs (needed when several).",
+        panel=DATA_PANEL,
+        name=NamePart(10, valued),
+    )
+    normalize: bool = option(True, "Standardise node and edge features by the training split's statistics")
+    fractions: list[float] = option(
+        [0.7, 0.15, 0.15],
+        "Train,val,test shares",
+        panel=DATA_PANEL,
+        check=_check_fractions,
+        parse=_parse_fractions,
+    )
+    seed: int = option(0, "Seed (default: the global --seed).", default_text="", panel=RUN_PANEL, minimum=0)
+    device: str = option(
+        "auto", "auto: CUDA when torch sees one", panel=RUN_PANEL, choices=DEVICES, runtime=True
+    )
+    threads: int = option(
+        0, THREADS_HELP, default_text=THREADS_DEFAULT, panel=RUN_PANEL, minimum=0, runtime=True
+    )
+    eval_batch_size: int = option(512, "Graphs per evaluation batch", minimum=1, runtime=True)
+    name: str | None = option(
+        None,
+        "Run folder name",
+        default_text="from the model, e.g. recurrent15",
+        panel=OUTPUT_PANEL,
+        runtime=True,
+    )
+    split_by: str = option(  # "time": blocks of frames of every scene (sgpred.training.splits)
+        "scene",
+        "scene (whole scenes per split) or time (blocks of frames of every scene, gaps between; "
+        "weaker, for a single recording)",
+        panel=DATA_PANEL,
+        choices=SPLIT_BY,
+        name=NamePart(11, valued),
+        later=True,
+    )
+    log: str | None = option(  # event files beside metrics.csv (recorded, not in the identity)
+        None,
+        "tensorboard: event files beside metrics.csv (needs sgpred[tensorboard])",
+        panel=OUTPUT_PANEL,
+        choices=LOGS,
+        later=True,
+        runtime=True,
+    )
+    order: str = option(  # "block": block-shuffled samples, for stores larger than memory (training.sampler)
+        "random",
+        "block: windows of shuffled blocks of consecutive samples, for a flat store larger "
+        "than memory (docs/training.md)",
+        panel=OPTIMISATION_PANEL,
+        choices=SAMPLE_ORDERS,
+        name=NamePart(12, valued),
+        later=True,
+    )
+    relations: str | list[str] | None = option(  # edge types kept (sgpred.training.relations); None: all
+        None,
+        "Ablation: keep only these edge types, e.g. lon,int (of lon, lat, int), or none for no edges "
+        "at all; the others are removed from the graphs",
+        default_text="all",
+        panel=MODEL_PANEL,
+        check=_check_relations,
+        name=NamePart(2, _relations_label),
+        later=True,
+    )
+    # the label columns of graphs built with --horizons / --lateral (sgpred.scene.targets) to train on:
+    # None the paper's y; "2" the column a@2s; "all" every horizon, one output each (multi-output)
+    horizon: str | None = option(
+        None,
+        "Train on the graphs' label column a@H (seconds, one of build-graphs --horizons) instead of "
+        "the 1-s label, or all: one output per horizon",
+        default_text="the paper's 1-s y",
+        panel=MODEL_PANEL,
+        check=lambda value, path: None if value is None else horizon_option(value, path),
+        name=NamePart(13, _horizon_label, sweep_suffix=True),
+        later=True,
+    )
+    lateral: bool = option(  # predict a_lon@h and a_lat@h (two outputs per horizon)
+        False,
+        "Predict the acceleration in the participant's frame: a_lon and a_lat (graphs built with "
+        "--lateral; with --horizon all, every horizon x component)",
+        panel=MODEL_PANEL,
+        name=NamePart(14, lambda key, value: "-lateral", sweep_suffix=True),
+        later=True,
+    )
+
+    def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
+        """Validated (OptionError naming the key) with the derived fields filled.
+
+        ``origins`` maps the keys that came from a config file to that file, which errors then name."""
+        validate(self, origins or {})
+        seq: int | None = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
+        if self.model == "forecast":
+            seq = None  # the cases' observed frames (sgpred.forecast.train_cases)
+        relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
+        horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
+        return replace(
+            self, seq=seq, fractions=[float(f) for f in self.fractions], relations=relations, horizon=horizon
+        )
+
+    def default_name(self) -> str:
+        """``single``, ``single-noedge``, ``recurrent5``; then a part per option that differs from its
+        default and whose declaration names it (NamePart), in the parts' order."""
+        name = {"single": "single", "forecast": "forecast"}.get(self.model, f"recurrent{self.seq}")
+        for item in NAMED:
+            value, part = getattr(self, item.name), item.spec.name
+            if part is not None and part.label is not None and value != item.default:
+                name += part.label(part.short or item.name, value)
+        return name
+
+    def model_options(self) -> dict[str, Any]:
+        """The model hyper-parameters (the options declared ``model=True``), for sgpred.models."""
+        return {item.name: getattr(self, item.name) for item in DECLARED if item.spec.model}
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as plain values; the LATER_FIELDS only where they differ from their defaults."""
+        out = asdict(self)
+        for key, default in LATER_FIELDS.items():
+            if out[key] == default:
+                del out[key]
+        return out
+
+
+DECLARED = declared(TrainConfig)
+BY_NAME = {item.name: item for item in DECLARED}
+# the options the default run name shows, in its order (and so, without --name, a sweep adds no suffix)
+NAMED = tuple(sorted((item for item in DECLARED if item.spec.name), key=lambda item: item.spec.name.order))  # type: ignore[union-attr]
+SHOWN_BY_DEFAULT_NAME = frozenset(item.name for item in NAMED if not item.spec.name.sweep_suffix)  # type: ignore[union-attr]
+SHORT_KEYS = {item.name: item.spec.name.short for item in NAMED if item.spec.name.short}  # type: ignore[union-attr]
+# Fields that do not change what is learned (they are recorded, but a run may resume with other values).
+RUNTIME_FIELDS = frozenset(item.name for item in DECLARED if item.spec.runtime)
+# Fields added after runs existed, with their defaults: left out of to_dict() (config.json, identity)
+# while at the default, so that the runs made before them keep their config and identity.
+LATER_FIELDS: dict[str, Any] = {item.name: item.default for item in DECLARED if item.spec.later}
 
 
 def identity(config: dict[str, Any]) -> str:
@@ -220,67 +384,17 @@ def grown_epochs(config: dict[str, Any], old: dict[str, Any]) -> bool:
     return identity({**config, "epochs": epochs}) == old.get("identity")
 
 
-# Integer fields and their least value; the optional ones may also be None (derived).
-_INTS = {
-    "stride": 1,
-    "steps": 1,
-    "hidden": 1,
-    "edge_hidden": 1,
-    "phi_hidden": 1,
-    "heads": 1,
-    "epochs": 1,
-    "patience": 0,
-    "lr_patience": 0,
-    "every": 1,
-    "seed": 0,
-    "threads": 0,
-    "eval_batch_size": 1,
-}
-_OPTIONAL_INTS = {"seq": 1, "batch_size": 1, "batch_chunk": 1}
-
-
 def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
-    """Check every field's type and range (strict: a bool is no integer, NaN no number, a string is
-    never parsed); OptionError names the key and, via ``origins``, the config file it came from.
+    """Check every field's type and range as declared (strict: a bool is no integer, NaN no number, a
+    string is never parsed), then the combinations; OptionError names the key and, via ``origins``, the
+    config file it came from.
 
     Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
-    from sgpred.models import CONV_KINDS, MODEL_KINDS
-    from sgpred.training.splits import SPLIT_BY, check_fractions
-
-    def at(key: str) -> str | Path | None:
-        return origins.get(key)
-
-    check_choice("model", cfg.model, MODEL_KINDS, path=at("model"))
-    for key, least in _INTS.items():
-        check_int(key, getattr(cfg, key), minimum=least, path=at(key))
-    for key, least in _OPTIONAL_INTS.items():
-        if getattr(cfg, key) is not None:
-            check_int(key, getattr(cfg, key), minimum=least, path=at(key))
+    validate_options(cfg, origins)
     if cfg.model == "single" and cfg.seq not in (None, 1):
-        raise OptionError("seq", "applies to the recurrent model only", path=at("seq"))
+        raise OptionError("seq", "applies to the recurrent model only", path=origins.get("seq"))
     if cfg.model == "forecast":
-        check_forecast_options(cfg, at)
-    check_float("lr", cfg.lr, positive=True, path=at("lr"))
-    check_float("clip", cfg.clip, positive=True, path=at("clip"))
-    if check_float("lr_factor", cfg.lr_factor, positive=True, path=at("lr_factor")) >= 1:
-        raise OptionError("lr_factor", f"must be below 1, got {cfg.lr_factor:g}", path=at("lr_factor"))
-    for key in ("edge_data", "normalize"):
-        check_bool(key, getattr(cfg, key), path=at(key))
-    check_choice("conv", cfg.conv, CONV_KINDS, path=at("conv"))
-    check_choice("target", cfg.target, TARGETS, path=at("target"))
-    check_choice("device", cfg.device, DEVICES, path=at("device"))
-    for key in ("dataset", "name"):
-        if getattr(cfg, key) is not None:
-            check_str(key, getattr(cfg, key), path=at(key))
-    check_fractions(cfg.fractions, path=at("fractions"))
-    check_choice("split_by", cfg.split_by, SPLIT_BY, path=at("split_by"))
-    if cfg.log is not None:
-        check_choice("log", cfg.log, LOGS, path=at("log"))
-    check_choice("order", cfg.order, SAMPLE_ORDERS, path=at("order"))
-    parse_relations(cfg.relations, path=at("relations"))
-    check_bool("lateral", cfg.lateral, path=at("lateral"))
-    if cfg.horizon is not None:
-        horizon_option(cfg.horizon, path=at("horizon"))
+        check_forecast_options(cfg, origins.get)
 
 
 def check_forecast_options(cfg: TrainConfig, at: Any) -> None:

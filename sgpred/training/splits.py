@@ -35,9 +35,9 @@ import pandas as pd
 
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_float
+from sgpred.training.config import SPLIT_BY  # the option's values, declared with it
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
-SPLIT_BY: tuple[str, ...] = ("scene", "time")
 # The longest sample window a time split leaves room for by default (frames): the paper's longest model,
 # Recurrent15. Every run (and the baselines) with a window up to this gets the same blocks; a longer
 # window widens the gaps, so its split (and the baselines eval fits for it) differs.

@@ -32,9 +32,12 @@ from pathlib import Path
 from typing import Any
 
 from sgpred.errors import OptionError, SgpredError, UsageError
+from sgpred.options import number_text
 from sgpred.results import ProgressCallback, StageResult, no_progress
 from sgpred.training.config import (
     OPTION_NAMES,
+    SHORT_KEYS,
+    SHOWN_BY_DEFAULT_NAME,
     SWEEP_TABLE,
     TrainConfig,
     build_config,
@@ -44,27 +47,6 @@ from sgpred.training.config import (
 from sgpred.training.devices import MAX_AUTO_THREADS, auto_threads, available_cores, load_warning
 
 SWEEP_TASK = "sweep"
-# Options that the default run name already shows when they differ from their defaults
-# (TrainConfig.default_name): without --name they get no suffix of their own.
-SHOWN_BY_DEFAULT_NAME = frozenset(
-    {
-        "model",
-        "seq",
-        "edge_data",
-        "conv",
-        "steps",
-        "stride",
-        "every",
-        "batch_size",
-        "batch_chunk",
-        "target",
-        "dataset",
-        "split_by",
-        "relations",
-        "order",
-    }
-)
-SHORT_KEYS = {"batch_size": "bs", "batch_chunk": "chunk"}  # as default_name writes them
 
 
 class SweepError(SgpredError):
@@ -160,10 +142,7 @@ def value_label(value: Any) -> str:
     if isinstance(value, bool):
         return "on" if value else "off"
     if isinstance(value, float):
-        if value != 0 and not 1e-2 <= abs(value) < 1e4:
-            mantissa, exponent = f"{value:.6e}".split("e")
-            return f"{mantissa.rstrip('0').rstrip('.')}e{int(exponent)}"
-        return f"{value:.6g}"
+        return number_text(value)
     if isinstance(value, list | tuple):
         return "_".join(value_label(v) for v in value)
     return str(value)

@@ -1,0 +1,99 @@
+"""Command-line options made from a config dataclass's declared options (``sgpred.options.option``).
+
+A command's function takes ``**given`` and gets its ``__signature__`` from ``config_parameters``: one
+typer option per declared option that has a help panel, with the flag ``--<name>`` (underscores as
+dashes), the declared alias, the help and its ``[default: ...]``, and the type (a choice option is an
+enum of its values, so --help lists them and completion offers them). A bool option is a flag that
+flips its default: ``--lateral`` (default False), ``--no-edge-data`` (default True). Every value
+defaults to None ("not given": the config file's value, else the dataclass's default stays), so no
+default is written here; ``config_values`` turns what typer parsed back into the config's keywords.
+"""
+
+from __future__ import annotations
+
+import inspect
+from enum import Enum, StrEnum
+from functools import cache
+from typing import Annotated, Any
+
+import typer
+
+from sgpred.options import Declared, declared
+
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+
+
+def flag_param(item: Declared) -> str:
+    """The command function's parameter of an option: its name, or ``no_<name>`` for a flag that
+    turns a default-True option off."""
+    return f"no_{item.name}" if item.base_type is bool and item.default is True else item.name
+
+
+@cache
+def choice_enum(name: str, choices: tuple[str, ...]) -> type[StrEnum]:
+    """An option's choices as an enum (member names are Python names: pyg-nnconv -> pyg_nnconv)."""
+    return StrEnum(name.title().replace("_", ""), {v.replace("-", "_"): v for v in choices})  # type: ignore[return-value]
+
+
+def option_parameter(item: Declared) -> inspect.Parameter:
+    """The typer option of one declared option."""
+    param = flag_param(item)
+    flags = [f"--{param.replace('_', '-')}", *([item.spec.short] if item.spec.short else [])]
+    info = typer.Option(*flags, help=item.help_text(), rich_help_panel=item.spec.panel)
+    if item.base_type is bool:
+        return inspect.Parameter(param, KEYWORD, default=False, annotation=Annotated[bool, info])
+    kind: Any = item.base_type if item.base_type in (int, float, str) else str  # a list or union: text
+    if item.spec.choices:
+        kind = choice_enum(item.name, item.spec.choices)
+    return inspect.Parameter(param, KEYWORD, default=None, annotation=Annotated[kind | None, info])
+
+
+def on_command_line(config_type: type) -> tuple[Declared, ...]:
+    """The declared options the command line shows (those with a help panel)."""
+    return tuple(item for item in declared(config_type) if item.spec.panel is not None)
+
+
+def config_parameters(config_type: type) -> list[inspect.Parameter]:
+    """One typer option per declared option of ``config_type`` on the command line, in field order."""
+    return [option_parameter(item) for item in on_command_line(config_type)]
+
+
+def config_values(config_type: type, given: dict[str, Any]) -> dict[str, Any]:
+    """What typer parsed (``given``, by parameter name) as the config's keywords: choices as their
+    text, parsed text (``--fractions``) as its value, a flag left out as None; None: not given."""
+    out: dict[str, Any] = {}
+    for item in on_command_line(config_type):
+        value = given[flag_param(item)]
+        if item.base_type is bool:
+            value = (not item.default) if value else None
+        elif isinstance(value, Enum):
+            value = value.value
+        elif value is not None and item.spec.parse is not None:
+            value = item.spec.parse(value)
+        out[item.name] = value
+    return out
+
+
+def command_signature(
+    config_type: type, *extra: inspect.Parameter, panels: tuple[str, ...] = ()
+) -> inspect.Signature:
+    """A command's signature: ``ctx`` (typer's Context), the config's options, then ``extra``; ordered by
+    ``panels`` (--help shows the panels in the order of their first option)."""
+    ctx = inspect.Parameter("ctx", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=typer.Context)
+    params = [*config_parameters(config_type), *extra]
+    params.sort(key=lambda p: panels.index(_panel(p)) if _panel(p) in panels else len(panels))
+    return inspect.Signature([ctx, *params])
+
+
+def _panel(param: inspect.Parameter) -> str | None:
+    return getattr(param.annotation.__metadata__[0], "rich_help_panel", None)
+
+
+def parameter_panels(signature: inspect.Signature) -> dict[str, tuple[str, ...]]:
+    """The flags of each help panel of a command's ``signature`` (``--no-edge-data``, ``--graphs``)."""
+    out: dict[str, tuple[str, ...]] = {}
+    for param in signature.parameters.values():
+        panel = _panel(param) if param.name != "ctx" else None
+        if panel is not None:
+            out[panel] = (*out.get(panel, ()), "--" + param.name.replace("_", "-"))
+    return out
