@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import UsageError
+from sgpred.training.config import train_config_of
 
 if TYPE_CHECKING:
     from sgpred.evaluation.report import Row
@@ -107,12 +108,12 @@ def factors_of(config: Mapping[str, Any], params: Mapping[str, Any] | None) -> d
     """The ablated factors of a run: its relations (canonical) and edge data, its graphs' parameters."""
     from sgpred.training.relations import parse_relations
 
-    train = config.get("train") or {}
+    train = train_config_of(config)
     defaults = default_graph_params()
     params = params or {}
     out: dict[str, Any] = {
-        "relations": parse_relations(train.get("relations")),
-        "edge_data": train.get("edge_data", True) is not False,
+        "relations": parse_relations(train.relations),
+        "edge_data": train.edge_data is not False,
     }
     for key in GRAPH_FACTORS:
         value = params.get(key, defaults.get(key))
@@ -124,17 +125,7 @@ def family_key(row: Row, config: Mapping[str, Any], params: Mapping[str, Any] | 
     """What the runs of one table share: the display model, dataset and test data, every training
     option but the seed, runtime fields and the ablated ones, and the graphs' other parameters and
     inputs (the same recordings)."""
-    from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
-
-    train = config.get("train") or {}
-    body = {
-        k: v
-        for k, v in train.items()
-        if k not in RUNTIME_FIELDS
-        and k != "seed"
-        and k not in TRAIN_FACTORS
-        and not (k in LATER_FIELDS and v == LATER_FIELDS[k])
-    }
+    body = train_config_of(config).learned("seed", *TRAIN_FACTORS)
     defaults = default_graph_params()  # a parameter at its default counts as absent (older manifests)
     others = {
         k: v
@@ -152,7 +143,7 @@ def family_model(config: Mapping[str, Any]) -> str:
     """The display model without the ablations ("Single Step", not "Single Step (no edge data)")."""
     from sgpred.evaluation.run_results import display_model_name
 
-    return display_model_name({**(config.get("train") or {}), "edge_data": True, "no_edge_data": False})
+    return display_model_name(replace(train_config_of(config), edge_data=True))
 
 
 def relations_label(relations: str | None) -> str:

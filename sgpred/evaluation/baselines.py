@@ -29,6 +29,7 @@ import pandas as pd
 from sgpred.errors import DataError, SchemaError
 from sgpred.io import read_json, write_json
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, Baseline
+from sgpred.training.config import train_config_of
 from sgpred.training.predict import (
     PREDICTION_COLUMNS,
     FlatCache,
@@ -284,7 +285,7 @@ def selection_of_run(run_dir: str | Path, config: Mapping[str, Any] | None = Non
         datasets[0],
         load_run_split(run_dir),
         str(config["target_resolved"]),
-        int(config["train"].get("every", 1)),
+        train_config_of(config, Path(run_dir) / "config.json").every,
         f"run {Path(run_dir).name}",
         (config.get("labels") or {}).get("primary"),  # train --horizon / --lateral: its label column
     )

@@ -63,6 +63,7 @@ from sgpred.evaluation.run_results import RunResult, display_model_name
 from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, BY_KEY
+from sgpred.training.config import train_config_of
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split
 
 Predictor = Callable[..., pd.DataFrame]
@@ -508,7 +509,7 @@ def _model_result(
     path: Path, config: dict[str, Any], preds: pd.DataFrame, seconds: float, wall: float, cached: bool
 ) -> RunResult:
     """The report's record of a predicted model run (marked when unfinished)."""
-    name = display_model_name(config["train"])
+    name = display_model_name(train_config_of(config))
     if unfinished_epochs(path, config) is not None:  # included with include_unfinished: marked
         name = f"{name[:-1]}, unfinished)" if name.endswith(")") else f"{name} (unfinished)"
     return RunResult(

@@ -30,6 +30,7 @@ from typing import Any
 import pandas as pd
 
 from sgpred.errors import DataError, OptionError
+from sgpred.training.config import TrainConfig, train_config_of
 
 OTHER_SPLITS = ("all", "test")  # what eval scores on other data
 AUTO = "auto"  # eval's default split: test on the run's own graphs, all on other data
@@ -82,15 +83,15 @@ def _scored_folder(folder: Any, dataset: str | None) -> Any:
     return select_dataset(folder, dataset) if dataset in folder.datasets else folder
 
 
-def other_test_split(folder: Any, train: Mapping[str, Any]) -> list[str]:
+def other_test_split(folder: Any, train: TrainConfig) -> list[str]:
     """OTHER's test split under the run's split rule (its seed, fractions, split-by and window)."""
     from sgpred.training.splits import make_split, time_gap
 
-    by = str(train.get("split_by", "scene"))
-    window = (int(train.get("seq") or 1) - 1) * int(train.get("stride", 1)) + 1
+    by = train.split_by
+    window = (int(train.seq or 1) - 1) * train.stride + 1
     gap = time_gap(window, folder.label_horizon) if by == "time" else 0
     try:
-        split = make_split(folder.index, int(train["seed"]), list(train["fractions"]), by=by, gap=gap)
+        split = make_split(folder.index, train.seed, list(train.fractions), by=by, gap=gap)
     except DataError as exc:
         raise DataError(
             f"no test split of these graphs: {exc}; score all their scenes instead", path=folder.root
@@ -116,7 +117,7 @@ def plan_other(folder: Any, config: Mapping[str, Any], split: str) -> OtherData:
     if split == "all":
         scenes = sorted(scored.index["scene"].astype(str).unique().tolist())
     else:
-        scenes = other_test_split(scored, config["train"])
+        scenes = other_test_split(scored, train_config_of(config))
     root = Path(folder.root)
     return OtherData(root, split, tuple(scenes), f"{short_path(root)} ({split}): {summarise(scenes)}")
 

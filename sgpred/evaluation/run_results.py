@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,6 +19,7 @@ import pandas as pd
 
 from sgpred.evaluation.locations import locations_of
 from sgpred.evaluation.metrics import ALL, EGO, GROUP_BY, LOCATION_PREFIX, OTHERS, SCENE_PREFIX, TYPE_PREFIX
+from sgpred.training.config import TrainConfig, train_config_of
 
 PEEK_NOTE = (
     "Mean uses the test labels' mean (as the paper does): it peeks at the answers and is never the reference."
@@ -50,30 +51,27 @@ class RunResult:
         return int(self.preds[["dataset", "scene", "frame"]].drop_duplicates().shape[0])
 
 
-def display_model_name(config: Mapping) -> str:
+def display_model_name(train: TrainConfig) -> str:
     """The paper's name for a model run's config: Single Step, Single Step (no edge data), RecurrentT.
 
     Options beyond the paper's (another layer, more message-passing steps) are appended in brackets.
     """
-    model = str(config.get("model", "?"))
+    model = train.model
     if model == "single":
         name = "Single Step"
     elif model == "recurrent":
-        name = f"Recurrent{config.get('seq', '?')}"
+        name = f"Recurrent{'?' if train.seq is None else train.seq}"
     else:
         name = model
     extra = []
-    if config.get("no_edge_data") or config.get("edge_data") is False:
+    if train.edge_data is False:
         extra.append("no edge data")
-    conv = config.get("conv")
-    if conv and conv != "nnconv":
-        extra.append(str(conv))
-    steps = config.get("steps")
-    if steps not in (None, 1):
-        extra.append(f"{steps} steps")
-    stride = config.get("stride")
-    if model == "recurrent" and stride not in (None, 1):
-        extra.append(f"stride {stride}")
+    if train.conv and train.conv != "nnconv":
+        extra.append(str(train.conv))
+    if train.steps not in (None, 1):
+        extra.append(f"{train.steps} steps")
+    if model == "recurrent" and train.stride not in (None, 1):
+        extra.append(f"stride {train.stride}")
     return f"{name} ({', '.join(extra)})" if extra else name
 
 
@@ -127,17 +125,12 @@ class Sibling:
 
 def _sibling_key(r: RunResult) -> str | None:
     """What a model run learns apart from its seed, and on which graphs (None: no config to compare)."""
-    from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
-
-    train = r.config.get("train") if r.kind == "model" else None
-    if (
-        not isinstance(train, dict)
-        or isinstance(train.get("seed"), bool)
-        or not isinstance(train.get("seed"), int)
-    ):
+    if r.kind != "model" or not isinstance(r.config.get("train"), dict):
         return None
-    body = {k: v for k, v in train.items() if k not in RUNTIME_FIELDS and k != "seed"}
-    body = {k: v for k, v in body.items() if not (k in LATER_FIELDS and v == LATER_FIELDS[k])}
+    train = train_config_of(r.config)
+    if isinstance(train.seed, bool) or not isinstance(train.seed, int):
+        return None
+    body = train.learned("seed")
     graphs = r.config.get("graphs")
     fingerprint = graphs.get("fingerprint") if isinstance(graphs, dict) else None
     return json.dumps([r.model, body, fingerprint], sort_keys=True, default=str)
@@ -161,13 +154,13 @@ def seed_siblings(results: Sequence[RunResult]) -> dict[str, Sibling]:
             continue
         stems = list(dict.fromkeys(SEED_SUFFIX.sub("", m.run) for m in members))
         label = stems[0] if len(stems) == 1 else "+".join(m.run for m in members)
-        out.update({m.run: Sibling(number, label, int(m.config["train"]["seed"])) for m in members})
+        out.update({m.run: Sibling(number, label, train_config_of(m.config).seed) for m in members})
     return out
 
 
 def _distinct_seeds(members: list[RunResult]) -> list[RunResult]:
     def distinct(rs: list[RunResult]) -> bool:
-        return len({r.config["train"]["seed"] for r in rs}) == len(rs)
+        return len({train_config_of(r.config).seed for r in rs}) == len(rs)
 
     if distinct(members):
         return members

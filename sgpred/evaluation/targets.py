@@ -35,6 +35,7 @@ import pandas as pd
 
 from sgpred.evaluation.metrics import displacement_errors, horizon_metrics, integrate_displacement
 from sgpred.evaluation.run_results import RunResult, group_indices, seed_siblings
+from sgpred.training.config import train_config_of
 from sgpred.training.predict import TARGET_LABEL, TARGET_PRED
 
 PAPER_COLUMN = "a@1s"  # what a run on the paper's y predicts
@@ -165,7 +166,7 @@ def train_means(r: RunResult, column: str, runs: Path | None) -> dict[str, float
     try:
         nodes = target_nodes(
             graphs, load_run_split(run_dir)["train"], target=str(r.config["target_resolved"]),
-            every=int(r.config["train"].get("every", 1)), part="train", columns=("dataset", "label"),
+            every=train_config_of(r.config).every, part="train", columns=("dataset", "label"),
             label=None if column == PAPER_COLUMN and not (r.config.get("labels")) else column,
         )  # fmt: skip
     except (SgpredError, KeyError):

@@ -18,6 +18,7 @@ import torch
 from sgpred.errors import DataError
 from sgpred.forecast.model_data import forecast_samples
 from sgpred.scene.reader import GraphsFolder, open_graphs
+from sgpred.training.config import train_config_of
 
 DEFAULT_BATCH = 1024  # cases per forward pass
 
@@ -95,7 +96,7 @@ def load_forecaster(
     model = build_model(checkpoint["model_config"])
     model.load_state_dict(checkpoint["model"])
     folder = open_graphs(_graphs_path(config, run_dir, graphs))
-    return Forecaster(model, folder, config.get("train", {}).get("relations"), run_dir.name, batch_size)
+    return Forecaster(model, folder, train_config_of(config).relations, run_dir.name, batch_size)
 
 
 def _graphs_path(config: dict, run_dir: Path, graphs: str | Path | None) -> Path:

@@ -20,6 +20,7 @@ import pandas as pd
 from sgpred.errors import DataError, UsageError
 from sgpred.forecast.cases import CasesFolder, CaseShard
 from sgpred.forecast.metrics import Forecast, case_metrics
+from sgpred.training.config import train_config_of
 
 FORECAST_MODEL = "forecast"
 SPLITS = ("test", "val", "train", "all")
@@ -61,7 +62,7 @@ def run_model(run_dir: Path) -> str:
     from sgpred.training.predict import load_run_config
 
     config = load_run_config(run_dir)
-    return str((config.get("train") or {}).get("model", config.get("model", "?")))
+    return train_config_of(config).model if "train" in config else str(config.get("model", "?"))
 
 
 def run_entry(run_dir: Path, graphs: Path | None = None) -> Entry:

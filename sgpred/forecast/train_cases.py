@@ -9,11 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import DataError
 from sgpred.forecast.model_data import ForecastSamples, forecast_samples
 from sgpred.scene.reader import GraphsFolder
+
+if TYPE_CHECKING:
+    from sgpred.training.config import TrainConfig
 
 DEFAULT_MODES = 6  # K, the trajectories per case (INTERPRET and Argoverse 2 score up to 6)
 
@@ -53,17 +56,19 @@ def open_run_cases(path: Path, folder: GraphsFolder) -> RunCases:
     return RunCases(path=Path(path), fingerprint=cases.fingerprint, model_keys=keys)
 
 
-def forecast_split(folder: GraphsFolder, scenes: list[str], train_cfg: dict, split: str) -> ForecastSamples:
+def forecast_split(
+    folder: GraphsFolder, scenes: list[str], cfg: TrainConfig, cases_path: Path, split: str
+) -> ForecastSamples:
     """The cases of the split's ``scenes`` (those that have cases) with their graphs loaded (the run's
     ``relations``); ``every`` thins the cases as it thins the other models' target frames."""
     from sgpred.forecast.cases import open_cases
     from sgpred.training.data import load_flat
 
-    cases = open_cases(train_cfg["cases_path"])
+    cases = open_cases(cases_path)
     have = set(cases.scenes)
     chosen = [s for s in scenes if s in have]
     if not chosen:
         raise DataError(f"the {split} split has no forecast cases (scenes {len(scenes)})", path=cases.root)
-    flat = load_flat(folder, chosen, relations=train_cfg.get("relations"))
+    flat = load_flat(folder, chosen, relations=cfg.relations)
     shards = [cases.shard(s) for s in chosen]
-    return forecast_samples(flat, shards, every=int(train_cfg.get("every", 1)), split=split)
+    return forecast_samples(flat, shards, every=cfg.every, split=split)

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from sgpred.errors import DataError, OptionError
+from sgpred.errors import DataError, OptionError, SchemaError
 from sgpred.options import NamePart, check_bool, declared, keyed, option, validate_options, valued
 from sgpred.training.relations import name_suffix, parse_relations
 
@@ -332,6 +332,11 @@ class TrainConfig:
         """The model hyper-parameters (the options declared ``model=True``), for sgpred.models."""
         return {item.name: getattr(self, item.name) for item in DECLARED if item.spec.model}
 
+    def learned(self, *leave_out: str) -> dict[str, Any]:
+        """What defines what the run learns, as config.json writes it (``to_dict``), without the
+        RUNTIME_FIELDS and the keys ``leave_out``: runs that share it differ only in those."""
+        return {k: v for k, v in self.to_dict().items() if k not in RUNTIME_FIELDS and k not in leave_out}
+
     def to_dict(self) -> dict[str, Any]:
         """The fields as plain values; the LATER_FIELDS only where they differ from their defaults."""
         out = asdict(self)
@@ -352,6 +357,19 @@ RUNTIME_FIELDS = frozenset(item.name for item in DECLARED if item.spec.runtime)
 # Fields added after runs existed, with their defaults: left out of to_dict() (config.json, identity)
 # while at the default, so that the runs made before them keep their config and identity.
 LATER_FIELDS: dict[str, Any] = {item.name: item.default for item in DECLARED if item.spec.later}
+
+
+def train_config_of(config: Mapping[str, Any], path: str | Path | None = None) -> TrainConfig:
+    """The TrainConfig of a run folder's config.json (read as a dict): the one loader, so code below the
+    API reads typed fields, never the "train" table's keys.
+
+    Files of earlier versions load too: a field they predate takes its default (the LATER_FIELDS are
+    left out of config.json at their defaults anyway), and a key this version no longer knows is
+    ignored. The values are taken as recorded (they were validated when the run was made)."""
+    train = config.get("train")
+    if not isinstance(train, Mapping):
+        raise SchemaError("run config lacks its 'train' table", path=path, key="train")
+    return TrainConfig(**{key: value for key, value in train.items() if key in OPTION_NAMES})
 
 
 def identity(config: dict[str, Any]) -> str:

@@ -15,9 +15,7 @@ Edge direction: ``edge_index`` column (i, j) means i hears j (see sgpred.scene.t
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import torch
@@ -26,7 +24,7 @@ from sgpred.errors import DataError, OptionError
 from sgpred.options import check_choice
 from sgpred.scene.reader import GraphsFolder
 from sgpred.scene.tensors import TARGET_ROLES
-from sgpred.training.config import TARGETS
+from sgpred.training.config import TARGETS, TrainConfig
 from sgpred.training.flat_graphs import FlatGraphs
 from sgpred.training.slots import recurrent_slots
 
@@ -99,10 +97,10 @@ def run_label_columns(horizon: str | None, lateral: bool, names: list[str]) -> t
     return columns, primary
 
 
-def apply_run_labels(flat: FlatGraphs, train: Mapping[str, Any]) -> FlatGraphs:
+def apply_run_labels(flat: FlatGraphs, cfg: TrainConfig) -> FlatGraphs:
     """``flat`` with the label columns a run's train options (``horizon``, ``lateral``) choose, or
     ``flat`` itself for the paper's ``y`` (see run_label_columns, select_labels)."""
-    chosen = run_label_columns(train.get("horizon"), bool(train.get("lateral", False)), flat.targets or [])
+    chosen = run_label_columns(cfg.horizon, cfg.lateral, flat.targets or [])
     return flat if chosen is None else select_labels(flat, *chosen)
 
 

@@ -41,7 +41,7 @@ from torch.utils.data import Dataset
 
 from sgpred.scene.reader import GraphsFolder
 from sgpred.scene.tensors import GRAPH_NODE_FIELDS, graph_data
-from sgpred.training.config import TrainConfig, build_config
+from sgpred.training.config import TrainConfig, build_config, train_config_of
 from sgpred.training.data import Samples
 
 SPLITS = ("train", "val", "test")
@@ -63,7 +63,7 @@ class SplitDataset(Dataset):
 
         cfg = build_config(None, base=config, **options)
         folder, splits, resolved, _ = prepare(cfg, Path(graphs))
-        self._load(folder, _part(splits, split), resolved["train"], resolved["target_resolved"], split)
+        self._load(folder, _part(splits, split), cfg, resolved["target_resolved"], split)
 
     @classmethod
     def of_run(
@@ -79,10 +79,13 @@ class SplitDataset(Dataset):
         check_same_layout(folder, config["graphs"], what=f"run {Path(run_dir).name}")
         self = cls.__new__(cls)
         scenes = _part(load_run_split(run_dir), split)
-        self._load(folder, scenes, config["train"], config["target_resolved"], split)
+        train = train_config_of(config, Path(run_dir) / "config.json")
+        self._load(folder, scenes, train, config["target_resolved"], split)
         return self
 
-    def _load(self, folder: GraphsFolder, scenes: list[str], train: dict, target: str, split: str) -> None:
+    def _load(
+        self, folder: GraphsFolder, scenes: list[str], train: TrainConfig, target: str, split: str
+    ) -> None:
         from sgpred.training.loop import samples_for
 
         self.split, self.scenes, self.target = split, list(scenes), target

@@ -24,7 +24,7 @@ import os
 import time
 from collections.abc import Callable
 from contextlib import nullcontext
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -327,20 +327,25 @@ def label_frames(folder: GraphsFolder, labels: tuple[list[str], str] | None) -> 
     return max(round(parse_target(c)[1] * 1000.0 / period) for c in labels[0])
 
 
-def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target: str, split: str) -> Samples:
-    if train_cfg["model"] == "forecast":  # the split's cases joined to their graphs
+def samples_for(
+    folder: GraphsFolder,
+    scenes: list[str],
+    cfg: TrainConfig,
+    target: str,
+    split: str,
+    cases_path: str | Path | None = None,
+) -> Samples:
+    """The samples of ``scenes`` as run ``cfg`` sees them (a forecast run: its cases at ``cases_path``)."""
+    if cfg.model == "forecast":  # the split's cases joined to their graphs
         from sgpred.forecast.train_cases import forecast_split
 
-        return forecast_split(folder, scenes, train_cfg, split)  # type: ignore[return-value]
-    flat = load_flat(folder, scenes, relations=train_cfg.get("relations"))
-    flat = apply_run_labels(flat, train_cfg)  # --horizon / --lateral: the label columns it trains on
+        if cases_path is None:
+            raise DataError("a forecast run's samples need its cases folder", key="cases")
+        return forecast_split(folder, scenes, cfg, Path(cases_path), split)  # type: ignore[return-value]
+    flat = load_flat(folder, scenes, relations=cfg.relations)
+    flat = apply_run_labels(flat, cfg)  # --horizon / --lateral: the label columns it trains on
     return make_samples(
-        flat,
-        seq=int(train_cfg["seq"]),
-        stride=int(train_cfg["stride"]),
-        every=int(train_cfg["every"]),
-        target=target,
-        split=split,
+        flat, seq=int(cfg.seq or 1), stride=cfg.stride, every=cfg.every, target=target, split=split
     )
 
 
@@ -448,7 +453,8 @@ def train(
     if group is not None and cfg.model == "forecast":
         raise OptionError("nproc", "the forecast model trains in one process only")
     name = cfg.name or cfg.default_name()
-    resolved["train"]["name"] = name
+    cfg = replace(cfg, name=name)
+    resolved["train"] = cfg.to_dict()
     run_dir = Path(runs_dir) / name
     writer = group is None or group.writes  # rank 0 (or the one process)
     if writer:
@@ -531,11 +537,9 @@ def _set_up(
     choose the batching, and write config.json (rank 0); with ranks, meet them and join DDP."""
     t_load = time.perf_counter()
     target = resolved["target_resolved"]
-    train_cfg = resolved["train"]
-    if "cases" in resolved:  # a forecast run reads its cases folder
-        train_cfg = {**train_cfg, "cases_path": resolved["cases"]["path"]}
-    train_s = samples_for(folder, split["train"], train_cfg, target, "train")
-    val_s = samples_for(folder, split["val"], train_cfg, target, "val")
+    cases = resolved["cases"]["path"] if "cases" in resolved else None  # a forecast run reads its cases
+    train_s = samples_for(folder, split["train"], cfg, target, "train", cases)
+    val_s = samples_for(folder, split["val"], cfg, target, "val", cases)
     load_s = time.perf_counter() - t_load
     run = _build(cfg, run_dir, resolved, device, train_s, val_s)
     run.load_s = load_s

@@ -25,6 +25,7 @@ import pandas as pd
 from sgpred.errors import DataError, SchemaError, UsageError
 from sgpred.io import read_json
 from sgpred.training.baseline_kinds import BY_KEY
+from sgpred.training.config import train_config_of
 
 PREDICTION_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "pred", "label")
 
@@ -296,15 +297,15 @@ def predict_run(
     dev = pick_device(device)
     model = load_model(run_dir, str(dev))
     t_load = time.perf_counter()
-    train = cfg["train"]
-    flat = keep_relations(flats.load(folder, scenes), train.get("relations"))  # the run's edge types
+    train = train_config_of(cfg, run_dir / "config.json")
+    flat = keep_relations(flats.load(folder, scenes), train.relations)  # the run's edge types
     flat = apply_run_labels(flat, train)  # --horizon / --lateral: the run's label columns
     t0 = time.perf_counter()
     samples = make_samples(
         flat,
-        seq=int(train["seq"]),
-        stride=int(train["stride"]),
-        every=int(train["every"]),
+        seq=int(train.seq or 1),
+        stride=train.stride,
+        every=train.every,
         target=cfg["target_resolved"],
         split=split,
     )

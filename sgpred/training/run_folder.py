@@ -37,6 +37,7 @@ from typing import Any, Literal
 from sgpred import __version__
 from sgpred.errors import OptionError, UsageError
 from sgpred.io import atomic_path, read_json, write_json
+from sgpred.training.config import train_config_of
 from sgpred.workspace import Manifest, changed_output, log, record_outputs
 
 METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "graphs_per_s")
@@ -301,8 +302,8 @@ def log_test_metrics(
     """eval's figures of a run trained with ``--log tensorboard`` (None otherwise, and when the package
     is missing): ``<split>/<metric>`` scalars at the run's best epoch and the hparams with them and the
     final ones, in ``run_dir/eval`` (another TensorBoard run beside the training's)."""
-    train = config.get("train") or {}
-    if train.get("log") != "tensorboard":
+    train = train_config_of(config)
+    if train.log != "tensorboard":
         return None
     try:
         check_event_log("tensorboard")
@@ -316,7 +317,9 @@ def log_test_metrics(
         for key, value in metrics.items():
             if _finite(value):
                 log.writer.add_scalar(f"{split}/{key}", float(value), global_step=step)
-        log.hparams(train, {**final_metrics(summary), **{f"{split}_{k}": v for k, v in metrics.items()}})
+        log.hparams(
+            train.to_dict(), {**final_metrics(summary), **{f"{split}_{k}": v for k, v in metrics.items()}}
+        )
     finally:
         log.close()
     return run_dir / "eval"

@@ -131,12 +131,12 @@ def test_duplicate_names_are_told_apart_by_run():
 
 
 def test_paper_model_names():
+    from sgpred.training.config import TrainConfig
+
+    assert display_model_name(TrainConfig(model="single", seq=1, conv="nnconv", steps=1)) == "Single Step"
+    assert display_model_name(TrainConfig(model="single", edge_data=False)) == "Single Step (no edge data)"
+    assert display_model_name(TrainConfig(model="recurrent", seq=15, stride=1)) == "Recurrent15"
     assert (
-        display_model_name({"model": "single", "seq": 1, "edge_data": True, "conv": "nnconv", "steps": 1})
-        == "Single Step"
-    )
-    assert display_model_name({"model": "single", "edge_data": False}) == "Single Step (no edge data)"
-    assert display_model_name({"model": "recurrent", "seq": 15, "stride": 1}) == "Recurrent15"
-    assert (
-        display_model_name({"model": "single", "conv": "gatv2", "steps": 2}) == "Single Step (gatv2, 2 steps)"
+        display_model_name(TrainConfig(model="single", conv="gatv2", steps=2))
+        == "Single Step (gatv2, 2 steps)"
     )

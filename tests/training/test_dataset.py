@@ -26,7 +26,7 @@ def _train_samples(graphs: Path, split: str, **options):
     """The samples ``sgpred train`` makes with these options (its own code)."""
     cfg = build_config(None, **options)
     folder, splits, resolved, _ = prepare(cfg, graphs)
-    return samples_for(folder, splits[split], resolved["train"], resolved["target_resolved"], split), splits
+    return samples_for(folder, splits[split], cfg, resolved["target_resolved"], split), splits
 
 
 @pytest.mark.parametrize("split", ["train", "val", "test"])

@@ -195,7 +195,7 @@ def test_rank_shares_and_target_counts(graphs):
     for model in ("single", "recurrent"):
         cfg = build_config(model=model, device="cpu").resolved()
         folder, split, resolved, _ = prepare(cfg, graphs)
-        samples = samples_for(folder, split["train"], resolved["train"], resolved["target_resolved"], "train")
+        samples = samples_for(folder, split["train"], cfg, resolved["target_resolved"], "train")
         counts = distributed.target_counts(samples)
         for pick in (torch.arange(len(samples)), torch.randperm(len(samples))[:7]):
             assert int(counts[pick].sum()) == int(samples.batch(pick).target.sum())
@@ -216,7 +216,7 @@ def test_the_ranks_slice_gradients_sum_to_the_one_process_gradient(graphs, model
 
     cfg = build_config(model=model, device="cpu").resolved()
     folder, split, resolved, _ = prepare(cfg, graphs)
-    samples = samples_for(folder, split["train"], resolved["train"], resolved["target_resolved"], "train")
+    samples = samples_for(folder, split["train"], cfg, resolved["target_resolved"], "train")
     torch.manual_seed(0)
     net = build_model(resolved["model_config"])
     rows = torch.randperm(len(samples))[:9]
