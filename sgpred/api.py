@@ -27,6 +27,8 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ParamSpec
 
+from sgpred.dedup_options import DedupOptions
+from sgpred.options import config_from, keyword_signature
 from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
 from sgpred.training.config import TrainConfig
 from sgpred.workspace import Workspace
@@ -128,12 +130,11 @@ def dedup(
     workspace: WorkspaceLike = None,
     input: str | Path | None = None,
     out: str | Path | None = None,
-    iou: float = 0.2,
-    exact_max_nodes: int = 40,
     force: bool = False,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
+    **options: Any,
 ) -> StageResult:
     """Remove duplicate boxes from a track folder: per frame, boxes overlapping with IoU >= ``iou``
     conflict, and a maximum independent set of the conflict graph is kept (see ``sgpred.dedup``).
@@ -144,10 +145,10 @@ def dedup(
     conflicts, components, removed, kept, id_switches, ...); ``info["sibling_pairs"]``: how often a
     pair of sibling boxes (PandaSet's two lidars) that conflict ends with one kept.
     """
-    from sgpred.dedup import DedupOptions, run_dedup
+    from sgpred.dedup import run_dedup
     from sgpred.executor import engine_scope
 
-    opts = DedupOptions(iou=iou, exact_max_nodes=exact_max_nodes)
+    opts = config_from(DedupOptions, options)  # iou, exact_max_nodes (sgpred.dedup_options)
     with engine_scope(executor):
         return run_dedup(
             Workspace.of(workspace),
@@ -353,6 +354,9 @@ def train(
             workers=workers,
         )
 
+
+dedup.__signature__ = keyword_signature(dedup, DedupOptions)  # type: ignore[attr-defined]
+train.__signature__ = keyword_signature(train, TrainConfig)  # type: ignore[attr-defined]  # the options spelled out
 
 # --- baselines ---
 

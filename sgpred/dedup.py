@@ -42,9 +42,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import shapely
 
+from sgpred.dedup_options import DedupOptions  # the options, declared apart (sgpred --help reads them)
 from sgpred.errors import DataError, OptionError
 from sgpred.io import write_json
-from sgpred.options import check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.tracks import (
     METADATA_KEY,
@@ -65,25 +65,6 @@ from sgpred.workspace import (
     record_path,
     refuse_foreign_folder,
 )
-
-
-@dataclass(frozen=True)
-class DedupOptions:
-    """Options of dedup, checked when made (they are the manifest's params, ``asdict``)."""
-
-    iou: float = 0.2  # a pair with IoU >= iou conflicts
-    exact_max_nodes: int = 40  # larger components: greedy fallback
-
-    def __post_init__(self) -> None:
-        """The one check of every option; ``iou`` becomes a float (so the manifest is the same)."""
-        iou = check_float("iou", self.iou)
-        if not 0.0 < iou <= 1.0:
-            raise OptionError("iou", f"must be in (0, 1] (got {iou})")
-        object.__setattr__(self, "iou", iou)
-        object.__setattr__(
-            self, "exact_max_nodes", check_int("exact_max_nodes", self.exact_max_nodes, minimum=2)
-        )
-
 
 # --- geometry --------------------------------------------------------------------------------------
 
@@ -132,7 +113,10 @@ def conflict_pairs(
 
 
 def max_independent_set(
-    nodes: list[int], edges: list[tuple[int, int]], rank: dict[int, int], exact_max_nodes: int = 40
+    nodes: list[int],
+    edges: list[tuple[int, int]],
+    rank: dict[int, int],
+    exact_max_nodes: int = DedupOptions.exact_max_nodes,
 ) -> tuple[set[int], bool]:
     """A maximum independent set of the graph (nodes, edges), ties broken by ``rank`` (lower is better).
 

@@ -8,6 +8,7 @@ before anything is written.
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable, Collection, Mapping
 from dataclasses import MISSING, dataclass, field, fields
@@ -94,6 +95,7 @@ def check_str(key: str, value: Any, *, path: str | Path | None = None) -> str:
 # name are all read from there, so adding an option is one field.
 
 OPTION = "sgpred.option"  # the key of a field's metadata that holds its Option
+OPTIONS_PANEL = "Options"  # a command's main --help panel (typer's own)
 
 
 @dataclass(frozen=True)
@@ -215,6 +217,16 @@ def validate_options(config: Any, origins: Mapping[str, str | Path] | None = Non
         item.check(getattr(config, item.name), (origins or {}).get(item.name))
 
 
+def config_from(config_type: type, options: Mapping[str, Any]) -> Any:
+    """``config_type`` made from the API's keywords ``options`` (None: not given, the default stays); an
+    OptionError names a keyword that is no declared option."""
+    known = {item.name for item in declared(config_type)}
+    unknown = sorted(set(options) - known)
+    if unknown:
+        raise OptionError(unknown[0], f"is not an option here; known: {', '.join(sorted(known))}")
+    return config_type(**{key: value for key, value in options.items() if value is not None})
+
+
 def number_text(value: float) -> str:
     """A number as names and help write it: 3e-4, 0.5, 128 (exponents for the very small and large)."""
     if value != 0 and not 1e-2 <= abs(value) < 1e4:
@@ -230,3 +242,19 @@ def default_text(value: Any) -> str:
     if isinstance(value, list | tuple):
         return ",".join(default_text(v) for v in value)
     return str(value)
+
+
+def keyword_signature(func: Callable[..., Any], config_type: type) -> inspect.Signature:
+    """``func``'s signature with its ``**options`` spelled out: one keyword per declared option of
+    ``config_type`` (default None: "not given"), so help(), IDEs and ``inspect`` list the API's keywords."""
+    signature = inspect.signature(func)
+    params = [p for p in signature.parameters.values() if p.kind is not inspect.Parameter.VAR_KEYWORD]
+    taken = {p.name for p in params}
+    params += [
+        inspect.Parameter(
+            item.name, inspect.Parameter.KEYWORD_ONLY, default=None, annotation=item.type | None
+        )
+        for item in declared(config_type)
+        if item.name not in taken
+    ]
+    return signature.replace(parameters=params)

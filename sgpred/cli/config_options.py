@@ -75,12 +75,15 @@ def config_values(config_type: type, given: dict[str, Any]) -> dict[str, Any]:
 
 
 def command_signature(
-    config_type: type, *extra: inspect.Parameter, panels: tuple[str, ...] = ()
+    config_type: type,
+    *extra: inspect.Parameter,
+    leading: tuple[inspect.Parameter, ...] = (),
+    panels: tuple[str, ...] = (),
 ) -> inspect.Signature:
-    """A command's signature: ``ctx`` (typer's Context), the config's options, then ``extra``; ordered by
-    ``panels`` (--help shows the panels in the order of their first option)."""
+    """A command's signature: ``ctx`` (typer's Context), ``leading``, the config's options, then
+    ``extra``; ordered by ``panels`` (--help shows the panels in the order of their first option)."""
     ctx = inspect.Parameter("ctx", inspect.Parameter.POSITIONAL_OR_KEYWORD, annotation=typer.Context)
-    params = [*config_parameters(config_type), *extra]
+    params = [*leading, *config_parameters(config_type), *extra]
     params.sort(key=lambda p: panels.index(_panel(p)) if _panel(p) in panels else len(panels))
     return inspect.Signature([ctx, *params])
 

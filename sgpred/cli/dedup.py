@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from sgpred.cli.config_options import command_signature, config_values
+from sgpred.dedup_options import DedupOptions
 from sgpred.results import StageResult
 
 EPILOG = (
@@ -25,41 +28,37 @@ InputOpt = Annotated[
 OutOpt = Annotated[
     Path | None, typer.Option("--out", "-o", help="Output track folder (default WORKSPACE/tracks-dedup).")
 ]
-IouOpt = Annotated[float, typer.Option("--iou", help="Boxes with IoU >= this conflict (0 < iou <= 1).")]
-ExactMaxNodesOpt = Annotated[
-    int,
-    typer.Option("--exact-max-nodes", help="Solve components up to this size exactly; larger ones greedily."),
-]
 ForceOpt = Annotated[
     bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
 ]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+EXTRA = (
+    inspect.Parameter("input", KEYWORD, default=None, annotation=InputOpt),
+    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+)
 
 
-def dedup_command(
-    ctx: typer.Context,
-    input: InputOpt = None,
-    out: OutOpt = None,
-    iou: IouOpt = 0.2,
-    exact_max_nodes: ExactMaxNodesOpt = 40,
-    force: ForceOpt = False,
-) -> None:
+def dedup_command(ctx: typer.Context, **given: Any) -> None:
     """Remove duplicate boxes per frame (maximum independent set of the IoU conflict graph)."""
     from sgpred import api
     from sgpred.cli._common import progress_callback, show_result, state
 
     st = state(ctx)
+    paths = {"input": given["input"], "out": given["out"]}
     with progress_callback(st) as progress:
         result = api.dedup(
             workspace=st.ws,
-            input=input,
-            out=out,
-            iou=iou,
-            exact_max_nodes=exact_max_nodes,
-            force=force,
+            force=given["force"],
             workers=st.workers,
             progress=progress,
+            **paths,
+            **config_values(DedupOptions, given),  # --iou, --exact-max-nodes: declared in DedupOptions
         )
     show_result(result, "dedup", None if result.skipped else summary_rows(result))
+
+
+FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+dedup_command.__signature__ = command_signature(DedupOptions, FORCE, leading=EXTRA)  # type: ignore[attr-defined]
 
 
 def summary_rows(result: StageResult) -> dict[str, Any]:
