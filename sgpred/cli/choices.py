@@ -1,8 +1,9 @@
 """The values of the CLI's choice options, as enums: ``--help`` then shows them (``[single|recurrent]``),
 shell completion offers them and click refuses any other value in one line (exit 2).
 
-They repeat the library's tuples (``sgpred.models.MODEL_KINDS``, ``sgpred.training.config.DEVICES``, ...)
-because importing those modules would slow ``sgpred --help``; tests/cli/test_choices.py checks that each
+They repeat the library's tuples (``sgpred.training.config.DEVICES``, ...) because importing those
+modules would slow ``sgpred --help`` (train's own choices are enums made from its declared options,
+``sgpred.cli.config_options``); tests/cli/test_options.py checks that each
 enum still equals its library tuple. A command passes ``choice_value(option)`` (the plain string) on.
 """
 
@@ -10,23 +11,6 @@ from __future__ import annotations
 
 from enum import Enum, StrEnum
 from typing import Any
-
-
-class ModelKind(StrEnum):
-    single = "single"
-    recurrent = "recurrent"
-    forecast = "forecast"
-
-
-class ConvKind(StrEnum):
-    nnconv = "nnconv"
-    gatv2 = "gatv2"
-    pyg_nnconv = "pyg-nnconv"
-
-
-class SampleOrder(StrEnum):
-    random = "random"
-    block = "block"
 
 
 class Target(StrEnum):
@@ -46,10 +30,6 @@ class Device(StrEnum):
 class SplitBy(StrEnum):
     scene = "scene"
     time = "time"
-
-
-class EventLogKind(StrEnum):
-    tensorboard = "tensorboard"
 
 
 class EvalSplit(StrEnum):
