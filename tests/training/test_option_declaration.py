@@ -152,3 +152,20 @@ def test_no_module_below_the_api_reads_config_train_by_key():
         if '["train"][' in line or '.get("train", {}).get(' in line or '["train"].get(' in line
     ]
     assert readers == []
+
+
+def test_dedup_options_are_declared_once(tmp_path: Path):
+    """dedup's --iou / --exact-max-nodes: one DedupOptions field each (no CLI or API default)."""
+    from sgpred import api
+    from sgpred.cli.dedup import dedup_command
+    from sgpred.dedup_options import DedupOptions
+
+    keywords = inspect.signature(api.dedup).parameters
+    assert keywords["iou"].default is None and keywords["exact_max_nodes"].default is None
+    flags = inspect.signature(dedup_command).parameters
+    assert flags["iou"].default is None
+    assert flags["iou"].annotation.__metadata__[0].help.endswith(f"[default: {DedupOptions().iou:g}]")
+    with pytest.raises(OptionError, match="is not an option here"):
+        api.dedup(workspace=tmp_path, overlap=0.5)
+    with pytest.raises(OptionError, match=r"must be in \(0, 1\]"):
+        DedupOptions(iou=1.5)
