@@ -29,11 +29,9 @@ Method, per scene (all frames at once, vectorised):
 
 from __future__ import annotations
 
-import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -58,8 +56,8 @@ from sgpred.tracks import (
 )
 from sgpred.workspace import (
     Stage,
+    StageRun,
     Workspace,
-    check_output,
     fingerprint,
     places_fingerprint,
     record_path,
@@ -582,18 +580,11 @@ def run_dedup(
     scenes = read_scenes(in_dir)
     inputs = {"tracks": fingerprint(in_dir), "tracks_places": places_fingerprint(in_dir)}
     stage = Stage(out_dir, STAGE, asdict(opts), inputs=inputs, places=("tracks_places",))
-    check_output(stage)
-    info: dict[str, Any] = {"input": str(in_dir.resolve())}
-    if not force and stage.up_to_date():
-        counts = stage.manifest.counts if stage.manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info=info)
 
-    start = time.perf_counter()
-    with stage.writing() as run:
+    def write(run: StageRun) -> None:
         rep = dedup_folder(in_dir, run.path, scenes, opts, workers, progress, home=out_dir)
         run.counts.update(rep["totals"])
         run.info["input"] = record_path(in_dir, out_dir)
-    info["sibling_pairs"] = rep["sibling_pairs"]
-    return StageResult(
-        STAGE, "done", out_dir, counts=rep["totals"], elapsed_s=time.perf_counter() - start, info=info
-    )
+        run.result_info["sibling_pairs"] = rep["sibling_pairs"]
+
+    return stage.run(write, force=force, info={"input": str(in_dir.resolve())})

@@ -22,14 +22,15 @@ import logging
 import os
 import threading
 import time
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from sgpred import __version__
-from sgpred.errors import DataError
-from sgpred.io import atomic_path, read_json, sweep_once, write_json
+from sgpred.errors import DataError, OptionError, UsageError
+from sgpred.io import atomic_path, check_writable, read_json, sweep_once, write_json
+from sgpred.results import StageResult
 
 DEFAULT_WORKSPACE = "sgpred-work"
 ENV_WORKSPACE = "SGPRED_WORKSPACE"
@@ -163,19 +164,35 @@ def file_stamp(path: str | Path) -> str:
     return f"{size}:{content_hash(path, size)}"
 
 
-def files_fingerprint(paths: Iterable[str | Path], root: str | Path | None = None) -> str:
-    """A fingerprint of files by their names relative to ``root`` (default: their common folder), size
-    and content (``file_stamp``; a missing file counts as missing): independent of where they lie."""
+def entries_digest(entries: Iterable[tuple[str, str]]) -> str:
+    """The one fingerprint of named files: SHA-256 (16 hex) over ``name NUL stamp`` lines, in the order
+    given (``files_fingerprint``, the maps of build-graphs, INTERACTION's archive members)."""
+    h = hashlib.sha256()
+    for name, stamp in entries:
+        h.update(f"{name}\0{stamp}\n".encode())
+    return h.hexdigest()[:16]
+
+
+def _present_stamp(path: Path) -> str:
+    return file_stamp(path) if path.is_file() else "missing"
+
+
+def files_fingerprint(
+    paths: Iterable[str | Path],
+    root: str | Path | None = None,
+    *,
+    stamp: Callable[[Path], str] = _present_stamp,
+) -> str:
+    """A fingerprint of files by their names relative to ``root`` (default: their common folder) and
+    ``stamp`` (default: size and content, ``file_stamp``; a missing file counts as missing): independent
+    of where they lie. ``stamp`` may read something else for a path that is no file on disk (an
+    archive member's directory entry)."""
     files = sorted({Path(os.path.abspath(p)) for p in paths})
     if not files:
-        return hashlib.sha256(b"").hexdigest()[:16]
+        return entries_digest(())
     base = Path(os.path.abspath(root)) if root is not None else Path(os.path.commonpath(files))
-    h = hashlib.sha256()
-    for f in files:
-        rel = f.name if f == base else Path(os.path.relpath(f, base)).as_posix()
-        stamp = file_stamp(f) if f.is_file() else "missing"
-        h.update(f"{rel}\0{stamp}\n".encode())
-    return h.hexdigest()[:16]
+    names = (f.name if f == base else Path(os.path.relpath(f, base)).as_posix() for f in files)
+    return entries_digest((name, stamp(f)) for name, f in zip(names, files, strict=True))
 
 
 def _canonical(obj: Any) -> str:
@@ -374,26 +391,30 @@ def output_lock(out_dir: str | Path) -> Iterator[None]:
 @dataclass
 class StageRun:
     """Handed to the body of a stage: write outputs under ``path``; fill ``counts``, ``info`` and the
-    ``warnings`` of the build (kept in the manifest, so that a skip can report them again)."""
+    ``warnings`` of the build (kept in the manifest, so that a skip can report them again).
+
+    ``result_info`` and ``result_warnings`` go to the ``StageResult`` of ``Stage.run`` only, not to the
+    manifest: what this machine's caller is shown (a resolved path, a figure of this build)."""
 
     path: Path
     counts: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
+    result_info: dict[str, Any] = field(default_factory=dict)
+    result_warnings: list[str] = field(default_factory=list)
 
 
 class Stage:
     """One run of a stage writing one output folder.
 
-    Usage::
+    Usage (what every stage does, through ``run``)::
 
         stage = Stage(out_dir, "convert", params, inputs={"root": fingerprint(root)})
-        if not force and stage.up_to_date():
-            ...  # say it was skipped
-        else:
-            with stage.writing() as run:
-                ...  # write into run.path, set run.counts
+        result = stage.run(write, force=force)  # write(run: StageRun): into run.path, set run.counts
         stage.manifest  # the manifest now on disk
+
+    ``run`` is ``check_output``, then ``up_to_date()`` (skipped) or ``writing()`` (done), timed, as a
+    ``StageResult``. A stage writing several folders at once (the baselines) uses those two directly.
 
     ``up_to_date()`` takes the folder's lock and keeps it when the stage must run, until ``writing()``
     ends. An unreadable old manifest is an error of ``up_to_date()`` only, so a forced run (which goes
@@ -521,6 +542,48 @@ class Stage:
         """The warnings recorded when the folder was written (a skip reports them again)."""
         return tuple(self.manifest.warnings) if self.manifest is not None else ()
 
+    def run(
+        self,
+        write: Callable[[StageRun], object],
+        *,
+        force: bool = False,
+        info: Mapping[str, Any] | None = None,
+        start: float | None = None,
+    ) -> StageResult:
+        """The stage's output, skipped when up to date (unless ``force``), else written by ``write``.
+
+        Refuses an output folder that is not this stage's or cannot be written first (``check_output``,
+        before any work). Skipped: the manifest's counts, the warnings recorded when it was built again
+        (``info["warnings_when_built"]`` their number). Done: the counts and warnings ``write`` set,
+        with its ``result_info`` / ``result_warnings``. ``info`` goes to the result both ways;
+        ``elapsed_s`` counts from ``start`` (a ``time.perf_counter()`` before discovery; default now).
+        """
+        start = time.perf_counter() if start is None else start
+        check_output(self)
+        if not force and self.up_to_date():
+            assert self.manifest is not None  # up to date: it was read
+            built = self.built_warnings
+            return StageResult(
+                self.name,
+                "skipped",
+                self.out_dir,
+                counts=self.manifest.counts,
+                warnings=built,
+                elapsed_s=time.perf_counter() - start,
+                info={**(info or {}), "warnings_when_built": len(built)},
+            )
+        with self.writing() as run:
+            write(run)
+        return StageResult(
+            self.name,
+            "done",
+            self.out_dir,
+            counts=dict(run.counts),
+            warnings=(*run.warnings, *run.result_warnings),
+            elapsed_s=time.perf_counter() - start,
+            info={**(info or {}), **run.result_info},
+        )
+
 
 def require_stage_output(folder: str | Path, stage: str | tuple[str, ...], hint: str) -> Manifest:
     """The manifest of a previous stage's output, or a DataError that says which command makes it."""
@@ -540,8 +603,6 @@ def refuse_foreign_folder(out_dir: str | Path, *, dataset: str | None = None, fo
     With ``dataset``, also refuse (unless ``force``) a track folder converted from another dataset, so
     that converting a second dataset into the default workspace does not silently replace the first.
     """
-    from sgpred.errors import OptionError, UsageError
-
     out_dir = Path(out_dir)
     if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MANIFEST).exists():
         raise UsageError(
@@ -563,9 +624,6 @@ def check_output(stage: Stage) -> None:
     """Before ``stage.up_to_date()`` and ``writing()`` (both lock and write beside the folder): refuse an
     output folder that holds another stage's output or that cannot be written (a file, a parent that is
     a file, no permission), in one line naming it."""
-    from sgpred.errors import UsageError
-    from sgpred.io import check_writable
-
     if stage.manifest is not None and stage.manifest.stage != stage.name:
         raise UsageError(
             f"holds the output of {stage.manifest.stage}, not {stage.name}; choose another folder",

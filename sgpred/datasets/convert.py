@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from sgpred.datasets.base import ConvertPlan, DatasetAdapter, make_options
-from sgpred.results import ProgressCallback, StageResult, Status, tracked
-from sgpred.workspace import Stage, Workspace, check_output, record_path, refuse_foreign_folder
+from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.workspace import Stage, StageRun, Workspace, record_path, refuse_foreign_folder
 
 STAGE = "convert"
 
@@ -74,10 +74,8 @@ def run_convert(
     refuse_foreign_folder(out_dir, dataset=adapter.name, force=force)
     params = portable_params(adapter.params(root, options), out_dir)
     stage = Stage(out_dir, STAGE, params, inputs=adapter.input_fingerprints(plan), places=PATH_PARAMS)
-    check_output(stage)  # a file, a parent that is a file, no permission: one line before any work
-    if not force and stage.up_to_date():
-        return _result(stage, "skipped", stage.built_warnings, start)
-    with stage.writing() as run:
+
+    def write(run: StageRun) -> None:
         results = convert_units(adapter, plan, options, run.path, workers, progress)
         write_scenes_table(scene_rows(adapter, results), run.path, home=out_dir)
         summary = adapter.summarize(plan, options, results)
@@ -85,7 +83,13 @@ def run_convert(
         run.info.update(portable_info(summary.info, out_dir))
         run.info["sources"] = [record_path(p, out_dir) for p in plan.sources]
         run.warnings = [*plan.warnings, *summary.warnings]
-    return _result(stage, "done", tuple(run.warnings), start)
+
+    result = stage.run(write, force=force, start=start)
+    assert stage.manifest is not None  # written or up to date
+    # the counts and info as recorded, either way (an adapter's own types as JSON)
+    return dataclasses.replace(
+        result, counts=stage.manifest.counts, info={**stage.manifest.info, **result.info}
+    )
 
 
 PATH_PARAMS = ("root", "maps", "split", "cache")  # the adapters' parameters that name a file or folder
@@ -133,17 +137,3 @@ def _mapping(options: Any) -> Mapping[str, Any]:
             "options", f"must be the adapter's options or a mapping, not {type(options).__name__}"
         )
     return options
-
-
-def _result(stage: Stage, status: Status, warnings: tuple[str, ...], start: float) -> StageResult:
-    manifest = stage.manifest
-    assert manifest is not None
-    return StageResult(
-        stage=STAGE,
-        status=status,
-        output=stage.out_dir,
-        counts=manifest.counts,
-        warnings=warnings,
-        elapsed_s=time.perf_counter() - start,
-        info=manifest.info | ({"warnings_when_built": len(warnings)} if status == "skipped" else {}),
-    )

@@ -11,7 +11,6 @@ the test split, said in a warning. Scenes without a case and targets too short f
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ import pandas as pd
 from sgpred.errors import DataError, SgpredError
 from sgpred.forecast.cases import CaseParams, index_rows, scene_cases
 from sgpred.results import ProgressCallback, StageResult, tracked
-from sgpred.workspace import Stage, Workspace, check_output, refuse_foreign_folder
+from sgpred.workspace import Stage, StageRun, Workspace, refuse_foreign_folder
 
 STAGE = "cases"
 SUM_KEYS = ("cases", "target_tracks", "short_tracks", "cases_without_lanes")
@@ -196,12 +195,8 @@ def run_cases(
     folder = open_graphs(graphs_dir)  # refuses a folder of another stage in one line
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, params.to_dict(), inputs={"graphs": folder.fingerprint})
-    check_output(stage)
-    if not force and stage.up_to_date():
-        counts = stage.manifest.counts if stage.manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info={"graphs": str(graphs_dir)})
-    start = time.perf_counter()
-    with stage.writing() as run:
+
+    def write(run: StageRun) -> None:
         (run.path / "shards").mkdir()
         jobs, split_warning = case_jobs(ws, graphs_dir, run.path, params)
         results = []
@@ -216,15 +211,9 @@ def run_cases(
         tot = totals(results, index)
         run.counts.update(tot)
         run.info["graphs"] = str(Path(graphs_dir).resolve())
-    return StageResult(
-        STAGE,
-        "done",
-        out_dir,
-        counts=tot,
-        warnings=case_warnings(results, tot, split_warning),
-        elapsed_s=time.perf_counter() - start,
-        info={"graphs": str(graphs_dir)},
-    )
+        run.result_warnings = list(case_warnings(results, tot, split_warning))  # not recorded (as before)
+
+    return stage.run(write, force=force, info={"graphs": str(graphs_dir)})
 
 
 def ensure_cases(

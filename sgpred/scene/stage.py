@@ -9,7 +9,6 @@ output does not depend on the number of workers); see :mod:`sgpred.scene.build` 
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +26,7 @@ from sgpred.scene.build import (
     totals,
     write_index,
 )
-from sgpred.workspace import Stage, Workspace, check_output, fingerprint, record_path, refuse_foreign_folder
+from sgpred.workspace import Stage, StageRun, Workspace, fingerprint, record_path, refuse_foreign_folder
 
 STAGE = "build-graphs"
 
@@ -107,15 +106,8 @@ def run_build_graphs(
     probe = scene_jobs(in_dir, out_dir / "shards", ws.lanes_cache, params)
     inputs = {"tracks": fingerprint(in_dir), "maps": map_fingerprints(probe)}
     stage = Stage(out_dir, STAGE, params.to_dict(), inputs=inputs)
-    check_output(stage)
-    if not force and stage.up_to_date():
-        counts = stage.manifest.counts if stage.manifest is not None else {}
-        built = stage.built_warnings  # the build's warnings, again (and how many, for the summary)
-        skip_info = {"input": str(in_dir.resolve()), "warnings_when_built": len(built)}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, warnings=built, info=skip_info)
 
-    start = time.perf_counter()
-    with stage.writing() as run:
+    def write(run: StageRun) -> None:
         results = build_all_scenes(in_dir, run.path, ws.lanes_cache, params, workers, progress)
         write_index(results, run.path)
         tot = totals(results)
@@ -123,17 +115,7 @@ def run_build_graphs(
         run.counts.update(tot)
         run.info.update(manifest_info(params, results))
         run.info["input"] = record_path(in_dir, out_dir)
-    elapsed = time.perf_counter() - start
-    info: dict[str, Any] = {"input": str(in_dir.resolve())}
-    if params.k_nearest is not None:  # shown in the summary; absent for the default (all relations)
-        info["k_nearest"] = params.k_nearest
-        info["max_distance"] = params.max_distance
-    return StageResult(
-        STAGE,
-        "done",
-        out_dir,
-        counts=tot,
-        warnings=tuple(run.warnings),
-        elapsed_s=elapsed,
-        info=info,
-    )
+        if params.k_nearest is not None:  # shown in the summary; absent for the default (all relations)
+            run.result_info.update(k_nearest=params.k_nearest, max_distance=params.max_distance)
+
+    return stage.run(write, force=force, info={"input": str(in_dir.resolve())})

@@ -24,7 +24,6 @@ from __future__ import annotations
 import functools
 import json
 import math
-import time
 import uuid as uuidlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -555,17 +554,12 @@ def synth_stage(
 
     ``counts``: ``scenarios``, ``rows`` and scenarios per split (``splits``); ``info``: the ``seed``.
     """
-    from sgpred.workspace import Stage, check_output, refuse_foreign_folder
+    from sgpred.workspace import Stage, StageRun, refuse_foreign_folder
 
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, options.params(), inputs={})
-    check_output(stage)
-    info = {"seed": options.seed}
-    if not force and stage.up_to_date():
-        counts = stage.manifest.counts if stage.manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info=info)
-    start = time.perf_counter()
-    with stage.writing() as run:
+
+    def write(run: StageRun) -> None:
         res = generate_argoverse2(
             run.path,
             scenarios=options.scenarios,
@@ -581,5 +575,5 @@ def synth_stage(
                 "splits": {k or "none": len(v) for k, v in sorted(res.scenarios.items())},
             }
         )
-    elapsed = time.perf_counter() - start
-    return StageResult(STAGE, "done", out_dir, counts=dict(run.counts), elapsed_s=elapsed, info=info)
+
+    return stage.run(write, force=force, info={"seed": options.seed})

@@ -12,8 +12,7 @@ arguments: the same seed gives byte-identical files.
 
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -195,23 +194,12 @@ def synth_stage(
     ``counts`` are the manifest's (track and row totals, lanelets); ``info`` holds the ``map`` path, the
     number of ``recordings``, the ``seed`` and the ``lanelets`` (name -> id).
     """
-    from sgpred.workspace import Stage, check_output, refuse_foreign_folder
+    from sgpred.workspace import Stage, StageRun, refuse_foreign_folder
 
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, options.params(), inputs={})
-    check_output(stage)
-    info = {
-        "map": out_dir / "maps" / f"{geo.LOCATION}.osm",
-        "recordings": options.recordings,
-        "seed": options.seed,
-    }
-    if not force and stage.up_to_date():
-        manifest = stage.manifest
-        counts = manifest.counts if manifest is not None else {}
-        lanelets = manifest.info.get("lanelets", {}) if manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info={**info, "lanelets": lanelets})
-    start = time.perf_counter()
-    with stage.writing() as run:
+
+    def write(run: StageRun) -> None:
         res = generate_interaction(
             run.path,
             seed=options.seed,
@@ -231,12 +219,15 @@ def synth_stage(
             }
         )
         run.info["lanelets"] = res.lanelets
-    info["map"] = out_dir / res.map_path.relative_to(run.path)
-    return StageResult(
-        STAGE,
-        "done",
-        out_dir,
-        counts=dict(run.counts),
-        elapsed_s=time.perf_counter() - start,
-        info={**info, "recordings": res.recordings, "lanelets": res.lanelets},
-    )
+        where = out_dir / res.map_path.relative_to(run.path)
+        run.result_info.update(map=where, recordings=res.recordings, lanelets=res.lanelets)
+
+    info = {
+        "map": out_dir / "maps" / f"{geo.LOCATION}.osm",
+        "recordings": options.recordings,
+        "seed": options.seed,
+    }
+    result = stage.run(write, force=force, info=info)
+    if result.skipped and stage.manifest is not None:  # the lanelets as recorded
+        return replace(result, info={**result.info, "lanelets": stage.manifest.info.get("lanelets", {})})
+    return result
