@@ -26,7 +26,6 @@ the file and the line or column.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 from collections import Counter
@@ -56,6 +55,7 @@ from sgpred.datasets.interaction_csv import (
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool
 from sgpred.tracks import TRACK_SCHEMA, AgentType, Split, safe_scene_id, wrap_angle, write_scene
+from sgpred.workspace import files_fingerprint, fingerprint
 
 DATASET = "interaction"
 AUTO = "auto"
@@ -582,7 +582,7 @@ def _sort_order(table: pa.Table, group_keys: Sequence[str] = ()) -> np.ndarray:
     return np.lexsort(keys)
 
 
-def _duplicates(table: pa.Table, path_of: list[str], group_keys: Sequence[str] = ()) -> np.ndarray:
+def _duplicates(table: pa.Table, path_of: Sequence[str], group_keys: Sequence[str] = ()) -> np.ndarray:
     """(N,) bool: rows repeating the (group keys, track, frame) of the row before them (table sorted by it).
 
     Conflicting repeats (other values differ) are a DataError: there is no way to tell which one is right.
@@ -619,37 +619,35 @@ def _duplicates(table: pa.Table, path_of: list[str], group_keys: Sequence[str] =
     return same
 
 
-@dataclass
-class Drops:
-    """Rows dropped so far, by reason, and where the first of each reason was."""
-
-    paths: list[str]
-    counts: Counter[str] = field(default_factory=Counter)
-    first: dict[str, str] = field(default_factory=dict)
-
-    def add(self, reason: str, rows: np.ndarray, table: pa.Table) -> None:
-        self.counts[reason] += len(rows)
-        r = int(rows[0])
-        self.first[reason] = f"{self.paths[table['src'][r].as_py()]} line {table['line'][r].as_py()}"
+def _tally(
+    drops: bounds.DropTally, reason: str, rows: np.ndarray, table: pa.Table, paths: Sequence[str]
+) -> None:
+    """Count ``rows`` of ``table`` as dropped for ``reason``, the first of them as "file line N"."""
+    r = int(rows[0])
+    drops.add(reason, len(rows), f"{paths[table['src'][r].as_py()]} line {table['line'][r].as_py()}")
 
 
-def drop_faulty_rows(table: pa.Table, group_keys: Sequence[str], drops: Drops) -> pa.Table:
+def drop_faulty_rows(
+    table: pa.Table, group_keys: Sequence[str], drops: bounds.DropTally, paths: Sequence[str]
+) -> pa.Table:
     """The rows without a fault (``_row_faults``); the others are counted in ``drops``."""
     fault = _row_faults(table, group_keys)
     if not (fault >= 0).any():
         return table
     reasons = list(DropReason)
     for code in np.unique(fault[fault >= 0]):
-        drops.add(reasons[code], np.flatnonzero(fault == code), table)
+        _tally(drops, reasons[code], np.flatnonzero(fault == code), table, paths)
     return table.filter(pa.array(fault < 0))
 
 
-def drop_duplicate_rows(table: pa.Table, group_keys: Sequence[str], drops: Drops) -> pa.Table:
+def drop_duplicate_rows(
+    table: pa.Table, group_keys: Sequence[str], drops: bounds.DropTally, paths: Sequence[str]
+) -> pa.Table:
     """A sorted table less its exact repeats (counted in ``drops``); conflicting repeats are a DataError."""
-    dup = _duplicates(table, drops.paths, group_keys)
+    dup = _duplicates(table, paths, group_keys)
     if not dup.any():
         return table
-    drops.add(DropReason.DUPLICATE_ROW, np.flatnonzero(dup), table)
+    _tally(drops, DropReason.DUPLICATE_ROW, np.flatnonzero(dup), table, paths)
     return table.filter(pa.array(~dup))
 
 
@@ -752,10 +750,10 @@ def convert_job(job: Job) -> JobResult:
     paths = [str(f.path) for f in job.files]
     table = with_track_codes(reader.read(job.files))
     rows_in = table.num_rows
-    drops = Drops(paths)
-    table = drop_faulty_rows(table, reader.group_keys, drops)
+    drops = bounds.DropTally()
+    table = drop_faulty_rows(table, reader.group_keys, drops, paths)
     table = table.take(_sort_order(table, reader.group_keys))
-    table = drop_duplicate_rows(table, reader.group_keys, drops)
+    table = drop_duplicate_rows(table, reader.group_keys, drops, paths)
     agent_type, unknown = map_agent_types(table)
     cuts, scene_ids = reader.cut(table, job.scene, paths[0])
     new_track = _track_starts(table, cuts)
@@ -822,23 +820,13 @@ def with_out(jobs: Sequence[Job], out: Path) -> list[Job]:
 
 
 def input_fingerprints(plan: Plan) -> dict[str, str]:
-    """Fingerprints of exactly the files a plan reads (recordings, maps, split list), not all of ROOT."""
-
-    def combined(paths: Sequence[Path]) -> str:
-        """By names relative to the files' common folder and contents: a dataset moved or copied whole
-        keeps its fingerprint (see sgpred.workspace.fingerprint)."""
-        files = sorted({Path(os.path.abspath(p)) for p in paths})
-        base = Path(os.path.commonpath(files)) if files else Path()
-        h = hashlib.sha256()
-        for p in files:
-            rel = p.name if p == base else Path(os.path.relpath(p, base)).as_posix()
-            h.update(f"{rel}\0{_fingerprint(p)}\n".encode())
-        return h.hexdigest()[:16]
-
-    inputs = {"recordings": combined(plan.files)}
+    """Fingerprints of exactly the files a plan reads (recordings, maps, split list), not all of ROOT:
+    by names relative to the files' common folder and contents, so a dataset moved or copied whole keeps
+    them (``sgpred.workspace.files_fingerprint``; archive members by their directory entry)."""
+    inputs = {"recordings": files_fingerprint(plan.files, stamp=_fingerprint)}
     map_files = [plan.map_members.get(loc, Path(p)) for loc, p in plan.maps.items() if p]
     if map_files:
-        inputs["maps"] = combined(map_files)
+        inputs["maps"] = files_fingerprint(map_files, stamp=_fingerprint)
     if plan.split_file is not None:
         inputs["split"] = _fingerprint(plan.split_file)
     return inputs
@@ -846,16 +834,13 @@ def input_fingerprints(plan: Plan) -> dict[str, str]:
 
 def _fingerprint(path: Path) -> str:
     """An archive member's from the zip directory (name, size, CRC), a file's from name, size and content."""
-    from sgpred.workspace import fingerprint
-
     member = sources.member_fingerprint(path)
     return fingerprint(path) if member is None else member
 
 
 def result_warnings(result: JobResult) -> Iterator[str]:
     """The warnings of one job: rows dropped (by reason, with the first place) and unknown agent types."""
-    for reason, where in result.first_dropped.items():
-        yield f"dropped {result.dropped[reason]} row(s): {reason} (first at {where})"
+    yield from bounds.DropTally(Counter(result.dropped), result.first_dropped).warnings("row")
     for raw, n in result.unknown_agent_types.items():
         yield f"{n} row(s) of unknown agent_type {raw!r} stored as 'other'"
 

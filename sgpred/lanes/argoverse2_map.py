@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from sgpred.errors import DataError
-from sgpred.lanes.graph import LaneGraph, LaneType
+from sgpred.lanes.graph import LaneGraph, LaneType, cached_lanes
 from sgpred.lanes.lanelet2_map import JOIN_TOL, assemble, clean_polyline
 
 CODE_VERSION = 2  # bump when the arrays built from a map change meaning or content
@@ -87,25 +87,17 @@ def load_argoverse2_map_with_types(
     if not path.is_file():
         raise DataError("Argoverse 2 map not found", path=path)
     data = path.read_bytes()
-    cached = types_file = None
+    entry = None
     if cache_dir is not None:
         digest = hashlib.sha256(data).hexdigest()[:16]
         stem = f"{path.stem.lstrip('.')}-{digest}-{'.'.join(t.lower() for t in types)}-v{CODE_VERSION}"
-        cached, types_file = Path(cache_dir) / f"{stem}.npz", Path(cache_dir) / f"{stem}.lane_types.json"
-        if cached.exists() and types_file.exists():
-            try:
-                return LaneGraph.load(cached), list(json.loads(types_file.read_text()))
-            except (OSError, ValueError, KeyError, TypeError):
-                pass  # a damaged cache entry is rebuilt below
-    graph, kinds = build_lanes(_parse(data, path), types, source=str(path), path=path)
-    if cached is not None and types_file is not None:
-        from sgpred.io import atomic_path, write_json
+        entry = Path(cache_dir) / f"{stem}.npz"
 
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(cached) as tmp:
-            graph.save(tmp)
-        write_json(types_file, kinds)
-    return graph, kinds
+    def build() -> tuple[LaneGraph, list[str]]:
+        return build_lanes(_parse(data, path), types, source=str(path), path=path)
+
+    graph, kinds = cached_lanes(entry, build, sidecar="lane_types")
+    return graph, list(kinds)
 
 
 def _check_types(lane_types: Sequence[str]) -> tuple[str, ...]:

@@ -8,11 +8,16 @@ lanelet2, and relation code never calls into lanelet2 per agent per frame.
 
 from __future__ import annotations
 
+import json
+from collections.abc import Callable
 from dataclasses import dataclass, field, fields
 from enum import IntEnum
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+
+from sgpred.io import atomic_path, write_json
 
 NO_LANE = -1
 DEFAULT_LANE_WIDTH = 3.5  # m, used where a lane graph does not know a lane's width
@@ -146,6 +151,29 @@ class LaneGraph:
             # fields added later (``width``, ``lane_type``) are optional in older files
             kwargs = {f.name: data[f.name] for f in fields(cls) if f.name != "source" and f.name in data}
             return cls(source=str(data["source"]), **kwargs)
+
+
+def cached_lanes(
+    entry: Path | None, build: Callable[[], tuple[LaneGraph, Any]], *, sidecar: str | None = None
+) -> tuple[LaneGraph, Any]:
+    """The lanes cache: (graph, what ``build`` returns beside it) read from ``entry`` (``<stem>.npz``,
+    and ``<stem>.<sidecar>.json`` with a sidecar: lanelet2's load errors, AV2's lane types) when it loads,
+    else built and written there atomically. A damaged entry is rebuilt; ``entry`` None: no cache."""
+    if entry is None:
+        return build()
+    extra_file = entry.with_name(f"{entry.name.removesuffix('.npz')}.{sidecar}.json") if sidecar else None
+    if entry.exists() and (extra_file is None or extra_file.exists()):
+        try:
+            return LaneGraph.load(entry), None if extra_file is None else json.loads(extra_file.read_text())
+        except (OSError, ValueError, KeyError, TypeError):
+            pass  # rebuilt below
+    graph, extra = build()
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(entry) as tmp:
+        graph.save(tmp)
+    if extra_file is not None:
+        write_json(extra_file, extra)
+    return graph, extra
 
 
 def csr(lists: list[list] | list[np.ndarray], dtype=np.int64) -> tuple[np.ndarray, np.ndarray]:

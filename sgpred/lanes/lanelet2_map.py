@@ -19,14 +19,13 @@ under ``cache_dir`` with a key made of the map file's content hash and :data:`CO
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 from pathlib import Path
 
 import numpy as np
 
 from sgpred.errors import DataError
-from sgpred.lanes.graph import ConflictKind, LaneGraph, arc_lengths, csr
+from sgpred.lanes.graph import ConflictKind, LaneGraph, arc_lengths, cached_lanes, csr
 
 CODE_VERSION = 2  # bump when the arrays built from a map change meaning or content
 MAX_SEGMENT = 2.0  # m: centerlines are densified so that no segment is longer (tighter spatial index)
@@ -51,25 +50,12 @@ def load_lanelet2_map_with_errors(
     if not path.is_file():
         raise DataError("lanelet2 map not found", path=path)
     digest = hashlib.sha256(path.read_bytes()).hexdigest()[:16]
-    cached = errors_file = None
-    if cache_dir is not None:
-        stem = f"{path.stem.lstrip('.')}-{digest}-v{CODE_VERSION}"
-        cached = Path(cache_dir) / f"{stem}.npz"
-        errors_file = Path(cache_dir) / f"{stem}.errors.json"
-        if cached.exists() and errors_file.exists():
-            try:
-                return LaneGraph.load(cached), json.loads(errors_file.read_text())
-            except (OSError, ValueError, KeyError):
-                pass  # a damaged cache entry is rebuilt below
-    graph, errors = _build(path)
-    if cached is not None and errors_file is not None:
-        from sgpred.io import atomic_path, write_json
-
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(cached) as tmp:
-            graph.save(tmp)
-        write_json(errors_file, errors)
-    return graph, errors
+    entry = (
+        None
+        if cache_dir is None
+        else Path(cache_dir) / f"{path.stem.lstrip('.')}-{digest}-v{CODE_VERSION}.npz"
+    )
+    return cached_lanes(entry, lambda: _build(path), sidecar="errors")
 
 
 def _build(path: Path) -> tuple[LaneGraph, list[str]]:

@@ -34,7 +34,7 @@ import numpy as np
 import pandas as pd
 
 from sgpred.errors import DataError, OptionError, SgpredError
-from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.graph import LaneGraph, cached_lanes
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
@@ -258,23 +258,10 @@ def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, 
     params = InferParams()
     digest = hashlib.sha256(source_file.read_bytes())
     digest.update(repr((params, INFERRED_CACHE_VERSION)).encode())
-    cached = None
-    if cache_dir is not None:
-        cached = Path(cache_dir) / "inferred" / f"{scene}-{digest.hexdigest()[:16]}.npz"
-        if cached.exists():
-            try:
-                return LaneGraph.load(cached)
-            except (OSError, ValueError, KeyError):
-                pass  # a broken cache entry is rebuilt
-    lanes = infer_lanes(df, params, source=f"inferred:{scene}")
-    if cached is not None:
-        from sgpred.io import atomic_path
-
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(cached) as tmp:
-            with open(tmp, "wb") as fh:
-                lanes.save(fh)
-    return lanes
+    entry = (
+        None if cache_dir is None else Path(cache_dir) / "inferred" / f"{scene}-{digest.hexdigest()[:16]}.npz"
+    )
+    return cached_lanes(entry, lambda: (infer_lanes(df, params, source=f"inferred:{scene}"), None))[0]
 
 
 def map_hint(dataset: str) -> str:
@@ -752,14 +739,14 @@ def map_fingerprints(jobs: list[SceneJob]) -> str:
     file name and content (``sgpred.workspace.fingerprint``), not by folder, so a workspace holding its
     maps keeps it when moved or copied."""
     from sgpred.lanes.argoverse2_map import CODE_VERSION, is_argoverse2_map
-    from sgpred.workspace import fingerprint
+    from sgpred.workspace import entries_digest, fingerprint
 
-    h = hashlib.sha256()
-    for path in sorted({j.map_path for j in jobs if j.map_path}):
-        h.update(f"{Path(path).name}\0{fingerprint(path) if Path(path).exists() else 'missing'}\n".encode())
-        if is_argoverse2_map(path):  # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged)
-            h.update(f"argoverse2-lanes-v{CODE_VERSION}\n".encode())
-    return h.hexdigest()[:16]
+    def stamp(path: str) -> str:
+        own = fingerprint(path) if Path(path).exists() else "missing"
+        # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged): its version on a line after
+        return f"{own}\nargoverse2-lanes-v{CODE_VERSION}" if is_argoverse2_map(path) else own
+
+    return entries_digest((Path(p).name, stamp(p)) for p in sorted({j.map_path for j in jobs if j.map_path}))
 
 
 def totals(results: list[SceneResult]) -> dict[str, Any]:
