@@ -61,7 +61,7 @@ from sgpred.workspace import (
     fingerprint,
     places_fingerprint,
     record_path,
-    refuse_foreign_folder,
+    track_stage_folders,
 )
 
 
@@ -522,12 +522,7 @@ def dedup_folders(ws: Workspace, input: str | Path | None, out: str | Path | Non
     """(input, output) track folders: the given ones or WORKSPACE/tracks and WORKSPACE/tracks-dedup."""
     in_dir = Path(input) if input is not None else ws.tracks
     out_dir = Path(out) if out is not None else ws.tracks_dedup
-    if not in_dir.exists():
-        raise DataError("no track table here; run `sgpred convert ...` first (or give --input)", path=in_dir)
-    if in_dir.resolve() == out_dir.resolve():
-        raise OptionError("out", "must differ from the input folder")
-    refuse_foreign_folder(out_dir)  # the output folder is replaced whole: never a user's folder
-    return in_dir, out_dir
+    return track_stage_folders(in_dir, out_dir, needs=in_dir, flag="--input", what="input")
 
 
 def dedup_folder(

@@ -620,6 +620,19 @@ def refuse_foreign_folder(out_dir: str | Path, *, dataset: str | None = None, fo
         )
 
 
+def track_stage_folders(
+    in_dir: Path, out_dir: Path, *, needs: Path, flag: str, what: str
+) -> tuple[Path, Path]:
+    """The (input, output) folders of a stage that reads a track folder, checked before any work: the
+    input holds ``needs``, the output is another folder and no user's (a stage replaces it whole)."""
+    if not needs.exists():
+        raise DataError(f"no track table here; run `sgpred convert ...` first (or give {flag})", path=in_dir)
+    if in_dir.resolve() == out_dir.resolve():
+        raise OptionError("out", f"must differ from the {what} folder")
+    refuse_foreign_folder(out_dir)
+    return in_dir, out_dir
+
+
 def check_output(stage: Stage) -> None:
     """Before ``stage.up_to_date()`` and ``writing()`` (both lock and write beside the folder): refuse an
     output folder that holds another stage's output or that cannot be written (a file, a parent that is

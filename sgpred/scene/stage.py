@@ -26,7 +26,7 @@ from sgpred.scene.build import (
     totals,
     write_index,
 )
-from sgpred.workspace import Stage, StageRun, Workspace, fingerprint, record_path, refuse_foreign_folder
+from sgpred.workspace import Stage, StageRun, Workspace, fingerprint, record_path, track_stage_folders
 
 STAGE = "build-graphs"
 
@@ -44,12 +44,9 @@ def graph_folders(ws: Workspace, tracks: str | Path | None, out: str | Path | No
     """(input, output) folders: the given ones or the workspace defaults, checked."""
     in_dir = Path(tracks) if tracks is not None else ws.latest_tracks()
     out_dir = Path(out) if out is not None else ws.graphs
-    if not (in_dir / "scenes.parquet").exists():
-        raise DataError("no track table here; run `sgpred convert ...` first (or give --tracks)", path=in_dir)
-    if in_dir.resolve() == out_dir.resolve():
-        raise OptionError("out", "must differ from the tracks folder")
-    refuse_foreign_folder(out_dir)  # the output folder is replaced whole: never a user's folder
-    return in_dir, out_dir
+    return track_stage_folders(
+        in_dir, out_dir, needs=in_dir / "scenes.parquet", flag="--tracks", what="tracks"
+    )
 
 
 def build_all_scenes(
