@@ -30,7 +30,8 @@ from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import OptionError
 from sgpred.results import StageResult
-from sgpred.scene.tensors import EDGE_TYPES, GraphShard
+from sgpred.scene.relation_types import relation_names, shard_types
+from sgpred.scene.tensors import GraphShard
 from sgpred.tracks import AGENT_TYPES
 
 if TYPE_CHECKING:
@@ -102,11 +103,12 @@ def add_graph(graph: nx.MultiDiGraph, shard: GraphShard, g: int, prefix: str) ->
         attrs.update({f"feat_{c}": v for c, v in zip(shard.node_features, features[n], strict=True)})
         graph.add_node(key, **{a: v for a, v in attrs.items() if not _not_finite(v)})
     names = list(shard.edge_features)
-    type_columns = [names.index(t) for t in EDGE_TYPES]
+    types = shard_types(names)
+    type_columns = [names.index(t) for t in types]
     prob, dist = names.index("prob"), names.index("dist")
     for (i, j), row in zip(shard.edge_index[:, es].T.tolist(), shard.edge_attr[es].tolist(), strict=True):
         onehot = [row[c] for c in type_columns]
-        kind = EDGE_TYPES[onehot.index(max(onehot))]
+        kind = types[onehot.index(max(onehot))]
         attrs = {"type": kind, "distance": row[dist], "probability": row[prob]}
         graph.add_edge(keys[i], keys[j], key=kind, **{a: v for a, v in attrs.items() if not _not_finite(v)})
 
@@ -190,6 +192,6 @@ def export_scene(
             tmp.write_text(text, encoding="utf-8")
     kinds = [k for _, _, k in graph.edges(keys=True)]
     counts = {"graphs": len(picked), "nodes": graph.number_of_nodes(), "edges": graph.number_of_edges()}
-    counts.update({f"edges_{t}": kinds.count(t) for t in EDGE_TYPES})
+    counts.update({f"edges_{t}": kinds.count(t) for t in relation_names()})
     info = {"format": fmt, "stdout": to_stdout, **({"text": text} if to_stdout else {})}
     return StageResult("export", "done", target, counts, (), time.perf_counter() - t0, info)

@@ -39,15 +39,21 @@ from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.reader import read_scene_shard
-from sgpred.scene.tensors import EDGE_TYPES, TARGET_ROLES, GraphShard
+from sgpred.scene.relation_types import (
+    BUILTIN_NAMES,
+    colour,
+    is_symmetric,
+    relation_names,
+    shard_types,
+    style,
+)
+from sgpred.scene.tensors import TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES
 
 if TYPE_CHECKING:
     from sgpred.workspace import Workspace
 
-EDGE_COLOURS = {"lon": "#1f77b4", "lat": "#2ca02c", "int": "#d62728"}
-# (line width, opacity scale, zorder) per type: int thin and light under lon / lat (which it outnumbers)
-EDGE_STYLE = {"lon": (1.3, 1.0, 5.2), "lat": (1.3, 1.0, 5.1), "int": (0.7, 0.55, 4.5)}
+# each relation type's colour and line (width, opacity scale, zorder): sgpred.scene.relation_types
 # outline (colour, width) of the prediction targets by TARGET_ROLES name; the ego keeps black
 ROLE_OUTLINE = {"focal": ("#e6007e", 2.2), "scored": ("#ff7f0e", 1.4)}
 UNLABELLED_ALPHA = 0.45  # fill opacity of a node without a label (not a prediction target)
@@ -183,31 +189,32 @@ def parse_frames(spec: str | tuple[int, int]) -> tuple[int, int]:
 
 
 def parse_edge_types(spec: str | Sequence[str] | None) -> tuple[str, ...]:
-    """The relation types to draw: ``"lon,int"`` or ("lon", "int") -> in EDGE_TYPES order; None -> all.
+    """The relation types to draw: ``"lon,int"`` or ("lon", "int") -> in registry order; None -> all.
     An unknown or missing type is an OptionError (key ``edges``)."""
+    types = relation_names()
     if spec is None:
-        return EDGE_TYPES
+        return types
     if isinstance(spec, str):
         names = [t.strip() for t in spec.split(",") if t.strip()]
     elif isinstance(spec, Sequence) and all(isinstance(t, str) for t in spec):
         names = [t.strip() for t in spec]
     else:
         raise OptionError("edges", f"wants relation types such as 'lon,int', got {spec!r}")
-    unknown = [t for t in names if t not in EDGE_TYPES]
+    unknown = [t for t in names if t not in types]
     if unknown:
-        raise OptionError("edges", f"unknown relation type {unknown[0]!r} (types: {', '.join(EDGE_TYPES)})")
+        raise OptionError("edges", f"unknown relation type {unknown[0]!r} (types: {', '.join(types)})")
     if not names:
-        raise OptionError("edges", f"names no relation type (types: {', '.join(EDGE_TYPES)})")
-    return tuple(t for t in EDGE_TYPES if t in names)
+        raise OptionError("edges", f"names no relation type (types: {', '.join(types)})")
+    return tuple(t for t in types if t in names)
 
 
 @dataclass(frozen=True)
 class DrawOptions:
-    """What a drawing shows: the relation types ``edges`` (in EDGE_TYPES order), with ``labels`` each
+    """What a drawing shows: the relation types ``edges`` (in registry order), with ``labels`` each
     edge's distance label (placed where it overlaps nothing, else left out), and with ``around`` a
     square view of ``radius`` m around that track (else every participant); ``dpi`` of a PNG."""
 
-    edges: tuple[str, ...] = EDGE_TYPES
+    edges: tuple[str, ...] = field(default_factory=relation_names)
     labels: bool = True
     around: str | None = None
     radius: float = DEFAULT_RADIUS
@@ -247,10 +254,11 @@ def check_out(out: str | Path, several: bool) -> Path:
 
 
 def _extent(
-    view: SceneView, graphs: list[int], options: DrawOptions = DrawOptions()
+    view: SceneView, graphs: list[int], options: DrawOptions | None = None
 ) -> tuple[float, float, float, float]:
     """The square view (x0, x1, y0, y1) of ``graphs``: every participant with a margin, or with
     ``options.around`` the square of ``options.radius`` m around that track (its mean position)."""
+    options = options or DrawOptions()
     if options.around is not None:
         mid = track_centre(view, graphs, options.around)
         r = options.radius
@@ -286,7 +294,7 @@ def track_centre(view: SceneView, graphs: list[int], track: str) -> np.ndarray:
 
 
 def draw_background(
-    ax, view: SceneView, extent: tuple[float, float, float, float], edge_types: Sequence[str] = EDGE_TYPES
+    ax, view: SceneView, extent: tuple[float, float, float, float], edge_types: Sequence[str] | None = None
 ) -> None:
     """What stays the same across frames: view limits, lanes, axis labels, legend (of ``edge_types``)."""
     from matplotlib.lines import Line2D
@@ -303,7 +311,8 @@ def draw_background(
     ax.set_xlabel("x (m)", fontsize=8)
     ax.set_ylabel("y (m)", fontsize=8)
     legend = [
-        Line2D([0], [0], color=EDGE_COLOURS[t], linewidth=EDGE_STYLE[t][0] + 0.7, label=t) for t in edge_types
+        Line2D([0], [0], color=colour(t), linewidth=style(t)[0] + 0.7, label=t)
+        for t in (relation_names() if edge_types is None else edge_types)
     ]
     legend += _target_legend(view)
     ax.legend(handles=legend, loc="upper right", fontsize=7, framealpha=0.8, title="edge e_ij: i hears j",
@@ -317,9 +326,9 @@ def _target_legend(view: SceneView) -> list:
 
     entries = []
     roles = set(node_role(view, slice(None)))
-    for role, (colour, width) in ROLE_OUTLINE.items():
+    for role, (edge, width) in ROLE_OUTLINE.items():
         if role in roles:
-            entries.append(Patch(facecolor="white", edgecolor=colour, linewidth=width, label=role))
+            entries.append(Patch(facecolor="white", edgecolor=edge, linewidth=width, label=role))
     if not bool(view.shard.y_mask.all()):
         entries.append(Patch(facecolor=(0.6, 0.6, 0.6, UNLABELLED_ALPHA), edgecolor="#555555",
                              linestyle=(0, (2, 1.5)), linewidth=0.6, label="no label"))  # fmt: skip
@@ -331,11 +340,12 @@ def draw_graph(
     view: SceneView,
     g: int,
     extent: tuple[float, float, float, float],
-    options: DrawOptions = DrawOptions(),
+    options: DrawOptions | None = None,
 ) -> list:
     """Draw graph g's participants and edges (over :func:`draw_background`, after the figure's layout
     is final: labels are placed in display pixels); returns the artists added, so that an animation
     can remove them before the next frame."""
+    options = options or DrawOptions()
     x0, x1, _, _ = extent
     shard = view.shard
     pos = shard.pos[shard.node_slice(g)].numpy().astype(np.float64)
@@ -496,35 +506,46 @@ def node_caption(track_id: str, ego: bool, role: str) -> str:
 
 @dataclass(frozen=True)
 class EdgeTable:
-    """Graph g's edges as drawn: (i, j) pairs, type index (into EDGE_TYPES), probability and distance.
+    """Graph g's edges as drawn: (i, j) pairs, type index (into ``types``, the shard's relation types),
+    probability and distance.
 
     A pair related both ways by one type is one row (i < j), ``both`` set, with e_ji's distance and
     probability in ``dist_back`` / ``prob_back`` (NaN where there is no e_ji)."""
 
     index: np.ndarray  # (2, E) local node indices, i hears j
-    kind: np.ndarray  # (E,) index into EDGE_TYPES
+    kind: np.ndarray  # (E,) index into types
     prob: np.ndarray
     dist: np.ndarray
     both: np.ndarray  # (E,) bool: e_ji of the same type exists too (and is this row)
     prob_back: np.ndarray
     dist_back: np.ndarray
+    types: tuple[str, ...] = BUILTIN_NAMES  # the relation types ``kind`` indexes
 
     @classmethod
-    def of(cls, shard: GraphShard, g: int, types: Sequence[str] = EDGE_TYPES) -> EdgeTable:
-        """Graph g's edges of the relation ``types``, reciprocal pairs merged."""
+    def of(cls, shard: GraphShard, g: int, types: Sequence[str] | None = None) -> EdgeTable:
+        """Graph g's edges of the relation ``types`` (default all), reciprocal pairs merged."""
         es = shard.edge_slice(g)
         index = shard.edge_index[:, es].numpy()
         attr = shard.edge_attr[es].numpy().astype(np.float64)
         names = list(shard.edge_features)
-        onehot = attr[:, [names.index(t) for t in EDGE_TYPES]] if len(attr) else np.zeros((0, 3))
+        columns = shard_types(names)
+        onehot = attr[:, [names.index(t) for t in columns]] if len(attr) else np.zeros((0, len(columns)))
         kind = np.argmax(onehot, axis=1)
         prob = attr[:, names.index("prob")] if "prob" in names else np.ones(len(attr))
         dist = attr[:, names.index("dist")] if "dist" in names else np.full(len(attr), np.nan)
-        keep = np.isin(kind, [EDGE_TYPES.index(t) for t in types])
-        return cls.merged(index[:, keep], kind[keep], prob[keep], dist[keep])
+        wanted = columns if types is None else types
+        keep = np.isin(kind, [columns.index(t) for t in wanted if t in columns])
+        return cls.merged(index[:, keep], kind[keep], prob[keep], dist[keep], columns)
 
     @classmethod
-    def merged(cls, index: np.ndarray, kind: np.ndarray, prob: np.ndarray, dist: np.ndarray) -> EdgeTable:
+    def merged(
+        cls,
+        index: np.ndarray,
+        kind: np.ndarray,
+        prob: np.ndarray,
+        dist: np.ndarray,
+        types: tuple[str, ...] = BUILTIN_NAMES,
+    ) -> EdgeTable:
         """The table of these directed edges with each reciprocal pair of one type as one row."""
         triples = [(int(a), int(b), int(k)) for a, b, k in zip(*index, kind, strict=True)]
         row = {t: n for n, t in enumerate(triples)}
@@ -542,16 +563,30 @@ class EdgeTable:
             both[first],
             np.where(both, prob[pick] if len(prob) else nan, nan)[first],
             np.where(both, dist[pick] if len(dist) else nan, nan)[first],
+            tuple(types),
         )
 
     def __len__(self) -> int:
         return len(self.prob)
 
-    def type_counts(self, types: Sequence[str] = EDGE_TYPES) -> dict[str, int]:
-        """Directed edges per type of ``types`` (a reciprocal pair counts twice; empty when none)."""
+    def type_counts(self, types: Sequence[str] | None = None) -> dict[str, int]:
+        """Directed edges per type of ``types`` (default all; a reciprocal pair counts twice; empty when
+        none)."""
         if not len(self):
             return {}
-        return {t: int(((self.kind == EDGE_TYPES.index(t)) * (1 + self.both)).sum()) for t in types}
+        code = {t: k for k, t in enumerate(self.types)}
+        return {
+            t: int(((self.kind == code.get(t, -1)) * (1 + self.both)).sum())
+            for t in (relation_names() if types is None else types)
+        }
+
+    def symmetric(self) -> np.ndarray:
+        """(E,) bool: the edge's type is symmetric (int: drawn straight, labelled last)."""
+        flags = np.array([is_symmetric(t) for t in self.types], dtype=bool)
+        return flags[self.kind] if len(self.kind) else np.zeros(0, dtype=bool)
+
+    def type_name(self, k: int) -> str:
+        return self.types[int(self.kind[k])]
 
     @property
     def directed(self) -> int:
@@ -566,7 +601,7 @@ class EdgeTable:
         norm = np.linalg.norm(gap, axis=1, keepdims=True)
         unit = np.divide(gap, norm, out=np.zeros_like(gap), where=norm > 0)
         cut = np.minimum(2.0, 0.3 * norm)  # cheaper than shrinkA/B
-        rad = np.where(self.kind == EDGE_TYPES.index("int"), 0.0, 0.08)
+        rad = np.where(self.symmetric(), 0.0, 0.08)
         seen: dict[tuple[int, int], int] = {}
         for k, (a, b) in enumerate(self.index.T):
             pair = (min(int(a), int(b)), max(int(a), int(b)))
@@ -576,37 +611,36 @@ class EdgeTable:
         return pos[i] + unit * cut, pos[j] - unit * cut, rad
 
     def order(self) -> np.ndarray:
-        """The rows in order of label priority: lon and lat before int, then the most probable and
-        the shortest first."""
-        is_int = self.kind == EDGE_TYPES.index("int")
-        return np.lexsort((np.abs(self.dist), -self.prob, is_int))
+        """The rows in order of label priority: lon and lat before int (the symmetric types), then the
+        most probable and the shortest first."""
+        return np.lexsort((np.abs(self.dist), -self.prob, self.symmetric()))
 
 
 def _arrow_style(edges: EdgeTable, k: int) -> str:
     """A reciprocal int pair has no heads (int is symmetric), another reciprocal pair heads at both ends."""
     if not edges.both[k]:
         return "-|>"
-    return "-" if EDGE_TYPES[int(edges.kind[k])] == "int" else "<|-|>"
+    return "-" if is_symmetric(edges.type_name(k)) else "<|-|>"
 
 
 def _draw_edges(ax, edges: EdgeTable, pos: np.ndarray) -> list:
     """Each edge e_ij as an arrow from i to j coloured by type, more opaque the more probable (int
-    thinner and lighter, under lon and lat: EDGE_STYLE)."""
+    thinner and lighter, under lon and lat: each type's style in sgpred.scene.relation_types)."""
     from matplotlib.patches import FancyArrowPatch
 
     artists: list = []
     start, end, rad = edges.arcs(pos)
     for k in range(len(edges)):
-        kind = EDGE_TYPES[int(edges.kind[k])]
-        width, opacity, zorder = EDGE_STYLE[kind]
+        kind = edges.type_name(k)
+        width, opacity, zorder = style(kind)
         prob = float(np.nanmax([edges.prob[k], edges.prob_back[k]]))
         arrow = FancyArrowPatch(
             (float(start[k, 0]), float(start[k, 1])),
             (float(end[k, 0]), float(end[k, 1])),
             connectionstyle=f"arc3,rad={rad[k]}",
             arrowstyle=_arrow_style(edges, k),
-            mutation_scale=9 if kind != "int" else 6,
-            color=EDGE_COLOURS[kind],
+            mutation_scale=6 if is_symmetric(kind) else 9,
+            color=colour(kind),
             linewidth=width,
             alpha=opacity * (0.35 + 0.65 * float(np.clip(prob, 0, 1))),
             shrinkA=0,
@@ -634,12 +668,12 @@ def _draw_edge_labels(ax, edges: EdgeTable, pos: np.ndarray, font: float, placer
         if not ((along[:, 0] > x0) & (along[:, 0] < x1) & (along[:, 1] > y0) & (along[:, 1] < y1)).any():
             continue  # out of a zoomed view: neither drawn nor counted as left out
         considered += 1
-        kind = EDGE_TYPES[int(edges.kind[k])]
+        kind = edges.type_name(k)
         text = ax.text(
             *along[0],
             edge_label(edges.dist[k], edges.prob[k], edges.dist_back[k], edges.prob_back[k]),
-            color=EDGE_COLOURS[kind],
-            fontsize=font - (1 if kind != "int" else 1.5),
+            color=colour(kind),
+            fontsize=font - (1.5 if is_symmetric(kind) else 1),
             ha="center",
             va="center",
             zorder=7,
@@ -674,7 +708,7 @@ def edge_label(dist: float, prob: float, dist_back: float = np.nan, prob_back: f
 
 def _title(shard: GraphShard, g: int, nodes: int, edges: EdgeTable, types: Sequence[str]) -> str:
     """Scene, frame, node and edge counts (and edges per type drawn) of graph g."""
-    shown = "" if tuple(types) == EDGE_TYPES else " " + "/".join(types)
+    shown = "" if tuple(types) == relation_names() else " " + "/".join(types)
     title = f"{shard.scene}  frame {int(shard.frame[g])}  ·  {nodes} nodes, {edges.directed}{shown} edges"
     counts = edges.type_counts(types)
     if counts and len(types) > 1:
@@ -752,11 +786,12 @@ def render_frame(
     view: SceneView,
     frame: int,
     out: str | Path,
-    options: DrawOptions = DrawOptions(),
+    options: DrawOptions | None = None,
     overlay: Callable[[object], object] | None = None,
 ) -> Path:
     """Write one frame as PNG or SVG (by the file's suffix); ``overlay(ax)`` draws more on top (the
     forecasts of ``--forecast``, sgpred.forecast.render_modes)."""
+    options = options or DrawOptions()
     out = check_out(out, several=False)
     g = view.graph_of_frame(frame)
     import matplotlib.pyplot as plt
@@ -794,11 +829,12 @@ def render_frames(
     out: str | Path,
     fps: float = 10.0,
     progress: ProgressCallback | None = None,
-    options: DrawOptions = DrawOptions(),
+    options: DrawOptions | None = None,
 ) -> tuple[Path, int]:
     """Frames first..last (those with a graph) as an animated GIF (``out`` ends in .gif) or as PNGs in
     the folder ``out``. One fixed view for all frames. Returns (output, frames written); ``progress``
     hears of each frame drawn (task "render"), then of the GIF being written."""
+    options = options or DrawOptions()
     out = Path(out)
     frames = view.shard.frame.numpy()
     graphs = view.graphs_in(first, last)

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from sgpred import api
-from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import TARGET_ROLES
 from sgpred.tracks import AGENT_TYPES
 
 REAL_ID = "0a1e6f0a-1817-4a98-b02e-db8c9327d151"
@@ -41,10 +42,10 @@ def frame_edges(shard, frame: int) -> dict[tuple[str, str], tuple[str, float]]:
     out: dict[tuple[str, str], tuple[str, float]] = {}
     best: dict[tuple[str, str], float] = {}
     for (i, j), a in zip(shard.edge_index[:, es].T.tolist(), shard.edge_attr[es].numpy(), strict=True):
-        key, prob = (tid[i], tid[j]), float(a[EDGE_FEATURES.index("prob")])
+        key, prob = (tid[i], tid[j]), float(a[BUILTIN_FEATURES.index("prob")])
         if prob > best.get(key, -1.0):
             best[key] = prob
-            out[key] = (EDGE_FEATURES[int(np.argmax(a[:3]))], float(a[EDGE_FEATURES.index("dist")]))
+            out[key] = (BUILTIN_FEATURES[int(np.argmax(a[:3]))], float(a[BUILTIN_FEATURES.index("dist")]))
     return out
 
 

@@ -12,7 +12,8 @@ import torch
 from sgpred.errors import DataError, UsageError
 from sgpred.lanes.lanelet2_map import assemble
 from sgpred.render import load_scene_view, parse_frames, render_frame, render_frames
-from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import GraphShard
 from sgpred.tracks import AGENT_TYPES
 
 
@@ -32,7 +33,7 @@ def make_shard(scene: str = "toy_000", n_frames: int = 3) -> GraphShard:
         dataset="toy",
         scene=scene,
         node_features=["car", "speed"],
-        edge_features=list(EDGE_FEATURES),
+        edge_features=list(BUILTIN_FEATURES),
         track_ids=["1", "2", "7"],
         frame=torch.arange(10, 10 + n_frames),
         timestamp_ms=torch.arange(10, 10 + n_frames) * 100,
@@ -395,21 +396,21 @@ def test_dense_frame_int_drawn_under_lon_and_lat():
     its labels are placed only after every lon / lat label."""
     import matplotlib.pyplot as plt
 
-    from sgpred.render import EDGE_COLOURS, EdgeTable, SceneView
-    from sgpred.scene.tensors import EDGE_TYPES
+    from sgpred.render import EdgeTable, SceneView
+    from sgpred.scene.relation_types import BUILTIN_NAMES, colour
 
     view = SceneView(shard=dense_shard())
     fig, _, artists = _draw(view, 0)
     arrows = _arrows(artists)
-    red = [a for a in arrows if a.get_edgecolor()[:3] == _rgb(EDGE_COLOURS["int"])]
-    blue = [a for a in arrows if a.get_edgecolor()[:3] == _rgb(EDGE_COLOURS["lon"])]
+    red = [a for a in arrows if a.get_edgecolor()[:3] == _rgb(colour("int"))]
+    blue = [a for a in arrows if a.get_edgecolor()[:3] == _rgb(colour("lon"))]
     assert len(red) == len(blue) == 14 * 13 // 2  # a row per unordered pair
     assert max(a.get_linewidth() for a in red) < min(a.get_linewidth() for a in blue)
     assert max(a.get_zorder() for a in red) < min(a.get_zorder() for a in blue)
     assert max(a.get_alpha() for a in red) < min(a.get_alpha() for a in blue)
     plt.close(fig)
     table = EdgeTable.of(view.shard, 0)
-    kinds = [EDGE_TYPES[int(k)] for k in table.kind[table.order()]]
+    kinds = [BUILTIN_NAMES[int(k)] for k in table.kind[table.order()]]
     assert kinds == ["lon"] * 91 + ["int"] * 91
 
 

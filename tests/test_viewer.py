@@ -16,7 +16,8 @@ import pytest
 import torch
 
 from sgpred.errors import DataError, OptionError
-from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import GraphShard
 from sgpred.tracks import AGENT_TYPES
 
 BAR_PX = 44  # sgpred.viewer.page.BAR_PX: the page's top bar
@@ -38,7 +39,7 @@ def viewer_shard() -> GraphShard:
         dataset="toy",
         scene="toy_000",
         node_features=["car", "speed"],
-        edge_features=list(EDGE_FEATURES),
+        edge_features=list(BUILTIN_FEATURES),
         track_ids=["1", "2", "7"],
         frame=torch.arange(10, 13),
         timestamp_ms=torch.arange(10, 13) * 100,

@@ -134,6 +134,7 @@ def summary_rows(result: StageResult) -> dict[str, Any]:
     tot: Mapping[str, Any] = result.counts
     g = max(tot["graphs"], 1)
     e = max(tot["edges"], 1)
+    types = [key.removeprefix("edges_") for key in tot if key.startswith("edges_") and key != "edges_found"]
     rows = {
         "output": str(result.output),
         "scenes": tot["scenes"],
@@ -141,7 +142,7 @@ def summary_rows(result: StageResult) -> dict[str, Any]:
         "mean nodes / graph": tot["nodes"] / g,
         "mean edges / graph": tot["edges"] / g,
         "edges per node": tot["edges"] / max(tot["nodes"], 1),
-        "lon / lat / int share": " / ".join(f"{tot[f'edges_{t}'] / e:.0%}" for t in ("lon", "lat", "int")),
+        f"{' / '.join(types)} share": " / ".join(f"{tot[f'edges_{t}'] / e:.0%}" for t in types),
         "labelled nodes": f"{tot['labelled'] / max(tot['nodes'], 1):.1%}",
     }
     if result.info.get("k_nearest") is not None:

@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import UsageError
+from sgpred.scene.relation_types import relation_names
 
 if TYPE_CHECKING:
     from sgpred.evaluation.report import Row
@@ -38,7 +39,6 @@ if TYPE_CHECKING:
 TRAIN_FACTORS = ("relations", "edge_data")  # ablated training options
 GRAPH_FACTORS = ("k_nearest", "max_distance", "node_features", "lat_change_only")  # ablated build params
 REFERENCE_LABEL = "all relations (reference)"
-RELATION_ORDER = ("no lon", "no lat", "no int", "lon only", "lat only", "int only", "no edges")
 
 
 @dataclass(frozen=True)
@@ -157,7 +157,6 @@ def family_model(config: Mapping[str, Any]) -> str:
 
 def relations_label(relations: str | None) -> str:
     """ "no lon", "lat only", "no edges" for a canonical relations value; "" for all types."""
-    from sgpred.scene.tensors import EDGE_TYPES
     from sgpred.training.relations import kept_types
 
     kept = kept_types(relations)
@@ -165,7 +164,13 @@ def relations_label(relations: str | None) -> str:
         return "no edges"
     if len(kept) == 1:
         return f"{kept[0]} only"
-    return ", ".join(f"no {t}" for t in EDGE_TYPES if t not in kept)
+    return ", ".join(f"no {t}" for t in relation_names() if t not in kept)
+
+
+def relation_order() -> tuple[str, ...]:
+    """The relation variants' labels in table order: "no lon", "no lat", ..., "lon only", ..., "no edges"."""
+    names = relation_names()
+    return (*(f"no {t}" for t in names), *(f"{t} only" for t in names), "no edges")
 
 
 def _graph_changed(factors: Mapping[str, Any]) -> bool:
@@ -197,11 +202,12 @@ def variant_label(factors: Mapping[str, Any]) -> str:
 
 
 def _sort_key(v: Variant) -> tuple:
-    """The reference, the relation variants (in RELATION_ORDER), no edge data, then the graph variants
+    """The reference, the relation variants (in ``relation_order``), no edge data, then the graph variants
     (k descending, max distance descending)."""
     f = v.factors
     relations = relations_label(f["relations"])
-    relation = RELATION_ORDER.index(relations) if relations in RELATION_ORDER else -1
+    order = relation_order()
+    relation = order.index(relations) if relations in order else -1
     k = f["k_nearest"] if f["k_nearest"] is not None else math.inf
     graph = (-k, -float(f["max_distance"]), v.label)
     return (not v.reference, _graph_changed(f), not f["edge_data"], relation, graph, -len(v.runs))

@@ -33,13 +33,25 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, OptionError, SgpredError
+from sgpred.errors import DataError, OptionError, SgpredError, UsageError
 from sgpred.lanes.graph import LaneGraph
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.matching import LaneMatches
-from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
+from sgpred.scene.relation_types import (
+    LANE_INDEX,
+    RelationType,
+    SceneRows,
+    edge_count_keys,
+    edge_features,
+    found_edges,
+    plugin_types,
+    relation_names,
+    relation_types,
+    shard_types,
+)
+from sgpred.scene.relations import Edges, RelationIndex, RelationParams, find_relations
 from sgpred.scene.targets import frame_period_ms, parse_horizons, speed_label
-from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES, GraphShard
+from sgpred.scene.tensors import TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, scene_file
 
 MATCH_TYPES: frozenset[str] = VEHICLE_TYPES | {"bicycle"}
@@ -204,6 +216,8 @@ class BuildParams:
         rel = self.relation_params  # code defaults too, so that changing them rebuilds
         d["fork_tolerance"], d["slack"] = rel.fork_tolerance, rel.slack
         d["match_types"] = sorted(MATCH_TYPES)
+        if plugin_types():  # the relation types, when a plug-in adds one (so that adding it rebuilds)
+            d["relations"] = list(relation_names())
         return d
 
 
@@ -220,6 +234,7 @@ class SceneJob:
     shard: str  # output file
     lanes_cache: str | None
     params: BuildParams
+    relations: tuple[str, ...] = ()  # the relation types the parent process knows (a worker must too)
 
 
 @dataclass
@@ -464,13 +479,16 @@ def match_scene_rows(
     return m, lane_count
 
 
-def scene_relations(
-    rel_index: RelationIndex, m: LaneMatches, layout: FrameLayout, n: int
-) -> tuple[np.ndarray, ...]:
-    """(src, dst, etype, prob, dist, side) of every frame's relations, many frames per call (chunks of
-    about CHUNK_ROWS rows that end at frame boundaries), sorted by frame."""
+SceneEdges = dict[str, np.ndarray]
+"""A scene's relations as columns of equal length: ``src``, ``dst`` (rows), ``etype`` (code into the
+relation types), ``prob``, ``dist``, ``side`` and the plug-in types' attributes; sorted by (src, dst, etype)."""
+
+
+def scene_relations(rel_index: RelationIndex, m: LaneMatches, layout: FrameLayout, n: int) -> SceneEdges:
+    """The lane index's relations (lon, lat, int) of every frame, many frames per call (chunks of about
+    CHUNK_ROWS rows that end at frame boundaries), sorted by frame."""
     num_frames, node_ptr = len(layout.frames), layout.node_ptr
-    src_l, dst_l, typ_l, prob_l, dist_l, side_l = [], [], [], [], [], []
+    found: list[Edges] = []
     order = np.argsort(m.agent, kind="stable")
     m_agent, m_lane, m_s, m_off, m_prob = (a[order] for a in (m.agent, m.lane, m.s, m.offset, m.prob))
     bounds = list(range(0, num_frames, max(1, int(num_frames * CHUNK_ROWS / max(n, 1)))))
@@ -481,62 +499,95 @@ def scene_relations(
         if a1 <= a0:
             continue
         chunk = LaneMatches(m_agent[a0:a1], m_lane[a0:a1], m_s[a0:a1], m_off[a0:a1], m_prob[a0:a1])
-        e = find_relations(rel_index, chunk, group=layout.fidx)
-        src_l.append(e.src)
-        dst_l.append(e.dst)
-        typ_l.append(e.etype)
-        prob_l.append(e.prob)
-        dist_l.append(e.dist)
-        side_l.append(e.side)
-    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
-    return (
-        cat(src_l, np.int64),
-        cat(dst_l, np.int64),
-        cat(typ_l, np.int64),
-        cat(prob_l, np.float64),
-        cat(dist_l, np.float64),
-        cat(side_l, np.int8),
-    )
+        found.append(find_relations(rel_index, chunk, group=layout.fidx))
+
+    def cat(key: str, dtype: type) -> np.ndarray:
+        return np.concatenate([getattr(e, key) for e in found]).astype(dtype) if found else np.zeros(0, dtype)
+
+    return {
+        "src": cat("src", np.int64),
+        "dst": cat("dst", np.int64),
+        "etype": cat("etype", np.int64),
+        "prob": cat("prob", np.float64),
+        "dist": cat("dist", np.float64),
+        "side": cat("side", np.int8),
+    }
+
+
+def with_plugin_relations(edges: SceneEdges, rows: SceneRows, types: Sequence[RelationType]) -> SceneEdges:
+    """``edges`` and the edges of every type of ``types`` with its own finder, merged into (src, dst,
+    etype) order; each type's attributes are a column (0 on the other edges). Without such types
+    ``edges`` as it is."""
+    extra = [(code, t) for code, t in enumerate(types) if t.finder != LANE_INDEX]
+    if not extra:
+        return edges
+    names = [a for _, t in extra for a in t.attributes]
+    parts = [{**edges, **{a: np.zeros(len(edges["src"])) for a in names}}]
+    for code, relation in extra:
+        found = found_edges(relation, rows)
+        m = len(found["src"])
+        part = {"etype": np.full(m, code, np.int64), **{a: np.zeros(m) for a in names}}
+        parts.append(part | found)
+    merged = {key: np.concatenate([p[key] for p in parts]).astype(edges_dtype(key)) for key in parts[0]}
+    order = np.lexsort((merged["etype"], merged["dst"], merged["src"]))
+    return {key: column[order] for key, column in merged.items()}
+
+
+def edges_dtype(key: str) -> type:
+    """The dtype of a SceneEdges column."""
+    return {"src": np.int64, "dst": np.int64, "etype": np.int64, "side": np.int8}.get(key, np.float64)
 
 
 def edge_arrays(
-    src: np.ndarray,
-    dst: np.ndarray,
-    etype: np.ndarray,
-    eprob: np.ndarray,
-    edist: np.ndarray,
-    layout: FrameLayout,
+    edges: SceneEdges, layout: FrameLayout, features: Sequence[str]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(edge_ptr, edge_index, edge_attr) of a shard: the per-frame CSR pointer, the (2, M) endpoints as
-    indices within their frame, and the (M, EDGE_FEATURES) attributes (type one-hot, prob, dist)."""
+    indices within their frame, and the (M, ``features``) attributes (type one-hot, prob, dist, the
+    plug-in types' attributes)."""
+    src, dst, etype = edges["src"], edges["dst"], edges["etype"]
     efr = layout.fidx[src]
     edge_ptr = np.searchsorted(efr, np.arange(len(layout.frames) + 1)).astype(np.int64)
     local = np.stack([src - layout.node_ptr[efr], dst - layout.node_ptr[efr]])
-    attr = np.zeros((len(src), len(EDGE_FEATURES)), dtype=np.float32)
-    for t, name in enumerate(("lon", "lat", "int")):
-        attr[:, EDGE_FEATURES.index(name)] = etype == t
-    attr[:, EDGE_FEATURES.index("prob")] = eprob
-    attr[:, EDGE_FEATURES.index("dist")] = edist
+    attr = np.zeros((len(src), len(features)), dtype=np.float32)
+    types = shard_types(features)
+    for t, name in enumerate(types):
+        attr[:, features.index(name)] = etype == t
+    for name in features[len(types) :]:
+        attr[:, features.index(name)] = edges[name]
     return edge_ptr, local, attr
 
 
 def scene_edges(
-    rel_index: RelationIndex, m: LaneMatches, layout: FrameLayout, params: BuildParams, counts: dict
+    rel_index: RelationIndex,
+    m: LaneMatches,
+    layout: FrameLayout,
+    params: BuildParams,
+    counts: dict,
+    rows: SceneRows,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(edge_ptr, edge_index, edge_attr) of a scene's relations, thinned to the k nearest per node and
-    type when ``params.k_nearest`` is set (:mod:`sgpred.scene.density`; ``edges_found`` counts them
-    before). Adds ``edges`` and ``edges_<type>`` to ``counts``."""
-    src, dst, etype, eprob, edist, side = scene_relations(rel_index, m, layout, len(layout.fidx))
+    """(edge_ptr, edge_index, edge_attr) of a scene's relations (every registered type), thinned to the
+    k nearest per node and type when ``params.k_nearest`` is set (:mod:`sgpred.scene.density`;
+    ``edges_found`` counts them before). Adds ``edges`` and ``edges_<type>`` to ``counts``."""
+    types = relation_types()
+    edges = with_plugin_relations(scene_relations(rel_index, m, layout, len(layout.fidx)), rows, types)
     if params.k_nearest is not None:
         from sgpred.scene.density import nearest_mask
 
-        counts["edges_found"] = len(src)
-        keep = nearest_mask(src, dst, etype, side, edist, eprob, params.k_nearest)
-        src, dst, etype, eprob, edist = (a[keep] for a in (src, dst, etype, eprob, edist))
-    counts["edges"] = len(src)
-    for t, name in enumerate(("lon", "lat", "int")):
-        counts[f"edges_{name}"] = int((etype == t).sum())
-    return edge_arrays(src, dst, etype, eprob, edist, layout)
+        counts["edges_found"] = len(edges["src"])
+        keep = nearest_mask(
+            edges["src"],
+            edges["dst"],
+            edges["etype"],
+            edges["side"],
+            edges["dist"],
+            edges["prob"],
+            params.k_nearest,
+        )
+        edges = {key: column[keep] for key, column in edges.items()}
+    counts["edges"] = len(edges["src"])
+    for t, relation in enumerate(types):
+        counts[f"edges_{relation.name}"] = int((edges["etype"] == t).sum())
+    return edge_arrays(edges, layout, edge_features(types))
 
 
 def build_scene_graphs(
@@ -560,7 +611,9 @@ def build_scene_graphs(
     heading = df["heading"].to_numpy(np.float64)
     m, lane_count = match_scene_rows(xy, heading, df["agent_type"].to_numpy(), lanes, match_index, counts)
 
-    edge_ptr, local, attr = scene_edges(rel_index, m, layout, params, counts)
+    rows = SceneRows(layout.fidx, xy, heading, df["speed"].to_numpy(np.float64),
+                     df["agent_type"].to_numpy(), m, lanes, params.max_distance)  # fmt: skip
+    edge_ptr, local, attr = scene_edges(rel_index, m, layout, params, counts, rows)
 
     y, mask = labels(df, params.label_frames(dataset, lambda: frame_period_ms(df)))
     counts["labelled"] = int(mask.sum())
@@ -579,7 +632,7 @@ def build_scene_graphs(
         dataset=dataset,
         scene=scene,
         node_features=names,
-        edge_features=list(EDGE_FEATURES),
+        edge_features=list(edge_features()),
         track_ids=track_ids,
         frame=_tensor(layout.frames.astype(np.int64)),
         timestamp_ms=_tensor(ts[layout.node_start] if n else np.zeros(0, np.int64)),
@@ -670,6 +723,7 @@ def build_scene(job: SceneJob) -> SceneResult:
     exception from a worker process would lose its file and key)."""
     result = SceneResult()
     try:
+        check_relation_types(job.relations)
         df = read_scene(job.tracks, job.dataset, job.scene, columns=COLUMNS)
         notes: list[str] = []
         counts: dict[str, Any] = {"maps_missing": 0}
@@ -693,11 +747,26 @@ def build_scene(job: SceneJob) -> SceneResult:
     return result
 
 
+def check_relation_types(expected: Sequence[str]) -> None:
+    """A worker process must know the relation types its parent does (a plug-in registered by code, not
+    through SGPRED_DATASETS, is missing in a process pool's workers): else one UsageError."""
+    if expected and tuple(expected) != relation_names():
+        missing = ", ".join(t for t in expected if t not in relation_names()) or "their order"
+        raise UsageError(
+            f"this worker lacks relation type(s) {missing}; name the module that registers them in "
+            "SGPRED_DATASETS (or run with -j 1)"
+        )
+
+
 # ------------------------------------------------------------------------------------- whole folders
 
-SUM_KEYS = ("rows", "graphs", "edges", "edges_lon", "edges_lat", "edges_int", "vehicles", "matched",
-            "unmatched", "nan_heading", "outside_map", "single_participant_frames", "maps_missing",
-            "labelled")  # fmt: skip
+COUNT_KEYS = ("vehicles", "matched", "unmatched", "nan_heading", "outside_map", "single_participant_frames",
+              "maps_missing", "labelled")  # fmt: skip
+
+
+def sum_keys() -> tuple[str, ...]:
+    """The counts a build sums over its scenes: rows, graphs, edges, edges per relation type, COUNT_KEYS."""
+    return ("rows", "graphs", "edges", *edge_count_keys(), *COUNT_KEYS)
 
 
 def resolve_label_horizon(params: BuildParams, tracks: Path) -> BuildParams:
@@ -742,6 +811,7 @@ def scene_jobs(
                 shard=str(Path(shards_dir) / f"{r.scene}.pt"),
                 lanes_cache=None if lanes_cache is None else str(lanes_cache),
                 params=params,
+                relations=relation_names(),
             )
         )
     return jobs
@@ -765,7 +835,7 @@ def map_fingerprints(jobs: list[SceneJob]) -> str:
 def totals(results: list[SceneResult]) -> dict[str, Any]:
     """Summed counts, plus vehicles / matched per location."""
     out: dict[str, Any] = {"scenes": len(results)}
-    for k in SUM_KEYS:
+    for k in sum_keys():
         out[k] = int(sum(r.counts.get(k, 0) for r in results))
     if any("edges_found" in r.counts for r in results):  # --k-nearest: the relations before thinning
         out["edges_found"] = int(sum(r.counts.get("edges_found", 0) for r in results))
@@ -805,7 +875,7 @@ def manifest_info(params: BuildParams, results: Sequence[SceneResult] = ()) -> d
         "format_version": FORMAT_VERSION,
         "node_features": node_feature_names(params.node_features),
         "node_feature_groups": list(params.node_features),
-        "edge_features": list(EDGE_FEATURES),
+        "edge_features": list(edge_features()),
         "edge_direction": "edge_index column (i, j): i hears j (follower -> leader); "
         "torch_geometric needs flow='target_to_source'",
         "params": params.to_dict(),

@@ -32,13 +32,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import SchemaError
+from sgpred.scene.relation_types import shard_types
 
 if TYPE_CHECKING:  # torch is imported where tensors are made or read: build-graphs' parent needs none
     import torch
 
 FORMAT_VERSION = 1
-EDGE_TYPES: tuple[str, ...] = ("lon", "lat", "int")
-EDGE_FEATURES: tuple[str, ...] = ("lon", "lat", "int", "prob", "dist")
+# the edge features (relation type columns, prob, dist, ...) come from sgpred.scene.relation_types
 TARGET_ROLES: tuple[str, ...] = ("none", "scored", "focal")  # target_role codes
 # left out of a shard while None: target roles, and the label columns of --horizons / --lateral
 LABEL_FIELDS: tuple[str, ...] = ("targets", "y_targets", "y_targets_mask", "future", "future_mask")
@@ -151,7 +151,7 @@ class GraphShard:
         ``y`` and ``y_mask``; per node ``track`` (index into ``track_ids``), ``track_id`` (the ids
         themselves, a list of str), ``agent_type`` (AGENT_TYPES code), ``is_ego``, ``pos`` (m),
         ``speed`` (m/s), ``heading`` (rad), ``target_role``; per edge ``edge_type`` (int64 index of
-        EDGE_TYPES: 0 lon, 1 lat, 2 int); per graph ``dataset``, ``scene`` (str) and ``frame`` (int).
+        the shard's relation types, ``relation_types.shard_types``: 0 lon, 1 lat, 2 int); per graph ``dataset``, ``scene`` (str) and ``frame`` (int).
 
         The per-node tensors are what ``torch_geometric.utils.to_networkx(data, node_attrs=[...])``
         reads, so the graph goes to networkx with its speeds and headings; ``sgpred.export`` makes
@@ -168,7 +168,7 @@ class GraphShard:
         )
 
     def edge_types(self, edges: slice | None = None) -> torch.Tensor:
-        """(M,) int64 relation type of each edge (of ``edges``), an index of EDGE_TYPES: the type
+        """(M,) int64 relation type of each edge (of ``edges``), an index of the shard's types: the type
         column of ``edge_attr`` that is set (one per edge; build-graphs writes one edge per relation)."""
         return edge_type_codes(self.edge_attr if edges is None else self.edge_attr[edges], self.edge_features)
 
@@ -224,8 +224,8 @@ def graph_data(
 
 def edge_type_codes(edge_attr: torch.Tensor, edge_features: list[str]) -> torch.Tensor:
     """(M,) int64 relation type of each row of ``edge_attr`` (columns ``edge_features``), an index of
-    EDGE_TYPES: the type column that is set (build-graphs writes one edge per relation)."""
-    return edge_attr[:, [edge_features.index(t) for t in EDGE_TYPES]].argmax(dim=1)
+    its relation types (``shard_types``): the type column that is set (one edge per relation)."""
+    return edge_attr[:, [edge_features.index(t) for t in shard_types(edge_features)]].argmax(dim=1)
 
 
 REBUILD = "rebuild with `sgpred build-graphs --force`"

@@ -1,9 +1,9 @@
 """The relation ablation: train and predict on graphs that keep only some relation types.
 
 ``--relations lon,int`` (``TrainConfig.relations``) names the edge types a run sees, any non-empty subset
-of ``EDGE_TYPES`` in any order, or ``none`` for graphs without edges. The value is kept in one canonical
+of the registered relation types (sgpred.scene.relation_types) in any order, or ``none`` for graphs without edges. The value is kept in one canonical
 form: None for all types (the default, so that runs made before the option keep their config and
-identity), ``"none"``, or the kept types comma-separated in ``EDGE_TYPES`` order (``"lon,int"``).
+identity), ``"none"``, or the kept types comma-separated in registry order (``"lon,int"``).
 
 Edges of the other types are removed, not zeroed: ``keep_relations`` drops their ``edge_index`` columns
 and ``edge_attr`` rows and recounts ``edge_ptr``, after the split's flat graphs are loaded (or mapped
@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import OptionError
-from sgpred.scene.tensors import EDGE_FEATURES, EDGE_TYPES
+from sgpred.scene.relation_types import edge_features, relation_names
 
 if TYPE_CHECKING:
     from sgpred.training.flat_graphs import FlatGraphs
@@ -47,27 +47,28 @@ def parse_relations(value: Any, *, path: str | Path | None = None) -> str | None
         )
     if names == [NO_EDGES]:
         return NO_EDGES
-    known = ", ".join(EDGE_TYPES)
+    types = relation_names()
+    known = ", ".join(types)
     if not names or names == [""]:
         raise OptionError(KEY, f"is empty; give edge types of {known}, or {NO_EDGES} for no edges", path=path)
     if any(not name for name in names):
         raise OptionError(KEY, f"names an empty type in {shown!r}", path=path)
     if NO_EDGES in names:
         raise OptionError(KEY, f"{NO_EDGES} (no edges) cannot be combined with types: {shown}", path=path)
-    unknown = [name for name in names if name not in EDGE_TYPES]
+    unknown = [name for name in names if name not in types]
     if unknown:
         raise OptionError(KEY, f"unknown edge type {unknown[0]!r}; known: {known} (or {NO_EDGES})", path=path)
     if len(set(names)) != len(names):
         raise OptionError(KEY, f"repeats a type: {shown}", path=path)
-    if len(names) == len(EDGE_TYPES):
+    if len(names) == len(types):
         return None
-    return ",".join(t for t in EDGE_TYPES if t in names)
+    return ",".join(t for t in types if t in names)
 
 
 def kept_types(relations: str | None) -> tuple[str, ...]:
     """The edge types a canonical relations value keeps (all for None, none for ``"none"``)."""
     if relations is None:
-        return EDGE_TYPES
+        return relation_names()
     if relations == NO_EDGES:
         return ()
     return tuple(relations.split(","))
@@ -92,9 +93,10 @@ def keep_relations(flat: FlatGraphs, relations: str | Sequence[str] | None) -> F
     import torch
 
     kept = kept_types(parse_relations(relations))
-    if len(kept) == len(EDGE_TYPES):
+    if len(kept) == len(relation_names()):
         return flat
-    columns = torch.tensor([EDGE_FEATURES.index(t) for t in kept], dtype=torch.int64)
+    features = edge_features()
+    columns = torch.tensor([features.index(t) for t in kept], dtype=torch.int64)
     total = flat.edge_attr.shape[0]
     keep = torch.zeros(total, dtype=torch.bool)
     if len(columns):

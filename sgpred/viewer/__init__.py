@@ -31,8 +31,6 @@ from sgpred.errors import DataError, OptionError
 from sgpred.io import atomic_path, check_writable
 from sgpred.render import (
     CLASS_COLOURS,
-    EDGE_COLOURS,
-    EDGE_STYLE,
     ROLE_OUTLINE,
     UNLABELLED_ALPHA,
     EdgeTable,
@@ -47,7 +45,7 @@ from sgpred.render import (
     short_id,
 )
 from sgpred.results import ProgressCallback, StageResult, tracked
-from sgpred.scene.tensors import EDGE_TYPES
+from sgpred.scene.relation_types import relation_types
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -97,7 +95,7 @@ def _frame_data(view: SceneView, g: int, preds: dict[tuple[int, str], float]) ->
         "edges": {
             "i": edges.index[0].tolist(),
             "j": edges.index[1].tolist(),
-            "type": [EDGE_TYPES[int(k)] for k in edges.kind],
+            "type": [edges.type_name(k) for k in range(len(edges))],
             "dist": _rounded(edges.dist),
             "prob": _rounded(edges.prob, 3),
             "both": edges.both.astype(int).tolist(),
@@ -153,9 +151,11 @@ def scene_data(
         },
         "node_features": list(shard.node_features),
         "style": {
-            "edge_types": list(EDGE_TYPES),
-            "edge_colours": EDGE_COLOURS,
-            "edge_style": {t: {"width": w, "opacity": o, "z": z} for t, (w, o, z) in EDGE_STYLE.items()},
+            "edge_types": [t.name for t in relation_types()],
+            "edge_colours": {t.name: t.colour for t in relation_types()},
+            "edge_style": {
+                t.name: {"width": t.width, "opacity": t.opacity, "z": t.zorder} for t in relation_types()
+            },
             "class_colours": CLASS_COLOURS,
             "role_outline": {r: {"colour": c, "width": w} for r, (c, w) in ROLE_OUTLINE.items()},
             "unlabelled_alpha": UNLABELLED_ALPHA,

@@ -10,7 +10,8 @@ import pandas as pd
 import pytest
 import torch
 
-from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION, GraphShard
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import FORMAT_VERSION, GraphShard
 from sgpred.tracks import AGENT_TYPES
 from sgpred.workspace import Stage
 
@@ -60,7 +61,7 @@ def _make_graphs(
                 dataset=dataset,
                 scene=scene,
                 node_features=feats,
-                edge_features=list(EDGE_FEATURES),
+                edge_features=list(BUILTIN_FEATURES),
                 track_ids=["1", "2", "P3"],
                 frame=torch.arange(1, frames + 1, dtype=torch.int64),
                 timestamp_ms=torch.arange(1, frames + 1, dtype=torch.int64) * 100,
@@ -96,7 +97,11 @@ def _make_graphs(
                 )
         pd.DataFrame(rows).to_parquet(run.path / "index.parquet")
         run.info.update(
-            {"format_version": format_version, "node_features": feats, "edge_features": list(EDGE_FEATURES)}
+            {
+                "format_version": format_version,
+                "node_features": feats,
+                "edge_features": list(BUILTIN_FEATURES),
+            }
         )
         run.counts["graphs"] = len(rows)
     return root

@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from sgpred.scene.build import BuildParams
-from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import FORMAT_VERSION
 from sgpred.synth.graphs import NODE_FEATURES, make_shard, with_int_edges, write_graphs_folder
 from sgpred.training.config import build_config
 from sgpred.training.loop import train
@@ -24,7 +25,7 @@ def _graphs(root: Path, **params) -> Path:
     shards = [with_int_edges(make_shard(f"scene{k:02d}", 30, seed=50 + k, lat_edges=0.8)) for k in range(11)]
     build = BuildParams(**params).to_dict()
     info = {"format_version": FORMAT_VERSION, "node_features": list(NODE_FEATURES)}
-    info |= {"edge_features": list(EDGE_FEATURES), "params": build}
+    info |= {"edge_features": list(BUILTIN_FEATURES), "params": build}
     write_graphs_folder(root, shards, splits=SPLITS, info=info)
     manifest = json.loads((root / "manifest.json").read_text())
     manifest["params"], manifest["fingerprint"] = build, f"{manifest['fingerprint']}-{len(params)}"

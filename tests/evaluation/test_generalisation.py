@@ -142,13 +142,14 @@ def test_the_report_names_the_data_that_trained_and_tested_each_row(ws: Path):
 
 
 def test_another_layout_is_refused_in_one_line(ws: Path, sgpred_cli):
-    from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION
+    from sgpred.scene.relation_types import BUILTIN_FEATURES
+    from sgpred.scene.tensors import FORMAT_VERSION
     from sgpred.synth.graphs import NODE_FEATURES
 
     info = {
         "format_version": FORMAT_VERSION,
         "node_features": [*NODE_FEATURES[:-1], "speed_kmh"],
-        "edge_features": list(EDGE_FEATURES),
+        "edge_features": list(BUILTIN_FEATURES),
     }
     other = _graphs(ws / "D" / "graphs", "DR_D", 2, info=info)
     code, _, err = sgpred_cli("-w", ws / "A", "eval", "single", "--graphs", other, "--no-cache")

@@ -14,7 +14,8 @@ import torch
 
 from sgpred.scene.build import BuildParams, build_scene_graphs, labels, prepare_rows
 from sgpred.scene.reader import load_graphs
-from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import GraphShard
 from sgpred.tracks import AGENT_TYPES, to_table, write_scene, write_scenes_table
 
 REPO = Path(__file__).resolve().parents[2]
@@ -91,7 +92,7 @@ def test_scene_graphs_on_a_two_lane_road_and_shard_round_trip(tmp_path, two_lane
     g0 = shard.graph(0)
     tid = [shard.track_ids[t] for t in g0.track.tolist()]
     edges = {
-        (tid[i], tid[j], EDGE_FEATURES[int(np.argmax(a[:3]))]): float(a[EDGE_FEATURES.index("dist")])
+        (tid[i], tid[j], BUILTIN_FEATURES[int(np.argmax(a[:3]))]): float(a[BUILTIN_FEATURES.index("dist")])
         for (i, j), a in zip(g0.edge_index.T.tolist(), g0.edge_attr.numpy(), strict=True)
     }
     assert edges[("follower", "leader", "lon")] == pytest.approx(20.0, abs=0.01)
@@ -224,7 +225,7 @@ def test_cli_end_to_end_on_the_synthetic_scenario(synth_ws):
     assert (index["edges"].sum()) == shard.edge_attr.shape[0]
     assert torch.isfinite(shard.edge_attr).all() and torch.isfinite(shard.x).all()
     lon = shard.edge_attr[:, 0] == 1
-    assert lon.sum() > 0 and (shard.edge_attr[lon, EDGE_FEATURES.index("dist")] > 0).all()
+    assert lon.sum() > 0 and (shard.edge_attr[lon, BUILTIN_FEATURES.index("dist")] > 0).all()
     # IDM leaders: on the main road, the nearest vehicle ahead in the same lane within 45 m is heard
     # through a lon edge whose distance is the gap along the road
     found = checked = 0
@@ -248,7 +249,7 @@ def test_cli_end_to_end_on_the_synthetic_scenario(synth_ws):
             hit = (ei[0] == i) & (ei[1] == j) & (attr[:, 0] == 1)
             if hit.any():
                 found += 1
-                assert attr[hit, EDGE_FEATURES.index("dist")][0] == pytest.approx(
+                assert attr[hit, BUILTIN_FEATURES.index("dist")][0] == pytest.approx(
                     pos[j, 0] - pos[i, 0], abs=1.5
                 )
     assert checked > 50 and found == checked

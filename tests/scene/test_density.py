@@ -11,8 +11,8 @@ from sgpred.errors import OptionError
 from sgpred.lanes.graph import ConflictKind
 from sgpred.scene.build import BuildParams, build_scene_graphs
 from sgpred.scene.density import nearest_mask
+from sgpred.scene.relation_types import BUILTIN_FEATURES
 from sgpred.scene.relations import INT, LAT, LON, RelationIndex, RelationParams, find_relations
-from sgpred.scene.tensors import EDGE_FEATURES
 
 CROSSING = int(ConflictKind.CROSSING)
 
@@ -108,7 +108,7 @@ def graph_edges(shard, g: int = 0) -> dict[tuple[str, str, str], float]:
     data = shard.graph(g)
     tid = [shard.track_ids[t] for t in data.track.tolist()]
     return {
-        (tid[i], tid[j], EDGE_FEATURES[int(np.argmax(a[:3]))]): float(a[EDGE_FEATURES.index("dist")])
+        (tid[i], tid[j], BUILTIN_FEATURES[int(np.argmax(a[:3]))]): float(a[BUILTIN_FEATURES.index("dist")])
         for (i, j), a in zip(data.edge_index.T.tolist(), data.edge_attr.numpy(), strict=True)
     }
 

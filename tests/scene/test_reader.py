@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from sgpred.scene.reader import open_graphs
-from sgpred.scene.tensors import EDGE_FEATURES, EDGE_TYPES
+from sgpred.scene.relation_types import BUILTIN_FEATURES, BUILTIN_NAMES
 from sgpred.synth.graphs import make_shard, with_int_edges, write_graphs_folder
 
 
@@ -36,7 +36,7 @@ def test_a_graph_carries_speed_heading_ids_and_an_integer_edge_type(folder):
     assert torch.equal(data.speed, shard.speed[ns]) and torch.equal(data.heading, shard.heading[ns])
     assert data.scene == "scene1" and data.dataset == "synth" and data.frame == int(shard.frame[g])
     assert data.track_id == [shard.track_ids[t] for t in shard.track[ns].tolist()]
-    onehot = shard.edge_attr[es][:, [EDGE_FEATURES.index(t) for t in EDGE_TYPES]]
+    onehot = shard.edge_attr[es][:, [BUILTIN_FEATURES.index(t) for t in BUILTIN_NAMES]]
     assert data.edge_type.dtype == torch.int64 and torch.equal(data.edge_type, onehot.argmax(1))
     assert onehot[torch.arange(len(onehot)), data.edge_type].eq(1).all()  # the set column, per edge
     # the model's tensors are the shard's, unchanged

@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from sgpred.errors import OptionError
-from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION, GraphShard
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import FORMAT_VERSION, GraphShard
 from sgpred.tracks import AGENT_TYPES
 from sgpred.training.config import TrainConfig, identity
 from sgpred.workspace import Stage
@@ -31,7 +32,7 @@ def make_graphs(root: Path, n_scenes: int = 8, frames: int = 6) -> Path:
             mask = torch.ones(n, len(TARGETS), dtype=torch.bool)
             mask[n - 1, [1, 4, 5]] = False
             shard = GraphShard(
-                dataset="interaction", scene=f"s{s}", node_features=["speed"], edge_features=list(EDGE_FEATURES),
+                dataset="interaction", scene=f"s{s}", node_features=["speed"], edge_features=list(BUILTIN_FEATURES),
                 track_ids=["1", "2", "3"], frame=torch.arange(frames), timestamp_ms=torch.arange(frames) * 100,
                 node_ptr=torch.arange(0, n + 1, 3), edge_ptr=torch.arange(frames + 1),
                 x=torch.rand(n, 1, generator=torch.Generator().manual_seed(s)),
@@ -47,7 +48,7 @@ def make_graphs(root: Path, n_scenes: int = 8, frames: int = 6) -> Path:
                       "graph": f, "nodes": 3, "edges": 1, "labelled": 3, "split": None} for f in range(frames)]  # fmt: skip
         pd.DataFrame(rows).to_parquet(run.path / "index.parquet", index=False)
         run.info.update(
-            format_version=FORMAT_VERSION, node_features=["speed"], edge_features=list(EDGE_FEATURES),
+            format_version=FORMAT_VERSION, node_features=["speed"], edge_features=list(BUILTIN_FEATURES),
             targets={"horizons": [1.0, 2.0], "lateral": True, "names": TARGETS, "frame_period_ms": 100.0},
         )  # fmt: skip
     return root

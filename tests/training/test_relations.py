@@ -12,7 +12,7 @@ import torch
 
 from sgpred.errors import OptionError
 from sgpred.scene.reader import open_graphs
-from sgpred.scene.tensors import EDGE_FEATURES, EDGE_TYPES
+from sgpred.scene.relation_types import BUILTIN_FEATURES, BUILTIN_NAMES
 from sgpred.synth.graphs import make_shard, with_int_edges, write_graphs_folder
 from sgpred.training.config import build_config, identity
 from sgpred.training.data import load_flat, make_samples
@@ -21,7 +21,7 @@ from sgpred.training.loop import train
 from sgpred.training.predict import predict_run
 from sgpred.training.relations import keep_relations, parse_relations
 
-TYPE_COLUMNS = [EDGE_FEATURES.index(t) for t in EDGE_TYPES]
+TYPE_COLUMNS = [BUILTIN_FEATURES.index(t) for t in BUILTIN_NAMES]
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +120,7 @@ def test_edges_of_dropped_types_are_removed(graphs, tmp_path, monkeypatch, relat
     kept = load_flat(folder, scenes, relations=relations)
     wanted = torch.zeros(len(full.edge_attr), dtype=torch.bool)
     for t in () if relations == "none" else relations.split(","):
-        wanted |= _types(full) == EDGE_TYPES.index(t)
+        wanted |= _types(full) == BUILTIN_NAMES.index(t)
     assert kept.edge_attr.shape[0] == int(wanted.sum()) < full.edge_attr.shape[0]
     assert torch.equal(kept.edge_ptr[1:] - kept.edge_ptr[:-1], _per_graph(full, wanted))
     assert torch.equal(kept.edge_index, full.edge_index[:, wanted])
@@ -147,14 +147,14 @@ def test_a_model_sees_the_difference(graphs):
     flat = load_flat(folder, sorted(folder.index["scene"].unique()), store=False)
     dropped = keep_relations(flat, "lon,int")
     torch.manual_seed(0)
-    config = model_config("single", flat.x.shape[1], len(EDGE_FEATURES), hidden=16, edge_hidden=8)
+    config = model_config("single", flat.x.shape[1], len(BUILTIN_FEATURES), hidden=16, edge_hidden=8)
     model = build_model(config).eval()
     samples = make_samples(flat)
     rows = torch.arange(len(samples))
     with torch.no_grad():
         a = model(samples.batch(rows))
         b = model(make_samples(dropped).batch(rows))
-    lat = _types(flat) == EDGE_TYPES.index("lat")
+    lat = _types(flat) == BUILTIN_NAMES.index("lat")
     graph_start = torch.repeat_interleave(flat.node_ptr[:-1], flat.edge_ptr[1:] - flat.edge_ptr[:-1])
     losers = torch.zeros(len(flat.x), dtype=torch.bool)
     losers[(flat.edge_index[0] + graph_start)[lat]] = True
