@@ -1,5 +1,7 @@
 """A third party's dataset: a throw-away adapter in a temporary package, registered through
-``SGPRED_DATASETS`` with no file of sgpred touched, runs convert (CLI) -> build-graphs -> train -> eval.
+``SGPRED_DATASETS`` with no file of sgpred touched, runs convert (CLI) -> build-graphs -> train -> eval;
+and a throw-away relation type beside it (``near``: every participant within 20 m, its own edge
+attribute ``dx``) that build-graphs finds, stores, counts and draws, and train / eval use.
 
 Its recordings are 25 Hz, so the label horizon (1 s) is 25 frames there, not 10 (0.4 s)."""
 
@@ -17,6 +19,7 @@ import numpy as np
 import pytest
 
 import sgpred.datasets as registry
+import sgpred.scene.relation_types as relation_registry
 from sgpred import api
 from sgpred.datasets import DatasetSpec, dataset_names, display_name, register
 from sgpred.errors import OptionError, UsageError
@@ -121,6 +124,33 @@ def write_toy_recordings(root: Path) -> None:
         (root / f"{name}.csv").write_text("\n".join(lines) + "\n")
 
 
+NEAR_MODULE = '''
+"""A relation type of its own: j within NEAR_M of i in the same frame (Euclidean), with i's x-offset."""
+
+from sgpred.scene.relation_types import RelationType, TypeEdges, register
+
+NEAR_M = 20.0
+
+
+def find_near(rows):
+    import numpy as np
+
+    src, dst = [], []
+    for frame in np.unique(rows.frame):
+        at = np.flatnonzero(rows.frame == frame)
+        i, j = np.meshgrid(at, at, indexing="ij")
+        close = (i != j) & (np.linalg.norm(rows.xy[i] - rows.xy[j], axis=2) <= NEAR_M)
+        src.append(i[close])
+        dst.append(j[close])
+    src, dst = np.concatenate(src), np.concatenate(dst)
+    gap = rows.xy[dst] - rows.xy[src]
+    return TypeEdges(src, dst, np.linalg.norm(gap, axis=1), attributes={"dx": gap[:, 0]})
+
+
+register(RelationType("near", "#9467bd", f"{__name__}:find_near", attributes=("dx",)))
+'''
+
+
 @pytest.fixture
 def toy_package(tmp_path, monkeypatch):
     """The package ``toyds`` in tmp_path, on sys.path and in SGPRED_DATASETS; the registry as it was after."""
@@ -133,6 +163,17 @@ def toy_package(tmp_path, monkeypatch):
     monkeypatch.setattr(registry, "_loaded_plugins", set())
     yield package.parent
     sys.modules.pop("toyds", None)
+
+
+@pytest.fixture
+def toy_relation(toy_package, monkeypatch):
+    """``toy_package`` plus the module ``toyrel`` (the relation type ``near``), both in SGPRED_DATASETS;
+    the relation registry as it was after."""
+    (toy_package / "toyrel.py").write_text(textwrap.dedent(NEAR_MODULE))
+    monkeypatch.setenv(registry.PLUGINS_ENV, "toyds,toyrel")
+    monkeypatch.setattr(relation_registry, "RELATION_TYPES", dict(relation_registry.RELATION_TYPES))
+    yield toy_package
+    sys.modules.pop("toyrel", None)
 
 
 def run_cli(plugins: Path, *args: str) -> subprocess.CompletedProcess[str]:
@@ -234,3 +275,49 @@ def test_an_unimportable_plugin_is_one_warning_line_in_the_cli(monkeypatch, tmp_
     assert listed.stderr.count("cannot import dataset module 'no_such_sgpred_plugin'") == 1
     stage = run_cli(tmp_path, "-w", str(tmp_path / "ws"), "convert", "interaction", str(tmp_path))
     assert stage.returncode == 2 and "error: SGPRED_DATASETS: cannot import" in stage.stderr
+
+
+def test_a_third_party_relation_type_is_built_counted_drawn_trained_and_ablated(toy_relation, tmp_path):
+    raw, ws = tmp_path / "raw", tmp_path / "ws"
+    write_toy_recordings(raw)
+    assert api.convert("toy", raw, workspace=ws).status == "done"
+
+    built = run_cli(toy_relation, "-w", str(ws), "build-graphs", "--allow-missing-maps")  # a fresh process
+    assert built.returncode == 0, built.stderr
+    assert "lon / lat / int / near share" in built.stdout
+    manifest = json.loads((ws / "graphs" / "manifest.json").read_text())
+    features = ["lon", "lat", "int", "near", "prob", "dist", "dx"]
+    assert manifest["info"]["edge_features"] == features and manifest["params"]["relations"][-1] == "near"
+    assert manifest["counts"]["edges_near"] > 0 and manifest["counts"]["edges_lon"] > 0
+    index, shards = load_graphs(ws / "graphs", ["train_a"])
+    shard = shards["train_a"]
+    attr, (i, j) = shard.edge_attr.numpy(), shard.edge_index.numpy()
+    near = attr[:, features.index("near")] == 1
+    assert near.any() and (attr[near, :3] == 0).all()  # one type per edge
+    g = 0  # the first frame's near edges: every other vehicle within 20 m
+    edges = slice(int(shard.edge_ptr[g]), int(shard.edge_ptr[g + 1]))
+    pos = shard.pos.numpy()[int(shard.node_ptr[g]) : int(shard.node_ptr[g + 1])]
+    mine = near[edges]
+    gap = pos[j[edges][mine]] - pos[i[edges][mine]]
+    assert np.allclose(attr[edges][mine, features.index("dist")], np.linalg.norm(gap, axis=1), atol=1e-4)
+    assert np.allclose(attr[edges][mine, features.index("dx")], gap[:, 0], atol=1e-4)
+    within = np.linalg.norm(pos[:, None] - pos[None], axis=2) <= 20.0
+    assert mine.sum() == within.sum() - len(pos) and (attr[~near, features.index("dx")] == 0).all()
+
+    png = tmp_path / "near.png"
+    assert api.render("train_a", 0, workspace=ws, edges="near", out=png).status == "done"
+    assert png.stat().st_size > 0
+
+    runs = []
+    for relations in (None, "near"):  # every type, and the ablation keeping only the new one
+        run = api.train(
+            workspace=ws, model="single", epochs=1, hidden=8, edge_hidden=8, phi_hidden=8, threads=1,
+            relations=relations,
+        )  # fmt: skip
+        assert run.status == "done" and math.isfinite(run.counts["best_val_l1"])
+        runs.append(run.output)
+    assert json.loads((runs[0] / "config.json").read_text())["model_config"]["edge_dim"] == len(features)
+    out = tmp_path / "ablation.md"
+    api.evaluate(runs, workspace=ws, report="ablation", out=out, device="cpu")
+    table = out.read_text()
+    assert "all relations (reference)" in table and "near only" in table

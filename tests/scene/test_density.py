@@ -143,3 +143,11 @@ def test_k_nearest_is_checked_and_in_the_manifest_only_when_set():
         with pytest.raises(OptionError, match=message) as err:
             BuildParams(k_nearest=bad)
         assert err.value.key == "k_nearest"
+
+
+def test_a_plugin_type_is_a_group_of_its_own():
+    """Types after lon / lat / int (plug-ins, sgpred.scene.relation_types) keep their own k nearest."""
+    src, dst = np.zeros(4, np.int64), np.array([1, 2, 1, 2])
+    etype, side = np.array([0, 0, 3, 3]), np.zeros(4, np.int8)
+    keep = nearest_mask(src, dst, etype, side, np.array([5.0, 3.0, 1.0, 9.0]), np.ones(4), 1)
+    assert keep.tolist() == [False, True, True, False]
