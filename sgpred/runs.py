@@ -17,6 +17,7 @@ from typing import Any
 
 from sgpred.errors import DataError
 from sgpred.io import read_json
+from sgpred.models import find_model
 from sgpred.results import flatten
 
 FINISHED, UNFINISHED, DIVERGED, FITTED = "finished", "unfinished", "diverged", "fitted"
@@ -84,8 +85,9 @@ def run_row(run_dir: Path) -> RunRow:
         status = FINISHED if summary.get("finished") else UNFINISHED
     epochs = summary.get("epochs_run", len(history))
     model = str(train.get("model", "?"))
-    if model == "recurrent" and train.get("seq") is not None:
-        model = f"recurrent{train['seq']}"
+    spec = find_model(model)
+    if spec is not None and spec.sequence and train.get("seq") is not None:
+        model = spec.default_run_name(train["seq"])  # recurrent5
     return RunRow(
         run_dir.name,
         "model",

@@ -1,9 +1,10 @@
 """The values of the CLI's choice options, as enums: ``--help`` then shows them (``[single|recurrent]``),
 shell completion offers them and click refuses any other value in one line (exit 2).
 
-They repeat the library's tuples (``sgpred.models.MODEL_KINDS``, ``sgpred.training.config.DEVICES``, ...)
-because importing those modules would slow ``sgpred --help``; tests/cli/test_choices.py checks that each
-enum still equals its library tuple. A command passes ``choice_value(option)`` (the plain string) on.
+They repeat the library's tuples (``sgpred.training.config.DEVICES``, ...) because importing those
+modules would slow ``sgpred --help``; tests/cli/test_options.py checks that each enum still equals its
+library tuple. The models are the exception: ``ModelKind`` is made from the registry ``sgpred.models``
+(a light module), so a registered model is a ``--model`` value without a change here. A command passes ``choice_value(option)`` (the plain string) on.
 """
 
 from __future__ import annotations
@@ -11,11 +12,10 @@ from __future__ import annotations
 from enum import Enum, StrEnum
 from typing import Any
 
+from sgpred.models import model_names
 
-class ModelKind(StrEnum):
-    single = "single"
-    recurrent = "recurrent"
-    forecast = "forecast"
+# the registered models (sgpred.models.MODELS, plug-ins included): that module is light (no torch)
+ModelKind = StrEnum("ModelKind", {name: name for name in model_names()})  # type: ignore[misc]
 
 
 class ConvKind(StrEnum):

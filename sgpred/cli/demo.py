@@ -118,8 +118,8 @@ def demo_command(
     """Run the demo's stage commands in-process, showing each, then eval over all runs."""
     from sgpred.cli import invoke
     from sgpred.cli._common import console, state
-    from sgpred.evaluation.baselines import is_forecast_run
     from sgpred.io import check_writable
+    from sgpred.training.run_folder import is_forecast_run
     from sgpred.workspace import Workspace
 
     st = state(ctx)

@@ -36,6 +36,7 @@ from sgpred.training.predict import (
     load_run_split,
     node_columns,
 )
+from sgpred.training.run_folder import is_forecast_run
 from sgpred.workspace import record_path
 
 if TYPE_CHECKING:
@@ -89,16 +90,6 @@ def write_baseline(
     body["constant"] = {k: float(v) for k, v in sorted(constant.items())}
     write_json(folder / "config.json", body)
     write_json(folder / "split.json", {k: list(v) for k, v in split.items()})
-
-
-def is_forecast_run(run_dir: str | Path) -> bool:
-    """A run of the trajectory forecaster (``train --model forecast``): scored by ``eval --report
-    forecast`` (sgpred.forecast), not by the acceleration reports."""
-    path = Path(run_dir) / "config.json"
-    try:
-        return read_json(path).get("model_config", {}).get("model") == "forecast"
-    except (OSError, json.JSONDecodeError, AttributeError):
-        return False
 
 
 def is_baseline(run_dir: str | Path) -> bool:

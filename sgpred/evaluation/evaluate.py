@@ -46,7 +46,6 @@ from sgpred.evaluation.baselines import (
     baseline_selection,
     constants,
     is_baseline,
-    is_forecast_run,
     predict_baseline,
     selection_of_run,
 )
@@ -64,6 +63,7 @@ from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, BY_KEY
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split
+from sgpred.training.run_folder import is_forecast_run
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")

@@ -25,10 +25,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import DataError, OptionError, UsageError
-from sgpred.evaluation.baselines import is_baseline, is_forecast_run
+from sgpred.evaluation.baselines import is_baseline
 from sgpred.evaluation.evaluate import unfinished_epochs
 from sgpred.results import StageResult
 from sgpred.training.predict import load_run_config, load_run_split
+from sgpred.training.run_folder import is_forecast_run
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -58,6 +58,7 @@ from sgpred.evaluation.uncertainty import (
     grouped_scene_sums,
     l1_interval,
 )
+from sgpred.models import model_specs
 from sgpred.training.baseline_kinds import BY_KEY
 
 REFERENCES = ("auto", "zero", "mean-train", "mean")
@@ -130,11 +131,14 @@ def _order_key(r: RunResult) -> tuple:
     if r.kind == "baseline":
         return (2, r.set_label, ["mean", "mean-train", "zero"].index(r.baseline))
     name = r.model
-    if name.startswith("Single Step"):
-        return (0, 0, name != "Single Step", name, r.run)
-    if name.startswith("Recurrent"):
-        digits = "".join(ch for ch in name[len("Recurrent") :].split(" ")[0] if ch.isdigit())
-        return (0, 1, int(digits or 0), name, r.run)
+    for rank, spec in enumerate(s for s in model_specs() if not s.forecast):  # registry order
+        stem = spec.display_name.split("{")[0]
+        if not name.startswith(stem):
+            continue
+        if spec.sequence:  # RecurrentT by T
+            digits = "".join(ch for ch in name[len(stem) :].split(" ")[0] if ch.isdigit())
+            return (0, rank, int(digits or 0), name, r.run)
+        return (0, rank, name != spec.display(), name, r.run)
     return (1, 0, name, r.run)
 
 

@@ -19,6 +19,7 @@ import pandas as pd
 
 from sgpred.evaluation.locations import locations_of
 from sgpred.evaluation.metrics import ALL, EGO, GROUP_BY, LOCATION_PREFIX, OTHERS, SCENE_PREFIX, TYPE_PREFIX
+from sgpred.models import find_model
 
 PEEK_NOTE = (
     "Mean uses the test labels' mean (as the paper does): it peeks at the answers and is never the reference."
@@ -56,12 +57,8 @@ def display_model_name(config: Mapping) -> str:
     Options beyond the paper's (another layer, more message-passing steps) are appended in brackets.
     """
     model = str(config.get("model", "?"))
-    if model == "single":
-        name = "Single Step"
-    elif model == "recurrent":
-        name = f"Recurrent{config.get('seq', '?')}"
-    else:
-        name = model
+    spec = find_model(model)
+    name = model if spec is None else spec.display(config.get("seq", "?"))
     extra = []
     if config.get("no_edge_data") or config.get("edge_data") is False:
         extra.append("no edge data")
@@ -72,7 +69,7 @@ def display_model_name(config: Mapping) -> str:
     if steps not in (None, 1):
         extra.append(f"{steps} steps")
     stride = config.get("stride")
-    if model == "recurrent" and stride not in (None, 1):
+    if spec is not None and spec.sequence and stride not in (None, 1):
         extra.append(f"stride {stride}")
     return f"{name} ({', '.join(extra)})" if extra else name
 

@@ -17,7 +17,9 @@ import torch
 
 from sgpred.errors import DataError
 from sgpred.forecast.model_data import forecast_samples
+from sgpred.models import is_forecast_model
 from sgpred.scene.reader import GraphsFolder, open_graphs
+from sgpred.training.run_folder import config_model
 
 DEFAULT_BATCH = 1024  # cases per forward pass
 
@@ -86,8 +88,8 @@ def load_forecaster(
     if not config_path.exists():
         raise DataError("not a run folder (no config.json)", path=run_dir)
     config = json.loads(config_path.read_text())
-    model_kind = config.get("model_config", {}).get("model")
-    if model_kind != "forecast":
+    model_kind = config_model(config)
+    if not is_forecast_model(model_kind):
         raise DataError(
             f"not a forecast run (model {model_kind}); train one with --model forecast", path=run_dir
         )

@@ -20,8 +20,8 @@ import pandas as pd
 from sgpred.errors import DataError, UsageError
 from sgpred.forecast.cases import CasesFolder, CaseShard
 from sgpred.forecast.metrics import Forecast, case_metrics
+from sgpred.models import is_forecast_model
 
-FORECAST_MODEL = "forecast"
 SPLITS = ("test", "val", "train", "all")
 
 
@@ -57,11 +57,11 @@ def baseline_entries() -> list[Entry]:
 
 
 def run_model(run_dir: Path) -> str:
-    """The model a run folder trained (config.json train.model)."""
+    """The model a run folder trained (``training.run_folder.config_model`` of its checked config)."""
     from sgpred.training.predict import load_run_config
+    from sgpred.training.run_folder import config_model
 
-    config = load_run_config(run_dir)
-    return str((config.get("train") or {}).get("model", config.get("model", "?")))
+    return config_model(load_run_config(run_dir))
 
 
 def run_entry(run_dir: Path, graphs: Path | None = None) -> Entry:
@@ -95,7 +95,7 @@ def forecast_runs(
             if not (path / "config.json").exists():
                 raise DataError("no such run (no config.json)", path=path)
             model = run_model(path)
-            if model != FORECAST_MODEL:
+            if not is_forecast_model(model):
                 raise UsageError(f"run {path.name} is a {model} run; --report forecast scores forecast runs "
                                  "(`sgpred train --model forecast`) and the forecast baselines", path=path)  # fmt: skip
             out.append(path)
@@ -103,7 +103,7 @@ def forecast_runs(
     found = []
     if runs_dir.is_dir():
         for path in sorted(p for p in runs_dir.iterdir() if (p / "config.json").exists()):
-            if path.name.startswith("baseline-") or run_model(path) != FORECAST_MODEL:
+            if path.name.startswith("baseline-") or not is_forecast_model(run_model(path)):
                 continue
             where = unfinished_epochs(path, load_run_config(path))
             if where is not None and not include_unfinished:

@@ -21,13 +21,18 @@ L1 on the mode with the least ADE plus the cross-entropy of pi to that mode.
 from __future__ import annotations
 
 import math
-from typing import Any
+from dataclasses import replace
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
+from sgpred.models import ForecastModelConfig
 from sgpred.models.layers import GraphEncoder
 from sgpred.models.packed_lstm import packed_lstm
+
+if TYPE_CHECKING:
+    from sgpred.forecast.model_data import ForecastBatch
 
 # node feature columns given in the world frame: they would tell the model where (which way) it is
 WORLD_FRAME_FEATURES = frozenset({"heading_sin", "heading_cos", "vx", "vy"})
@@ -68,17 +73,17 @@ class LaneEncoder(nn.Module):
 
 
 class ForecastModel(nn.Module):
-    """See the module docstring. ``config``: model_config(..., model="forecast") plus ``node_columns``,
-    ``observed`` H, ``horizon`` T, ``modes`` K, ``period_s``."""
+    """See the module docstring. ``config``: the graph encoder's keys plus ``node_columns``,
+    ``observed`` H, ``horizon`` T, ``modes`` K, ``period_s`` (ForecastModelConfig)."""
 
-    def __init__(self, config: dict[str, Any]):
+    def __init__(self, config: ForecastModelConfig):
         super().__init__()
-        self.config = dict(config)
-        hidden, width = config["hidden"], config["phi_hidden"]
-        self.modes, self.horizon = int(config["modes"]), int(config["horizon"])
-        self.observed, self.period_s = int(config["observed"]), float(config["period_s"])
-        self.register_buffer("node_columns", torch.tensor(config["node_columns"], dtype=torch.int64))
-        self.encoder = GraphEncoder({**config, "node_dim": len(config["node_columns"])})
+        self.config = config.to_dict()  # the plain dict checkpoints store
+        hidden, width = config.hidden, config.phi_hidden
+        self.modes, self.horizon = int(config.modes), int(config.horizon)
+        self.observed, self.period_s = int(config.observed), float(config.period_s)
+        self.register_buffer("node_columns", torch.tensor(config.node_columns, dtype=torch.int64))
+        self.encoder = GraphEncoder(replace(config, node_dim=len(config.node_columns)))
         self.lstm = nn.LSTMCell(hidden, hidden)
         self.history = _mlp(5 * self.observed, width, hidden)
         self.lanes = LaneEncoder()
@@ -92,7 +97,7 @@ class ForecastModel(nn.Module):
     def fit_normalization(self, x: torch.Tensor, edge_attr: torch.Tensor) -> None:
         self.encoder.fit_normalization(x.index_select(1, self.node_columns.to(x.device)), edge_attr)
 
-    def forward(self, batch) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, batch: ForecastBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """ForecastBatch of C cases -> (trajectories (C, K, T, 2) m in the target frame, logits (C, K)).
 
         h_graph: the target's LSTM state after the H frames (Recurrent's packed LSTM); the rest as in
@@ -107,12 +112,12 @@ class ForecastModel(nn.Module):
         offsets = self.trajectories(f).view(c, self.modes, self.horizon, 2)
         return self._constant_velocity(cases.history).unsqueeze(1) + offsets, self.logits(f)
 
-    def training_loss(self, batch) -> tuple[torch.Tensor, int]:
+    def training_loss(self, batch: ForecastBatch) -> tuple[torch.Tensor, int]:
         """(forecast_loss of the batch, its cases): the training loop's step calls this."""
         trajectories, logits = self(batch)
         return forecast_loss(trajectories, logits, batch.cases.future, batch.cases.future_mask), len(logits)
 
-    def graph_state(self, batch) -> torch.Tensor:
+    def graph_state(self, batch: ForecastBatch) -> torch.Tensor:
         """The LSTM state of each target after its last observed frame: (C, hidden). The convolution
         runs on every distinct frame's graph, the LSTM over the targets' presences only."""
         graphs = batch.graphs

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import torch
 from torch import nn
 
+from sgpred.models import ModelConfig
 from sgpred.models.edge_outer import edge_outer_mean
 
 
@@ -137,14 +136,14 @@ def make_conv(
 class GraphEncoder(nn.Module):
     """Standardise the inputs, then ``steps`` message-passing layers (ReLU between them, not after)."""
 
-    def __init__(self, config: dict[str, Any]):
+    def __init__(self, config: ModelConfig):
         super().__init__()
-        self.edge_data = bool(config["edge_data"])
-        self.node_norm = Standardize(config["node_dim"])
-        self.edge_norm = Standardize(config["edge_dim"])
-        dims = [config["node_dim"]] + [config["hidden"]] * config["steps"]
+        self.edge_data = config.edge_data
+        self.node_norm = Standardize(config.node_dim)
+        self.edge_norm = Standardize(config.edge_dim)
+        dims = [config.node_dim] + [config.hidden] * config.steps
         self.convs = nn.ModuleList(
-            make_conv(config["conv"], a, b, config["edge_dim"], config["edge_hidden"], config.get("heads", 1))
+            make_conv(config.conv, a, b, config.edge_dim, config.edge_hidden, config.heads)
             for a, b in zip(dims[:-1], dims[1:], strict=True)
         )
 

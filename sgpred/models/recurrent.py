@@ -9,24 +9,28 @@ one that has left before the target frame still shaped its neighbours' states wh
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
+from sgpred.models import ModelConfig
 from sgpred.models.layers import GraphEncoder, make_phi
 from sgpred.models.packed_lstm import packed_lstm
 
+if TYPE_CHECKING:
+    from sgpred.training.data import Batch
+
 
 class Recurrent(nn.Module):
-    def __init__(self, config: dict[str, Any]):
+    def __init__(self, config: ModelConfig):
         super().__init__()
-        self.config = dict(config)
+        self.config = config.to_dict()  # the plain dict checkpoints store
         self.encoder = GraphEncoder(config)
-        self.lstm = nn.LSTMCell(config["hidden"], config["hidden"])
-        self.phi = make_phi(config["hidden"], config["phi_hidden"], config.get("outputs", 1))
+        self.lstm = nn.LSTMCell(config.hidden, config.hidden)
+        self.phi = make_phi(config.hidden, config.phi_hidden, config.outputs)
 
-    def forward(self, batch) -> torch.Tensor:
+    def forward(self, batch: Batch) -> torch.Tensor:
         """-> (nodes of the last step,) predicted acceleration.
 
         nn.LSTMCell's equations and parameters. The convolution and the LSTM's input projection run

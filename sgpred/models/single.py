@@ -9,20 +9,24 @@ N(i) are the nodes j of i's edges (i, j): the follower hears its leader.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import torch
 from torch import nn
 
+from sgpred.models import ModelConfig
 from sgpred.models.layers import GraphEncoder, make_phi
+
+if TYPE_CHECKING:
+    from sgpred.training.data import Batch
 
 
 class SingleStep(nn.Module):
-    def __init__(self, config: dict[str, Any]):
+    def __init__(self, config: ModelConfig):
         super().__init__()
-        self.config = dict(config)
+        self.config = config.to_dict()  # the plain dict checkpoints store
         self.encoder = GraphEncoder(config)
-        self.phi = make_phi(config["hidden"], config["phi_hidden"], config.get("outputs", 1))
+        self.phi = make_phi(config.hidden, config.phi_hidden, config.outputs)
 
     def forward_graph(
         self, x: torch.Tensor, edge_index: torch.Tensor, edge_attr: torch.Tensor
@@ -30,7 +34,7 @@ class SingleStep(nn.Module):
         """(n, F), (2, m), (m, E) -> (n,) predicted acceleration."""
         return self.phi(self.encoder(x, edge_index, edge_attr)).squeeze(-1)
 
-    def forward(self, batch) -> torch.Tensor:
+    def forward(self, batch: Batch) -> torch.Tensor:
         if len(batch.step_ptr) != 2 or batch.take is not None:
             raise ValueError("the single-step model takes batches of one graph per sample")
         return self.forward_graph(batch.x, batch.edge_index, batch.edge_attr)

@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from sgpred.errors import DataError, OptionError
+from sgpred.models import CONV_KINDS, get_model, model_names
 from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
 from sgpred.training.relations import name_suffix, parse_relations
 
@@ -108,8 +109,9 @@ class TrainConfig:
 
         ``origins`` maps the keys that came from a config file to that file, which errors then name."""
         validate(self, origins or {})
-        seq: int | None = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
-        if self.model == "forecast":
+        spec = get_model(self.model)
+        seq: int | None = self.seq if self.seq is not None else DEFAULT_SEQ if spec.sequence else 1
+        if spec.forecast:
             seq = None  # the cases' observed frames (sgpred.forecast.train_cases)
         relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
         horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
@@ -119,7 +121,7 @@ class TrainConfig:
 
     def default_name(self) -> str:
         """``single``, ``single-noedge``, ``recurrent5``; non-default options and --dataset are appended."""
-        name = {"single": "single", "forecast": "forecast"}.get(self.model, f"recurrent{self.seq}")
+        name = get_model(self.model).default_run_name(self.seq)
         if not self.edge_data:
             name += "-noedge"
         if self.relations is not None:  # -noedges, -rel-lon-int (sgpred.training.relations)
@@ -244,21 +246,21 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     never parsed); OptionError names the key and, via ``origins``, the config file it came from.
 
     Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
-    from sgpred.models import CONV_KINDS, MODEL_KINDS
     from sgpred.training.splits import SPLIT_BY, check_fractions
 
     def at(key: str) -> str | Path | None:
         return origins.get(key)
 
-    check_choice("model", cfg.model, MODEL_KINDS, path=at("model"))
+    check_choice("model", cfg.model, model_names(), path=at("model"))
     for key, least in _INTS.items():
         check_int(key, getattr(cfg, key), minimum=least, path=at(key))
     for key, least in _OPTIONAL_INTS.items():
         if getattr(cfg, key) is not None:
             check_int(key, getattr(cfg, key), minimum=least, path=at(key))
-    if cfg.model == "single" and cfg.seq not in (None, 1):
+    spec = get_model(cfg.model)
+    if not (spec.sequence or spec.forecast) and cfg.seq not in (None, 1):
         raise OptionError("seq", "applies to the recurrent model only", path=at("seq"))
-    if cfg.model == "forecast":
+    if spec.forecast:
         check_forecast_options(cfg, at)
     check_float("lr", cfg.lr, positive=True, path=at("lr"))
     check_float("clip", cfg.clip, positive=True, path=at("clip"))

@@ -33,7 +33,7 @@ import torch
 from sgpred import __version__
 from sgpred.errors import DataError, OptionError, TrainingDiverged
 from sgpred.io import check_writable, save_torch, write_json
-from sgpred.models import build_model, model_config
+from sgpred.models import build_model, is_forecast_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
 from sgpred.training import distributed
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
@@ -268,7 +268,7 @@ def prepare(
     dataset, target and split; returns (folder, split, resolved config, what the identity hashes)."""
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
     cases = None
-    if cfg.model == "forecast":
+    if is_forecast_model(cfg.model):
         from sgpred.forecast.train_cases import open_run_cases
 
         cases = open_run_cases(cases_dir or Path(graphs_dir).parent / "cases", folder)
@@ -334,7 +334,7 @@ def label_frames(folder: GraphsFolder, labels: tuple[list[str], str] | None) -> 
 
 
 def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target: str, split: str) -> Samples:
-    if train_cfg["model"] == "forecast":  # the split's cases joined to their graphs
+    if is_forecast_model(train_cfg["model"]):  # the split's cases joined to their graphs
         from sgpred.forecast.train_cases import forecast_split
 
         return forecast_split(folder, scenes, train_cfg, split)  # type: ignore[return-value]
@@ -451,7 +451,7 @@ def train(
     folder, split, resolved, ident = prepare(cfg, Path(graphs_dir), None if cases is None else Path(cases))
     if group is not None and len(resolved.get("labels", {}).get("columns", ())) > 1:
         raise OptionError("horizon", "a multi-output run (several label columns) trains in one process only")
-    if group is not None and cfg.model == "forecast":
+    if group is not None and is_forecast_model(cfg.model):
         raise OptionError("nproc", "the forecast model trains in one process only")
     name = cfg.name or cfg.default_name()
     resolved["train"]["name"] = name
@@ -607,7 +607,7 @@ def _choose_batching(run: Training) -> None:
     # forecast cases: chunks of consecutive cases (those of one frame share its window)
     chunk = (
         FORECAST_CHUNK
-        if cfg.model == "forecast"
+        if is_forecast_model(cfg.model)
         else auto_batch_chunk(train_s.seq_len, cfg.stride, cfg.every)
     )
     run.batch_chunk = cfg.batch_chunk or chunk
@@ -627,7 +627,7 @@ def _run_epochs(run: Training, cb: Callbacks) -> None:
                 "train_samples": len(run.train_s),
                 "val_samples": len(run.val_s),
                 # what train_l1 / val_l1 hold: the forecaster's loss and validation minADE_6 (m)
-                "metrics": ("loss", "minADE_6") if run.cfg.model == "forecast" else ("L1", "L1"),
+                "metrics": ("loss", "minADE_6") if is_forecast_model(run.cfg.model) else ("L1", "L1"),
             }
         )
     run.t_run = time.perf_counter()
@@ -808,7 +808,7 @@ def _finish(run: Training) -> dict[str, Any]:
     )
     if run.group is not None:
         summary["world_size"] = run.group.world
-    if run.cfg.model == "forecast":  # what best_val_l1 holds (the other models: L1, m/s^2)
+    if is_forecast_model(run.cfg.model):  # what best_val_l1 holds (the other models: L1, m/s^2)
         summary["val_metric"] = "minADE_6 (m)"
     if run.writes:
         write_metrics(run.run_dir, state.history, summary)

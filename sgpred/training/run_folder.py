@@ -37,6 +37,7 @@ from typing import Any, Literal
 from sgpred import __version__
 from sgpred.errors import OptionError, UsageError
 from sgpred.io import atomic_path, read_json, write_json
+from sgpred.models import is_forecast_model
 from sgpred.workspace import Manifest, changed_output, log, record_outputs
 
 METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "graphs_per_s")
@@ -337,3 +338,22 @@ def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
         outputs=record_outputs(run_dir),
     )
     write_json(run_dir / "manifest.json", manifest.to_dict())
+
+
+def config_model(config: Mapping[str, Any]) -> str:
+    """The model a run's config.json names: ``train.model``, else ``model_config.model``; "?" for none
+    (a baseline). The one reading of it, for every "which model, is it a forecast run" question."""
+    train = config.get("train") or {}
+    model = train.get("model") or (config.get("model_config") or {}).get("model") or config.get("model")
+    return "?" if model is None else str(model)
+
+
+def is_forecast_run(run_dir: str | Path) -> bool:
+    """A run of a forecast model (``train --model forecast``, the registry's ``forecast`` flag): scored by
+    ``eval --report forecast`` (sgpred.forecast), not by the acceleration reports. False for a folder
+    whose config.json is missing or unreadable."""
+    try:
+        config = read_json(Path(run_dir) / "config.json")
+    except (OSError, ValueError):
+        return False
+    return isinstance(config, dict) and is_forecast_model(config_model(config))

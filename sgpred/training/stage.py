@@ -20,6 +20,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from sgpred.models import is_forecast_model
 from sgpred.results import ProgressCallback, StageResult
 from sgpred.training.config import TrainConfig, build_config
 from sgpred.training.one_run import train_one
@@ -77,7 +78,7 @@ def ensure_cases(ws: Workspace, cfg: TrainConfig, graphs: Path, progress: Progre
     with its defaults when there are none, rebuilt with their own options when the graphs changed,
     skipped when up to date (sgpred.forecast.stage.ensure_cases, as eval does), so that build-graphs ->
     train works as it is."""
-    if cfg.model != "forecast":
+    if not is_forecast_model(cfg.model):
         return
     from sgpred.forecast.stage import ensure_cases as cut_cases
 

@@ -61,12 +61,12 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
     from sgpred.export import FORMATS
     from sgpred.forecast.cases import TARGETS as CASE_TARGETS
     from sgpred.forecast.report import FORMATTERS as FORECAST_FORMATTERS
-    from sgpred.models import CONV_KINDS, MODEL_KINDS
+    from sgpred.models import CONV_KINDS, model_names
     from sgpred.training.config import DEVICES, LOGS, SAMPLE_ORDERS, TARGETS
     from sgpred.training.splits import SPLIT_BY
 
     return {
-        (("train",), "--model"): MODEL_KINDS,
+        (("train",), "--model"): model_names(),
         (("train",), "--conv"): CONV_KINDS,
         (("train",), "--order"): SAMPLE_ORDERS,
         (("train",), "--target"): TARGETS,
