@@ -10,12 +10,28 @@ library tuple. The models are the exception: ``ModelKind`` is made from the regi
 from __future__ import annotations
 
 from enum import Enum, StrEnum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from sgpred.models import model_names
+from sgpred.errors import UsageError
+from sgpred.models import MODELS, model_names
 
-# the registered models (sgpred.models.MODELS, plug-ins included): that module is light (no torch)
-ModelKind = StrEnum("ModelKind", {name: name for name in model_names()})  # type: ignore[misc]
+
+def _model_names() -> tuple[str, ...]:
+    """The registered models (plug-ins included; sgpred.models is light: no torch). A plug-in that cannot
+    be imported leaves the others (``sgpred convert`` warns of it once, a stage then stops on it)."""
+    try:
+        return model_names()
+    except UsageError:
+        return tuple(MODELS)
+
+
+if TYPE_CHECKING:  # for mypy a plain StrEnum; its members are the registry's
+
+    class ModelKind(StrEnum):
+        pass
+
+else:
+    ModelKind = StrEnum("ModelKind", {name: name for name in _model_names()})
 
 
 class ConvKind(StrEnum):
