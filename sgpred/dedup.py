@@ -29,11 +29,9 @@ Method, per scene (all frames at once, vectorised):
 
 from __future__ import annotations
 
-import time
 from collections import Counter
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -58,12 +56,12 @@ from sgpred.tracks import (
 )
 from sgpred.workspace import (
     Stage,
+    StageRun,
     Workspace,
-    check_output,
     fingerprint,
     places_fingerprint,
     record_path,
-    refuse_foreign_folder,
+    track_stage_folders,
 )
 
 
@@ -524,12 +522,7 @@ def dedup_folders(ws: Workspace, input: str | Path | None, out: str | Path | Non
     """(input, output) track folders: the given ones or WORKSPACE/tracks and WORKSPACE/tracks-dedup."""
     in_dir = Path(input) if input is not None else ws.tracks
     out_dir = Path(out) if out is not None else ws.tracks_dedup
-    if not in_dir.exists():
-        raise DataError("no track table here; run `sgpred convert ...` first (or give --input)", path=in_dir)
-    if in_dir.resolve() == out_dir.resolve():
-        raise OptionError("out", "must differ from the input folder")
-    refuse_foreign_folder(out_dir)  # the output folder is replaced whole: never a user's folder
-    return in_dir, out_dir
+    return track_stage_folders(in_dir, out_dir, needs=in_dir, flag="--input", what="input")
 
 
 def dedup_folder(
@@ -582,18 +575,11 @@ def run_dedup(
     scenes = read_scenes(in_dir)
     inputs = {"tracks": fingerprint(in_dir), "tracks_places": places_fingerprint(in_dir)}
     stage = Stage(out_dir, STAGE, asdict(opts), inputs=inputs, places=("tracks_places",))
-    check_output(stage)
-    info: dict[str, Any] = {"input": str(in_dir.resolve())}
-    if not force and stage.up_to_date():
-        counts = stage.manifest.counts if stage.manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info=info)
 
-    start = time.perf_counter()
-    with stage.writing() as run:
+    def write(run: StageRun) -> None:
         rep = dedup_folder(in_dir, run.path, scenes, opts, workers, progress, home=out_dir)
         run.counts.update(rep["totals"])
         run.info["input"] = record_path(in_dir, out_dir)
-    info["sibling_pairs"] = rep["sibling_pairs"]
-    return StageResult(
-        STAGE, "done", out_dir, counts=rep["totals"], elapsed_s=time.perf_counter() - start, info=info
-    )
+        run.result_info["sibling_pairs"] = rep["sibling_pairs"]
+
+    return stage.run(write, force=force, info={"input": str(in_dir.resolve())})
