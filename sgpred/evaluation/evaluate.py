@@ -46,7 +46,6 @@ from sgpred.evaluation.baselines import (
     baseline_selection,
     constants,
     is_baseline,
-    is_forecast_run,
     predict_baseline,
     selection_of_run,
 )
@@ -65,6 +64,7 @@ from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, BY_KEY
 from sgpred.training.config import train_config_of
 from sgpred.training.predict import FlatCache, load_run_config, load_run_split
+from sgpred.training.run_folder import is_forecast_run
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")

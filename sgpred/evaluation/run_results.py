@@ -19,6 +19,7 @@ import pandas as pd
 
 from sgpred.evaluation.locations import locations_of
 from sgpred.evaluation.metrics import ALL, EGO, GROUP_BY, LOCATION_PREFIX, OTHERS, SCENE_PREFIX, TYPE_PREFIX
+from sgpred.models import find_model
 from sgpred.training.config import TrainConfig, train_config_of
 
 PEEK_NOTE = (
@@ -57,12 +58,8 @@ def display_model_name(train: TrainConfig) -> str:
     Options beyond the paper's (another layer, more message-passing steps) are appended in brackets.
     """
     model = train.model
-    if model == "single":
-        name = "Single Step"
-    elif model == "recurrent":
-        name = f"Recurrent{'?' if train.seq is None else train.seq}"
-    else:
-        name = model
+    spec = find_model(model)
+    name = model if spec is None else spec.display("?" if train.seq is None else train.seq)
     extra = []
     if train.edge_data is False:
         extra.append("no edge data")
@@ -70,7 +67,7 @@ def display_model_name(train: TrainConfig) -> str:
         extra.append(str(train.conv))
     if train.steps not in (None, 1):
         extra.append(f"{train.steps} steps")
-    if model == "recurrent" and train.stride not in (None, 1):
+    if spec is not None and spec.sequence and train.stride not in (None, 1):
         extra.append(f"stride {train.stride}")
     return f"{name} ({', '.join(extra)})" if extra else name
 

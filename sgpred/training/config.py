@@ -13,8 +13,18 @@ from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from sgpred.errors import DataError, OptionError, SchemaError
-from sgpred.options import NamePart, check_bool, declared, keyed, option, validate_options, valued
+from sgpred.errors import DataError, OptionError, SchemaError, UsageError
+from sgpred.models import CONV_KINDS, MODELS, get_model, model_names
+from sgpred.options import (
+    NamePart,
+    check_bool,
+    check_choice,
+    declared,
+    keyed,
+    option,
+    validate_options,
+    valued,
+)
 from sgpred.training.relations import name_suffix, parse_relations
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
@@ -57,10 +67,18 @@ TARGETS = ("auto", "all", "ego", "focal", "scored")
 LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
 # the epochs' sample order (sgpred.training.sampler): random (shuffled samples or chunks), block
 SAMPLE_ORDERS = ("random", "block")
-# sgpred.models.MODEL_KINDS and CONV_KINDS, written here because importing sgpred.models loads torch
-# (this module is read by `sgpred --help`); tests/cli/test_options.py checks that they are the same
-MODEL_KINDS = ("single", "recurrent", "forecast")
-CONV_KINDS = ("nnconv", "gatv2", "pyg-nnconv")
+
+
+def _registered_models() -> tuple[str, ...]:
+    """The registered models (plug-ins included; sgpred.models is light: no torch). A plug-in that cannot
+    be imported leaves the built-ins here; ``validate`` then stops on it with its one-line error."""
+    try:
+        return model_names()
+    except UsageError:
+        return tuple(MODELS)
+
+
+MODEL_KINDS = _registered_models()  # the --model choices
 SPLIT_BY = ("scene", "time")  # how a split is cut (sgpred.training.splits)
 
 # train --help's panels: ~35 options read by what they are about
@@ -309,8 +327,9 @@ class TrainConfig:
 
         ``origins`` maps the keys that came from a config file to that file, which errors then name."""
         validate(self, origins or {})
-        seq: int | None = self.seq if self.seq is not None else 1 if self.model == "single" else DEFAULT_SEQ
-        if self.model == "forecast":
+        spec = get_model(self.model)
+        seq: int | None = self.seq if self.seq is not None else DEFAULT_SEQ if spec.sequence else 1
+        if spec.forecast:
             seq = None  # the cases' observed frames (sgpred.forecast.train_cases)
         relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
         horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
@@ -321,7 +340,7 @@ class TrainConfig:
     def default_name(self) -> str:
         """``single``, ``single-noedge``, ``recurrent5``; then a part per option that differs from its
         default and whose declaration names it (NamePart), in the parts' order."""
-        name = {"single": "single", "forecast": "forecast"}.get(self.model, f"recurrent{self.seq}")
+        name = get_model(self.model).default_run_name(self.seq)
         for item in NAMED:
             value, part = getattr(self, item.name), item.spec.name
             if part is not None and part.label is not None and value != item.default:
@@ -408,10 +427,12 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     config file it came from.
 
     Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
+    check_choice("model", cfg.model, model_names(), path=origins.get("model"))  # plug-ins: their error
     validate_options(cfg, origins)
-    if cfg.model == "single" and cfg.seq not in (None, 1):
+    spec = get_model(cfg.model)
+    if not (spec.sequence or spec.forecast) and cfg.seq not in (None, 1):
         raise OptionError("seq", "applies to the recurrent model only", path=origins.get("seq"))
-    if cfg.model == "forecast":
+    if spec.forecast:
         check_forecast_options(cfg, origins.get)
 
 

@@ -11,8 +11,8 @@ from sgpred.errors import OptionError
 from sgpred.lanes.graph import ConflictKind
 from sgpred.scene.build import BuildParams, build_scene_graphs
 from sgpred.scene.density import nearest_mask
+from sgpred.scene.relation_types import BUILTIN_FEATURES
 from sgpred.scene.relations import INT, LAT, LON, RelationIndex, RelationParams, find_relations
-from sgpred.scene.tensors import EDGE_FEATURES
 
 CROSSING = int(ConflictKind.CROSSING)
 
@@ -108,7 +108,7 @@ def graph_edges(shard, g: int = 0) -> dict[tuple[str, str, str], float]:
     data = shard.graph(g)
     tid = [shard.track_ids[t] for t in data.track.tolist()]
     return {
-        (tid[i], tid[j], EDGE_FEATURES[int(np.argmax(a[:3]))]): float(a[EDGE_FEATURES.index("dist")])
+        (tid[i], tid[j], BUILTIN_FEATURES[int(np.argmax(a[:3]))]): float(a[BUILTIN_FEATURES.index("dist")])
         for (i, j), a in zip(data.edge_index.T.tolist(), data.edge_attr.numpy(), strict=True)
     }
 
@@ -143,3 +143,11 @@ def test_k_nearest_is_checked_and_in_the_manifest_only_when_set():
         with pytest.raises(OptionError, match=message) as err:
             BuildParams(k_nearest=bad)
         assert err.value.key == "k_nearest"
+
+
+def test_a_plugin_type_is_a_group_of_its_own():
+    """Types after lon / lat / int (plug-ins, sgpred.scene.relation_types) keep their own k nearest."""
+    src, dst = np.zeros(4, np.int64), np.array([1, 2, 1, 2])
+    etype, side = np.array([0, 0, 3, 3]), np.zeros(4, np.int8)
+    keep = nearest_mask(src, dst, etype, side, np.array([5.0, 3.0, 1.0, 9.0]), np.ones(4), 1)
+    assert keep.tolist() == [False, True, True, False]
