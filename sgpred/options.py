@@ -134,13 +134,18 @@ class Option:
     short: str | None = None  # a one-letter command-line alias, e.g. "-m"
     minimum: float | None = None  # numbers: the least value
     positive: bool = False  # numbers: above zero
-    choices: tuple[str, ...] = ()  # text: the values it takes
+    # text: the values it takes, or a function that lists them when asked (a registry with plug-ins)
+    choices: tuple[str, ...] | Callable[[], tuple[str, ...]] = ()
     check: Callable[[Any, str | Path | None], Any] | None = None  # a special check, after the type's
     parse: Callable[[str], Any] | None = None  # the command line's text -> the value (a list, say)
     name: NamePart | None = None  # whether and how it shows in the default run name
     later: bool = False  # added after runs existed: left out of their config and identity at its default
     runtime: bool = False  # changes how a run runs, not what it learns (not part of its identity)
     model: bool = False  # a model hyper-parameter (passed on to the model's config)
+
+    def choice_values(self) -> tuple[str, ...]:
+        """The values a choice option takes now (``()``: not a choice option)."""
+        return self.choices() if callable(self.choices) else self.choices
 
 
 def option(default: Any, help: str = "", **spec: Any) -> Any:
@@ -190,8 +195,8 @@ class Declared:
             check_int(self.name, value, minimum=least, path=path)
         elif kind is float:
             check_float(self.name, value, minimum=spec.minimum, positive=spec.positive, path=path)
-        elif kind is str and spec.choices:
-            check_choice(self.name, value, spec.choices, path=path)
+        elif kind is str and spec.choice_values():
+            check_choice(self.name, value, spec.choice_values(), path=path)
         elif kind is str and spec.check is None:
             check_str(self.name, value, path=path)
         if spec.check is not None:

@@ -43,8 +43,8 @@ def option_parameter(item: Declared) -> inspect.Parameter:
     if item.base_type is bool:
         return inspect.Parameter(param, KEYWORD, default=False, annotation=Annotated[bool, info])
     kind: Any = item.base_type if item.base_type in (int, float, str) else str  # a list or union: text
-    if item.spec.choices:
-        kind = choice_enum(item.name, item.spec.choices)
+    if item.spec.choice_values():
+        kind = choice_enum(item.name, item.spec.choice_values())
     return inspect.Parameter(param, KEYWORD, default=None, annotation=Annotated[kind | None, info])
 
 

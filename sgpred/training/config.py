@@ -18,7 +18,6 @@ from sgpred.models import CONV_KINDS, MODELS, get_model, model_names
 from sgpred.options import (
     NamePart,
     check_bool,
-    check_choice,
     declared,
     keyed,
     option,
@@ -70,15 +69,14 @@ SAMPLE_ORDERS = ("random", "block")
 
 
 def _registered_models() -> tuple[str, ...]:
-    """The registered models (plug-ins included; sgpred.models is light: no torch). A plug-in that cannot
-    be imported leaves the built-ins here; ``validate`` then stops on it with its one-line error."""
+    """The registered models, the --model choices (plug-ins included; sgpred.models is light: no torch).
+    A plug-in that cannot be imported leaves the built-ins (a stage then stops on it, one line)."""
     try:
         return model_names()
     except UsageError:
         return tuple(MODELS)
 
 
-MODEL_KINDS = _registered_models()  # the --model choices
 SPLIT_BY = ("scene", "time")  # how a split is cut (sgpred.training.splits)
 
 # train --help's panels: ~35 options read by what they are about
@@ -160,7 +158,12 @@ class TrainConfig:
     """
 
     model: str = option(
-        "single", "The paper's models", panel=MODEL_PANEL, short="-m", choices=MODEL_KINDS, name=NamePart(0)
+        "single",
+        "The paper's models",
+        panel=MODEL_PANEL,
+        short="-m",
+        choices=_registered_models,
+        name=NamePart(0),
     )
     seq: int | None = option(
         None,
@@ -427,7 +430,6 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     config file it came from.
 
     Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
-    check_choice("model", cfg.model, model_names(), path=origins.get("model"))  # plug-ins: their error
     validate_options(cfg, origins)
     spec = get_model(cfg.model)
     if not (spec.sequence or spec.forecast) and cfg.seq not in (None, 1):

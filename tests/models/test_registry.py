@@ -59,7 +59,7 @@ def test_a_bad_model_config_is_an_option_error(model, kwargs, key):
     ],
 )
 def test_display_and_run_names_come_from_the_registry(train, display, run_name):
-    assert display_model_name(train) == display
+    assert display_model_name(TrainConfig(**train)) == display
     options = {k: v for k, v in train.items() if v is not None and not (k == "seq" and v == 1)}
     assert TrainConfig(**options).resolved().default_name().startswith(run_name)
 
@@ -67,7 +67,7 @@ def test_display_and_run_names_come_from_the_registry(train, display, run_name):
 def test_a_registered_model_is_trainable_by_name(monkeypatch):
     monkeypatch.setattr(models, "MODELS", dict(models.MODELS))
     register(ModelSpec("tiny", "Tiny GNN", "sgpred.models.single:SingleStep"))
-    assert display_model_name({"model": "tiny"}) == "Tiny GNN"
+    assert display_model_name(TrainConfig(model="tiny")) == "Tiny GNN"
     assert TrainConfig(model="tiny").resolved().default_name() == "tiny"
     assert type(build_model(model_config("tiny", 3, 5, hidden=4))).__name__ == "SingleStep"
     with pytest.raises(UsageError, match="already registered"):
