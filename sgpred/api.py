@@ -291,7 +291,7 @@ def train(
     progress: ProgressCallback | None = None,
     seeds: str | Sequence[int] | None = None,
     sweep: Mapping[str, Sequence[Any]] | None = None,
-    workers: int = 1,
+    workers: int | None = None,
     executor: str | None = None,
     nproc: int = 1,
     **options: Any,
@@ -313,8 +313,9 @@ def train(
     A sweep: ``seeds`` (e.g. ``[0, 1, 2]`` or "0,1,2"), ``sweep`` (values per option, e.g.
     ``{"lr": [1e-3, 3e-4], "seed": [0, 1]}``) or the ``[sweep]`` table of ``config_file`` train one run
     per combination, each its own folder (``<name>-seed<k>``, ``<name>-lr3e-4-seed0``; see
-    ``sgpred.training.sweep``), ``workers`` side by side on ``executor`` (as ``build_graphs``'s), each
-    with its share of the cores unless ``threads`` is given. ``output`` is then the runs folder,
+    ``sgpred.training.sweep``), ``workers`` side by side on ``executor`` (as ``build_graphs``'s; None:
+    as many as keep the usable cores busy, one per core, in one queue), each with its share of the cores
+    unless ``threads`` is given; ``info["schedule"]`` says how they ran. ``output`` is then the runs folder,
     ``info["run"]`` "sweep", ``info["runs"]`` each run's outcome (name, status, output, counts,
     threads, elapsed_s; error when it failed), ``counts`` runs, trained, resumed, skipped, failed. A
     failed run does not stop the others; ``sgpred.training.sweep.SweepError`` then names it.

@@ -453,6 +453,11 @@ def check_engine(engine: str | None) -> str | None:
     return engine
 
 
+def default_engine() -> str | None:
+    """The engine ``make_executor`` uses when none is named (None: by the number of workers)."""
+    return _default_engine
+
+
 def set_default_engine(engine: str | None) -> None:
     """The engine ``make_executor`` uses when none is named (None: serial for 1 worker, else process)."""
     global _default_engine

@@ -32,7 +32,9 @@ Examples:
 
   sgpred train --split-by time --fractions 0.6,0.2,0.2   (a single recording)
 
-  sgpred -j 3 train --model recurrent --seeds 0,1,2   (three runs side by side: recurrent5-seed0, ...)
+  sgpred train --model recurrent --seeds 0,1,2   (recurrent5-seed0, ...: one per core side by side)
+
+  sgpred -j 1 train --model recurrent --seeds 0,1,2   (the three one after the other)
 
   sgpred train --nproc 2   (one run, DDP on two local processes; several machines: torchrun, docs/cluster.md)
 
@@ -41,8 +43,9 @@ An interrupted run continues with --resume; a finished run with the same config 
 with a larger --epochs extends a finished one.
 
 A sweep (--seeds, or a [sweep] table of values per option in the --config file, e.g. lr = [1e-3, 3e-4])
-trains one run per combination, -j of them side by side (--executor process or ray), each with its
-share of the cores unless --threads is given.
+trains one run per combination, -j of them side by side (--executor process or ray; without -j as
+many as keep the usable cores busy, one per core), each with its share of the cores unless --threads
+is given; the summary says how they were scheduled.
 """
 
 CHUNK_HELP = (
@@ -262,12 +265,20 @@ def train_command(
 
         options["fractions"] = parse_fractions(fractions)
     paths = dict(workspace=st.workspace, graphs=graphs, runs=runs, config_file=config)
-    sweep = dict(seeds=seeds, workers=st.workers)
+    sweep = dict(seeds=seeds, workers=st.workers if _given(ctx, "workers") else None)
     ranks = {} if nproc is None else {"nproc": nproc}
     result = _run(st, paths, options | sweep | ranks, resume=resume, force=force)
     if result.info.get("rank"):  # torchrun's ranks other than 0 print nothing: rank 0 shows the run
         raise SystemExit(0)
     _show(result)
+
+
+def _given(ctx: typer.Context, global_option: str) -> bool:
+    """Whether the command line (or its environment) set ``global_option`` rather than its default."""
+    from click.core import ParameterSource
+
+    root = ctx.find_root()
+    return root.get_parameter_source(global_option) not in (None, ParameterSource.DEFAULT)
 
 
 # The options passed on to sgpred.api.train as they are (edge_data, seed, fractions are converted).
@@ -371,7 +382,8 @@ def _show_sweep(result: StageResult) -> None:
 
     c = result.counts
     done = ", ".join(f"{c[k]} {k}" for k in ("trained", "resumed", "skipped", "failed") if c.get(k))
-    table = Table(title=f"train: sweep of {c['runs']} runs ({done})", title_justify="left")
+    title = f"train: sweep of {c['runs']} runs ({done}), {result.info.get('schedule', '')}"
+    table = Table(title=title.rstrip(", "), title_justify="left")
     table.add_column("run", no_wrap=True)
     for column in ("status", "epochs", "best val L1", "time (s)", "threads"):
         table.add_column(column, justify="left" if column == "status" else "right")

@@ -74,7 +74,8 @@ def load_warning(
     if runs == 1:
         what, hint = f"{threads} threads", f"--threads {max(1, math.floor(cores - load))}"
     else:
-        what, hint = f"{threads} threads ({runs} runs side by side)", "--threads 1 or a smaller -j"
+        what = f"{threads} threads ({runs} runs side by side)"
+        hint = "--threads 1 or a smaller -j" if threads > runs else "a smaller -j (-j 1: one at a time)"
     return (
         f"the load average is {load:.1f} and this training adds {what} on {cores} cores: trainings "
         f"side by side slow each other down; try {hint}"

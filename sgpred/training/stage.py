@@ -40,10 +40,11 @@ def train_stage(
     options: Mapping[str, Any] | None = None,
     seeds: str | Sequence[int] | None = None,
     sweep: Mapping[str, Sequence[Any]] | None = None,
-    workers: int = 1,
+    workers: int | None = None,
 ) -> StageResult:
     """Train (or resume, or skip) one run, or each run of a sweep (``seeds``, ``sweep`` or the config
-    file's ``[sweep]`` table, ``workers`` runs at a time); see ``sgpred.api.train``."""
+    file's ``[sweep]`` table, ``workers`` runs at a time, None: as many as keep the cores busy); see
+    ``sgpred.api.train``."""
     start = time.perf_counter()
     ws = Workspace.of(workspace)
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs

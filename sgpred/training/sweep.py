@@ -7,10 +7,18 @@ combination is one run. Its name is the run's name (``--name``, else the default
 with ``-<key><value>`` for each swept option that name does not already show, and ``-seed<k>`` last:
 ``single-seed0``, ``recurrent5-lr3e-4-seed1``, ``my-run-lr1e-3-seed2``.
 
+Scheduling: ``workers`` runs side by side (``-j``), or, when it is None (the user did not say), as many
+as keep the usable cores busy without oversubscribing them (``auto_slots``: one per core, fewer when
+``threads`` asks for more cores per run, one on a GPU or the serial engine). The runs wait in one queue:
+a slot whose run finished takes the next, so runs of different lengths keep every slot busy.
+
 Core shares: runs side by side must not starve each other, so unless ``threads`` is given each of N
 concurrent runs takes cores / N threads (at least 1, at most what a lone run takes; on Ray the CPUs of
 its task); a resumed run keeps the count it started with. A run is deterministic for its seed and thread
 count: it writes the same metrics and weights as the same run trained alone with that count (tested).
+The count changes the weights (a float sum split over threads rounds differently), so a chosen schedule
+pins it from the whole sweep, not from the runs left: a run gets the same threads whichever slot it
+runs in and whichever runs were already finished.
 
 A finished run is skipped and, with ``resume``, an interrupted one continues (one not started yet
 starts). A run that fails does not stop the others: the sweep then raises one ``SweepError`` naming it,
@@ -252,6 +260,41 @@ def core_share(concurrent: int, batch_size: int | None = None, *, cores: int | N
     return max(1, min(share, MAX_AUTO_THREADS))
 
 
+def auto_slots(configs: Sequence[TrainConfig], *, cores: int | None = None) -> int:
+    """How many runs of a sweep go side by side when the user did not say (no ``-j``): one per usable
+    core (``devices.available_cores``: the CPU affinity), ``cores // threads`` when the runs ask for
+    ``threads`` each, never more than the runs; one on a GPU (the runs would share it) or the serial
+    engine. Measured on 2 cores (docs/training.md, benchmarks/bench_sweep_schedule.py): runs side by side
+    at one thread each beat the same runs one after the other at two threads."""
+    from sgpred.executor import default_engine
+
+    if not configs or default_engine() == "serial" or any(_on_gpu(c) for c in configs):
+        return 1
+    cores = cores or available_cores()
+    per_run = max(c.threads or 1 for c in configs)
+    return max(1, min(len(configs), cores // per_run))
+
+
+def _on_gpu(cfg: TrainConfig) -> bool:
+    if cfg.device in ("cpu", None):
+        return False
+    if cfg.device != "auto":
+        return True
+    import torch  # lazy: only a sweep on device auto asks
+
+    return bool(torch.cuda.is_available())
+
+
+def schedule_line(counts: Mapping[str, Any], threads: Sequence[int]) -> str:
+    """How a sweep ran, in words: "2 side by side (chosen for 2 usable cores), 1 thread each"."""
+    slots, cores = int(counts["concurrent"]), int(counts.get("cores", 0))
+    how = f"chosen for {cores} usable cores" if counts.get("scheduled") == "auto" else "-j"
+    side = "one at a time" if slots <= 1 else f"{slots} side by side"
+    counted = sorted(set(t for t in threads if t))
+    each = "" if not counted else f", {'/'.join(map(str, counted))} thread{'s' * (counted != [1])} each"
+    return f"{side} ({how}){each}"
+
+
 def unit_threads(unit: SweepUnit, run_dir: Path, resume: bool) -> int:
     """The run's thread count: the configured one; else 0 (a lone run's default) when it runs alone;
     else the count a resumed run started with, else its share of the cores."""
@@ -275,7 +318,7 @@ def train_unit(unit: SweepUnit, progress: ProgressCallback | None = None) -> dic
     from sgpred.training.one_run import train_one  # lazy: planning a sweep loads no torch
     from sgpred.training.run_folder import recorded_threads
 
-    start = time.perf_counter()
+    start, started_at = time.perf_counter(), time.time()
     name = str(unit.config.name)
     run_dir = Path(unit.runs) / name
     resume = unit.resume and (run_dir / "config.json").exists()  # a run not started yet starts
@@ -294,6 +337,8 @@ def train_unit(unit: SweepUnit, progress: ProgressCallback | None = None) -> dic
             "exit_code": getattr(exc, "exit_code", 1) if isinstance(exc, SgpredError) else 1,
             "traceback": None if known else traceback.format_exc(),
             "elapsed_s": time.perf_counter() - start,
+            "started_at": started_at,
+            "finished_at": time.time(),
         }
     return {
         "name": name,
@@ -302,6 +347,8 @@ def train_unit(unit: SweepUnit, progress: ProgressCallback | None = None) -> dic
         "counts": dict(result.counts),
         "threads": recorded_threads(run_dir) if (run_dir / "config.json").exists() else 0,
         "elapsed_s": time.perf_counter() - start,
+        "started_at": started_at,  # wall clock (time.time()): when each slot ran what
+        "finished_at": time.time(),
     }
 
 
@@ -312,13 +359,14 @@ def run_sweep(
     runs: Path,
     resume: bool,
     force: bool,
-    workers: int,
+    workers: int | None,
     sweep: Mapping[str, Sequence[Any]],
     progress: ProgressCallback | None = None,
 ) -> StageResult:
-    """Train ``configs`` (``plan_sweep``'s) ``workers`` at a time; the sweep's result (see the module
-    docstring), or SweepError when a run failed. Finished runs are found first, so they take no worker
-    and the runs left share the cores among themselves."""
+    """Train ``configs`` (``plan_sweep``'s) ``workers`` at a time, or (None) as many as ``auto_slots``
+    chooses; the sweep's result (see the module docstring), or SweepError when a run failed. Finished
+    runs are found first, so they take no worker; with ``workers`` given the runs left share the cores
+    among themselves, a chosen schedule keeps every run's share of the whole sweep."""
     from sgpred.executor import SerialExecutor, make_executor
     from sgpred.workspace import log
 
@@ -328,10 +376,12 @@ def run_sweep(
         c.name: o for c in configs if (o := finished_outcome(c, graphs, runs, resume=resume, force=force))
     }
     todo = [c for c in configs if c.name not in outcomes]
-    executor = make_executor(max(1, min(workers, len(todo))))
-    concurrent = executor.workers
-    report(SWEEP_TASK, len(outcomes), len(configs), f"{len(todo)} to train, {concurrent} at a time")
-    warning = _sweep_load_warning(todo, executor) if todo else None
+    slots = auto_slots(configs) if workers is None else workers
+    executor = make_executor(max(1, min(slots, len(todo))))
+    pinned = workers is None and slots > 1 and bool(todo)  # a chosen schedule: the whole sweep's share
+    concurrent = slots if pinned else executor.workers
+    report(SWEEP_TASK, len(outcomes), len(configs), f"{len(todo)} to train, {executor.workers} at a time")
+    warning = _sweep_load_warning(todo, executor, concurrent) if todo else None
     if warning:
         log.warning(warning)
     units = [SweepUnit(cfg, str(graphs), str(runs), resume, force, concurrent) for cfg in todo]
@@ -341,7 +391,8 @@ def run_sweep(
         outcomes[outcome["name"]] = outcome
         report(SWEEP_TASK, len(outcomes), len(configs), outcome_line(outcome))
     ordered = [outcomes[str(c.name)] for c in configs]
-    result = _sweep_result(ordered, runs, sweep, concurrent, time.perf_counter() - start)
+    scheduled = "-j" if workers is not None else "auto"
+    result = _sweep_result(ordered, runs, sweep, (concurrent, scheduled), time.perf_counter() - start)
     failed = [o for o in ordered if o["status"] == "failed"]
     if failed:
         raise SweepError(failure_line(failed, len(ordered)), result, int(failed[0]["exit_code"]))
@@ -375,11 +426,11 @@ def finished_outcome(cfg: TrainConfig, graphs: Path, runs: Path, *, resume: bool
     }
 
 
-def _sweep_load_warning(configs: Sequence[TrainConfig], executor: Any) -> str | None:
+def _sweep_load_warning(configs: Sequence[TrainConfig], executor: Any, concurrent: int) -> str | None:
     """``load_warning`` for the threads of the runs side by side (none for a Ray cluster's runs)."""
     from sgpred.executor import RayEngine
 
-    cfg, concurrent = configs[0], executor.workers
+    cfg = configs[0]
     if isinstance(executor, RayEngine):
         if os.environ.get("RAY_ADDRESS"):
             return None  # the runs use the cluster's cores, not this machine's
@@ -388,7 +439,7 @@ def _sweep_load_warning(configs: Sequence[TrainConfig], executor: Any) -> str | 
         per_run = cfg.threads
     else:
         per_run = core_share(concurrent, cfg.batch_size) if concurrent > 1 else auto_threads(cfg.batch_size)
-    return load_warning(per_run * concurrent, runs=concurrent)
+    return load_warning(per_run * executor.workers, runs=executor.workers)
 
 
 def outcome_line(outcome: Mapping[str, Any]) -> str:
@@ -415,17 +466,25 @@ def _sweep_result(
     outcomes: list[dict[str, Any]],
     runs: Path,
     sweep: Mapping[str, Sequence[Any]],
-    concurrent: int,
+    schedule: tuple[int, str],
     elapsed: float,
 ) -> StageResult:
     statuses = [o["status"] for o in outcomes]
-    counts = {"runs": len(outcomes), "concurrent": concurrent}
+    concurrent, scheduled = schedule
+    counts: dict[str, Any] = {"runs": len(outcomes), "concurrent": concurrent}
     counts.update({s: statuses.count(s) for s in ("trained", "resumed", "skipped", "failed")})
+    counts.update(scheduled=scheduled, cores=available_cores())
+    line = schedule_line(counts, [int(o.get("threads") or 0) for o in outcomes])
     return StageResult(
         stage="train",
         status="skipped" if all(s == "skipped" for s in statuses) else "done",
         output=runs,
         counts=counts,
         elapsed_s=elapsed,
-        info={"run": "sweep", "sweep": {k: list(v) for k, v in sweep.items()}, "runs": outcomes},
+        info={
+            "run": "sweep",
+            "sweep": {k: list(v) for k, v in sweep.items()},
+            "runs": outcomes,
+            "schedule": line,
+        },
     )

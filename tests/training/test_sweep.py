@@ -14,6 +14,7 @@ import torch
 
 from sgpred import api
 from sgpred.errors import OptionError, UsageError
+from sgpred.executor import engine_scope
 from sgpred.synth.graphs import make_graphs_folder
 from sgpred.training import sweep
 from sgpred.training.config import TrainConfig
@@ -201,7 +202,9 @@ def test_a_seed_sweep_trains_one_folder_per_seed_then_skips_them(graphs, tmp_pat
     def progress(task: str, done: int, total: int | None, status: str = "") -> None:
         reports.append((task, done, total, status))
 
-    result = api.train(workspace=tmp_path, graphs=graphs, seeds="0,1", threads=1, progress=progress, **FAST)
+    result = api.train(
+        workspace=tmp_path, graphs=graphs, seeds="0,1", workers=1, threads=1, progress=progress, **FAST
+    )
     assert result.status == "done" and result.output == tmp_path / "runs" and result.info["run"] == "sweep"
     runs = result.info["runs"]
     assert [(r["name"], r["status"]) for r in runs] == [
@@ -266,10 +269,12 @@ def test_a_failing_run_is_named_and_the_others_finish(graphs, tmp_path, sgpred_c
 def test_resume_continues_an_interrupted_or_shorter_run_and_starts_the_rest(graphs, tmp_path):
     api.train(workspace=tmp_path, graphs=graphs, seeds=[0], threads=1, **FAST)
     longer = {**FAST, "epochs": 2}
-    with pytest.raises(SweepError, match="--resume"):
-        api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1], threads=1, **longer)
+    with pytest.raises(SweepError, match="--resume"):  # one at a time (-j 1), as the pool adds nothing here
+        api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1], threads=1, workers=1, **longer)
     # the failed sweep trained seed 1 meanwhile; seed 2 has no folder yet: --resume starts it
-    result = api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1, 2], threads=1, resume=True, **longer)
+    result = api.train(
+        workspace=tmp_path, graphs=graphs, seeds=[0, 1, 2], threads=1, workers=1, resume=True, **longer
+    )
     assert [(r["name"], r["status"]) for r in result.info["runs"]] == [
         ("single-bs16-seed0", "resumed"),
         ("single-bs16-seed1", "skipped"),
@@ -317,3 +322,66 @@ def test_a_plain_run_is_no_sweep(graphs, tmp_path):
         run.info == {"run": "trained", "name": "single-bs16"}
         and run.output == tmp_path / "runs" / "single-bs16"
     )
+
+
+# ------------------------------------------------------------------------- scheduling without -j
+
+
+def _cpu(**options) -> TrainConfig:
+    return TrainConfig(**{**FAST, **options})
+
+
+def test_without_j_a_sweep_takes_one_slot_per_core_within_its_threads(monkeypatch):
+    monkeypatch.setattr(sweep, "available_cores", lambda: 2)
+    three = [_cpu(seed=s) for s in range(3)]
+    assert sweep.auto_slots(three) == 2  # runs x threads <= cores
+    assert sweep.auto_slots(three[:1]) == 1 and sweep.auto_slots([]) == 1
+    assert sweep.auto_slots([_cpu(seed=s, threads=2) for s in range(3)]) == 1  # --threads 2: one at a time
+    assert sweep.auto_slots([_cpu(seed=s, threads=2) for s in range(3)], cores=8) == 3
+    assert sweep.auto_slots([_cpu(seed=s, device="cuda") for s in range(3)]) == 1  # one GPU: one run
+    with engine_scope("serial"):  # --executor serial
+        assert sweep.auto_slots(three) == 1
+
+
+def test_without_j_the_runs_share_one_queue_and_each_matches_the_same_run_alone(
+    graphs, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(sweep, "available_cores", lambda: 2)
+    lengths = {"epochs": [12, 1, 2]}  # a long run, then two short ones: the second slot takes both
+    result = api.train(
+        workspace=tmp_path, graphs=graphs, sweep=lengths, threads=None, **{**FAST, "epochs": None}
+    )
+    long_run, short, shorter = result.info["runs"]
+    assert result.counts["concurrent"] == 2 and result.counts["scheduled"] == "auto"
+    assert short["finished_at"] <= shorter["started_at"] < long_run["finished_at"]  # the freed slot refilled
+    threads = {r["threads"] for r in result.info["runs"]}
+    assert len(threads) == 1 and result.info["schedule"].startswith(
+        "2 side by side (chosen for 2 usable cores)"
+    )
+    for run, epochs in zip(result.info["runs"], lengths["epochs"], strict=True):
+        alone = api.train(
+            workspace=tmp_path,
+            graphs=graphs,
+            threads=run["threads"],
+            name=f"alone{epochs}",
+            **{**FAST, "epochs": epochs},
+        )
+        assert _learned(Path(run["output"])) == _learned(alone.output)
+        assert _same_weights(Path(run["output"]), alone.output)
+
+
+def test_a_chosen_schedule_gives_a_run_the_share_of_the_whole_sweep_not_of_the_runs_left(
+    graphs, tmp_path, monkeypatch
+):
+    monkeypatch.setattr(sweep, "available_cores", lambda: 2)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {0, 1}, raising=False)
+    for seed in (0, 1):  # finished before: the sweep below has one run left, trained here, alone
+        api.train(
+            workspace=tmp_path, graphs=graphs, seed=seed, threads=1, name=f"single-bs16-seed{seed}", **FAST
+        )
+    result = api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1, 2], **FAST)
+    assert [r["status"] for r in result.info["runs"]] == ["skipped", "skipped", "trained"]
+    assert result.info["runs"][2]["threads"] == 1  # its share of 2 slots, as if the sweep had run whole
+    assert result.counts["concurrent"] == 2
+    given = api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1, 2], workers=1, **FAST)  # -j 1
+    assert given.counts["scheduled"] == "-j" and given.info["schedule"] == "one at a time (-j), 1 thread each"
