@@ -344,10 +344,16 @@ class _PredictJob:
     driver: int = field(default_factory=os.getpid)
     scenes: tuple[str, ...] | None = None  # other data: the scenes scored (else the run's split's)
     cache_split: str | None = None  # other data: its cache entry's split name (OtherData.cache_split)
+    also: tuple[tuple[Path, str | None], ...] = ()  # runs predicted in the same pass, with their keys
 
     @property
     def unit_name(self) -> str:
-        return f"run {self.run_dir.name}"
+        return f"run {self.run_dir.name}" + (f" (+{len(self.also)} in one pass)" if self.also else "")
+
+    @property
+    def runs(self) -> tuple[tuple[Path, str | None], ...]:
+        """(run folder, cache key) of every run this job predicts, its own first."""
+        return ((self.run_dir, self.key), *self.also)
 
 
 @dataclass(frozen=True)
@@ -364,41 +370,63 @@ class _Predicted:
 _FLATS = FlatCache(capacity=2)  # this process's splits read last (a worker's; eval's own while it runs)
 
 
-def _call(fn: Predictor, job: _PredictJob, stats: dict) -> pd.DataFrame:
-    """``fn`` on the job's run, with the stats and flat cache it accepts (``predict_run`` takes both)."""
+def _call(fn: Predictor, job: _PredictJob, stats: list[dict]) -> list[pd.DataFrame]:
+    """``fn`` on the job's run, with the stats and flat cache it accepts (``predict_run`` takes both);
+    a job of several runs (a sweep's, grouped for ``predict_run`` only) in one pass (``predict_runs``)."""
     kwargs: dict[str, Any] = {"graphs_dir": job.graphs, "split": job.split, "device": job.device}
+    if job.also:
+        from sgpred.training.predict import predict_runs
+
+        return predict_runs([run for run, _ in job.runs], **kwargs, stats=stats, flats=_FLATS)
     params = inspect.signature(fn).parameters
     if "stats" in params:  # predict_run times sample building + model only
-        kwargs["stats"] = stats
+        kwargs["stats"] = stats[0]
     if "flats" in params:
         kwargs["flats"] = _FLATS
     if job.scenes is not None:  # other data (predict_run takes the scenes)
         kwargs["scenes"] = list(job.scenes)
-    return fn(job.run_dir, **kwargs)
+    return [fn(job.run_dir, **kwargs)]
 
 
-def predict_unit(job: _PredictJob) -> _Predicted:
-    """Predict one run (in a worker or in eval's own process) and store its table (see _PredictJob)."""
+def predict_unit(job: _PredictJob) -> list[_Predicted]:
+    """Predict the job's runs (in a worker or in eval's own process) and store their tables (see
+    _PredictJob); one _Predicted per run, in ``job.runs``' order. Runs of one pass share its wall time
+    evenly."""
     in_driver = os.getpid() == job.driver
-    stats: dict = {}
+    stats: list[dict] = [{} for _ in job.runs]
     t0 = time.perf_counter()
     try:
         with _torch_threads(0 if in_driver and job.solo else job.threads):
-            preds = _call(job.predict, job, stats)
+            tables = _call(job.predict, job, stats)
     finally:
         if not (in_driver or job.keep_split):
             _FLATS.clear()
-    wall = time.perf_counter() - t0
+    wall = (time.perf_counter() - t0) / len(job.runs)
+    return [
+        _store(job, run, key, preds, float(stat.get("seconds", wall)), wall, in_driver)
+        for (run, key), preds, stat in zip(job.runs, tables, stats, strict=True)
+    ]
+
+
+def _store(
+    job: _PredictJob,
+    run: Path,
+    key: str | None,
+    preds: pd.DataFrame,
+    seconds: float,
+    wall: float,
+    in_driver: bool,
+) -> _Predicted:
+    """A predicted run's table: to eval's cache (``key``), else kept (in eval's process) or to scratch."""
     if preds is None or len(preds) == 0:
-        raise DataError(f"the {job.split} split has no labelled target nodes", path=job.run_dir)
-    seconds = float(stats.get("seconds", wall))
+        raise DataError(f"the {job.split} split has no labelled target nodes", path=run)
     meta = {"seconds": seconds, "wall": wall}
-    if job.cache_dir is not None and job.key is not None:
-        path = cache.save(job.cache_dir, job.run_dir, job.cache_split or job.split, job.key, preds, meta)
+    if job.cache_dir is not None and key is not None:
+        path = cache.save(job.cache_dir, run, job.cache_split or job.split, key, preds, meta)
         return _Predicted(seconds, wall, path, preds if in_driver else None)
     if in_driver or job.scratch is None:
         return _Predicted(seconds, wall, None, preds)
-    path = job.scratch / f"{job.run_dir.name}-{os.getpid()}-{time.monotonic_ns()}.parquet"
+    path = job.scratch / f"{run.name}-{os.getpid()}-{time.monotonic_ns()}.parquet"
     with atomic_path(path) as tmp:  # a full disk: one DiskFullError naming it
         preds.to_parquet(tmp, index=False)
     return _Predicted(seconds, wall, path, None, scratch=True)
@@ -465,8 +493,11 @@ class _ModelScoring:
         return cache.prediction_key(path, self.where(config), self.cache_split(path), self.device)
 
     def jobs(self, misses: Sequence[Path], configs: dict[Path, dict[str, Any]]) -> list[_PredictJob]:
-        """One job per run to predict; runs on the same split tell their worker to keep it."""
-        splits = [self._split_key(p, configs[p]) for p in misses]
+        """One job per run to predict, or per pass (``passes``); runs on the same split tell their
+        worker to keep it."""
+        passes = self.passes(misses, configs)
+        firsts = [group[0] for group in passes]
+        splits = [self._split_key(p, configs[p]) for p in firsts]
         threads = worker_threads(self.workers)
         return [
             _PredictJob(
@@ -483,9 +514,32 @@ class _ModelScoring:
                 splits.count(splits[k]) > 1,
                 scenes=self.others[p].scenes if p in self.others else None,
                 cache_split=self.others[p].cache_split if p in self.others else None,
+                also=tuple((q, self.key(q, configs[q])) for q in passes[k][1:]),
             )
-            for k, p in enumerate(misses)
+            for k, p in enumerate(firsts)
         ]
+
+    def passes(self, misses: Sequence[Path], configs: dict[Path, dict[str, Any]]) -> list[list[Path]]:
+        """The runs to predict, grouped into one pass per ``predict.sample_key`` (the seeds of a sweep on
+        one split: the samples and batches made once, every model on each batch), in the order of their
+        first run. Only for ``predict_run`` in eval's own process (``-j 1``; with ``-j N`` the runs go
+        side by side instead) on the runs' own graphs."""
+        from sgpred.training.predict import predict_run, sample_key
+
+        if self.predict is not predict_run or self.workers != 1:
+            return [[p] for p in misses]
+        groups: dict[Any, list[Path]] = {}
+        for p in misses:
+            try:
+                key: Any = (
+                    None
+                    if p in self.others
+                    else sample_key(p, configs[p], self.where(configs[p]), self.split)
+                )
+            except (SgpredError, KeyError, ValueError, TypeError):  # predicting it alone says what is wrong
+                key = None
+            groups.setdefault(key if key is not None else ("alone", p), []).append(p)
+        return list(groups.values())
 
     def _split_key(self, path: Path, config: dict[str, Any]) -> tuple:
         other = self.others.get(path)
@@ -539,12 +593,16 @@ def _score_models(
 
     cached = {p: _cached(scoring, p, configs[p]) for p in model_dirs}
     misses = [p for p in model_dirs if cached[p] is None]
-    jobs = iter(scoring.jobs(misses, configs))
-    predicted = make_executor(scoring.workers).map(predict_unit, _announced(jobs, score))
+    jobs = scoring.jobs(misses, configs)
+    predicted = make_executor(scoring.workers).map(predict_unit, _announced(iter(jobs), score))
+    ready: dict[Path, _Predicted] = {}  # predicted in a pass with an earlier run, not yet yielded
+    runs_of_jobs = iter([run for run, _ in job.runs] for job in jobs)
     for path in model_dirs:
         hit = cached[path]
         if hit is None:
-            done = next(predicted)
+            while path not in ready:
+                ready.update(zip(next(runs_of_jobs), next(predicted), strict=True))
+            done = ready.pop(path)
             preds = done.preds if done.preds is not None else pd.read_parquet(done.path)
             if done.scratch and done.path is not None:
                 done.path.unlink(missing_ok=True)  # read: no longer needed
@@ -557,7 +615,8 @@ def _score_models(
 def _announced(jobs: Iterator[_PredictJob], score: _Scorer) -> Iterator[_PredictJob]:
     """The jobs, each reported to ``progress`` as it is handed to the executor."""
     for job in jobs:
-        score.note(job.run_dir)
+        for run, _ in job.runs:
+            score.note(run)
         yield job
 
 

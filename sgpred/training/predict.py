@@ -270,33 +270,83 @@ def predict_run(
     the model: the prediction's own time), model_seconds (the model alone) and load_seconds (reading
     the split), for throughput reports. ``flats``: a ``FlatCache`` shared with other calls (eval).
     """
+    per_run = None if stats is None else [stats]
+    run = Path(run_dir)
+    return predict_runs(
+        [run], graphs_dir, split, device, batch_size=batch_size, stats=per_run, flats=flats, scenes=scenes
+    )[0]
+
+
+def sample_key(run_dir: str | Path, cfg: dict[str, Any], graphs_dir: str | Path, split: str) -> tuple:
+    """What a run's prediction samples are made of: its graphs, the scenes of ``split``, the sample
+    options (seq, stride, every, target) and the edge types and label columns it reads. Runs with equal
+    keys (the seeds of a sweep on one split) predict on the very same batches: ``predict_runs`` scores
+    them in one pass."""
+    from sgpred.training.relations import kept_types, parse_relations
+
+    train, parts = cfg["train"], load_run_split(run_dir)
+    names = ("train", "val", "test") if split == "all" else (split,)
+    scenes = sorted({s for n in names for s in parts.get(n, [])}) if split == "all" else parts.get(split, [])
+    return (
+        str(Path(graphs_dir).resolve()),
+        tuple(scenes),
+        *(int(train[k]) for k in ("seq", "stride", "every")),
+        repr(cfg["target_resolved"]),
+        tuple(kept_types(parse_relations(train.get("relations")))),
+        repr(train.get("horizon")),
+        bool(train.get("lateral", False)),
+        repr(cfg.get("labels")),
+    )
+
+
+def predict_runs(
+    run_dirs: Sequence[Path],
+    graphs_dir: str | Path | None = None,
+    split: str = "test",
+    device: str = "cpu",
+    *,
+    batch_size: int = PREDICT_BATCH,
+    stats: Sequence[dict] | None = None,
+    flats: FlatCache | None = None,
+    scenes: Sequence[str] | None = None,
+) -> list[pd.DataFrame]:
+    """``predict_run`` of each run, in one pass: runs of one ``sample_key`` (the seeds of a sweep) share
+    the split's samples, each batch is cut out once and every model predicts it, and the key columns are
+    built once; each run's table is the one ``predict_run`` gives it alone, bit for bit (the same batches
+    through the same model). ``stats``: one dict per run; the shared work (the samples, the batches) is
+    split evenly among the runs' ``seconds``."""
     import torch
 
     from sgpred.scene.reader import check_same_layout
     from sgpred.training.data import Samples, apply_run_labels, make_samples
     from sgpred.training.devices import pick_device
-    from sgpred.training.loop import predict_samples
     from sgpred.training.relations import keep_relations
 
-    run_dir = Path(run_dir)
-    cfg = load_run_config(run_dir)
-    if not (run_dir / "best.pt").exists():
-        raise DataError("run has no checkpoint (best.pt); it has not finished an epoch", path=run_dir)
-    graphs_dir = Path(graphs_dir) if graphs_dir is not None else Path(cfg["graphs"]["path"])
+    runs = [Path(r) for r in run_dirs]
+    cfgs = [load_run_config(r) for r in runs]
+    for run in runs:
+        if not (run / "best.pt").exists():
+            raise DataError("run has no checkpoint (best.pt); it has not finished an epoch", path=run)
+    graphs_dir = Path(graphs_dir) if graphs_dir is not None else Path(cfgs[0]["graphs"]["path"])
+    if len(runs) > 1:
+        keys = {sample_key(r, c, graphs_dir, split) for r, c in zip(runs, cfgs, strict=True)}
+        if len(keys) > 1:
+            raise UsageError("predict_runs scores runs of one sample_key in one pass; these differ")
     flats = flats or FlatCache()
     folder = flats.open(graphs_dir)
-    check_same_layout(folder, cfg["graphs"], what=f"run {run_dir.name}")
-    check_label_columns(run_dir, cfg, folder)
+    for run, cfg in zip(runs, cfgs, strict=True):
+        check_same_layout(folder, cfg["graphs"], what=f"run {run.name}")
+        check_label_columns(run, cfg, folder)
+    cfg, train = cfgs[0], cfgs[0]["train"]
     if scenes is None:
-        scenes = _run_scenes(run_dir, folder, split)
+        scenes = _run_scenes(runs[0], folder, split)
     else:
         from sgpred.scene.reader import select_scenes
 
         scenes = select_scenes(folder, list(scenes), source=graphs_dir)
     dev = pick_device(device)
-    model = load_model(run_dir, str(dev))
+    models = [load_model(run, str(dev)) for run in runs]
     t_load = time.perf_counter()
-    train = cfg["train"]
     flat = keep_relations(flats.load(folder, scenes), train.get("relations"))  # the run's edge types
     flat = apply_run_labels(flat, train)  # --horizon / --lateral: the run's label columns
     t0 = time.perf_counter()
@@ -310,21 +360,45 @@ def predict_run(
     )
     if dev.type != "cpu":  # a copy on the device: the cached flat stays on the CPU
         samples = Samples(replace(flat), samples.seq, samples.target_mask).to(dev)
-    t_model = time.perf_counter()
     with torch.inference_mode():
-        nodes, pred = predict_samples(model, samples, batch_size)
+        nodes, preds, model_seconds = _predict_batches(models, samples, batch_size)
     t_end = time.perf_counter()
+    shared = (t_end - t0 - sum(model_seconds)) / len(runs)
     columns = node_columns(flat, nodes.numpy())
-    extra = target_columns(flat, nodes, pred, cfg.get("labels"))
-    columns["pred"] = extra.pop("pred", None) if extra else pred.numpy().astype(np.float64)
-    df = pd.DataFrame({name: columns[name] for name in PREDICTION_COLUMNS} | extra)
-    if stats is not None:
-        stats.update(
-            graphs=len(samples) * samples.seq_len,
-            samples=len(samples),
-            nodes=len(df),
-            seconds=t_end - t0,
-            model_seconds=t_end - t_model,
-            load_seconds=t0 - t_load,
-        )
-    return df
+    tables = []
+    for k, pred in enumerate(preds):
+        extra = target_columns(flat, nodes, pred, cfgs[k].get("labels"))
+        own = {**columns, "pred": extra.pop("pred", None) if extra else pred.numpy().astype(np.float64)}
+        tables.append(pd.DataFrame({name: own[name] for name in PREDICTION_COLUMNS} | extra))
+        if stats is not None:
+            stats[k].update(
+                graphs=len(samples) * samples.seq_len,
+                samples=len(samples),
+                nodes=len(tables[-1]),
+                seconds=shared + model_seconds[k],
+                model_seconds=model_seconds[k],
+                load_seconds=t0 - t_load,
+            )
+    return tables
+
+
+def _predict_batches(
+    models: Sequence[Any], samples: Any, batch_size: int
+) -> tuple[Any, list[Any], list[float]]:
+    """(flat node ids, each model's predictions, each model's seconds) of the labelled target nodes of
+    every sample's last frame, each batch (consecutive samples, ``batch_size`` graphs at most, as
+    ``loop.predict_samples`` cuts them) cut once for all models."""
+    import torch
+
+    nodes: list[Any] = []
+    preds: list[list[Any]] = [[] for _ in models]
+    seconds = [0.0] * len(models)
+    rows = torch.arange(len(samples), device=samples.seq.device)
+    for chunk in rows.split(max(1, batch_size // samples.seq_len)):
+        batch = samples.batch(chunk)
+        nodes.append(batch.last_nodes[batch.target])
+        for k, model in enumerate(models):
+            start = time.perf_counter()
+            preds[k].append(model(batch)[batch.target])
+            seconds[k] += time.perf_counter() - start
+    return torch.cat(nodes).cpu(), [torch.cat(p).cpu() for p in preds], seconds
