@@ -274,11 +274,10 @@ def train_command(
 
 
 def _given(ctx: typer.Context, global_option: str) -> bool:
-    """Whether the command line (or its environment) set ``global_option`` rather than its default."""
-    from click.core import ParameterSource
-
-    root = ctx.find_root()
-    return root.get_parameter_source(global_option) not in (None, ParameterSource.DEFAULT)
+    """Whether the command line (or its environment) set ``global_option`` rather than its default (by
+    the source's name: typer may vendor its own click, whose ParameterSource is another enum)."""
+    source = ctx.find_root().get_parameter_source(global_option)
+    return source is not None and source.name != "DEFAULT"
 
 
 # The options passed on to sgpred.api.train as they are (edge_data, seed, fractions are converted).

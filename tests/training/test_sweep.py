@@ -264,6 +264,9 @@ def test_a_failing_run_is_named_and_the_others_finish(graphs, tmp_path, sgpred_c
     assert code == 2 and len(lines) == 1 and lines[0].startswith("error: run single-bs16-seed1 of the sweep")
     assert "Traceback" not in stderr
     assert "single-bs16-seed0" in out and "skipped" in out and "failed" in out  # the runs' table
+    slots = min(3, sweep.available_cores())  # the plan has 3 runs (seed 1 fails, 0 and 2 are skipped)
+    how = f"{slots} side by side" if slots > 1 else "one at a time"
+    assert f"{how} (chosen for {sweep.available_cores()} usable cores)" in " ".join(out.split())  # no -j
 
 
 def test_resume_continues_an_interrupted_or_shorter_run_and_starts_the_rest(graphs, tmp_path):
@@ -288,12 +291,13 @@ def test_a_grid_from_a_config_file_on_the_command_line(graphs, tmp_path, sgpred_
     config = tmp_path / "grid.toml"
     config.write_text("epochs = 1\n\n[sweep]\nlr = [1e-3, 3e-4]\n")
     code, out, err = sgpred_cli(
-        "-w", tmp_path, "train", "--graphs", graphs, "--config", config, "--seeds", "0", "--threads", "1",
-        "--batch-size", "16",
+        "-w", tmp_path, "-j", "1", "train", "--graphs", graphs, "--config", config, "--seeds", "0",
+        "--threads", "1", "--batch-size", "16",
     )  # fmt: skip
     assert code == 0, err
     names = ["single-bs16-lr1e-3-seed0", "single-bs16-lr3e-4-seed0"]
     assert all(name in out for name in names) and "sweep of 2 runs (2 trained)" in out
+    assert "one at a time (-j), 1 thread each" in " ".join(out.split())  # -j given: the user's choice
     lrs = [json.loads((tmp_path / "runs" / n / "config.json").read_text())["train"]["lr"] for n in names]
     assert lrs == [1e-3, 3e-4]
     code, _, err = sgpred_cli("-w", tmp_path, "train", "--graphs", graphs, "--seeds", "0", "--seed", "1")
