@@ -264,8 +264,7 @@ def auto_slots(configs: Sequence[TrainConfig], *, cores: int | None = None) -> i
     """How many runs of a sweep go side by side when the user did not say (no ``-j``): one per usable
     core (``devices.available_cores``: the CPU affinity), ``cores // threads`` when the runs ask for
     ``threads`` each, never more than the runs; one on a GPU (the runs would share it) or the serial
-    engine. Measured on 2 cores (docs/training.md, benchmarks/bench_sweep_schedule.py): runs side by side
-    at one thread each beat the same runs one after the other at two threads."""
+    engine. Measured on 2 cores: docs/training.md, "The chosen schedule, measured"."""
     from sgpred.executor import default_engine
 
     if not configs or default_engine() == "serial" or any(_on_gpu(c) for c in configs):
@@ -286,10 +285,12 @@ def _on_gpu(cfg: TrainConfig) -> bool:
 
 
 def schedule_line(counts: Mapping[str, Any], threads: Sequence[int]) -> str:
-    """How a sweep ran, in words: "2 side by side (chosen for 2 usable cores), 1 thread each"."""
-    slots, cores = int(counts["concurrent"]), int(counts.get("cores", 0))
+    """How a sweep ran, in words: "2 side by side (chosen for 2 usable cores), 1 thread each"; a chosen
+    schedule with fewer runs left than slots says whose share its threads are."""
+    ran, slots, cores = int(counts["concurrent"]), int(counts["slots"]), int(counts["cores"])
     how = f"chosen for {cores} usable cores" if counts.get("scheduled") == "auto" else "-j"
-    side = "one at a time" if slots <= 1 else f"{slots} side by side"
+    how += f", threads as for {slots} side by side" if slots > ran else ""
+    side = "one at a time" if ran <= 1 else f"{ran} side by side"
     counted = sorted(set(t for t in threads if t))
     each = "" if not counted else f", {'/'.join(map(str, counted))} thread{'s' * (counted != [1])} each"
     return f"{side} ({how}){each}"
@@ -379,7 +380,7 @@ def run_sweep(
     slots = auto_slots(configs) if workers is None else workers
     executor = make_executor(max(1, min(slots, len(todo))))
     pinned = workers is None and slots > 1 and bool(todo)  # a chosen schedule: the whole sweep's share
-    concurrent = slots if pinned else executor.workers
+    concurrent = slots if pinned else executor.workers  # the share's denominator (SweepUnit.concurrent)
     report(SWEEP_TASK, len(outcomes), len(configs), f"{len(todo)} to train, {executor.workers} at a time")
     warning = _sweep_load_warning(todo, executor, concurrent) if todo else None
     if warning:
@@ -392,7 +393,8 @@ def run_sweep(
         report(SWEEP_TASK, len(outcomes), len(configs), outcome_line(outcome))
     ordered = [outcomes[str(c.name)] for c in configs]
     scheduled = "-j" if workers is not None else "auto"
-    result = _sweep_result(ordered, runs, sweep, (concurrent, scheduled), time.perf_counter() - start)
+    schedule = (executor.workers, concurrent, scheduled)
+    result = _sweep_result(ordered, runs, sweep, schedule, time.perf_counter() - start)
     failed = [o for o in ordered if o["status"] == "failed"]
     if failed:
         raise SweepError(failure_line(failed, len(ordered)), result, int(failed[0]["exit_code"]))
@@ -466,14 +468,16 @@ def _sweep_result(
     outcomes: list[dict[str, Any]],
     runs: Path,
     sweep: Mapping[str, Sequence[Any]],
-    schedule: tuple[int, str],
+    schedule: tuple[int, int, str],
     elapsed: float,
 ) -> StageResult:
+    """``schedule``: the runs that went side by side, the slots their threads are the share of, and
+    who chose (-j, auto)."""
     statuses = [o["status"] for o in outcomes]
-    concurrent, scheduled = schedule
+    concurrent, slots, scheduled = schedule
     counts: dict[str, Any] = {"runs": len(outcomes), "concurrent": concurrent}
     counts.update({s: statuses.count(s) for s in ("trained", "resumed", "skipped", "failed")})
-    counts.update(scheduled=scheduled, cores=available_cores())
+    counts.update(slots=slots, scheduled=scheduled, cores=available_cores())
     line = schedule_line(counts, [int(o.get("threads") or 0) for o in outcomes])
     return StageResult(
         stage="train",

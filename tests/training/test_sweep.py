@@ -264,9 +264,8 @@ def test_a_failing_run_is_named_and_the_others_finish(graphs, tmp_path, sgpred_c
     assert code == 2 and len(lines) == 1 and lines[0].startswith("error: run single-bs16-seed1 of the sweep")
     assert "Traceback" not in stderr
     assert "single-bs16-seed0" in out and "skipped" in out and "failed" in out  # the runs' table
-    slots = min(3, sweep.available_cores())  # the plan has 3 runs (seed 1 fails, 0 and 2 are skipped)
-    how = f"{slots} side by side" if slots > 1 else "one at a time"
-    assert f"{how} (chosen for {sweep.available_cores()} usable cores)" in " ".join(out.split())  # no -j
+    # no -j: chosen (seed 1 was the one run left, at the share of the slots the whole sweep has)
+    assert f"one at a time (chosen for {sweep.available_cores()} usable cores" in " ".join(out.split())
 
 
 def test_resume_continues_an_interrupted_or_shorter_run_and_starts_the_rest(graphs, tmp_path):
@@ -386,6 +385,9 @@ def test_a_chosen_schedule_gives_a_run_the_share_of_the_whole_sweep_not_of_the_r
     result = api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1, 2], **FAST)
     assert [r["status"] for r in result.info["runs"]] == ["skipped", "skipped", "trained"]
     assert result.info["runs"][2]["threads"] == 1  # its share of 2 slots, as if the sweep had run whole
-    assert result.counts["concurrent"] == 2
+    assert result.counts["concurrent"] == 1 and result.counts["slots"] == 2
+    assert result.info["schedule"] == (
+        "one at a time (chosen for 2 usable cores, threads as for 2 side by side), 1 thread each"
+    )
     given = api.train(workspace=tmp_path, graphs=graphs, seeds=[0, 1, 2], workers=1, **FAST)  # -j 1
     assert given.counts["scheduled"] == "-j" and given.info["schedule"] == "one at a time (-j), 1 thread each"
