@@ -38,7 +38,9 @@ Examples:
 
   sgpred train --split-by time --fractions 0.6,0.2,0.2   (a single recording)
 
-  sgpred -j 3 train --model recurrent --seeds 0,1,2   (three runs side by side: recurrent5-seed0, ...)
+  sgpred train --model recurrent --seeds 0,1,2   (recurrent5-seed0, ...: one per core side by side)
+
+  sgpred -j 1 train --model recurrent --seeds 0,1,2   (the three one after the other)
 
   sgpred train --nproc 2   (one run, DDP on two local processes; several machines: torchrun, docs/cluster.md)
 
@@ -47,8 +49,9 @@ An interrupted run continues with --resume; a finished run with the same config 
 with a larger --epochs extends a finished one.
 
 A sweep (--seeds, or a [sweep] table of values per option in the --config file, e.g. lr = [1e-3, 3e-4])
-trains one run per combination, -j of them side by side (--executor process or ray), each with its
-share of the cores unless --threads is given.
+trains one run per combination, -j of them side by side (--executor process or ray; without -j as
+many as keep the usable cores busy, one per core), each with its share of the cores unless --threads
+is given; the summary says how they were scheduled.
 """
 
 
@@ -154,12 +157,19 @@ def train_command(ctx: typer.Context, **given: Any) -> None:
     paths = dict(
         workspace=st.workspace, graphs=given["graphs"], runs=given["runs"], config_file=given["config"]
     )
-    sweep = dict(seeds=given["seeds"], workers=st.workers)
+    sweep = dict(seeds=given["seeds"], workers=st.workers if _given(ctx, "workers") else None)
     ranks = {} if given["nproc"] is None else {"nproc": given["nproc"]}
     result = _run(st, paths, options | sweep | ranks, resume=given["resume"], force=given["force"])
     if result.info.get("rank"):  # torchrun's ranks other than 0 print nothing: rank 0 shows the run
         raise SystemExit(0)
     _show(result)
+
+
+def _given(ctx: typer.Context, global_option: str) -> bool:
+    """Whether the command line (or its environment) set ``global_option`` rather than its default (by
+    the source's name: typer may vendor its own click, whose ParameterSource is another enum)."""
+    source = ctx.find_root().get_parameter_source(global_option)
+    return source is not None and source.name != "DEFAULT"
 
 
 PANEL_ORDER = (MODEL_PANEL, DATA_PANEL, OPTIMISATION_PANEL, RUN_PANEL, OUTPUT_PANEL)
@@ -242,7 +252,8 @@ def _show_sweep(result: StageResult) -> None:
 
     c = result.counts
     done = ", ".join(f"{c[k]} {k}" for k in ("trained", "resumed", "skipped", "failed") if c.get(k))
-    table = Table(title=f"train: sweep of {c['runs']} runs ({done})", title_justify="left")
+    title = f"train: sweep of {c['runs']} runs ({done}), {result.info.get('schedule', '')}"
+    table = Table(title=title.rstrip(", "), title_justify="left")
     table.add_column("run", no_wrap=True)
     for column in ("status", "epochs", "best val L1", "time (s)", "threads"):
         table.add_column(column, justify="left" if column == "status" else "right")
