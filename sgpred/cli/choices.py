@@ -24,6 +24,11 @@ class ConvKind(StrEnum):
     pyg_nnconv = "pyg-nnconv"
 
 
+class Protocol(StrEnum):
+    paper = "paper"
+    fast = "fast"
+
+
 class SampleOrder(StrEnum):
     random = "random"
     block = "block"

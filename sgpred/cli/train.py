@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import ConvKind, EventLogKind, ModelKind, SampleOrder
+from sgpred.cli.choices import ConvKind, EventLogKind, ModelKind, Protocol, SampleOrder
 from sgpred.cli.choices import Device as DeviceName
 from sgpred.cli.choices import SplitBy as SplitByName
 from sgpred.cli.choices import Target as TargetName
@@ -126,6 +126,14 @@ Order = Annotated[
         "than memory (docs/training.md)  [default: random]",
     ),
 ]
+ProtocolOption = Annotated[
+    Protocol | None,
+    typer.Option(
+        "--protocol",
+        help="paper: Adam, plateau schedule, early stop (Zipfl et al.); fast: a one-cycle schedule "
+        "over a fixed budget that reaches the same accuracy sooner (docs/training.md)  [default: paper]",
+    ),
+]
 Epochs = Annotated[int | None, typer.Option("--epochs", help="Maximum epochs  [default: 200]")]
 Lr = Annotated[float | None, typer.Option("--lr", help="Adam learning rate  [default: 1e-3]")]
 Patience = Annotated[
@@ -199,7 +207,7 @@ Force = Annotated[
 PANELS: dict[str, tuple[Any, ...]] = {
     MODEL_PANEL: (Model, Seq, Stride, Steps, Conv, NoEdgeData, Relations, Horizon, Lateral),
     DATA_PANEL: (Graphs, Dataset, Target, Every, Fractions, SplitBy),
-    OPTIMISATION_PANEL: (Epochs, Lr, Patience, BatchSize, BatchChunk, Order),
+    OPTIMISATION_PANEL: (ProtocolOption, Epochs, Lr, Patience, BatchSize, BatchChunk, Order),
     RUN_PANEL: (Device, Threads, Seed, Seeds, Nproc, Config, Resume, Force),
     OUTPUT_PANEL: (Name, Runs, Log),
 }
@@ -226,6 +234,7 @@ def train_command(
     batch_size: BatchSize = None,
     batch_chunk: BatchChunk = None,
     order: Order = None,
+    protocol: ProtocolOption = None,
     epochs: Epochs = None,
     lr: Lr = None,
     patience: Patience = None,
@@ -280,6 +289,7 @@ TRAIN_OPTIONS = (
     "batch_size",
     "batch_chunk",
     "order",
+    "protocol",
     "epochs",
     "lr",
     "patience",

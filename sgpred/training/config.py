@@ -15,6 +15,7 @@ from typing import Any
 
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.training.protocols import FAST_PRESET, PROTOCOLS
 from sgpred.training.relations import name_suffix, parse_relations
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
@@ -102,6 +103,7 @@ class TrainConfig:
     # None the paper's y; "2" the column a@2s; "all" every horizon, one output each (multi-output)
     horizon: str | None = None
     lateral: bool = False  # predict a_lon@h and a_lat@h (two outputs per horizon)
+    protocol: str = "paper"  # the optimisation schedule (sgpred.training.protocols): paper or fast
 
     def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
         """Validated (OptionError naming the key) with the derived fields filled.
@@ -148,6 +150,8 @@ class TrainConfig:
             name += "-hall" if self.horizon == HORIZON_ALL else f"-h{horizon_option(self.horizon)}s"
         if self.lateral:
             name += "-lateral"
+        if self.protocol != "paper":
+            name += f"-{self.protocol}"
         return name
 
     def to_dict(self) -> dict[str, Any]:
@@ -170,6 +174,7 @@ LATER_FIELDS: dict[str, Any] = {
     "order": "random",
     "horizon": None,
     "lateral": False,
+    "protocol": "paper",
 }
 HORIZON_ALL = "all"
 
@@ -214,6 +219,8 @@ def identity(config: dict[str, Any]) -> str:
 def grown_epochs(config: dict[str, Any], old: dict[str, Any]) -> bool:
     """Whether ``config`` (what ``identity`` hashes) is the run of config.json ``old`` with only a larger
     maximum of epochs: the identity it would have with the old maximum is the old identity."""
+    if config.get("protocol", "paper") != "paper":  # a one-cycle schedule is laid out over its budget
+        return False
     epochs = old.get("train", {}).get("epochs") if isinstance(old.get("train"), dict) else None
     if isinstance(epochs, bool) or not isinstance(epochs, int) or not epochs < config.get("epochs", 0):
         return False
@@ -279,6 +286,7 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     check_choice("order", cfg.order, SAMPLE_ORDERS, path=at("order"))
     parse_relations(cfg.relations, path=at("relations"))
     check_bool("lateral", cfg.lateral, path=at("lateral"))
+    check_choice("protocol", cfg.protocol, PROTOCOLS, path=at("protocol"))
     if cfg.horizon is not None:
         horizon_option(cfg.horizon, path=at("horizon"))
 
@@ -341,6 +349,7 @@ def load_config_data(path: str | Path) -> dict[str, Any]:
 
 
 OPTION_NAMES = frozenset(f.name for f in fields(TrainConfig))
+_DEFAULTS = asdict(TrainConfig())
 
 
 def build_config(
@@ -360,4 +369,13 @@ def build_config(
         if value is not None:
             values[key] = value
             origins.pop(key, None)
-    return TrainConfig(**values).resolved(origins)
+    given = {k for k, v in values.items() if v != _DEFAULTS.get(k)}  # a base's own values
+    given |= set(origins) | {k for k, v in overrides.items() if v is not None}
+    return with_protocol_preset(TrainConfig(**values), given).resolved(origins)
+
+
+def with_protocol_preset(cfg: TrainConfig, given: set[str]) -> TrainConfig:
+    """``cfg`` with its protocol's preset (FAST_PRESET for ``fast``) in the options not in ``given``."""
+    if cfg.protocol != "fast":
+        return cfg
+    return replace(cfg, **{k: v for k, v in FAST_PRESET.items() if k not in given})

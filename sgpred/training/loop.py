@@ -35,7 +35,7 @@ from sgpred.errors import DataError, OptionError, TrainingDiverged
 from sgpred.io import check_writable, save_torch, write_json
 from sgpred.models import build_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
-from sgpred.training import distributed
+from sgpred.training import distributed, protocols
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
 from sgpred.training.data import (
     Samples,
@@ -377,8 +377,9 @@ class TrainState:
         self.since_best += 1
         return False
 
-    def stop_reason(self, patience: int) -> str:
-        return "early stop" if self.since_best >= patience else "max epochs"
+    def stop_reason(self, patience: int | None) -> str:
+        """Why the epochs ended; ``patience`` None: no early stop (a fixed budget)."""
+        return "early stop" if patience is not None and self.since_best >= patience else "max epochs"
 
     def summary(self, *, stop_reason: str, finished: bool, train_time: float, graphs: int) -> dict[str, Any]:
         return {
@@ -404,7 +405,7 @@ class Training:
     val_s: Samples
     model: torch.nn.Module
     opt: torch.optim.Optimizer
-    sched: torch.optim.lr_scheduler.ReduceLROnPlateau
+    sched: torch.optim.lr_scheduler.LRScheduler | torch.optim.lr_scheduler.ReduceLROnPlateau
     shuffle: torch.Generator  # the epochs' sample order
     state: TrainState = field(default_factory=TrainState)
     batch_size: int = 0
@@ -582,9 +583,8 @@ def _build(
     train_s.to(device)
     val_s.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)
-    sched = torch.optim.lr_scheduler.ReduceLROnPlateau(
-        opt, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience
-    )
+    batches = math.ceil(len(train_s) / (cfg.batch_size or auto_batch_size(len(train_s))))
+    sched = protocols.make_scheduler(cfg, opt, batches)
     shuffle = torch.Generator().manual_seed(cfg.seed)
     return Training(cfg, run_dir, resolved, device, train_s, val_s, model, opt, sched, shuffle)
 
@@ -633,7 +633,7 @@ def _run_epochs(run: Training, cb: Callbacks) -> None:
     run.t_run = time.perf_counter()
     log = EventLog(run.run_dir, run.cfg.log if run.writes else None, first_epoch=run.state.epoch + 1)
     try:
-        while run.state.epoch < run.cfg.epochs and run.state.since_best < run.cfg.patience:
+        while run.state.epoch < run.cfg.epochs and not _patience_spent(run):
             row = _epoch(run, cb)
             improved = run.state.record(row)
             if run.writes:
@@ -647,6 +647,11 @@ def _run_epochs(run: Training, cb: Callbacks) -> None:
         run.group.in_epochs = False  # every rank stopped at the same epoch: they meet again
 
 
+def _patience_spent(run: Training) -> bool:
+    """Whether the paper's early stop ends the run (a fast run's one-cycle budget runs to its end)."""
+    return protocols.stops_early(run.cfg.protocol) and run.state.since_best >= run.cfg.patience
+
+
 def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     """Train one epoch, validate, step the scheduler -> the epoch's metrics row."""
     epoch = run.state.epoch + 1
@@ -658,8 +663,11 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     n_batches = run.num_batches
     assert run.sampler is not None  # _choose_batching made it
     perm = run.sampler.epoch(run.shuffle).to(run.device)
+    per_batch = protocols.per_batch(run.cfg.protocol)
     for k, rows in enumerate(perm.split(run.batch_size)):
         t_batch, step_sum, n = _step(run, rows)
+        if per_batch:
+            run.sched.step()
         if run.group is None:  # ranks: at the epoch's end, where they all see the same sums
             _check_finite(run, "train L1", step_sum, f"epoch {epoch}, batch {k + 1} of {n_batches}")
         t_batches += t_batch
@@ -676,7 +684,8 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     else:
         val = _evaluate_shared(run)
     _check_finite(run, "validation L1", val["l1"], f"epoch {epoch}")
-    run.sched.step(val["l1"])
+    if not per_batch:
+        run.sched.step(val["l1"])
     graphs = len(run.train_s) * run.train_s.seq_len
     run.train_time += epoch_time
     run.graphs_seen += graphs
@@ -792,7 +801,7 @@ def _finish(run: Training) -> dict[str, Any]:
     """The final summary, metrics, loss plot and manifest of a finished run."""
     state = run.state
     summary = state.summary(
-        stop_reason=state.stop_reason(run.cfg.patience),
+        stop_reason=state.stop_reason(run.cfg.patience if protocols.stops_early(run.cfg.protocol) else None),
         finished=True,
         train_time=run.train_time,
         graphs=run.graphs_seen,

@@ -1,0 +1,51 @@
+"""Training protocols: the paper's, and a fast one that reaches the same accuracy in fewer CPU-seconds.
+
+``paper`` (Zipfl et al.): Adam at ``lr``, ReduceLROnPlateau(``lr_factor``, ``lr_patience``) on the
+validation L1 after every epoch, early stop after ``patience`` epochs without improvement, at most
+``epochs`` (200).
+
+``fast``: Adam under a one-cycle schedule stepped after every batch (Smith & Topin 2019, as
+torch.optim.lr_scheduler.OneCycleLR): the rate warms up from ``lr / 25`` to the peak ``lr`` over the
+first ``FAST_WARMUP`` of the steps, then anneals along a cosine to ``lr / 1e4`` at the last step of the
+``epochs`` budget. The budget is fixed (the schedule needs its end), so there is no plateau rule and no
+early stop; the best epoch by validation L1 is kept, as with the paper's protocol. The options it does
+not set stay the user's: ``--epochs`` is the budget and ``--lr`` the peak. docs/training.md
+("Protocols") has the measurements behind the preset.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+PROTOCOLS = ("paper", "fast")
+FAST_WARMUP = 0.3  # share of the steps spent warming up
+# the values a fast run takes for the options the user did not give (measured: docs/training.md)
+FAST_PRESET: dict[str, Any] = {"epochs": 30, "lr": 5e-3}
+
+
+def per_batch(protocol: str) -> bool:
+    """Whether the protocol's scheduler steps after every batch (else once per epoch, on val L1)."""
+    return protocol == "fast"
+
+
+def make_scheduler(cfg: Any, opt: Any, batches_per_epoch: int) -> Any:
+    """The learning-rate scheduler of ``cfg.protocol`` for ``opt``."""
+    import torch  # lazy: the config module reads PROTOCOLS without torch
+
+    if cfg.protocol == "fast":
+        return torch.optim.lr_scheduler.OneCycleLR(
+            opt,
+            max_lr=cfg.lr,
+            total_steps=max(cfg.epochs * batches_per_epoch, 1),
+            pct_start=FAST_WARMUP,
+            anneal_strategy="cos",
+            cycle_momentum=False,
+        )
+    return torch.optim.lr_scheduler.ReduceLROnPlateau(
+        opt, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience
+    )
+
+
+def stops_early(protocol: str) -> bool:
+    """Whether ``patience`` applies (a one-cycle budget runs to its end)."""
+    return protocol == "paper"

@@ -1,0 +1,115 @@
+"""Training protocols: ``paper`` is today's loop unchanged; ``fast`` a one-cycle schedule over a budget."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+
+from sgpred.errors import OptionError, UsageError
+from sgpred.synth.graphs import make_graphs_folder
+from sgpred.training.config import TrainConfig, build_config, identity
+from sgpred.training.loop import Callbacks, train
+from sgpred.training.predict import load_run_config
+from sgpred.training.protocols import FAST_PRESET, FAST_WARMUP
+
+
+@pytest.fixture(scope="module")
+def graphs(tmp_path_factory) -> Path:
+    return make_graphs_folder(tmp_path_factory.mktemp("g") / "graphs", scenes=5, frames=60, seed=3)
+
+
+def _cfg(**kw):
+    return build_config(**{"batch_size": 16, "seed": 7, "device": "cpu", **kw})
+
+
+def _rows(run_dir: Path) -> list[dict]:
+    return json.loads((run_dir / "metrics.json").read_text())["epochs"]
+
+
+def _weights(run_dir: Path, name: str = "best.pt") -> dict:
+    return torch.load(run_dir / name, weights_only=True)["model"]
+
+
+def _same(a: Path, b: Path) -> bool:
+    key = ("epoch", "train_l1", "val_l1", "lr")
+    same_rows = [{k: r[k] for k in key} for r in _rows(a)] == [{k: r[k] for k in key} for r in _rows(b)]
+    wa, wb = _weights(a), _weights(b)
+    return same_rows and all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+@pytest.mark.parametrize("model", ["single", "recurrent"])
+def test_an_explicit_paper_protocol_is_todays_run_bit_for_bit(graphs, tmp_path, model):
+    kw = dict(model=model, epochs=3, **({"seq": 3} if model == "recurrent" else {}))
+    today = train(_cfg(**kw), graphs, tmp_path / "a")
+    paper = train(_cfg(protocol="paper", **kw), graphs, tmp_path / "b")
+    assert paper.run_dir.name == today.run_dir.name  # no -paper in the name
+    assert _same(today.run_dir, paper.run_dir)
+    a, b = load_run_config(today.run_dir), load_run_config(paper.run_dir)
+    assert "protocol" not in a["train"] and a["identity"] == b["identity"]  # run folders made before it
+
+
+def test_fast_takes_its_preset_where_the_user_gave_nothing():
+    cfg = build_config(protocol="fast")
+    assert (cfg.epochs, cfg.lr) == (FAST_PRESET["epochs"], FAST_PRESET["lr"])
+    assert cfg.default_name() == "single-fast"
+    given = build_config(protocol="fast", epochs=200, lr=1e-3)  # given values win, even the defaults
+    assert (given.epochs, given.lr) == (200, 1e-3)
+    assert build_config().epochs == TrainConfig().epochs  # the paper's stay the default
+    assert identity(build_config(protocol="fast").to_dict()) != identity(build_config().to_dict())
+
+
+def test_fast_takes_its_preset_under_a_config_file_that_sets_other_keys(tmp_path):
+    path = tmp_path / "c.toml"
+    path.write_text('protocol = "fast"\nepochs = 7\n')
+    cfg = build_config(path)
+    assert (cfg.epochs, cfg.lr) == (7, FAST_PRESET["lr"])
+
+
+def test_a_fast_run_follows_one_cycle_to_its_budget(graphs, tmp_path):
+    epochs, peak = 8, 4e-3
+    res = train(_cfg(protocol="fast", epochs=epochs, lr=peak, patience=1), graphs, tmp_path)
+    rows = _rows(res.run_dir)
+    assert len(rows) == epochs and res.summary["stop_reason"] == "max epochs"  # no early stop
+    rates = [r["lr"] for r in rows]  # the rate at each epoch's start
+    assert rates[0] == pytest.approx(peak / 25)  # OneCycleLR's initial rate
+    top = max(range(epochs), key=lambda k: rates[k])
+    assert abs(top - FAST_WARMUP * epochs) <= 1 and rates[top] <= peak
+    assert all(a > b for a, b in zip(rates[top:], rates[top + 1 :], strict=False))  # cosine down
+    assert rates[-1] < peak / 10
+    best = min(range(epochs), key=lambda k: rows[k]["val_l1"])
+    assert res.summary["best_epoch"] == best + 1
+    assert load_run_config(res.run_dir)["train"]["protocol"] == "fast"
+    assert res.run_dir.name.endswith("-fast")
+
+
+def test_a_fast_run_resumes_as_if_never_interrupted(graphs, tmp_path):
+    kw = dict(protocol="fast", model="recurrent", seq=3, epochs=4)
+    whole = train(_cfg(name="whole", **kw), graphs, tmp_path)
+
+    class Interrupt(Exception):
+        pass
+
+    def stop_after_two(row):
+        if row["epoch"] == 2:
+            raise Interrupt
+
+    with pytest.raises(Interrupt):
+        train(_cfg(name="cut", **kw), graphs, tmp_path, callbacks=Callbacks(on_epoch=stop_after_two))
+    resumed = train(_cfg(name="cut", **kw), graphs, tmp_path, resume=True)
+    assert resumed.status == "resumed" and _same(whole.run_dir, resumed.run_dir)
+
+
+def test_a_finished_fast_run_is_not_extended_to_a_larger_budget(graphs, tmp_path):
+    train(_cfg(name="budget", protocol="fast", epochs=2), graphs, tmp_path)
+    with pytest.raises(UsageError, match="another configuration"):
+        train(_cfg(name="budget", protocol="fast", epochs=4), graphs, tmp_path, resume=True)
+
+
+def test_an_unknown_protocol_names_the_key():
+    with pytest.raises(OptionError, match="protocol"):
+        build_config(protocol="slow")
+    assert math.isclose(build_config(protocol="fast", lr=2e-3).lr, 2e-3)
