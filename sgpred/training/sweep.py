@@ -62,6 +62,7 @@ SHOWN_BY_DEFAULT_NAME = frozenset(
         "split_by",
         "relations",
         "order",
+        "protocol",
     }
 )
 SHORT_KEYS = {"batch_size": "bs", "batch_chunk": "chunk"}  # as default_name writes them

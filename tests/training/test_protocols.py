@@ -109,6 +109,14 @@ def test_a_finished_fast_run_is_not_extended_to_a_larger_budget(graphs, tmp_path
         train(_cfg(name="budget", protocol="fast", epochs=4), graphs, tmp_path, resume=True)
 
 
+def test_a_sweep_over_the_protocols_names_each_run_once_and_gives_fast_its_preset():
+    from sgpred.training.sweep import plan_sweep
+
+    configs = plan_sweep({"protocol": ["paper", "fast"]}, base=None, config_file=None, options={})
+    assert [c.name for c in configs] == ["single", "single-fast"]
+    assert [(c.epochs, c.lr) for c in configs] == [(200, 1e-3), (FAST_PRESET["epochs"], FAST_PRESET["lr"])]
+
+
 def test_an_unknown_protocol_names_the_key():
     with pytest.raises(OptionError, match="protocol"):
         build_config(protocol="slow")
