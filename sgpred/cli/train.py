@@ -11,6 +11,7 @@ from sgpred.cli.choices import ConvKind, EventLogKind, ModelKind, Protocol, Samp
 from sgpred.cli.choices import Device as DeviceName
 from sgpred.cli.choices import SplitBy as SplitByName
 from sgpred.cli.choices import Target as TargetName
+from sgpred.training.protocols import FAST_PRESET
 
 if TYPE_CHECKING:
     from sgpred.cli._common import AppState
@@ -131,14 +132,29 @@ ProtocolOption = Annotated[
     typer.Option(
         "--protocol",
         help="paper: Adam, plateau schedule, early stop (Zipfl et al.); fast: a one-cycle schedule "
-        "over a fixed budget that reaches the same accuracy sooner (docs/training.md)  [default: paper]",
+        "over a fixed budget, for the same accuracy in less time (docs/training.md)  [default: paper]",
     ),
 ]
-Epochs = Annotated[int | None, typer.Option("--epochs", help="Maximum epochs  [default: 200]")]
-Lr = Annotated[float | None, typer.Option("--lr", help="Adam learning rate  [default: 1e-3]")]
+Epochs = Annotated[
+    int | None,
+    typer.Option(
+        "--epochs",
+        help=f"Maximum epochs; --protocol fast: the budget ({FAST_PRESET['epochs']} unless given)  [default: 200]",
+    ),
+]
+Lr = Annotated[
+    float | None,
+    typer.Option(
+        "--lr",
+        help=f"Adam learning rate; --protocol fast: the one-cycle peak ({FAST_PRESET['lr']:g} unless given)  "
+        "[default: 1e-3]",
+    ),
+]
 Patience = Annotated[
     int | None,
-    typer.Option("--patience", help="Early stop after this many epochs without improvement  [default: 25]"),
+    typer.Option(
+        "--patience", help="Early stop after this many epochs without improvement (paper)  [default: 25]"
+    ),
 ]
 Every = Annotated[int | None, typer.Option("--every", help="Keep every K-th target frame  [default: 1]")]
 Target = Annotated[
