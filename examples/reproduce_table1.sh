@@ -8,8 +8,10 @@
 #   WORKSPACE  default sgpred-table1; the report lands in WORKSPACE/reports/table1.{txt,md}
 #
 # Environment (all optional):
-#   EPOCHS=200   maximum epochs (the paper's; early stopping after 25 epochs without improvement).
-#                EPOCHS=2 is a smoke test of the whole pipeline.
+#   PROTOCOL=paper  paper: the paper's protocol; fast: the one-cycle protocol (train --protocol fast:
+#                its own epoch budget and peak rate unless EPOCHS is given; docs/training.md "Protocols")
+#   EPOCHS=      maximum epochs; empty = the protocol's (paper: 200, early stopping after 25 epochs
+#                without improvement; fast: its budget). EPOCHS=2 is a smoke test of the whole pipeline.
 #   BATCH=       batch size; empty = sgpred's default (see docs/training.md), 1 = the paper exactly
 #   EVERY=1      keep every K-th target frame (train, baselines and eval all use the same)
 #   SEED=0       split and initialisation seed
@@ -28,7 +30,8 @@ set -euo pipefail
 DATA=${1:-../shared/data/interaction}
 WS=${2:-sgpred-table1}
 SGPRED=${SGPRED:-sgpred}
-EPOCHS=${EPOCHS:-200}
+PROTOCOL=${PROTOCOL:-paper}
+EPOCHS=${EPOCHS:-}
 EVERY=${EVERY:-1}
 SEED=${SEED:-0}
 DEVICE=${DEVICE:-auto}
@@ -40,17 +43,20 @@ if [ ! -d "$DATA" ]; then
 fi
 
 sg() { $SGPRED -w "$WS" --seed "$SEED" -j "$WORKERS" "$@"; }
-train_opts=(--epochs "$EPOCHS" --every "$EVERY" --device "$DEVICE" --dataset interaction)
+train_opts=(--protocol "$PROTOCOL" --every "$EVERY" --device "$DEVICE" --dataset interaction)
+if [ -n "$EPOCHS" ]; then train_opts+=(--epochs "$EPOCHS"); fi
 if [ -n "${BATCH:-}" ]; then train_opts+=(--batch-size "$BATCH"); fi
 if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
 
 # One seed: sgpred's default run names; several: <name>-seed<k> per seed (SEEDS).
 train_each_seed() {
     local name=$1; shift
+    if [ "$PROTOCOL" != paper ]; then name="$name-$PROTOCOL"; fi  # beside the paper's runs
     if [ -z "${SEEDS:-}" ]; then sg train "$@" "${train_opts[@]}"; return; fi
     for s in $SEEDS; do sg train --name "$name-seed$s" --seed "$s" "$@" "${train_opts[@]}"; done
 }
 
+START=$(date +%s)
 step() { printf '\n== %s (%s)\n' "$1" "$(date +%H:%M:%S)"; SECONDS=0; }
 took() { printf '== %s took %d s\n' "$1" "$SECONDS"; }
 
@@ -82,3 +88,4 @@ sg eval --report markdown --out "$WS/reports/table1.md" > /dev/null
 took "eval"
 echo
 echo "Table 1: $WS/reports/table1.txt and $WS/reports/table1.md"
+echo "total wall time: $(( $(date +%s) - START )) s (protocol $PROTOCOL, load $(cut -d' ' -f1-3 /proc/loadavg))"
