@@ -24,6 +24,7 @@ from sgpred.options import (
     validate_options,
     valued,
 )
+from sgpred.training.protocols import FAST_PRESET, PROTOCOLS
 from sgpred.training.relations import name_suffix, parse_relations
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
@@ -219,10 +220,23 @@ class TrainConfig:
         minimum=1,
         name=NamePart(8, keyed, short="chunk"),
     )
-    epochs: int = option(200, "Maximum epochs", panel=OPTIMISATION_PANEL, minimum=1)
-    lr: float = option(1e-3, "Adam learning rate", panel=OPTIMISATION_PANEL, positive=True)
+    epochs: int = option(
+        200,
+        f"Maximum epochs; --protocol fast: the budget ({FAST_PRESET['epochs']} unless given)",
+        panel=OPTIMISATION_PANEL,
+        minimum=1,
+    )
+    lr: float = option(
+        1e-3,
+        f"Adam learning rate; --protocol fast: the one-cycle peak ({FAST_PRESET['lr']:g} unless given)",
+        panel=OPTIMISATION_PANEL,
+        positive=True,
+    )
     patience: int = option(
-        25, "Early stop after this many epochs without improvement", panel=OPTIMISATION_PANEL, minimum=0
+        25,
+        "Early stop after this many epochs without improvement (paper)",
+        panel=OPTIMISATION_PANEL,
+        minimum=0,
     )
     lr_patience: int = option(10, "Epochs without improvement before the learning rate drops", minimum=0)
     lr_factor: float = option(0.1, "The learning rate's drop factor", positive=True, check=_check_lr_factor)
@@ -324,6 +338,15 @@ class TrainConfig:
         name=NamePart(14, lambda key, value: "-lateral", sweep_suffix=True),
         later=True,
     )
+    protocol: str = option(  # the optimisation schedule (sgpred.training.protocols)
+        "paper",
+        "paper: Adam, plateau schedule, early stop (Zipfl et al.); fast: a one-cycle schedule over a "
+        "fixed budget, for the same accuracy in less time (docs/training.md)",
+        panel=OPTIMISATION_PANEL,
+        choices=PROTOCOLS,
+        name=NamePart(15, valued),
+        later=True,
+    )
 
     def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
         """Validated (OptionError naming the key) with the derived fields filled.
@@ -418,6 +441,8 @@ def identity(config: dict[str, Any]) -> str:
 def grown_epochs(config: dict[str, Any], old: dict[str, Any]) -> bool:
     """Whether ``config`` (what ``identity`` hashes) is the run of config.json ``old`` with only a larger
     maximum of epochs: the identity it would have with the old maximum is the old identity."""
+    if config.get("protocol", "paper") != "paper":  # a one-cycle schedule is laid out over its budget
+        return False
     epochs = old.get("train", {}).get("epochs") if isinstance(old.get("train"), dict) else None
     if isinstance(epochs, bool) or not isinstance(epochs, int) or not epochs < config.get("epochs", 0):
         return False
@@ -515,4 +540,16 @@ def build_config(
         if value is not None:
             values[key] = value
             origins.pop(key, None)
-    return TrainConfig(**values).resolved(origins)
+    given = {k for k, v in values.items() if v != _DEFAULTS.get(k)}  # a base's own values
+    given |= set(origins) | {k for k, v in overrides.items() if v is not None}
+    return with_protocol_preset(TrainConfig(**values), given).resolved(origins)
+
+
+def with_protocol_preset(cfg: TrainConfig, given: set[str]) -> TrainConfig:
+    """``cfg`` with its protocol's preset (FAST_PRESET for ``fast``) in the options not in ``given``."""
+    if cfg.protocol != "fast":
+        return cfg
+    return replace(cfg, **{k: v for k, v in FAST_PRESET.items() if k not in given})
+
+
+_DEFAULTS = asdict(TrainConfig())

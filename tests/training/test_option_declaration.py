@@ -20,14 +20,14 @@ from sgpred.training.config import TrainConfig, build_config, train_config_of
 
 PACKAGE = Path(__file__).resolve().parents[2] / "sgpred"
 
-# One field more, written as the lead would add --protocol: nothing else is edited.
+# One field more, e.g. a learning-rate schedule: nothing else is edited.
 NEW_FIELD = """
-    protocol: str = option(
-        "paper",
-        "fast: the reduced budget; paper: the paper's protocol",
+    schedule: str = option(
+        "step",
+        "cosine: a cosine decay; step: a step decay",
         panel=OPTIMISATION_PANEL,
-        choices=("fast", "paper"),
-        name=NamePart(15, valued),
+        choices=("cosine", "step"),
+        name=NamePart(16, valued),
         later=True,
     )
 """
@@ -44,17 +44,17 @@ from sgpred.training.sweep import check_sweep, plan_sweep
 out = {}
 runner = CliRunner()
 help_text = runner.invoke(app, ["train", "--help"], env={"COLUMNS": "200"}).output
-out["help"] = [line for line in help_text.splitlines() if "--protocol" in line]
-out["api"] = "protocol" in inspect.signature(api.train).parameters
+out["help"] = [line for line in help_text.splitlines() if "--schedule" in line]
+out["api"] = "schedule" in inspect.signature(api.train).parameters
 file = Path(sys.argv[1]) / "c.toml"
-file.write_text('protocol = "fast"\n[sweep]\nprotocol = ["fast", "paper"]\n')
+file.write_text('schedule = "cosine"\n[sweep]\nschedule = ["cosine", "step"]\n')
 out["file"] = read_config_file(file)
 cfg = build_config(file)
-out["config"] = [cfg.protocol, cfg.default_name(), "protocol" in cfg.to_dict()]
-out["default"] = [TrainConfig().resolved().default_name(), "protocol" in TrainConfig().to_dict()]
-out["sweep"] = [c.name for c in plan_sweep(check_sweep({"protocol": ["fast", "paper"]}), base=None, config_file=None, options={})]
+out["config"] = [cfg.schedule, cfg.default_name(), "schedule" in cfg.to_dict()]
+out["default"] = [TrainConfig().resolved().default_name(), "schedule" in TrainConfig().to_dict()]
+out["sweep"] = [c.name for c in plan_sweep(check_sweep({"schedule": ["cosine", "step"]}), base=None, config_file=None, options={})]
 try:
-    build_config(protocol="slow")
+    build_config(schedule="slow")
 except OptionError as exc:
     out["error"] = str(exc)
 print(json.dumps(out))
@@ -62,7 +62,7 @@ print(json.dumps(out))
 
 
 def test_a_new_field_is_an_option_everywhere_with_no_other_edit(tmp_path: Path):
-    """A copy of the package with one field added to TrainConfig: the train command has --protocol in
+    """A copy of the package with one field added to TrainConfig: the train command has --schedule in
     its panel with its values and default, api.train takes it, a config file and a sweep table name it,
     it is checked, it names runs and config.json leaves it out at its default (runs made before it)."""
     copy = tmp_path / "sgpred"
@@ -83,13 +83,13 @@ def test_a_new_field_is_an_option_everywhere_with_no_other_edit(tmp_path: Path):
     )
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert len(out["help"]) == 1 and "<fast|paper>" in out["help"][0] and "[default: paper]" in out["help"][0]
+    assert len(out["help"]) == 1 and "<cosine|step>" in out["help"][0] and "[default: step]" in out["help"][0]
     assert out["api"] is True
-    assert out["file"] == {"protocol": "fast"}
-    assert out["config"] == ["fast", "single-fast", True]
+    assert out["file"] == {"schedule": "cosine"}
+    assert out["config"] == ["cosine", "single-cosine", True]
     assert out["default"] == ["single", False]  # at its default: the names and config.json of today
-    assert out["sweep"] == ["single-fast", "single"]  # the name shows it: no -protocol<v> suffix
-    assert out["error"] == "protocol: must be one of fast, paper, not 'slow'"
+    assert out["sweep"] == ["single-cosine", "single"]  # the name shows it: no -schedule<v> suffix
+    assert out["error"] == "schedule: must be one of cosine, step, not 'slow'"
 
 
 def test_the_api_takes_every_declared_option_as_a_keyword():
