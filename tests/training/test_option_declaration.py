@@ -116,8 +116,8 @@ def test_every_option_on_the_command_line_shows_its_declared_default(name: str):
 
 
 def test_help_and_checks_come_from_the_declaration():
-    epochs = next(i for i in declared(TrainConfig) if i.name == "epochs")
-    assert epochs.help_text() == "Maximum epochs  [default: 200]"
+    clip = next(i for i in declared(TrainConfig) if i.name == "clip")
+    assert clip.help_text() == "Gradient norm clip  [default: 1]"
     with pytest.raises(OptionError, match="epochs: must be at least 1"):
         build_config(epochs=0)
     with pytest.raises(OptionError, match="lr_factor: must be below 1"):
