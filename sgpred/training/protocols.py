@@ -20,7 +20,7 @@ from typing import Any
 PROTOCOLS = ("paper", "fast")
 FAST_WARMUP = 0.3  # share of the steps spent warming up
 # the values a fast run takes for the options the user did not give (measured: docs/training.md)
-FAST_PRESET: dict[str, Any] = {"epochs": 30, "lr": 5e-3}
+FAST_PRESET: dict[str, Any] = {"epochs": 30, "lr": 1e-2}
 
 
 def per_batch(protocol: str) -> bool:
