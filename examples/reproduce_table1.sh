@@ -43,6 +43,7 @@ if [ ! -d "$DATA" ]; then
 fi
 
 sg() { $SGPRED -w "$WS" --seed "$SEED" -j "$WORKERS" "$@"; }
+sg_nojobs() { $SGPRED -w "$WS" --seed "$SEED" "$@"; }  # without -j: a sweep picks its own schedule
 train_opts=(--protocol "$PROTOCOL" --every "$EVERY" --device "$DEVICE" --dataset interaction)
 if [ -n "$EPOCHS" ]; then train_opts+=(--epochs "$EPOCHS"); fi
 if [ -n "${BATCH:-}" ]; then train_opts+=(--batch-size "$BATCH"); fi
@@ -53,7 +54,8 @@ train_each_seed() {
     local name=$1; shift
     if [ "$PROTOCOL" != paper ]; then name="$name-$PROTOCOL"; fi  # beside the paper's runs
     if [ -z "${SEEDS:-}" ]; then sg train "$@" "${train_opts[@]}"; return; fi
-    for s in $SEEDS; do sg train --name "$name-seed$s" --seed "$s" "$@" "${train_opts[@]}"; done
+    # one sweep per model: its runs side by side over the cores, one thread each (sgpred.training.sweep)
+    sg_nojobs train --name "$name" --seeds "$(echo $SEEDS | tr ' ' ',')" "$@" "${train_opts[@]}"
 }
 
 START=$(date +%s)
