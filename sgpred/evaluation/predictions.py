@@ -151,7 +151,7 @@ def run_predict(
 
     start = time.perf_counter()
     fmt = output_format(out)
-    if fmt is not None and str(out) != STDOUT:
+    if fmt is not None and out is not None and str(out) != STDOUT:
         check_writable(out, folder=False)
     run_dir = find_run(Path(runs) if runs is not None else ws.runs, run)
     warnings = _check_run(run_dir, options)
@@ -207,6 +207,7 @@ def forecast_table(ws: Workspace, run_dir: Path, split: str, graphs: Path | None
     parts = []
     for scene in split_scenes(folder, split):
         cases = folder.shard(scene)
+        assert cases.case_id is not None  # the reader fills it
         forecast = entry.predictor.predict(cases)
         pos = world_modes(forecast, cases)  # (C, 6, T, 2), the most probable first
         c, k, steps, _ = pos.shape

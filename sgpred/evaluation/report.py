@@ -128,7 +128,7 @@ def scene_sums_by_group(preds: pd.DataFrame, by: bool | Sequence[str]) -> dict[t
 
 def _order_key(r: RunResult) -> tuple:
     if r.kind == "baseline":
-        return (2, r.set_label, ["mean", "mean-train", "zero"].index(r.baseline))
+        return (2, r.set_label, ["mean", "mean-train", "zero"].index(str(r.baseline)))
     name = r.model
     if name.startswith("Single Step"):
         return (0, 0, name != "Single Step", name, r.run)
@@ -221,7 +221,7 @@ def _score_rows(
                     l1_reference=best["l1"][1],
                     mse_reference=best["mse"][1],
                     run=r.run if r.kind == "model" or not r.set_label else r.set_label,
-                    peeks=r.kind == "baseline" and BY_KEY[r.baseline].peeks,
+                    peeks=r.kind == "baseline" and BY_KEY[str(r.baseline)].peeks,
                     scene_sums=(scenes[(dataset, group)],) if (dataset, group) in scenes else (),
                     trained_on=r.trained_on,
                     tested_on=r.tested_on,
@@ -281,10 +281,10 @@ def seed_plan(
     still_used = {r.set_label for r in models.values() if r.run not in grouped}
     plan: list[tuple[bool, list[Contribution]]] = []
     for row in rows:
-        sibling = siblings.get(row.run) if row.run in models and not row.peeks else None
-        if sibling is not None:
+        seed_of = siblings.get(row.run) if row.run in models and not row.peeks else None
+        if seed_of is not None:
             plan.append(
-                (False, [(("model", sibling.group, row.dataset, row.group), sibling.label, sibling.seed)])
+                (False, [(("model", seed_of.group, row.dataset, row.group), seed_of.label, seed_of.seed)])
             )
             continue
         into: list[Contribution] = []
