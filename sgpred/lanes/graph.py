@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from enum import IntEnum
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -134,7 +135,7 @@ class LaneGraph:
             self.arc[start_idx],
         )
 
-    def save(self, path: str | Path) -> None:
+    def save(self, path: str | Path | BinaryIO) -> None:
         arrays = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "source"}
         if not len(self.lane_type):
             del arrays["lane_type"]  # files of untyped graphs stay as they were before lane types

@@ -378,7 +378,7 @@ def conflicts_of(
     out: list[tuple[int, int, int, float, float]] = []
     for a, b in sorted(merging):
         out.append((a, b, int(ConflictKind.MERGE), lengths[a], lengths[b]))
-    geoms = {}
+    geoms: dict[int, LineString] = {}
     for a, b in sorted(conflicting - merging):
         la = geoms.setdefault(a, LineString(lines[a]))
         lb = geoms.setdefault(b, LineString(lines[b]))
