@@ -75,7 +75,7 @@ class PackedLSTM(torch.autograd.Function):
         for k, n in enumerate(sizes):
             a, b = off[k], off[k + 1]
             act, c, uk = acts[a:b], cells[a:b], u[a:b]
-            if blockwise:
+            if blockwise and take is not None:
                 torch.index_select(scaled, 0, take[a:b], out=act)
             if k:
                 act.addmm_(hs[off[k - 1] : off[k - 1] + n], w)
