@@ -419,7 +419,9 @@ def node_kind(code: int) -> str:
     return AGENT_TYPES[code] if 0 <= code < len(AGENT_TYPES) else "other"
 
 
-def _outline(ego: bool, role: str, labelled: bool) -> tuple[str, float, str]:
+def _outline(
+    ego: bool, role: str, labelled: bool
+) -> tuple[str, float, str | tuple[int, tuple[float, float]]]:
     """(colour, width, line style) of a box: focal / scored targets in their colour, the ego black,
     a node without a label dashed."""
     if role in ROLE_OUTLINE:
@@ -722,8 +724,8 @@ def _draw_lanes(ax, lanes: LaneGraph, extent) -> None:
             LineCollection(centers, colors="#999999", linewidths=0.6, linestyles="--", zorder=2)
         )
     if heads:
-        heads, tails = np.array(heads), np.array(tails) * 1.5
-        ax.quiver(*(heads - tails).T, *tails.T, angles="xy", scale_units="xy", scale=1.0, color="#999999",
+        head_xy, tail_uv = np.array(heads), np.array(tails) * 1.5
+        ax.quiver(*(head_xy - tail_uv).T, *tail_uv.T, angles="xy", scale_units="xy", scale=1.0, color="#999999",
                   width=0.0025, headwidth=5, headlength=6, zorder=2)  # fmt: skip
 
 
