@@ -257,6 +257,7 @@ def _match(
         return _empty(invalid)
     overshoot = p.max_overshoot
     pairs = index.tree(p).query(points(xy[valid]))  # box hits; exact distances below
+    assert index._scale_radius is not None  # index.tree(p) set it
     scale, radius = index._scale_radius
     agent, seg = valid[pairs[0]], pairs[1]
     if len(agent) == 0:

@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import heapq
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -188,10 +189,10 @@ def neighbour_maps(lanes: LaneGraph, change_only: bool) -> tuple[np.ndarray, ...
         s0, s1 = project_onto_lane(lanes, x, np.stack([line[0], line[-1]]))
         alpha[k] = s0
         beta[k] = (s1 - s0) / max(lengths[n], 1e-9)
-    x = np.asarray([p[0] for p in pairs], dtype=np.int64)
-    n = np.asarray([p[1] for p in pairs], dtype=np.int64)
+    lane_x = np.asarray([p[0] for p in pairs], dtype=np.int64)
+    lane_n = np.asarray([p[1] for p in pairs], dtype=np.int64)
     side = np.asarray([sides[p] for p in pairs], dtype=np.int8)
-    return x, n, alpha, beta, side
+    return lane_x, lane_n, alpha, beta, side
 
 
 def fork_artefacts(lanes: LaneGraph, tolerance: float) -> np.ndarray:
@@ -374,7 +375,7 @@ def entry_table(parts: list[Entries], lengths: np.ndarray, p: RelationParams) ->
     a, b, etype, D, ci, cj, lo, hi, _side = cols
     keep = _feasible(a, b, etype, D, ci, cj, lo, hi, lengths, p)
     table = np.rec.fromarrays([c[keep] for c in cols])
-    return np.unique(table)
+    return cast(np.recarray, np.unique(table))  # np.unique keeps the recarray (its stub says ndarray)
 
 
 class RelationIndex:
