@@ -107,7 +107,8 @@ def _frame_edges(
     """A ``lon`` edge from each follower to its leader (with the gap), and random noisy ``lat`` edges."""
     n = len(leader)
     src = np.nonzero(leader >= 0)[0]
-    e_i, e_j = list(src), list(leader[src])
+    e_i: list[int | np.integer] = list(src)
+    e_j: list[int | np.integer] = list(leader[src])
     attrs = [[1.0, 0.0, 0.0, 1.0, float(gap[k])] for k in src]
     for k in range(n):
         if n > 2 and rng.random() < lat_edges:

@@ -100,7 +100,7 @@ class _Path:
         seg = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
         self.h = np.concatenate([seg[:1], 0.5 * (seg[1:] + seg[:-1]), seg[-1:]])
 
-    def at(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def at(self, s: float | np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         s = np.asarray(s, dtype=np.float64)
         return (
             np.interp(s, self.s, self.xy[:, 0]),
