@@ -113,7 +113,7 @@ class SplitDataset(Dataset):
         nodes |= {name: values[ns] for name, values in self._extra.items()}
         labels = (
             {}
-            if flat.y_multi is None
+            if flat.y_multi is None or flat.y_multi_mask is None
             else {"y_multi": flat.y_multi[ns], "y_multi_mask": flat.y_multi_mask[ns]}
         )
         scene = int(flat.graph_scene[gid])

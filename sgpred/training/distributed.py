@@ -42,7 +42,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import torch
 
@@ -216,7 +216,12 @@ def current() -> Group | None:
     return _GROUP
 
 
-def on_ranks(nproc: int, fn: Callable[..., Any], *args: Any, progress: Any = None, **kwargs: Any) -> Any:
+Result = TypeVar("Result")
+
+
+def on_ranks(
+    nproc: int, fn: Callable[..., Result], *args: Any, progress: Any = None, **kwargs: Any
+) -> Result:
     """``fn(*args, progress=..., **kwargs)`` on this process alone (nproc 1, no torchrun), as this
     torchrun rank, or on ``nproc`` local ranks (``launch``); rank 0's result."""
     from sgpred.options import check_int

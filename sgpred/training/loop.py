@@ -26,7 +26,7 @@ from collections.abc import Callable
 from contextlib import nullcontext
 from dataclasses import dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 
@@ -66,6 +66,9 @@ from sgpred.training.run_folder import (
 from sgpred.training.sampler import EpochSampler, rank_share
 from sgpred.training.splits import make_split, split_method, time_gap
 from sgpred.workspace import output_lock
+
+if TYPE_CHECKING:
+    from sgpred.forecast.model_data import ForecastSamples
 
 CHECKPOINT_FORMAT = 1
 FORECAST_CHUNK = 8  # a forecast run's default sampler chunk: about one frame's cases (INTERACTION)
@@ -135,13 +138,13 @@ def train_step(
 
 
 @torch.no_grad()
-def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[str, float]:
+def evaluate(model: torch.nn.Module, samples: Samples | ForecastSamples, batch_size: int) -> dict[str, float]:
     """L1 and MSE summed over every labelled target node of ``samples`` (then divided once).
 
     ``batch_size`` counts graphs (a recurrent sample of T frames is T graphs), bounding memory.
     A multi-output run: the mean over its columns of each column's L1 and MSE. Forecast cases
     (sgpred.forecast.model_data): ``l1`` is their minADE_K (m)."""
-    if getattr(samples, "forecast", False):
+    if not isinstance(samples, Samples):  # forecast cases
         return samples.evaluate(model, batch_size)
     if samples.flat.y_multi is not None:
         abs_k, sq_k, count_k = column_error_sums(model, samples, batch_size)
@@ -654,7 +657,8 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     (run.ddp or run.model).train()
     t0 = time.perf_counter()
     t_batches = 0.0
-    abs_sum, count = 0.0, 0
+    abs_sum = 0.0
+    count: float = 0  # an int, a float once summed over the ranks
     n_batches = run.num_batches
     assert run.sampler is not None  # _choose_batching made it
     perm = run.sampler.epoch(run.shuffle).to(run.device)
