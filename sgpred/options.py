@@ -40,7 +40,7 @@ def check_int(
 
 def check_float(
     key: str,
-    value: Any,
+    value: object,
     *,
     minimum: float | None = None,
     maximum: float | None = None,
