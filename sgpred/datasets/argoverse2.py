@@ -48,6 +48,7 @@ from sgpred.datasets.bounds import DropTally
 from sgpred.errors import DataError
 from sgpred.options import check_bool
 from sgpred.tracks import AgentType, Split, safe_scene_id, to_table, wrap_angle, write_scene
+from sgpred.workspace import files_fingerprint
 
 DATASET = "argoverse2"
 FRAME_MS = 100  # AV2 scenarios are sampled at 10 Hz
@@ -403,8 +404,6 @@ def convert_job(job: Job) -> ScenarioResult:
 def input_fingerprint(paths: Sequence[Path]) -> str:
     """Fingerprint of the scenario and map files, by name (relative to their common folder), size and
     content (``sgpred.workspace.files_fingerprint``: a dataset moved or copied whole keeps it)."""
-    from sgpred.workspace import files_fingerprint
-
     return files_fingerprint(paths)
 
 

@@ -13,7 +13,10 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.datasets.base import ConvertPlan, DatasetAdapter, make_options
+from sgpred.errors import OptionError
+from sgpred.options import check_bool, check_int
 from sgpred.results import ProgressCallback, StageResult, Status, tracked
 from sgpred.workspace import Stage, Workspace, check_output, record_path, refuse_foreign_folder
 
@@ -29,10 +32,8 @@ def convert_units(
     progress: ProgressCallback | None,
 ) -> list[Any]:
     """Every unit of ``plan`` converted into ``out`` (in parallel when ``workers`` > 1), in unit order."""
-    from sgpred.executor import make_executor
-
     jobs = adapter.jobs(plan, out, options)
-    results = make_executor(workers).map(adapter.convert_unit, jobs)
+    results = sgpred.executor.make_executor(workers).map(adapter.convert_unit, jobs)
     return list(tracked(results, progress, f"{STAGE} {adapter.name}", total=len(jobs)))
 
 
@@ -59,8 +60,7 @@ def run_convert(
     input fingerprints, unless ``force``. Refuses (UsageError) an output folder that is not a stage
     output, and one converted from another dataset unless ``force``.
     """
-    from sgpred.options import check_bool, check_int
-    from sgpred.tracks import write_scenes_table
+    from sgpred.tracks import write_scenes_table  # lazy: keeps pandas, pyarrow off sgpred --help
 
     start = time.perf_counter()
     if not isinstance(options, adapter.options_type):
@@ -126,8 +126,6 @@ def _with_cache(options: Any, workspace: str | Path | Workspace | None) -> Any:
 
 
 def _mapping(options: Any) -> Mapping[str, Any]:
-    from sgpred.errors import OptionError
-
     if not isinstance(options, Mapping):
         raise OptionError(
             "options", f"must be the adapter's options or a mapping, not {type(options).__name__}"

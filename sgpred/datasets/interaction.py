@@ -56,6 +56,7 @@ from sgpred.datasets.interaction_csv import (
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool
 from sgpred.tracks import TRACK_SCHEMA, AgentType, Split, safe_scene_id, wrap_angle, write_scene
+from sgpred.workspace import Workspace, fingerprint
 
 DATASET = "interaction"
 AUTO = "auto"
@@ -266,7 +267,6 @@ def _cache_folder(cache: Path | None) -> Path:
     """``cache``, else the default workspace's ``cache/`` (when discover is called without the stage)."""
     if cache is not None:
         return cache
-    from sgpred.workspace import Workspace
 
     return Workspace.resolve().root / "cache"
 
@@ -846,8 +846,6 @@ def input_fingerprints(plan: Plan) -> dict[str, str]:
 
 def _fingerprint(path: Path) -> str:
     """An archive member's from the zip directory (name, size, CRC), a file's from name, size and content."""
-    from sgpred.workspace import fingerprint
-
     member = sources.member_fingerprint(path)
     return fingerprint(path) if member is None else member
 

@@ -46,6 +46,7 @@ from sgpred.datasets.bounds import DropTally
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.tracks import AgentType, MotionState, safe_scene_id, to_table, wrap_angle, write_scene
+from sgpred.workspace import files_fingerprint
 
 DATASET = "pandaset"
 
@@ -580,8 +581,6 @@ def input_fingerprint(seqs: list[Path]) -> str:
     (relative to the sequences' common folder), size and content (``sgpred.workspace.files_fingerprint``:
     a dataset moved or copied whole keeps it); a real sequence's point clouds and camera images are not
     walked."""
-    from sgpred.workspace import files_fingerprint
-
     files = [
         f
         for seq in seqs
