@@ -29,6 +29,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import UsageError
+from sgpred.scene.tensors import EDGE_TYPES
+from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
+from sgpred.training.relations import kept_types, parse_relations
 
 if TYPE_CHECKING:
     from sgpred.evaluation.report import Row
@@ -98,15 +101,13 @@ def graph_params(graphs_path: str | None, cache: dict[str, dict[str, Any] | None
 
 
 def default_graph_params() -> dict[str, Any]:
-    from sgpred.scene.build import BuildParams
+    from sgpred.scene.build import BuildParams  # lazy: keeps pandas, pyarrow off sgpred --help
 
     return {"k_nearest": None, **BuildParams().to_dict()}
 
 
 def factors_of(config: Mapping[str, Any], params: Mapping[str, Any] | None) -> dict[str, Any]:
     """The ablated factors of a run: its relations (canonical) and edge data, its graphs' parameters."""
-    from sgpred.training.relations import parse_relations
-
     train = config.get("train") or {}
     defaults = default_graph_params()
     params = params or {}
@@ -124,8 +125,6 @@ def family_key(row: Row, config: Mapping[str, Any], params: Mapping[str, Any] | 
     """What the runs of one table share: the display model, dataset and test data, every training
     option but the seed, runtime fields and the ablated ones, and the graphs' other parameters and
     inputs (the same recordings)."""
-    from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
-
     train = config.get("train") or {}
     body = {
         k: v
@@ -150,16 +149,13 @@ def family_key(row: Row, config: Mapping[str, Any], params: Mapping[str, Any] | 
 
 def family_model(config: Mapping[str, Any]) -> str:
     """The display model without the ablations ("Single Step", not "Single Step (no edge data)")."""
-    from sgpred.evaluation.run_results import display_model_name
+    from sgpred.evaluation.run_results import display_model_name  # lazy: keeps pandas off sgpred --help
 
     return display_model_name({**(config.get("train") or {}), "edge_data": True, "no_edge_data": False})
 
 
 def relations_label(relations: str | None) -> str:
     """ "no lon", "lat only", "no edges" for a canonical relations value; "" for all types."""
-    from sgpred.scene.tensors import EDGE_TYPES
-    from sgpred.training.relations import kept_types
-
     kept = kept_types(relations)
     if not kept:
         return "no edges"
@@ -296,7 +292,7 @@ def _finish(family: Family) -> Family:
 def _diff_interval(row: Row, ref: Row) -> SceneInterval | None:
     """The paired scene bootstrap of L1(row) - L1(ref), with the B and level of the rows' intervals;
     None without intervals or where the two were tested on different scenes."""
-    from sgpred.evaluation.uncertainty import difference_interval
+    from sgpred.evaluation.uncertainty import difference_interval  # lazy: keeps pandas off sgpred --help
 
     if ref.l1_ci is None or not row.scene_sums or not ref.scene_sums:
         return None
@@ -331,7 +327,7 @@ def _interval(ci: SceneInterval | None, signed: bool = False) -> str:
         return ""
     if ci.degenerate:
         return f"{ci.scenes} scene{'' if ci.scenes == 1 else 's'}"
-    from sgpred.evaluation.uncertainty import few_mark
+    from sgpred.evaluation.uncertainty import few_mark  # lazy: keeps pandas off sgpred --help
 
     fmt = "+.3f" if signed else ".3f"
     return f"[{ci.lo:{fmt}}, {ci.hi:{fmt}}]{few_mark(ci)}"
@@ -373,8 +369,8 @@ def _all_intervals(report: Ablation) -> list[SceneInterval]:
 
 
 def _notes(report: Ablation) -> list[str]:
-    from sgpred.evaluation.run_results import PEEK_NOTE
-    from sgpred.evaluation.uncertainty import few_scenes_note
+    from sgpred.evaluation.run_results import PEEK_NOTE  # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.uncertainty import few_scenes_note  # lazy: keeps pandas off sgpred --help
 
     out = [
         "L1, MSE, FDE_3: mean ± std over seeds (runs: how many); ΔL1: L1 - the reference's L1 "

@@ -21,12 +21,13 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, SchemaError
+from sgpred.errors import DataError, SchemaError, SgpredError
+from sgpred.evaluation.metrics import MetricAccumulator
 from sgpred.io import read_json, write_json
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, Baseline
 from sgpred.training.predict import (
@@ -36,10 +37,8 @@ from sgpred.training.predict import (
     load_run_split,
     node_columns,
 )
-from sgpred.workspace import record_path
-
-if TYPE_CHECKING:
-    from sgpred.workspace import Stage
+from sgpred.training.splits import make_split, time_gap
+from sgpred.workspace import Stage, fingerprint, record_path
 
 KEY_COLUMNS = ("dataset", "scene", "frame", "track_id")
 MEAN_COLUMNS = ("dataset", "label")  # what ``constants`` reads of the train nodes
@@ -130,8 +129,8 @@ def target_nodes(
     ``target`` all / ego / focal / scored (already resolved, not auto) and frame thinning ``every``. A model with a longer
     sequence predicts a subset of these nodes (frames without enough history have no sample).
     """
-    from sgpred.scene.reader import parse_part
-    from sgpred.training.data import make_samples
+    from sgpred.scene.reader import parse_part  # lazy: keeps torch out of this module's import
+    from sgpred.training.data import make_samples  # lazy: keeps torch out of this module's import
 
     flats = flats or FlatCache()
     folder = flats.open(graphs_dir)
@@ -143,7 +142,7 @@ def target_nodes(
         raise DataError(f"the {part} split has no scenes", path=folder.root)
     flat = flats.load(folder, list(scenes))
     if label is not None:  # a run on a label column of the graphs (train --horizon / --lateral)
-        from sgpred.training.data import select_labels
+        from sgpred.training.data import select_labels  # lazy: keeps torch out of this module's import
 
         flat = select_labels(flat, [label])
     samples = make_samples(flat, seq=1, every=every, target=target)
@@ -256,9 +255,11 @@ def default_selections(
     """One selection per dataset, made exactly as ``sgpred train`` makes its run's (same make_split).
 
     ``split_by="time"``: the blocks a run with a window of up to TIME_SPLIT_WINDOW frames gets."""
-    from sgpred.scene.reader import open_graphs, select_dataset
-    from sgpred.training.data import resolve_target
-    from sgpred.training.splits import make_split, time_gap
+    from sgpred.scene.reader import (
+        open_graphs,
+        select_dataset,
+    )  # lazy: keeps torch out of this module's import
+    from sgpred.training.data import resolve_target  # lazy: keeps torch out of this module's import
 
     folder = open_graphs(graphs_dir)
     gap = time_gap(1, folder.label_horizon) if split_by == "time" else 0
@@ -319,7 +320,6 @@ def _baseline_stages(
     graphs_dir: Path, runs_dir: str | Path, selection: Selection, suffix: str
 ) -> tuple[dict[str, Stage], dict[str, str]]:
     """One workspace stage per baseline folder of ``selection``, and their inputs (the graphs' fingerprint)."""
-    from sgpred.workspace import Stage, fingerprint
 
     params = {
         "dataset": selection.dataset,
@@ -354,8 +354,6 @@ def _stored_outcomes(stages: Mapping[str, Stage]) -> list[BaselineOutcome]:
 
 def _test_metrics(preds: pd.DataFrame) -> dict[str, Any]:
     """A baseline's metrics.json body: its metrics per group on the test nodes."""
-    from sgpred.evaluation.metrics import MetricAccumulator
-
     acc = MetricAccumulator()
     acc.update(
         preds["pred"].to_numpy(),
@@ -454,8 +452,6 @@ def fit_unit(job: FitJob) -> list[BaselineOutcome]:
 
 def unmatched_runs(runs_dir: Path) -> list[str]:
     """Warnings for model runs that no stored baseline set matches (eval fits baselines for those)."""
-    from sgpred.errors import SgpredError
-
     if not runs_dir.is_dir():
         return []
     runs = [p for p in sorted(runs_dir.iterdir()) if (p / "config.json").exists()]

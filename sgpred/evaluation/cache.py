@@ -17,22 +17,18 @@ from pathlib import Path
 import pandas as pd
 
 from sgpred import __version__
-from sgpred.errors import DataError, DiskFullError
+from sgpred.errors import DataError, DiskFullError, SgpredError
 from sgpred.io import atomic_path, read_json, write_json
+from sgpred.workspace import file_stamp, fingerprint
 
 
 def _stat(path: Path) -> str:
     """Size and content (not modification time): a workspace copied whole keeps its cache entries."""
-    from sgpred.workspace import file_stamp
-
     return file_stamp(path)
 
 
 def prediction_key(run_dir: Path, graphs_dir: Path, split: str, device: str) -> str | None:
     """The cache key of a run's predictions, or None when an input is missing (then never cached)."""
-    from sgpred.errors import SgpredError
-    from sgpred.workspace import fingerprint
-
     try:
         body = {
             "best": _stat(run_dir / "best.pt"),

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import DataError, OptionError, SgpredError, UsageError
 from sgpred.evaluation import cache
 from sgpred.evaluation.baselines import (
@@ -60,10 +61,12 @@ from sgpred.evaluation.other_data import (
     transfer_constants,
 )
 from sgpred.evaluation.run_results import RunResult, display_model_name
+from sgpred.executor import SerialExecutor
 from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, BY_KEY
-from sgpred.training.predict import FlatCache, load_run_config, load_run_split
+from sgpred.training.predict import FlatCache, load_run_config, load_run_split, predict_run
+from sgpred.training.run_folder import divergence, run_summary
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")
@@ -161,8 +164,6 @@ def _split_runs(runs_dir: Path, names: Sequence[str]) -> tuple[list[Path], list[
 
 def unfinished_epochs(run_dir: Path, config: dict[str, Any]) -> str | None:
     """None for a finished run; else what it got to, e.g. "epoch 3 of at most 200" (interrupted)."""
-    from sgpred.training.run_folder import run_summary
-
     summary = run_summary(run_dir)
     if summary.get("finished"):
         return None
@@ -174,8 +175,6 @@ RETRAIN_LOWER_LR = "train it again with a lower learning rate (`sgpred train --l
 
 def diverged(run_dir: Path) -> str | None:
     """How a run's training diverged (its loss became non-finite), None when it did not."""
-    from sgpred.training.run_folder import divergence, run_summary
-
     return divergence(run_summary(run_dir))
 
 
@@ -496,8 +495,6 @@ class _ModelScoring:
 
 def _split_key(run_dir: Path, graphs: Path, split: str) -> tuple:
     """Which split's graphs a run reads (runs with equal keys share one read in a worker)."""
-    from sgpred.training.predict import load_run_split
-
     try:
         return (str(graphs.resolve()), tuple(load_run_split(run_dir).get(split, ())))
     except SgpredError:  # predicting it will say what is wrong
@@ -535,12 +532,11 @@ def _score_models(
 ) -> Iterator[tuple[Path, RunResult]]:
     """Each model run's result, in order: from eval's cache, else predicted on the executor (each run a
     unit: its table streams to the cache or scratch folder and is read back here, one at a time)."""
-    from sgpred.executor import make_executor
 
     cached = {p: _cached(scoring, p, configs[p]) for p in model_dirs}
     misses = [p for p in model_dirs if cached[p] is None]
     jobs = iter(scoring.jobs(misses, configs))
-    predicted = make_executor(scoring.workers).map(predict_unit, _announced(jobs, score))
+    predicted = sgpred.executor.make_executor(scoring.workers).map(predict_unit, _announced(jobs, score))
     for path in model_dirs:
         hit = cached[path]
         if hit is None:
@@ -664,7 +660,7 @@ def _plan_others(
         if split == "all":
             raise wrong
         return {}
-    from sgpred.scene.reader import check_same_layout
+    from sgpred.scene.reader import check_same_layout  # lazy: keeps torch out of this module's import
 
     folder = _FLATS.open(graphs)
     have = set(folder.index["scene"].astype(str).unique())
@@ -742,8 +738,6 @@ def evaluate(
         model_dirs = _leave_out_unfinished(model_dirs, configs, bool(names), ev)
     _check_checkpoints(model_dirs)
     if predict is None:
-        from sgpred.training.predict import predict_run
-
         predict = predict_run
     graphs = None if graphs_dir is None else Path(graphs_dir)
     cache_path = None if cache_dir is None else Path(cache_dir)
@@ -791,9 +785,8 @@ def _split_label(others: Sequence[OtherData | None], own: str) -> str:
 
 def _out_of_process(workers: int) -> bool:
     """Whether the session's executor for ``workers`` may run units in other processes."""
-    from sgpred.executor import SerialExecutor, make_executor
 
-    return not isinstance(make_executor(workers), SerialExecutor)
+    return not isinstance(sgpred.executor.make_executor(workers), SerialExecutor)
 
 
 @contextlib.contextmanager

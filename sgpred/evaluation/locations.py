@@ -25,6 +25,8 @@ from pathlib import Path
 
 import pandas as pd
 
+from sgpred.errors import SgpredError
+
 LOCATION = "location"  # the column of a graphs index and of eval's prediction tables
 _NUMBERED = re.compile(r"^(?P<stem>.+?)_(?:case)?\d+$")
 _V12_SPLIT = re.compile(r"_(?:train|val|test|obs)$")
@@ -52,8 +54,7 @@ def index_locations(index: pd.DataFrame) -> dict[str, str]:
 def graphs_locations(folders: Iterable[str | Path]) -> dict[str, str]:
     """scene -> location over the graphs folders given (those that cannot be read are left out: their
     scenes get the location their id names)."""
-    from sgpred.errors import SgpredError
-    from sgpred.scene.reader import open_graphs
+    from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
     out: dict[str, str] = {}
     for folder in dict.fromkeys(str(Path(f)) for f in folders):

@@ -30,6 +30,8 @@ from typing import Any
 import pandas as pd
 
 from sgpred.errors import DataError, OptionError
+from sgpred.evaluation.locations import location_from_scene_id
+from sgpred.training.splits import make_split, time_gap
 
 OTHER_SPLITS = ("all", "test")  # what eval scores on other data
 AUTO = "auto"  # eval's default split: test on the run's own graphs, all on other data
@@ -53,7 +55,7 @@ class OtherData:
 
 def scene_of(entry: str) -> str:
     """The scene of a split entry (a scene id or a block ``scene@first:last``)."""
-    from sgpred.scene.reader import parse_part
+    from sgpred.scene.reader import parse_part  # lazy: keeps torch out of this module's import
 
     return parse_part(entry)[0]
 
@@ -77,15 +79,13 @@ def foreign(split: Mapping[str, Sequence[str]], have: set[str], *, what: str, pa
 
 def _scored_folder(folder: Any, dataset: str | None) -> Any:
     """OTHER's graphs of the run's dataset when OTHER holds it, else all of them."""
-    from sgpred.scene.reader import select_dataset
+    from sgpred.scene.reader import select_dataset  # lazy: keeps torch out of this module's import
 
     return select_dataset(folder, dataset) if dataset in folder.datasets else folder
 
 
 def other_test_split(folder: Any, train: Mapping[str, Any]) -> list[str]:
     """OTHER's test split under the run's split rule (its seed, fractions, split-by and window)."""
-    from sgpred.training.splits import make_split, time_gap
-
     by = str(train.get("split_by", "scene"))
     window = (int(train.get("seq") or 1) - 1) * int(train.get("stride", 1)) + 1
     gap = time_gap(window, folder.label_horizon) if by == "time" else 0
@@ -132,8 +132,6 @@ def summarise(scenes: Iterable[str], most: int = 4) -> str:
     ``sgpred.evaluation.locations.location_from_scene_id``), how many (e.g. ``46 scenes
     (DR_USA_Roundabout_FT ×46)``); ``most`` locations named, and all of them when only one more would be
     left out (a "+1 more" would take the room of its name)."""
-    from sgpred.evaluation.locations import location_from_scene_id
-
     ids = [scene_of(str(s)) for s in scenes]
     places = Counter(location_from_scene_id(s) for s in ids)
     named = len(places) if len(places) <= most + 1 else most

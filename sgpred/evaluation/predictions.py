@@ -27,8 +27,14 @@ from typing import TYPE_CHECKING, Any
 from sgpred.errors import DataError, OptionError, UsageError
 from sgpred.evaluation.baselines import is_baseline, is_forecast_run
 from sgpred.evaluation.evaluate import unfinished_epochs
+from sgpred.evaluation.other_data import foreign
+from sgpred.forecast.cases import open_cases, to_world
+from sgpred.forecast.scoring import run_entry, split_scenes
+from sgpred.forecast.stage import ensure_cases
+from sgpred.forecast.submission import world_modes
+from sgpred.io import atomic_path, check_writable
 from sgpred.results import StageResult
-from sgpred.training.predict import load_run_config, load_run_split
+from sgpred.training.predict import load_run_config, load_run_split, predict_run
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -98,8 +104,10 @@ def _given_graphs(run_dir: Path, graphs: Path | None, split: str) -> tuple[list[
     own (None: predict_run takes the run's split); a note when they are another build than its own."""
     if graphs is None:
         return None, []
-    from sgpred.evaluation.other_data import foreign
-    from sgpred.scene.reader import check_same_layout, open_graphs
+    from sgpred.scene.reader import (
+        check_same_layout,
+        open_graphs,
+    )  # lazy: keeps torch out of this module's import
 
     folder, trained = open_graphs(graphs), load_run_config(run_dir)["graphs"]
     check_same_layout(folder, trained, what=f"run {run_dir.name}")
@@ -146,9 +154,6 @@ def run_predict(
     """Predict ``run`` (a name in ``runs``, default WORKSPACE/runs, or a folder) and write the table to
     ``out`` (.parquet / .csv; ``-``: CSV text in ``info["text"]``; None: no file). Everything that can
     be refused is, before the model runs; the file is written whole or not at all."""
-    from sgpred.io import atomic_path, check_writable
-    from sgpred.training.predict import predict_run
-
     start = time.perf_counter()
     fmt = output_format(out)
     if fmt is not None and out is not None and str(out) != STDOUT:
@@ -196,11 +201,6 @@ def forecast_table(ws: Workspace, run_dir: Path, split: str, graphs: Path | None
     cases are cut from (default the run's own)."""
     import numpy as np
     import pandas as pd
-
-    from sgpred.forecast.cases import open_cases, to_world
-    from sgpred.forecast.scoring import run_entry, split_scenes
-    from sgpred.forecast.stage import ensure_cases
-    from sgpred.forecast.submission import world_modes
 
     folder = open_cases(ensure_cases(ws, graphs=graphs).output)
     entry = run_entry(run_dir, graphs=graphs)

@@ -19,6 +19,7 @@ import pandas as pd
 
 from sgpred.evaluation.locations import locations_of
 from sgpred.evaluation.metrics import ALL, EGO, GROUP_BY, LOCATION_PREFIX, OTHERS, SCENE_PREFIX, TYPE_PREFIX
+from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
 
 PEEK_NOTE = (
     "Mean uses the test labels' mean (as the paper does): it peeks at the answers and is never the reference."
@@ -127,8 +128,6 @@ class Sibling:
 
 def _sibling_key(r: RunResult) -> str | None:
     """What a model run learns apart from its seed, and on which graphs (None: no config to compare)."""
-    from sgpred.training.config import LATER_FIELDS, RUNTIME_FIELDS
-
     train = r.config.get("train") if r.kind == "model" else None
     if (
         not isinstance(train, dict)

@@ -19,9 +19,16 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import OptionError
+from sgpred.evaluation.ablation import printed_table, report_stem
+from sgpred.io import atomic_path, check_writable
 from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
 from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.training.baseline_kinds import BASELINES
+from sgpred.training.config import DEVICES
+from sgpred.training.devices import pick_device
+from sgpred.training.run_folder import log_test_metrics
 
 if TYPE_CHECKING:
     from sgpred.evaluation.baselines import BaselineOutcome, Selection
@@ -52,8 +59,8 @@ class BaselinesOptions:
 
     def validate(self) -> BaselinesOptions:
         """These options, checked, with ``fractions`` as three floats (when no ``like``)."""
-        from sgpred.training.data import resolve_target
-        from sgpred.training.splits import SPLIT_BY, parse_fractions
+        from sgpred.training.data import resolve_target  # lazy: keeps pandas, torch off sgpred --help
+        from sgpred.training.splits import SPLIT_BY, parse_fractions  # lazy: keeps pandas off sgpred --help
 
         resolve_target(self.target, [])  # the training code's check of a target
         check_int("every", self.every, minimum=1)
@@ -92,7 +99,10 @@ class BaselineSet:
 
 def _selections(options: BaselinesOptions, graphs_dir: Path, runs_dir: Path) -> tuple[list[Selection], str]:
     """The selections to fit (one per dataset, or the ``like`` run's) and the folders' suffix."""
-    from sgpred.evaluation.baselines import default_selections, selection_of_run
+    from sgpred.evaluation.baselines import (
+        default_selections,
+        selection_of_run,
+    )  # lazy: keeps pandas off sgpred --help
 
     if options.like:
         run_dir = Path(options.like) if Path(options.like).is_dir() else runs_dir / options.like
@@ -127,10 +137,12 @@ def fit_baselines(
     that writes its own folders. ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the
     model runs no stored set matches.
     """
-    from sgpred.evaluation.baselines import FitJob, fit_unit, unmatched_runs
-    from sgpred.evaluation.evaluate import worker_threads
-    from sgpred.executor import make_executor
-    from sgpred.training.baseline_kinds import BASELINES
+    from sgpred.evaluation.baselines import (
+        FitJob,
+        fit_unit,
+        unmatched_runs,
+    )  # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.evaluate import worker_threads  # lazy: keeps pandas off sgpred --help
 
     t0 = time.perf_counter()
     options = options.validate()
@@ -140,7 +152,7 @@ def fit_baselines(
     selections, suffix = _selections(options, graphs_dir, runs_dir)
     threads = worker_threads(workers) if workers > 1 else 0  # -j 1: the caller's threads
     jobs = [FitJob(graphs_dir, runs_dir, sel, options.seed, force, suffix, threads) for sel in selections]
-    fitted = make_executor(workers).map(fit_unit, jobs)
+    fitted = sgpred.executor.make_executor(workers).map(fit_unit, jobs)
     sets = []
     for outcomes, sel in tracked(zip(fitted, selections, strict=True), progress, "baselines", len(jobs)):
         folders = str(runs_dir / f"baseline-*-{sel.dataset}{'-' + suffix if suffix else ''}")
@@ -189,21 +201,20 @@ class EvalOptions:
     @property
     def groups(self) -> tuple[str, ...]:
         """What the rows are grouped by beside "all" (``by``, and type with ``by_type``), in order."""
-        from sgpred.evaluation.metrics import GROUP_BY
+        from sgpred.evaluation.metrics import GROUP_BY  # lazy: keeps numpy off sgpred --help
 
         return tuple(g for g in GROUP_BY if g in self.by or (g == "type" and self.by_type))
 
     def validate(self) -> EvalOptions:
-        from sgpred.evaluation.evaluate import check_split
-        from sgpred.evaluation.report import FORMATTERS
-        from sgpred.training.config import DEVICES
+        from sgpred.evaluation.evaluate import check_split  # lazy: keeps pandas off sgpred --help
+        from sgpred.evaluation.report import FORMATTERS  # lazy: keeps pandas off sgpred --help
 
         check_choice("report", self.report, FORMATTERS)
         if self.reference not in EVAL_REFERENCES:
             raise OptionError("reference", f"must be auto, zero or mean-train, not {self.reference!r}")
         check_split(self.split)
         check_bool("by_type", self.by_type)
-        from sgpred.evaluation.metrics import GROUP_BY
+        from sgpred.evaluation.metrics import GROUP_BY  # lazy: keeps numpy off sgpred --help
 
         if isinstance(self.by, str) or not isinstance(self.by, tuple | list):
             raise OptionError("by", f"must be a list of {', '.join(GROUP_BY)}, not {self.by!r}")
@@ -225,8 +236,7 @@ STDOUT = "-"  # ``out`` that means: no file, the caller prints ``info["text"]`` 
 def _report_file(out: str | Path | None, reports_dir: Path, report: str) -> Path | None:
     """``out``, else ``reports/table1.<ext>`` for a file format; None: the report is only returned
     (the plain table without ``out``, or any format with ``out`` "-")."""
-    from sgpred.evaluation.ablation import report_stem
-    from sgpred.evaluation.report import EXTENSIONS
+    from sgpred.evaluation.report import EXTENSIONS  # lazy: keeps pandas off sgpred --help
 
     if out is not None and str(out) == STDOUT:
         return None
@@ -252,10 +262,9 @@ def _eval_counts(ev: Evaluation) -> dict[str, Any]:
 def _log_to_tensorboard(ev: Evaluation, rows: Sequence[Any], split: str) -> None:
     """The test metrics of each run trained with ``--log tensorboard`` into its TensorBoard log (its
     "all" row on its own graphs; sgpred.training.run_folder.log_test_metrics)."""
-    from sgpred.evaluation.evaluate import own_split
-    from sgpred.evaluation.metrics import ALL
-    from sgpred.evaluation.report import per_seed_rows
-    from sgpred.training.run_folder import log_test_metrics
+    from sgpred.evaluation.evaluate import own_split  # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.metrics import ALL  # lazy: keeps numpy off sgpred --help
+    from sgpred.evaluation.report import per_seed_rows  # lazy: keeps pandas off sgpred --help
 
     own = {r.run: r for r in per_seed_rows(rows) if r.group == ALL and not r.tested_on and not r.peeks}
     for result in ev.models:
@@ -295,11 +304,14 @@ def run_eval(
     runs predicted side by side on the session's executor, each with cores / ``workers`` torch threads
     (the engine does not change the report).
     """
-    from sgpred.evaluation.ablation import printed_table
-    from sgpred.evaluation.evaluate import evaluate
-    from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, interval_warning, rows_as_dicts
-    from sgpred.io import atomic_path, check_writable
-    from sgpred.training.devices import pick_device
+    from sgpred.evaluation.evaluate import evaluate  # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.report import (
+        FORMATTERS,
+        build_rows,
+        format_table,
+        interval_warning,
+        rows_as_dicts,
+    )  # lazy: keeps pandas off sgpred --help
 
     t0 = time.perf_counter()
     options.validate()

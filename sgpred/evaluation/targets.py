@@ -33,9 +33,13 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sgpred.errors import DataError, SgpredError
+from sgpred.evaluation.baselines import target_nodes
 from sgpred.evaluation.metrics import displacement_errors, horizon_metrics, integrate_displacement
 from sgpred.evaluation.run_results import RunResult, group_indices, seed_siblings
-from sgpred.training.predict import TARGET_LABEL, TARGET_PRED
+from sgpred.evaluation.uncertainty import few_mark, few_scenes_note, l1_interval
+from sgpred.scene.targets import parse_target
+from sgpred.training.predict import TARGET_LABEL, TARGET_PRED, load_run_split
 
 PAPER_COLUMN = "a@1s"  # what a run on the paper's y predicts
 KEYS = ["scene", "frame", "track_id"]
@@ -59,8 +63,6 @@ def run_columns(r: RunResult) -> dict[str, pd.DataFrame]:
 
 
 def _horizon(name: str) -> float:
-    from sgpred.scene.targets import parse_target
-
     return parse_target(name)[1]
 
 
@@ -105,8 +107,6 @@ class Resampling:
 def _interval(tables: Sequence[pd.DataFrame], boot: Resampling) -> list[str]:
     """The scene-bootstrap interval of L1 over the seeds' tables ("1 scene" when it has none); no cell
     when the interval is off."""
-    from sgpred.evaluation.uncertainty import few_mark, l1_interval
-
     if boot.n <= 0:
         return []
     ci = l1_interval(list(tables), n=boot.n, level=boot.level)
@@ -135,8 +135,6 @@ def grouped_tables(
 
 
 def _few_notes(boot: Resampling) -> list[str]:
-    from sgpred.evaluation.uncertainty import few_scenes_note
-
     return few_scenes_note(boot.shown)
 
 
@@ -153,14 +151,10 @@ def _markdown(title: str, header: Sequence[str], body: Sequence[Sequence[str]], 
 def train_means(r: RunResult, column: str, runs: Path | None) -> dict[str, float] | None:
     """Mean (train) of ``column`` per dataset: its labels over the run's own training split and target
     nodes (as the paper's Mean (train) over y), or None when the run folder cannot be found."""
-    from sgpred.errors import SgpredError
-    from sgpred.evaluation.baselines import target_nodes
-
     run_dir = (runs or Path(".")) / r.run
     graphs = (r.config.get("graphs") or {}).get("path")
     if not (run_dir / "split.json").exists() or graphs is None:
         return None
-    from sgpred.training.predict import load_run_split
 
     try:
         nodes = target_nodes(
@@ -264,13 +258,11 @@ class FutureTables:
     def scene(self, graphs: str, scene: str) -> tuple[pd.DataFrame, dict[str, np.ndarray]]:
         key = (str(Path(graphs).resolve()), scene)
         if key not in self.tables:
-            from sgpred.scene.reader import open_graphs
+            from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
             shard = open_graphs(graphs).shard(scene)
             fm = shard.future_mask
             if shard.future is None or fm is None or shard.y_targets is None or shard.y_targets_mask is None:
-                from sgpred.errors import DataError
-
                 raise DataError("the lateral report needs graphs built with --lateral", path=graphs)
             counts = (shard.node_ptr[1:] - shard.node_ptr[:-1]).numpy()
             keys = pd.DataFrame({
@@ -297,8 +289,6 @@ class FutureTables:
                 [rows["frame"].astype(np.int64).to_numpy(), rows["track_id"].astype(str).to_numpy()]
             )).to_numpy()  # fmt: skip
             if np.isnan(at.astype(np.float64)).any():
-                from sgpred.errors import DataError
-
                 raise DataError(f"predictions of scene {scene} are not nodes of these graphs", path=graphs)
             for name, values in arrays.items():
                 parts.setdefault(name, []).append(values[at.astype(np.int64)])
@@ -311,8 +301,7 @@ class FutureTables:
 
 def _graphs_of(r: RunResult, graphs: str | Path | None) -> tuple[str, float]:
     """The graphs a run was scored on, and their frame period (ms) from the manifest."""
-    from sgpred.errors import DataError
-    from sgpred.scene.reader import open_graphs
+    from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
     path = str(graphs) if graphs is not None else str((r.config.get("graphs") or {}).get("path"))
     period = open_graphs(path).targets.get("frame_period_ms")
