@@ -34,7 +34,10 @@ import numpy as np
 import pandas as pd
 
 from sgpred.errors import DataError, OptionError, SchemaError
+from sgpred.forecast.lanes_ahead import lane_hypotheses
 from sgpred.options import check_int
+from sgpred.scene.matching import MatchIndex
+from sgpred.scene.tensors import load_tensor_dict, save_tensor_dict
 from sgpred.training.splits import check_fractions
 from sgpred.workspace import require_stage_output
 
@@ -160,14 +163,10 @@ class CaseShard:
         return shard
 
     def save(self, path: str | Path) -> None:
-        from sgpred.scene.tensors import save_tensor_dict
-
         save_tensor_dict(self.to_dict(), path)
 
     @classmethod
     def load(cls, path: str | Path) -> CaseShard:
-        from sgpred.scene.tensors import load_tensor_dict
-
         data = load_tensor_dict(
             path, what="sgpred cases shard", rebuild="rebuild with `sgpred cases --force`"
         )
@@ -204,7 +203,7 @@ class Windows:
 
 
 def vehicle_codes() -> np.ndarray:
-    from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES
+    from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES  # lazy: keeps pyarrow out of this module's import
 
     return np.array([i for i, t in enumerate(AGENT_TYPES) if t in VEHICLE_TYPES])
 
@@ -279,8 +278,6 @@ _MATCH_INDEXES: dict[int, Any] = {}
 
 def match_index(lanes: LaneGraph):
     """The MatchIndex of a lane graph (build-graphs' matching), built once per process and graph."""
-    from sgpred.scene.matching import MatchIndex
-
     key = id(lanes)
     if key not in _MATCH_INDEXES:
         _MATCH_INDEXES.clear()  # one graph at a time: scenes of one map come one after another
@@ -294,9 +291,8 @@ def case_lanes(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:  # fmt: skip
     """(lanes (C, L, P, 2) target frame, lane_prob (C, L), lane_mask (C, L), cases with no lane) of the
     targets at their last observed node ``nodes`` (C,)."""
-    from sgpred.forecast.lanes_ahead import lane_hypotheses
-    from sgpred.scene.build import match_kinds, match_rows
-    from sgpred.tracks import AGENT_TYPES
+    from sgpred.scene.build import match_kinds, match_rows  # lazy: keeps pyarrow out of this module's import
+    from sgpred.tracks import AGENT_TYPES  # lazy: keeps pyarrow out of this module's import
 
     c, big_l, p = len(nodes), params.max_lanes, params.lane_points
     pts = np.zeros((c, big_l, p, 2))

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import OptionError, UsageError
+from sgpred.io import atomic_path, check_writable, read_json
 from sgpred.options import check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 
@@ -33,7 +34,7 @@ class ForecastEvalOptions:
     include_unfinished: bool = False
 
     def validate(self) -> ForecastEvalOptions:
-        from sgpred.forecast.report import FORMATTERS
+        from sgpred.forecast.report import FORMATTERS  # lazy: keeps pandas off sgpred --help
 
         if self.report not in FORMATTERS:
             raise OptionError("report", f"must be one of {', '.join(FORMATTERS)}, not {self.report!r}")
@@ -44,15 +45,13 @@ class ForecastEvalOptions:
 
 
 def is_forecast_report(report: str) -> bool:
-    from sgpred.forecast.report import FORMATTERS
+    from sgpred.forecast.report import FORMATTERS  # lazy: keeps pandas off sgpred --help
 
     return report in FORMATTERS
 
 
 def split_overlap_notes(scored: Sequence[Scored], scenes: Sequence[str]) -> list[str]:
     """A note per run that trained or validated on scenes scored here (its split.json)."""
-    from sgpred.io import read_json
-
     notes, scored_scenes = [], set(scenes)
     for s in scored:
         path = s.entry.run_dir / "split.json" if s.entry.run_dir is not None else None
@@ -82,7 +81,7 @@ def write_predictions(
     path: Path, chosen: Scored, shards: dict[str, CaseShard], folder: CasesFolder
 ) -> dict[str, int]:
     """The submission zip of one predictor over the scored shards, one CSV per location."""
-    from sgpred.forecast.submission import case_rows, write_submission
+    from sgpred.forecast.submission import case_rows, write_submission  # lazy: keeps pandas off sgpred --help
 
     parts: dict[str, list[Any]] = {}
     locations = folder.index.drop_duplicates("scene").set_index("scene")["location"].astype(str)
@@ -94,7 +93,7 @@ def write_predictions(
 
 def report_target(out: str | Path | None, reports_dir: Path, report: str) -> Path | None:
     """The report file: ``out``, else reports/forecast.<ext> (the plain table: only with ``out``)."""
-    from sgpred.forecast.report import EXTENSIONS, REPORT_STEM
+    from sgpred.forecast.report import EXTENSIONS, REPORT_STEM  # lazy: keeps pandas off sgpred --help
 
     if out is not None and str(out) == "-":
         return None
@@ -120,7 +119,9 @@ def run_forecast_eval(
     """Score the baselines and the forecast runs (``names``, default every finished one) on the cases'
     split; write the report (and the submission). ``info``: text, table, rows (dicts with minADE_6,
     minFDE_6, MR_6, ... per row), report_path, stdout, submission (path, predictor, rows)."""
-    from sgpred.forecast.cases import open_cases
+    from sgpred.forecast.cases import open_cases  # lazy: keeps pandas off sgpred --help
+
+    # lazy: keeps pandas off sgpred --help
     from sgpred.forecast.report import (
         FORMATTERS,
         ForecastReport,
@@ -129,6 +130,8 @@ def run_forecast_eval(
         format_text,
         row_dict,
     )
+
+    # lazy: keeps pandas off sgpred --help
     from sgpred.forecast.scoring import (
         baseline_entries,
         forecast_runs,
@@ -137,8 +140,7 @@ def run_forecast_eval(
         score_entry,
         split_scenes,
     )
-    from sgpred.forecast.stage import ensure_cases
-    from sgpred.io import atomic_path, check_writable
+    from sgpred.forecast.stage import ensure_cases  # lazy: keeps pandas off sgpred --help
 
     t0 = time.perf_counter()
     options.validate()

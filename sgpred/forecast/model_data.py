@@ -21,6 +21,7 @@ import numpy as np
 import torch
 
 from sgpred.errors import DataError
+from sgpred.models.forecast import mode_errors
 from sgpred.training.data import Batch, FlatGraphs, Samples
 from sgpred.training.slots import pack
 
@@ -157,8 +158,6 @@ def min_ade_fde(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """(C,) minADE and minFDE over the K modes (FDE at each case's last observed future step), for
     the validation metric; the reported metrics are sgpred.forecast.metrics'."""
-    from sgpred.models.forecast import mode_errors
-
     err = mode_errors(trajectories, future, mask)  # (C, K, T)
     steps = mask.sum(-1).clamp_min(1).to(err.dtype)  # (C,)
     ade = err.sum(-1) / steps.unsqueeze(1)

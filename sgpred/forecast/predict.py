@@ -16,8 +16,12 @@ import numpy as np
 import torch
 
 from sgpred.errors import DataError
+from sgpred.forecast.metrics import Forecast
 from sgpred.forecast.model_data import forecast_samples
+from sgpred.models import build_model
 from sgpred.scene.reader import GraphsFolder, open_graphs
+from sgpred.training.data import load_flat
+from sgpred.training.loop import load_checkpoint
 
 DEFAULT_BATCH = 1024  # cases per forward pass
 
@@ -41,8 +45,6 @@ class Forecaster:
 
     def scene_graphs(self, scene: str, *, reload: bool = False):
         """The FlatGraphs of one scene (the run's relations), kept for the next call of the same scene."""
-        from sgpred.training.data import load_flat
-
         if reload or self._flat is None or self._flat[0] != scene:
             if scene not in self._scenes:
                 raise DataError(f"the run's graphs have no scene {scene!r}", path=self.graphs.root)
@@ -53,8 +55,6 @@ class Forecaster:
     def predict(self, cases: Any):
         """CaseShard of C cases -> Forecast: (C, K, T, 2) trajectories in the target frame, (C, K)
         probabilities, both float32, modes by probability (highest first)."""
-        from sgpred.forecast.metrics import Forecast
-
         k, t = int(self.model.config["modes"]), int(self.model.config["horizon"])
         if len(cases.frame) == 0:
             return Forecast(np.zeros((0, k, t, 2), np.float32), np.zeros((0, k), np.float32))
@@ -78,9 +78,6 @@ def load_forecaster(
     """The predictor of the forecast run in ``run_dir`` (its best.pt); ``graphs``: the graphs folder
     its cases were cut from (default: the one it was trained on, else the workspace's beside runs/).
     A run of another model, or one without a checkpoint, is one DataError naming it."""
-    from sgpred.models import build_model
-    from sgpred.training.loop import load_checkpoint
-
     run_dir = Path(run_dir)
     config_path = run_dir / "config.json"
     if not config_path.exists():

@@ -23,7 +23,7 @@ def frame_cases(cases_dir: Path, scene: str, frame: int) -> Any:
     """The CaseShard of ``scene``'s cases whose last observed frame is ``frame`` (DataError if none)."""
     import torch
 
-    from sgpred.forecast.cases import open_cases
+    from sgpred.forecast.cases import open_cases  # lazy: keeps pandas out of this module's import
 
     shard = open_cases(cases_dir).shard(scene)
     rows = torch.nonzero(shard.frame == frame).squeeze(1)
@@ -44,8 +44,10 @@ def frame_cases(cases_dir: Path, scene: str, frame: int) -> Any:
 
 def draw_forecast(ax, run_dir: Path, cases_dir: Path, scene: str, frame: int) -> list:
     """Draw the forecasts of the frame's cases (see the module docstring); returns the artists."""
-    from sgpred.forecast.cases import to_world
-    from sgpred.forecast.predict import load_forecaster
+    from sgpred.forecast.cases import to_world  # lazy: keeps pandas out of this module's import
+    from sgpred.forecast.predict import (
+        load_forecaster,
+    )  # lazy: keeps pandas, torch out of this module's import
 
     cases = frame_cases(cases_dir, scene, frame)
     forecast = load_forecaster(run_dir).predict(cases)

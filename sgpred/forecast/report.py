@@ -25,6 +25,16 @@ from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
+from sgpred.evaluation.ablation import (
+    REFERENCE_LABEL,
+    _interval,
+    factors_of,
+    family_key,
+    graph_params,
+    variant_label,
+)
+from sgpred.evaluation.uncertainty import difference_interval, l1_interval, scene_sums
+
 if TYPE_CHECKING:
     from sgpred.evaluation.uncertainty import SceneInterval, SceneSums
     from sgpred.forecast.scoring import Scored
@@ -54,8 +64,6 @@ class ForecastRow:
 
 def metric_sums(table: pd.DataFrame, column: str) -> SceneSums:
     """Per-scene sums of one metric column (the uncertainty module's L1 sums of |value - 0|)."""
-    from sgpred.evaluation.uncertainty import scene_sums
-
     frame = pd.DataFrame(
         {"dataset": table["dataset"], "scene": table["scene"], "pred": table[column], "label": 0.0}
     )
@@ -63,8 +71,6 @@ def metric_sums(table: pd.DataFrame, column: str) -> SceneSums:
 
 
 def make_row(scored: Scored, table: pd.DataFrame, location: str, bootstrap: int, level: float) -> ForecastRow:
-    from sgpred.evaluation.uncertainty import l1_interval
-
     metrics = [c for c in table.columns if c not in ("case_id", "dataset", "scene", "location")]
     values = {m: float(table[m].mean()) for m in metrics if table[m].notna().any()}
     sums = {m: metric_sums(table, m) for m in INTERVAL_METRICS if m in table}
@@ -106,14 +112,6 @@ class ForecastFamily:
 def build_ablation(rows: Sequence[ForecastRow], scored: Sequence[Scored]) -> list[ForecastFamily]:
     """The forecast runs' families (runs alike but for their relations / edge data, the ablation
     report's ``family_key``), each with at least two variants, the reference (every relation) first."""
-    from sgpred.evaluation.ablation import (
-        REFERENCE_LABEL,
-        factors_of,
-        family_key,
-        graph_params,
-        variant_label,
-    )
-
     by_run = {s.entry.name: s.entry for s in scored if s.entry.kind == "model"}
     cache: dict[str, dict[str, Any] | None] = {}
     groups: dict[str, list[tuple[str, ForecastRow]]] = {}
@@ -140,8 +138,6 @@ def build_ablation(rows: Sequence[ForecastRow], scored: Sequence[Scored]) -> lis
 
 
 def _variant(label: str, row: ForecastRow, ref: ForecastRow | None) -> ForecastVariant:
-    from sgpred.evaluation.uncertainty import difference_interval
-
     if ref is None or row is ref:
         return ForecastVariant(label, row, row is ref)
     diff = row.values["minFDE_6"] - ref.values["minFDE_6"]
@@ -163,8 +159,6 @@ def _num(x: float | None, digits: int = 3) -> str:
 
 def _ci(ci: SceneInterval | None, signed: bool = False) -> str:
     """An interval as the ablation report writes it ("[lo, hi]", "1 scene"), "-" without one."""
-    from sgpred.evaluation.ablation import _interval
-
     return _interval(ci, signed) or "-"
 
 

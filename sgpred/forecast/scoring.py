@@ -18,8 +18,11 @@ import numpy as np
 import pandas as pd
 
 from sgpred.errors import DataError, UsageError
+from sgpred.evaluation.evaluate import unfinished_epochs
+from sgpred.forecast.baselines import BASELINES
 from sgpred.forecast.cases import CasesFolder, CaseShard
 from sgpred.forecast.metrics import Forecast, case_metrics
+from sgpred.training.predict import load_run_config
 
 FORECAST_MODEL = "forecast"
 SPLITS = ("test", "val", "train", "all")
@@ -51,15 +54,11 @@ class Scored:
 
 
 def baseline_entries() -> list[Entry]:
-    from sgpred.forecast.baselines import BASELINES
-
     return [Entry(f"baseline-{k}", cls.title, "baseline", cls()) for k, cls in BASELINES.items()]
 
 
 def run_model(run_dir: Path) -> str:
     """The model a run folder trained (config.json train.model)."""
-    from sgpred.training.predict import load_run_config
-
     config = load_run_config(run_dir)
     return str((config.get("train") or {}).get("model", config.get("model", "?")))
 
@@ -67,9 +66,8 @@ def run_model(run_dir: Path) -> str:
 def run_entry(run_dir: Path, graphs: Path | None = None) -> Entry:
     """The Entry of a forecast run (its predictor loaded), reading the scene graphs of ``graphs``: the
     folder the scored cases were cut from (eval --graphs OTHER), not the one the run trained on."""
-    from sgpred.training.predict import load_run_config
-
     try:
+        # lazy: keeps torch out of this module's import
         from sgpred.forecast.predict import load_forecaster  # type: ignore[import-not-found,unused-ignore]
     except ImportError as exc:
         raise UsageError(
@@ -84,9 +82,6 @@ def forecast_runs(
 ) -> tuple[list[Path], list[str]]:
     """The forecast run folders to score and notes: the named ones (a run of another model is a
     UsageError), else every finished forecast run in ``runs_dir`` (unfinished ones: a note)."""
-    from sgpred.evaluation.evaluate import unfinished_epochs
-    from sgpred.training.predict import load_run_config
-
     notes: list[str] = []
     if names:
         out = []

@@ -18,10 +18,13 @@ from typing import Any
 
 import pandas as pd
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import DataError, SgpredError
 from sgpred.forecast.cases import CaseParams, index_rows, scene_cases
+from sgpred.lanes.graph import LaneGraph
 from sgpred.results import ProgressCallback, StageResult, tracked
-from sgpred.workspace import Stage, Workspace, check_output, refuse_foreign_folder
+from sgpred.training.splits import make_split
+from sgpred.workspace import Manifest, Stage, Workspace, check_output, recorded_path, refuse_foreign_folder
 
 STAGE = "cases"
 SUM_KEYS = ("cases", "target_tracks", "short_tracks", "cases_without_lanes")
@@ -52,13 +55,11 @@ class CaseResult:
 
 def job_lanes(job: CaseJob):
     """The lanes the scene's graphs were built on (see the module docstring), or None."""
-    from sgpred.lanes.graph import LaneGraph
-
     inferred = Path(job.graphs) / "lanes" / f"{job.scene}.npz"
     if inferred.exists():
         return LaneGraph.load(inferred)
     if job.map_path and Path(job.map_path).is_file():
-        from sgpred.scene.build import _map_lanes
+        from sgpred.scene.build import _map_lanes  # lazy: keeps pyarrow out of this module's import
 
         return _map_lanes(Path(job.map_path), None if job.lanes_cache is None else Path(job.lanes_cache))
     return None
@@ -67,7 +68,7 @@ def job_lanes(job: CaseJob):
 def cut_scene(job: CaseJob) -> CaseResult:
     """Executor unit: the cases of one scene, written to ``job.shard``; data errors come back in
     ``error`` (an exception from a worker would lose its file)."""
-    from sgpred.scene.reader import open_graphs
+    from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
     result = CaseResult(job.scene)
     try:
@@ -87,8 +88,6 @@ def cut_scene(job: CaseJob) -> CaseResult:
 
 def scene_splits(index: pd.DataFrame, params: CaseParams) -> tuple[dict[str, str], str | None]:
     """scene -> split (train's rules), and a warning when the scenes are too few to split."""
-    from sgpred.training.splits import make_split
-
     scenes = index["scene"].drop_duplicates().astype(str).tolist()
     try:
         split = make_split(index, params.seed, params.fractions)
@@ -100,8 +99,7 @@ def scene_splits(index: pd.DataFrame, params: CaseParams) -> tuple[dict[str, str
 def scene_table(graphs_dir: Path, ws: Workspace) -> pd.DataFrame:
     """scenes.parquet of the tracks the graphs were built from (the manifest's input), for locations and
     maps; an empty table when it is gone."""
-    from sgpred.tracks import read_scenes
-    from sgpred.workspace import Manifest, recorded_path
+    from sgpred.tracks import read_scenes  # lazy: keeps pyarrow out of this module's import
 
     manifest = Manifest.load(graphs_dir)
     source = (manifest.info or {}).get("input") if manifest is not None else None  # relative to graphs
@@ -115,7 +113,7 @@ def case_jobs(
     ws: Workspace, graphs_dir: Path, out_dir: Path, params: CaseParams
 ) -> tuple[list[CaseJob], Any]:
     """One job per scene of the graphs (index order), and the split warning (or None)."""
-    from sgpred.scene.reader import open_graphs
+    from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
     folder = open_graphs(graphs_dir)
     splits, warning = scene_splits(folder.index, params)
@@ -188,8 +186,7 @@ def run_cases(
 ) -> StageResult:
     """Cut the cases (or skip when up to date, unless ``force``). ``counts``: cases (per split), scenes,
     scenes_without_cases, target_tracks, short_tracks, cases_without_lanes. No case at all is a DataError."""
-    from sgpred.executor import make_executor
-    from sgpred.scene.reader import open_graphs
+    from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs
     out_dir = Path(out) if out is not None else ws.root / "cases"
@@ -205,7 +202,9 @@ def run_cases(
         (run.path / "shards").mkdir()
         jobs, split_warning = case_jobs(ws, graphs_dir, run.path, params)
         results = []
-        for res in tracked(make_executor(workers).map(cut_scene, jobs), progress, STAGE, len(jobs)):
+        for res in tracked(
+            sgpred.executor.make_executor(workers).map(cut_scene, jobs), progress, STAGE, len(jobs)
+        ):
             if res.error is not None:
                 raise DataError(res.error[0], path=res.error[1])
             results.append(res)
@@ -238,8 +237,6 @@ def ensure_cases(
     """The cases that train and eval read, cut through the stage when needed: with the folder's own
     parameters when it has some (so a ``sgpred cases --stride 5`` folder is kept, and rebuilt with
     them when the graphs changed), else with the defaults. Skipped when up to date."""
-    from sgpred.workspace import Manifest
-
     out_dir = Path(cases) if cases is not None else ws.root / "cases"
     try:
         manifest = Manifest.load(out_dir)

@@ -26,6 +26,7 @@ import pandas as pd
 
 from sgpred.forecast.cases import CaseShard, to_world
 from sgpred.forecast.metrics import Forecast
+from sgpred.io import atomic_path
 
 MODES = 6
 HEADER = ["case_id", "frame_id", "timestamp_ms", "track_id", "agent_role", "agent_type"] + [
@@ -67,8 +68,6 @@ def case_rows(forecast: Forecast, cases: CaseShard) -> pd.DataFrame:
 def write_submission(path: str | Path, parts: Mapping[str, list[pd.DataFrame]]) -> dict[str, int]:
     """Zip one CSV per scenario (``parts``: scenario -> its scenes' row tables) at ``path``, atomically.
     Returns rows per scenario."""
-    from sgpred.io import atomic_path
-
     counts: dict[str, int] = {}
     with atomic_path(path) as tmp:
         with zipfile.ZipFile(tmp, "w", compression=zipfile.ZIP_DEFLATED) as zf:

@@ -12,8 +12,12 @@ from pathlib import Path
 from typing import Any
 
 from sgpred.errors import DataError
+from sgpred.forecast.cases import open_cases
 from sgpred.forecast.model_data import ForecastSamples, forecast_samples
+from sgpred.models.forecast import place_free_columns
 from sgpred.scene.reader import GraphsFolder
+from sgpred.training.data import load_flat
+from sgpred.workspace import Manifest
 
 DEFAULT_MODES = 6  # K, the trajectories per case (INTERPRET and Argoverse 2 score up to 6)
 
@@ -30,10 +34,6 @@ class RunCases:
 def open_run_cases(path: Path, folder: GraphsFolder) -> RunCases:
     """The cases at ``path`` (sgpred cases' output) for graphs ``folder``: H, T and the period from
     its first scene's shard; refused (one line) when they were cut from other graphs."""
-    from sgpred.forecast.cases import open_cases
-    from sgpred.models.forecast import place_free_columns
-    from sgpred.workspace import Manifest
-
     cases = open_cases(path)
     if not cases.scenes:
         raise DataError("the cases folder holds no case; build the cases from more data", path=path)
@@ -56,9 +56,6 @@ def open_run_cases(path: Path, folder: GraphsFolder) -> RunCases:
 def forecast_split(folder: GraphsFolder, scenes: list[str], train_cfg: dict, split: str) -> ForecastSamples:
     """The cases of the split's ``scenes`` (those that have cases) with their graphs loaded (the run's
     ``relations``); ``every`` thins the cases as it thins the other models' target frames."""
-    from sgpred.forecast.cases import open_cases
-    from sgpred.training.data import load_flat
-
     cases = open_cases(train_cfg["cases_path"])
     have = set(cases.scenes)
     chosen = [s for s in scenes if s in have]
