@@ -5,7 +5,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from sgpred.lanes.argoverse2_map import is_argoverse2_map, load_argoverse2_map
 from sgpred.lanes.graph import ConflictKind, LaneGraph
+from sgpred.lanes.lanelet2_map import load_lanelet2_map
 
 __all__ = ["ConflictKind", "LaneGraph", "load_map"]
 
@@ -13,13 +15,8 @@ __all__ = ["ConflictKind", "LaneGraph", "load_map"]
 def load_map(path: str | Path, cache_dir: str | Path | None = None) -> LaneGraph:
     """The lane graph of a map file: an AV2 vector map (``*.json``) or a Lanelet2 map (``*.osm``), cached
     in ``cache_dir`` when given. The builders are imported only when asked (lanelet2 is heavy)."""
-    from sgpred.lanes.argoverse2_map import is_argoverse2_map
-
     cache = None if cache_dir is None else Path(cache_dir)
     if is_argoverse2_map(path):
-        from sgpred.lanes.argoverse2_map import load_argoverse2_map
-
         return load_argoverse2_map(path, cache)
-    from sgpred.lanes.lanelet2_map import load_lanelet2_map
 
     return load_lanelet2_map(path, cache_dir=cache)

@@ -40,7 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from sgpred.errors import DataError
+from sgpred.errors import DataError, OptionError
+from sgpred.io import atomic_path, write_json
 from sgpred.lanes.graph import LaneGraph, LaneType
 from sgpred.lanes.lanelet2_map import JOIN_TOL, assemble, clean_polyline
 
@@ -99,8 +100,6 @@ def load_argoverse2_map_with_types(
                 pass  # a damaged cache entry is rebuilt below
     graph, kinds = build_lanes(_parse(data, path), types, source=str(path), path=path)
     if cached is not None and types_file is not None:
-        from sgpred.io import atomic_path, write_json
-
         cached.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(cached) as tmp:
             graph.save(tmp)
@@ -109,8 +108,6 @@ def load_argoverse2_map_with_types(
 
 
 def _check_types(lane_types: Sequence[str]) -> tuple[str, ...]:
-    from sgpred.errors import OptionError
-
     if isinstance(lane_types, str) or not lane_types:
         raise OptionError("lane_types", f"must be a non-empty list of {', '.join(LANE_TYPES)}")
     unknown = [t for t in lane_types if t not in LANE_TYPES]

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from sgpred.errors import DataError
+from sgpred.io import atomic_path, write_json
 from sgpred.lanes.graph import ConflictKind, LaneGraph, arc_lengths, csr
 
 CODE_VERSION = 2  # bump when the arrays built from a map change meaning or content
@@ -63,8 +64,6 @@ def load_lanelet2_map_with_errors(
                 pass  # a damaged cache entry is rebuilt below
     graph, errors = _build(path)
     if cached is not None and errors_file is not None:
-        from sgpred.io import atomic_path, write_json
-
         cached.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(cached) as tmp:
             graph.save(tmp)
