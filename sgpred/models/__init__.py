@@ -14,6 +14,12 @@ from typing import Any
 
 import torch
 
+from sgpred.errors import OptionError
+from sgpred.models.forecast import ForecastModel
+from sgpred.models.recurrent import Recurrent
+from sgpred.models.single import SingleStep
+from sgpred.options import check_choice
+
 MODEL_KINDS = ("single", "recurrent", "forecast")
 # what a forecast model's config holds besides the graph encoder's keys (sgpred.models.forecast)
 FORECAST_KEYS = ("node_columns", "observed", "horizon", "modes", "period_s")
@@ -40,9 +46,6 @@ def model_config(
     ``outputs``: the values phi predicts per node (a multi-output run's label columns, ``train
     --horizon all`` / ``--lateral``); recorded only when not 1, so the paper's models keep their config.
     ``forecast``: the FORECAST_KEYS of a forecast model (its cases' H, T, K; the kept node columns)."""
-    from sgpred.errors import OptionError
-    from sgpred.options import check_choice
-
     check_choice("model", model, MODEL_KINDS)
     check_choice("conv", conv, CONV_KINDS)
     if steps < 1:
@@ -67,13 +70,8 @@ def model_config(
 
 def build_model(config: dict[str, Any]) -> torch.nn.Module:
     if config["model"] == "single":
-        from sgpred.models.single import SingleStep
-
         return SingleStep(config)
     if config["model"] == "forecast":
-        from sgpred.models.forecast import ForecastModel
-
         return ForecastModel(config)
-    from sgpred.models.recurrent import Recurrent
 
     return Recurrent(config)
