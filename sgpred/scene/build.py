@@ -33,14 +33,29 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, OptionError, SgpredError
+import sgpred.datasets  # tests replace DATASETS (a plugin registered for one test): looked up when called
+from sgpred.datasets import frame_period_s
+from sgpred.errors import DataError, OptionError, SgpredError, UsageError
+from sgpred.io import atomic_path
+from sgpred.lanes import argoverse2_map, load_map
 from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.inferred import InferParams, infer_lanes
 from sgpred.options import check_bool, check_float, check_int
-from sgpred.scene.matching import LaneMatches
+from sgpred.scene.density import nearest_mask
+from sgpred.scene.lane_position import lane_position
+from sgpred.scene.matching import LaneMatches, MatchIndex, MatchKind
 from sgpred.scene.relations import RelationIndex, RelationParams, find_relations
-from sgpred.scene.targets import frame_period_ms, parse_horizons, speed_label
-from sgpred.scene.tensors import EDGE_FEATURES, TARGET_ROLES, GraphShard
-from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, scene_file
+from sgpred.scene.targets import (
+    frame_period_ms,
+    horizon_frames,
+    parse_horizons,
+    scene_targets,
+    speed_label,
+    target_names,
+)
+from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION, TARGET_ROLES, GraphShard
+from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, read_scenes, scene_file
+from sgpred.workspace import fingerprint
 
 MATCH_TYPES: frozenset[str] = VEHICLE_TYPES | {"bicycle"}
 OUTSIDE_MARGIN = 10.0  # m: a matchable row this far outside the map's lanes' bounding box is "outside"
@@ -72,8 +87,6 @@ def node_feature_names(groups: tuple[str, ...] | list[str]) -> list[str]:
     """Column names of the node features for the named groups (see NODE_FEATURE_GROUPS)."""
     unknown = [g for g in groups if g not in NODE_FEATURE_GROUPS]
     if unknown:
-        from sgpred.errors import UsageError
-
         raise UsageError(f"unknown node feature {unknown[0]!r}; known: {', '.join(NODE_FEATURE_GROUPS)}")
     if len(set(groups)) != len(groups):
         raise ValueError(f"node feature groups repeat: {list(groups)}")
@@ -156,9 +169,6 @@ class BuildParams:
         at the dataset's frame period (as ``for_datasets`` found it, else the registry's, else the ms
         ``measure()`` returns, e.g. from the timestamps; 100 ms when none is known). An OptionError
         (key ``label_horizon``) when it is not a whole number of frames."""
-        from sgpred.datasets import frame_period_s
-        from sgpred.scene.targets import horizon_frames
-
         if self.delta_frames is not None:
             return self.delta_frames
         found = dict(self.dataset_frames).get(dataset)
@@ -238,8 +248,6 @@ _INDEXES: dict[tuple, tuple[RelationIndex, Any]] = {}
 
 
 def _map_lanes(path: Path, cache_dir: Path | None) -> LaneGraph:
-    from sgpred.lanes import load_map
-
     st = path.stat()
     key = ("map", str(path), st.st_size, st.st_mtime_ns)
     if key not in _LANES:
@@ -253,8 +261,6 @@ def _map_lanes(path: Path, cache_dir: Path | None) -> LaneGraph:
 def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, scene: str) -> LaneGraph:
     """Lanes inferred from a scene's tracks, cached as .npz under ``cache_dir/inferred`` (keyed by the
     scene file's content and the inference parameters)."""
-    from sgpred.lanes.inferred import InferParams, infer_lanes
-
     params = InferParams()
     digest = hashlib.sha256(source_file.read_bytes())
     digest.update(repr((params, INFERRED_CACHE_VERSION)).encode())
@@ -268,8 +274,6 @@ def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, 
                 pass  # a broken cache entry is rebuilt
     lanes = infer_lanes(df, params, source=f"inferred:{scene}")
     if cached is not None:
-        from sgpred.io import atomic_path
-
         cached.parent.mkdir(parents=True, exist_ok=True)
         with atomic_path(cached) as tmp:
             with open(tmp, "wb") as fh:
@@ -280,9 +284,12 @@ def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, 
 def map_hint(dataset: str) -> str:
     """How a scene of ``dataset`` gets its map (its adapter says; a dataset sgpred does not know: a
     general hint)."""
-    from sgpred.datasets import DATASETS, get_adapter
 
-    return get_adapter(dataset).map_hint if dataset in DATASETS else "convert it with its map"
+    return (
+        sgpred.datasets.get_adapter(dataset).map_hint
+        if dataset in sgpred.datasets.DATASETS
+        else "convert it with its map"
+    )
 
 
 def scene_lanes(job: SceneJob, df: pd.DataFrame, counts: dict, notes: list[str]) -> LaneGraph:
@@ -316,8 +323,6 @@ def scene_lanes(job: SceneJob, df: pd.DataFrame, counts: dict, notes: list[str])
 
 def indexes(lanes: LaneGraph, params: RelationParams) -> tuple[RelationIndex, Any]:
     """(RelationIndex, MatchIndex) of a lane graph, built once per process and graph."""
-    from sgpred.scene.matching import MatchIndex
-
     key = (
         lanes.source,
         lanes.num_lanes,
@@ -428,8 +433,6 @@ def frame_layout(df: pd.DataFrame) -> FrameLayout:
 
 def match_kinds(atype: np.ndarray) -> np.ndarray:
     """(N,) MatchKind of matchable rows: BICYCLE for bicycles, VEHICLE for the others."""
-    from sgpred.scene.matching import MatchKind
-
     return np.where(atype == "bicycle", MatchKind.BICYCLE, MatchKind.VEHICLE).astype(np.int8)
 
 
@@ -528,8 +531,6 @@ def scene_edges(
     before). Adds ``edges`` and ``edges_<type>`` to ``counts``."""
     src, dst, etype, eprob, edist, side = scene_relations(rel_index, m, layout, len(layout.fidx))
     if params.k_nearest is not None:
-        from sgpred.scene.density import nearest_mask
-
         counts["edges_found"] = len(src)
         keep = nearest_mask(src, dst, etype, side, edist, eprob, params.k_nearest)
         src, dst, etype, eprob, edist = (a[keep] for a in (src, dst, etype, eprob, edist))
@@ -567,8 +568,6 @@ def build_scene_graphs(
     names = node_feature_names(params.node_features)
     extra = None
     if "lane_position" in params.node_features:
-        from sgpred.scene.lane_position import lane_position
-
         extra = lane_position(rel_index, m, n, params.max_distance)
     x = node_features(df, names, lane_count, extra)
     ts = df["timestamp_ms"].to_numpy(np.int64)
@@ -612,8 +611,6 @@ def label_columns(
     adds ``frame_period_ms`` and ``labelled_<column>`` to ``counts``."""
     if not params.target_horizons:
         return {}
-    from sgpred.datasets import frame_period_s
-    from sgpred.scene.targets import scene_targets
 
     period = frame_period_s(dataset)
     t = scene_targets(df, params.target_horizons, params.lateral, None if period is None else period * 1000.0)
@@ -704,8 +701,6 @@ def resolve_label_horizon(params: BuildParams, tracks: Path) -> BuildParams:
     """``params`` with the label horizon in frames of each dataset of the track folder (``for_datasets``):
     by its registered frame period; a dataset that is not registered by the period measured from the
     timestamps of its first scene. Scenes of datasets with different periods each get their own."""
-    from sgpred.tracks import read_scenes
-
     scenes = read_scenes(tracks)
     first = dict(zip(scenes["dataset"][::-1], scenes["scene"][::-1], strict=True))
 
@@ -720,8 +715,6 @@ def scene_jobs(
     tracks: Path, shards_dir: Path, lanes_cache: Path | None, params: BuildParams
 ) -> list[SceneJob]:
     """One job per scene of a track folder (scenes.parquet order)."""
-    from sgpred.tracks import read_scenes
-
     scenes = read_scenes(tracks)
     dup = scenes["scene"][scenes["scene"].duplicated()]
     if len(dup):
@@ -751,14 +744,14 @@ def map_fingerprints(jobs: list[SceneJob]) -> str:
     """A fingerprint of the maps the jobs read (missing ones count as missing), for stage skipping: by
     file name and content (``sgpred.workspace.fingerprint``), not by folder, so a workspace holding its
     maps keeps it when moved or copied."""
-    from sgpred.lanes.argoverse2_map import CODE_VERSION, is_argoverse2_map
-    from sgpred.workspace import fingerprint
 
     h = hashlib.sha256()
     for path in sorted({j.map_path for j in jobs if j.map_path}):
         h.update(f"{Path(path).name}\0{fingerprint(path) if Path(path).exists() else 'missing'}\n".encode())
-        if is_argoverse2_map(path):  # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged)
-            h.update(f"argoverse2-lanes-v{CODE_VERSION}\n".encode())
+        if argoverse2_map.is_argoverse2_map(
+            path
+        ):  # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged)
+            h.update(f"argoverse2-lanes-v{argoverse2_map.CODE_VERSION}\n".encode())
     return h.hexdigest()[:16]
 
 
@@ -799,8 +792,6 @@ def index_rows_empty() -> pd.DataFrame:
 
 
 def manifest_info(params: BuildParams, results: Sequence[SceneResult] = ()) -> dict[str, Any]:
-    from sgpred.scene.tensors import FORMAT_VERSION
-
     return {
         "format_version": FORMAT_VERSION,
         "node_features": node_feature_names(params.node_features),
@@ -817,8 +808,6 @@ def manifest_info(params: BuildParams, results: Sequence[SceneResult] = ()) -> d
 def targets_info(params: BuildParams, results: Sequence[SceneResult] = ()) -> dict[str, Any]:
     """The manifest's record of the label columns: horizons (s), lateral, the column names and the
     frame periods (ms) of the scenes (one value when they agree, as in every dataset sgpred reads)."""
-    from sgpred.scene.targets import target_names
-
     periods = sorted({p for r in results if (p := r.counts.get("frame_period_ms")) is not None})
     return {
         "horizons": list(params.target_horizons),

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import DataError, OptionError
 from sgpred.io import check_writable
 from sgpred.results import ProgressCallback, StageResult, tracked
@@ -62,13 +63,13 @@ def build_all_scenes(
     progress: ProgressCallback | None,
 ) -> list[SceneResult]:
     """Build every scene's shard into ``out_dir/shards``; the first scene's data error is raised."""
-    from sgpred.executor import make_executor
-
     shards = out_dir / "shards"
     shards.mkdir()
     jobs = scene_jobs(in_dir, shards, lanes_cache, params)
     results = []
-    for res in tracked(make_executor(workers).map(build_scene, jobs), progress, STAGE, len(jobs)):
+    for res in tracked(
+        sgpred.executor.make_executor(workers).map(build_scene, jobs), progress, STAGE, len(jobs)
+    ):
         if res.error is not None:
             message, path, key = res.error
             if res.option_error and key is not None:  # e.g. a horizon of no whole frames (--horizons)

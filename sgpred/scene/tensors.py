@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import SchemaError
+from sgpred.io import atomic_path, save_torch
 
 if TYPE_CHECKING:  # torch is imported where tensors are made or read: build-graphs' parent needs none
     import torch
@@ -119,8 +120,6 @@ class GraphShard:
 
     def save(self, path: str | Path) -> None:
         """Write atomically (temporary name, then rename)."""
-        from sgpred.io import save_torch
-
         save_torch(path, self.to_dict())
 
     @classmethod
@@ -256,8 +255,6 @@ def check_layout(info: dict[str, Any], *, source: str | Path) -> None:
 def save_tensor_dict(data: dict[str, Any], path: str | Path) -> None:
     """``torch.save`` a dict of tensors and plain values atomically (temporary name, then rename)."""
     import torch
-
-    from sgpred.io import atomic_path
 
     with atomic_path(path) as tmp:
         torch.save(data, tmp)
