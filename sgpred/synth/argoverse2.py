@@ -33,8 +33,10 @@ from typing import Any
 
 import numpy as np
 
+from sgpred.errors import OptionError
 from sgpred.options import check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.workspace import Stage, check_output, refuse_foreign_folder
 
 STAGE = "synth-argoverse2"
 STEPS = 110  # 11 s at 10 Hz
@@ -508,8 +510,6 @@ def generate_argoverse2(
 
 def check_splits(splits: Sequence[str] | str) -> tuple[str, ...]:
     """Split folder names from a sequence or a comma-separated string; each train / val / test, once."""
-    from sgpred.errors import OptionError
-
     names = (
         tuple(p.strip() for p in splits.split(",") if p.strip()) if isinstance(splits, str) else tuple(splits)
     )
@@ -555,8 +555,6 @@ def synth_stage(
 
     ``counts``: ``scenarios``, ``rows`` and scenarios per split (``splits``); ``info``: the ``seed``.
     """
-    from sgpred.workspace import Stage, check_output, refuse_foreign_folder
-
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, options.params(), inputs={})
     check_output(stage)

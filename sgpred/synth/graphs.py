@@ -26,6 +26,7 @@ import torch
 
 from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION, GraphShard
 from sgpred.tracks import AGENT_TYPES
+from sgpred.workspace import Stage
 
 NODE_FEATURES: tuple[str, ...] = tuple(f"type_{t}" for t in AGENT_TYPES) + ("speed",)
 ROAD_LENGTH = 200.0  # m
@@ -187,8 +188,6 @@ def write_graphs_folder(
     """Write ``shards`` as a graphs folder (the build-graphs layout). ``splits``: scene -> official split;
     ``locations``: scene -> location (the index's column, as build-graphs writes it; none: no column)."""
     import pandas as pd
-
-    from sgpred.workspace import Stage
 
     root = Path(root)
     rows = []

@@ -22,6 +22,7 @@ from sgpred.options import check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.synth import interaction_map as geo
 from sgpred.synth.interaction_traffic import simulate
+from sgpred.workspace import Stage, check_output, refuse_foreign_folder
 
 STAGE = "synth-interaction"
 
@@ -195,8 +196,6 @@ def synth_stage(
     ``counts`` are the manifest's (track and row totals, lanelets); ``info`` holds the ``map`` path, the
     number of ``recordings``, the ``seed`` and the ``lanelets`` (name -> id).
     """
-    from sgpred.workspace import Stage, check_output, refuse_foreign_folder
-
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, options.params(), inputs={})
     check_output(stage)

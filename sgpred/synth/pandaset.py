@@ -29,6 +29,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from sgpred.errors import OptionError
+from sgpred.io import atomic_path, check_writable
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.tracks import wrap_angle
@@ -706,9 +708,6 @@ def synth_stage(
     ``counts``: ``sequences``, ``frames`` (all sequences), ``cuboids`` and ``duplicates`` (forward-lidar
     cuboids); ``info``: the ``seed``. There is no manifest: the folder is a raw dataset, like the release.
     """
-    from sgpred.errors import OptionError
-    from sgpred.io import atomic_path, check_writable
-
     check_writable(out_dir, folder=True)
     if out_dir.exists() and any(out_dir.iterdir()) and not force:
         raise OptionError("force", f"is needed to replace {out_dir}: the folder is not empty")
