@@ -244,8 +244,8 @@ def validate(cfg: TrainConfig, origins: Mapping[str, str | Path]) -> None:
     never parsed); OptionError names the key and, via ``origins``, the config file it came from.
 
     Numbers are checked, not converted, so a run configured with ``clip = 1`` keeps its identity."""
-    from sgpred.models import CONV_KINDS, MODEL_KINDS
-    from sgpred.training.splits import SPLIT_BY, check_fractions
+    from sgpred.models import CONV_KINDS, MODEL_KINDS  # lazy: keeps torch off sgpred --help
+    from sgpred.training.splits import SPLIT_BY, check_fractions  # lazy: keeps pandas off sgpred --help
 
     def at(key: str) -> str | Path | None:
         return origins.get(key)

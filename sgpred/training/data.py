@@ -25,9 +25,12 @@ import torch
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_choice
 from sgpred.scene.reader import GraphsFolder
+from sgpred.scene.targets import parse_target
 from sgpred.scene.tensors import TARGET_ROLES
 from sgpred.training.config import TARGETS
 from sgpred.training.flat_graphs import FlatGraphs
+from sgpred.training.flatstore import open_store, store_root
+from sgpred.training.relations import keep_relations
 from sgpred.training.slots import recurrent_slots
 
 # The nodes each target trains and scores on, among the labelled ones (target_role: TARGET_ROLES codes):
@@ -73,8 +76,6 @@ def run_label_columns(horizon: str | None, lateral: bool, names: list[str]) -> t
     ``horizon`` "2": a@2s (with ``lateral``: a_lon@2s, a_lat@2s); "all": every horizon of the graphs;
     ``lateral`` alone: the 1-s components. The primary column (Table 1's pred / label, the target
     nodes) is the only or the longitudinal one, of 1 s under "all" where the graphs have it."""
-    from sgpred.scene.targets import parse_target
-
     if horizon is None and not lateral:
         return None
     if not names:
@@ -312,11 +313,7 @@ def load_flat(
     default): the store unless ``SGPRED_FLAT_STORE=off``; False: in RAM. ``relations``: keep only the
     edges of these types (a run's canonical ``relations``, see sgpred.training.relations; None: all),
     removed after loading, so that the store holds every edge for any run."""
-    from sgpred.training.relations import keep_relations
-
     if store is not False:
-        from sgpred.training.flatstore import open_store, store_root
-
         root = store_root(folder, force=bool(store))
         if root is not None:
             return keep_relations(open_store(folder, list(scenes), root), relations)

@@ -39,10 +39,13 @@ from typing import Any
 import torch
 from torch.utils.data import Dataset
 
-from sgpred.scene.reader import GraphsFolder
+from sgpred.errors import DataError, OptionError
+from sgpred.scene.reader import GraphsFolder, check_same_layout, open_graphs
 from sgpred.scene.tensors import GRAPH_NODE_FIELDS, graph_data
 from sgpred.training.config import TrainConfig, build_config
 from sgpred.training.data import Samples
+from sgpred.training.loop import prepare, samples_for
+from sgpred.training.predict import load_run_config, load_run_split
 
 SPLITS = ("train", "val", "test")
 EXTRA_FIELDS = ("pos", "speed", "heading")  # read from the shards: the flat tensors do not hold them
@@ -59,8 +62,6 @@ class SplitDataset(Dataset):
     def __init__(
         self, graphs: str | Path, split: str = "train", *, config: TrainConfig | None = None, **options: Any
     ) -> None:
-        from sgpred.training.loop import prepare
-
         cfg = build_config(None, base=config, **options)
         folder, splits, resolved, _ = prepare(cfg, Path(graphs))
         self._load(folder, _part(splits, split), resolved["train"], resolved["target_resolved"], split)
@@ -71,9 +72,6 @@ class SplitDataset(Dataset):
     ) -> SplitDataset:
         """The samples a trained run was trained, validated or tested on (its split.json and config),
         on its graphs or ``graphs`` (the same scenes)."""
-        from sgpred.scene.reader import check_same_layout, open_graphs
-        from sgpred.training.predict import load_run_config, load_run_split
-
         config = load_run_config(run_dir)
         folder = open_graphs(graphs if graphs is not None else config["graphs"]["path"])
         check_same_layout(folder, config["graphs"], what=f"run {Path(run_dir).name}")
@@ -83,8 +81,6 @@ class SplitDataset(Dataset):
         return self
 
     def _load(self, folder: GraphsFolder, scenes: list[str], train: dict, target: str, split: str) -> None:
-        from sgpred.training.loop import samples_for
-
         self.split, self.scenes, self.target = split, list(scenes), target
         self.samples: Samples = samples_for(folder, self.scenes, train, target, split)
         self._extra = _node_extras(folder, self.scenes)  # pos, speed, heading: not in the flat tensors
@@ -145,8 +141,6 @@ class SplitDataset(Dataset):
 
 
 def _part(splits: dict[str, list[str]], split: str) -> list[str]:
-    from sgpred.errors import DataError, OptionError
-
     if split not in SPLITS:
         raise OptionError("split", f"must be one of {', '.join(SPLITS)}, not {split!r}")
     if not splits.get(split):

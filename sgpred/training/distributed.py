@@ -47,6 +47,7 @@ from typing import Any, TypeVar
 import torch
 
 from sgpred.errors import OptionError, SgpredError, UsageError
+from sgpred.options import check_int
 from sgpred.training.devices import MAX_AUTO_THREADS, available_cores, pick_device
 
 HOST = "127.0.0.1"  # where the ranks of --nproc meet
@@ -224,8 +225,6 @@ def on_ranks(
 ) -> Result:
     """``fn(*args, progress=..., **kwargs)`` on this process alone (nproc 1, no torchrun), as this
     torchrun rank, or on ``nproc`` local ranks (``launch``); rank 0's result."""
-    from sgpred.options import check_int
-
     check_int("nproc", nproc, minimum=1)
     if env_world() > 1 or _initialised():
         if nproc > 1:

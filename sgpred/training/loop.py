@@ -32,9 +32,12 @@ import torch
 
 from sgpred import __version__
 from sgpred.errors import DataError, OptionError, TrainingDiverged
+from sgpred.forecast.train_cases import forecast_split, open_run_cases
 from sgpred.io import check_writable, save_torch, write_json
 from sgpred.models import build_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
+from sgpred.scene.targets import parse_target
+from sgpred.scene.tensors import torch_load_problem
 from sgpred.training import distributed
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
 from sgpred.training.data import (
@@ -230,8 +233,6 @@ RETRAIN = "retrain with `sgpred train --force`"
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """A best.pt / last.pt, read with torch's safe loader; anything else is one DataError naming it."""
-    from sgpred.scene.tensors import torch_load_problem
-
     if not path.exists():
         raise DataError("run has no checkpoint; train it first (`sgpred train`)", path=path)
     try:
@@ -272,8 +273,6 @@ def prepare(
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
     cases = None
     if cfg.model == "forecast":
-        from sgpred.forecast.train_cases import open_run_cases
-
         cases = open_run_cases(cases_dir or Path(graphs_dir).parent / "cases", folder)
     target = resolve_target(cfg.target, folder.datasets)
     labels = run_label_columns(cfg.horizon, cfg.lateral, folder.target_names)
@@ -331,15 +330,12 @@ def label_frames(folder: GraphsFolder, labels: tuple[list[str], str] | None) -> 
     period = folder.targets.get("frame_period_ms")
     if labels is None or isinstance(period, bool) or not isinstance(period, int | float) or period <= 0:
         return folder.label_horizon
-    from sgpred.scene.targets import parse_target
 
     return max(round(parse_target(c)[1] * 1000.0 / period) for c in labels[0])
 
 
 def samples_for(folder: GraphsFolder, scenes: list[str], train_cfg: dict, target: str, split: str) -> Samples:
     if train_cfg["model"] == "forecast":  # the split's cases joined to their graphs
-        from sgpred.forecast.train_cases import forecast_split
-
         return forecast_split(folder, scenes, train_cfg, split)  # type: ignore[return-value]
     flat = load_flat(folder, scenes, relations=train_cfg.get("relations"))
     flat = apply_run_labels(flat, train_cfg)  # --horizon / --lateral: the label columns it trains on

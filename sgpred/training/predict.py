@@ -24,7 +24,11 @@ import pandas as pd
 
 from sgpred.errors import DataError, SchemaError, UsageError
 from sgpred.io import read_json
+from sgpred.scene.targets import parse_target
 from sgpred.training.baseline_kinds import BY_KEY
+from sgpred.training.devices import pick_device
+from sgpred.training.relations import keep_relations
+from sgpred.workspace import recorded_path
 
 PREDICTION_COLUMNS = ("dataset", "scene", "frame", "track_id", "agent_type", "is_ego", "pred", "label")
 
@@ -36,8 +40,6 @@ def load_run_config(run_dir: str | Path, *, baseline: bool = False) -> dict[str,
     """The config.json of a run folder: a training run's resolved config (train options, model config,
     graphs layout, split method), or with ``baseline`` a stored baseline's (``sgpred.evaluation.baselines``).
     The graphs' path is this machine's: a relative one (a movable workspace) is joined to the run folder."""
-    from sgpred.workspace import recorded_path
-
     path = Path(run_dir) / "config.json"
     if not path.exists():
         hint = "not a run folder" if baseline else "not a training run"
@@ -77,8 +79,8 @@ def load_run_split(run_dir: str | Path) -> dict[str, list[str]]:
 
 def load_model(run_dir: str | Path, device: str = "cpu"):
     """The run's model with its best weights, in eval mode."""
-    from sgpred.models import build_model
-    from sgpred.training.loop import load_checkpoint
+    from sgpred.models import build_model  # lazy: keeps torch out of this module's import
+    from sgpred.training.loop import load_checkpoint  # lazy: keeps torch out of this module's import
 
     ck = load_checkpoint(Path(run_dir) / "best.pt")
     model = build_model(ck["model_config"])
@@ -110,7 +112,7 @@ class FlatCache:
 
     def open(self, root: str | Path) -> Any:
         """``open_graphs(root)``, opened once while its manifest and index files are unchanged."""
-        from sgpred.scene.reader import open_graphs
+        from sgpred.scene.reader import open_graphs  # lazy: keeps torch out of this module's import
 
         path = Path(root).resolve()
         try:
@@ -125,7 +127,7 @@ class FlatCache:
 
     def load(self, folder: Any, scenes: Sequence[str]) -> Any:
         """``load_flat(folder, scenes)``, or the same object again for the same graphs and scenes."""
-        from sgpred.training.data import load_flat
+        from sgpred.training.data import load_flat  # lazy: keeps torch out of this module's import
 
         key = (str(Path(folder.root).resolve()), folder.fingerprint, tuple(scenes))
         with self._lock:
@@ -169,7 +171,7 @@ def string_column(values: Sequence[str], codes: np.ndarray) -> Any:
 def node_columns(flat: Any, node: np.ndarray, columns: Sequence[str] | None = None) -> dict[str, Any]:
     """The key and label columns (KEY: dataset, scene, frame, track_id, agent_type, is_ego, label) of
     flat nodes ``node``, in that order; ``columns``: only these (e.g. dataset and label for a mean)."""
-    from sgpred.tracks import AGENT_TYPES
+    from sgpred.tracks import AGENT_TYPES  # lazy: keeps pyarrow out of this module's import
 
     want = set(NODE_COLUMNS if columns is None else columns)
     graph = np.searchsorted(flat.node_ptr.numpy(), node, side="right") - 1
@@ -214,7 +216,7 @@ def target_columns(flat: Any, nodes: Any, pred: Any, labels: dict | None) -> dic
 
 def _run_scenes(run_dir: Path, folder: Any, split: str) -> list[str]:
     """The scenes of the run's ``split`` (train / val / test / all), checked against the graphs."""
-    from sgpred.scene.reader import select_scenes
+    from sgpred.scene.reader import select_scenes  # lazy: keeps torch out of this module's import
 
     splits = load_run_split(run_dir)
     if split == "all":
@@ -232,8 +234,6 @@ def check_label_columns(run_dir: Path, cfg: dict[str, Any], folder: Any) -> None
     """Refuse graphs without the label columns a run trained on (``train --horizon`` / ``--lateral``),
     in one line naming the run, the graphs and the build-graphs options that make them (the train
     options themselves were not given to the command that predicts)."""
-    from sgpred.scene.targets import parse_target
-
     wanted = list(cfg.get("labels", {}).get("columns", []))
     have = list(folder.target_names or [])
     missing = [c for c in wanted if c not in have]
@@ -272,11 +272,13 @@ def predict_run(
     """
     import torch
 
-    from sgpred.scene.reader import check_same_layout
-    from sgpred.training.data import Samples, apply_run_labels, make_samples
-    from sgpred.training.devices import pick_device
-    from sgpred.training.loop import predict_samples
-    from sgpred.training.relations import keep_relations
+    from sgpred.scene.reader import check_same_layout  # lazy: keeps torch out of this module's import
+    from sgpred.training.data import (
+        Samples,
+        apply_run_labels,
+        make_samples,
+    )  # lazy: keeps torch out of this module's import
+    from sgpred.training.loop import predict_samples  # lazy: keeps torch out of this module's import
 
     run_dir = Path(run_dir)
     cfg = load_run_config(run_dir)
@@ -290,7 +292,7 @@ def predict_run(
     if scenes is None:
         scenes = _run_scenes(run_dir, folder, split)
     else:
-        from sgpred.scene.reader import select_scenes
+        from sgpred.scene.reader import select_scenes  # lazy: keeps torch out of this module's import
 
         scenes = select_scenes(folder, list(scenes), source=graphs_dir)
     dev = pick_device(device)

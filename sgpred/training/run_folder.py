@@ -37,7 +37,8 @@ from typing import Any, Literal
 from sgpred import __version__
 from sgpred.errors import OptionError, UsageError
 from sgpred.io import atomic_path, read_json, write_json
-from sgpred.workspace import Manifest, changed_output, log, record_outputs
+from sgpred.training.config import grown_epochs
+from sgpred.workspace import Manifest, changed_output, log, record_outputs, record_path
 
 METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "graphs_per_s")
 
@@ -76,8 +77,6 @@ def check_existing(
     maximum of epochs (``grown_epochs``) continues with ``resume`` (an early-stopped one is skipped:
     more epochs would change nothing). A run that diverged is "new" (retrained, whatever its old
     configuration) unless ``resume``."""
-    from sgpred.training.config import grown_epochs
-
     cfg_path = run_dir / "config.json"
     if force or not cfg_path.exists():
         if resume and not force:
@@ -262,8 +261,6 @@ def portable_config(resolved: dict[str, Any], run_dir: Path) -> dict[str, Any]:
     """config.json's content: ``resolved`` with the graphs' path as the run folder records it, relative
     when the graphs lie in the run's workspace (the runs folder's parent; ``sgpred.workspace.record_path``),
     so a workspace moved or copied whole scores its own graphs. ``load_run_config`` reads it back."""
-    from sgpred.workspace import record_path
-
     graphs = resolved.get("graphs")
     if not isinstance(graphs, dict) or not isinstance(graphs.get("path"), str):
         return resolved

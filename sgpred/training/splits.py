@@ -220,7 +220,7 @@ def make_time_split(
 
     A scene too short to give every split a block with at least one labelled graph is a DataError
     naming the scene and the split."""
-    from sgpred.scene.reader import block_id
+    from sgpred.scene.reader import block_id  # lazy: keeps torch out of this module's import
 
     shares = check_fractions(fractions)
     if isinstance(gap, bool) or not isinstance(gap, int | np.integer) or gap < 0:

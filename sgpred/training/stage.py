@@ -20,9 +20,13 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from sgpred.errors import UsageError
+from sgpred.forecast.stage import ensure_cases as cut_cases
 from sgpred.results import ProgressCallback, StageResult
 from sgpred.training.config import TrainConfig, build_config
+from sgpred.training.loop import prepare
 from sgpred.training.one_run import train_one
+from sgpred.training.run_folder import check_existing
 from sgpred.training.sweep import plan_sweep, run_sweep, sweep_spec
 from sgpred.workspace import Workspace
 
@@ -79,7 +83,6 @@ def ensure_cases(ws: Workspace, cfg: TrainConfig, graphs: Path, progress: Progre
     train works as it is."""
     if cfg.model != "forecast":
         return
-    from sgpred.forecast.stage import ensure_cases as cut_cases
 
     cut_cases(ws, graphs=graphs, cases=graphs.parent / "cases", progress=progress)
 
@@ -89,10 +92,6 @@ def run_state(cfg: TrainConfig, graphs: Path, runs: Path) -> str:
     (``run_folder.check_existing``): "new", "resume" (interrupted, or more epochs), "skipped" (finished
     with this configuration and graphs) or "stale" (the folder holds a run of another configuration or
     other graphs, which ``train`` refuses to replace without ``force``)."""
-    from sgpred.errors import UsageError
-    from sgpred.training.loop import prepare
-    from sgpred.training.run_folder import check_existing
-
     run_dir = Path(runs) / (cfg.name or cfg.default_name())
     if not (run_dir / "config.json").exists():
         return "new"

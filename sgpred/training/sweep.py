@@ -31,7 +31,9 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import OptionError, SgpredError, UsageError
+from sgpred.executor import RayEngine, SerialExecutor
 from sgpred.results import ProgressCallback, StageResult, no_progress
 from sgpred.training.config import (
     OPTION_NAMES,
@@ -42,6 +44,8 @@ from sgpred.training.config import (
     read_config_file,
 )
 from sgpred.training.devices import MAX_AUTO_THREADS, auto_threads, available_cores, load_warning
+from sgpred.training.run_folder import check_existing, finished_summary, recorded_threads
+from sgpred.workspace import log
 
 SWEEP_TASK = "sweep"
 # Options that the default run name already shows when they differ from their defaults
@@ -255,8 +259,6 @@ def core_share(concurrent: int, batch_size: int | None = None, *, cores: int | N
 def unit_threads(unit: SweepUnit, run_dir: Path, resume: bool) -> int:
     """The run's thread count: the configured one; else 0 (a lone run's default) when it runs alone;
     else the count a resumed run started with, else its share of the cores."""
-    from sgpred.training.run_folder import recorded_threads
-
     if unit.config.threads:
         return unit.config.threads
     if unit.concurrent <= 1 and ray_task_cpus() is None:
@@ -319,8 +321,6 @@ def run_sweep(
     """Train ``configs`` (``plan_sweep``'s) ``workers`` at a time; the sweep's result (see the module
     docstring), or SweepError when a run failed. Finished runs are found first, so they take no worker
     and the runs left share the cores among themselves."""
-    from sgpred.executor import SerialExecutor, make_executor
-    from sgpred.workspace import log
 
     start = time.perf_counter()
     report = progress or no_progress
@@ -328,7 +328,7 @@ def run_sweep(
         c.name: o for c in configs if (o := finished_outcome(c, graphs, runs, resume=resume, force=force))
     }
     todo = [c for c in configs if c.name not in outcomes]
-    executor = make_executor(max(1, min(workers, len(todo))))
+    executor = sgpred.executor.make_executor(max(1, min(workers, len(todo))))
     concurrent = executor.workers
     report(SWEEP_TASK, len(outcomes), len(configs), f"{len(todo)} to train, {concurrent} at a time")
     warning = _sweep_load_warning(todo, executor) if todo else None
@@ -351,8 +351,7 @@ def run_sweep(
 def finished_outcome(cfg: TrainConfig, graphs: Path, runs: Path, *, resume: bool, force: bool) -> dict | None:
     """The outcome of a run that is finished with this configuration (it would be skipped), else None
     (also when checking fails: the run's own attempt then says why)."""
-    from sgpred.training.loop import prepare
-    from sgpred.training.run_folder import check_existing, finished_summary, recorded_threads
+    from sgpred.training.loop import prepare  # lazy: keeps pandas, torch off sgpred --help
 
     run_dir = runs / str(cfg.name)
     if force or not (run_dir / "metrics.json").exists():
@@ -377,8 +376,6 @@ def finished_outcome(cfg: TrainConfig, graphs: Path, runs: Path, *, resume: bool
 
 def _sweep_load_warning(configs: Sequence[TrainConfig], executor: Any) -> str | None:
     """``load_warning`` for the threads of the runs side by side (none for a Ray cluster's runs)."""
-    from sgpred.executor import RayEngine
-
     cfg, concurrent = configs[0], executor.workers
     if isinstance(executor, RayEngine):
         if os.environ.get("RAY_ADDRESS"):
