@@ -48,6 +48,8 @@ from sgpred.render import (
 )
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.tensors import EDGE_TYPES
+from sgpred.training.predict import predict_run
+from sgpred.viewer.page import PAGE
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -166,8 +168,6 @@ def scene_data(
 
 def page_html(data: dict[str, Any]) -> str:
     """The self-contained page of ``scene_data``'s ``data``."""
-    from sgpred.viewer.page import PAGE
-
     blob = json.dumps(data, separators=(",", ":"), allow_nan=False)
     blob = blob.replace("</", "<\\/")  # no "</script>" inside the data
     title = f"sgpred view · {data['scene']}"
@@ -201,8 +201,6 @@ def _targets(ws: Workspace, scenes: Sequence[str], out: str | Path | None) -> li
 def _run_predictions(ws: Workspace, run: str, graphs_dir: Path, scenes: Sequence[str]) -> pd.DataFrame:
     """The predictions of the run ``run`` (a name under WORKSPACE/runs, or a run folder) on ``scenes``
     of ``graphs_dir``: every labelled target node the run predicts there."""
-    from sgpred.training.predict import predict_run
-
     run_dir = Path(run) if Path(run).is_dir() and (Path(run) / "config.json").exists() else ws.runs / run
     if not (run_dir / "config.json").exists():
         known = sorted(p.name for p in ws.runs.glob("*") if (p / "config.json").exists())
