@@ -27,8 +27,18 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, ParamSpec
 
+from sgpred.datasets import get_adapter
+from sgpred.datasets.convert import run_convert
+from sgpred.errors import OptionError, UsageError
+from sgpred.evaluation.stage import BaselinesOptions, EvalOptions, fit_baselines, run_eval
+from sgpred.executor import engine_scope
+from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
+from sgpred.pipeline import TRAIN_REASONS, file_errors, find_pipeline_file, manifest_stage, read_pipeline
 from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
-from sgpred.training.config import TrainConfig
+from sgpred.runs import diff_runs, find_run, list_runs
+from sgpred.synth.stage import run_synth
+from sgpred.training.config import TrainConfig, build_config
+from sgpred.training.sweep import plan_sweep, read_sweep
 from sgpred.workspace import Workspace
 
 if TYPE_CHECKING:
@@ -102,10 +112,6 @@ def convert(
     "process" or "ray" (see ``sgpred.executor``); None: the session's default (the CLI's ``--executor``),
     else serial for ``workers`` 1 and the process pool otherwise. The outputs do not depend on it.
     """
-    from sgpred.datasets import get_adapter
-    from sgpred.datasets.convert import run_convert
-    from sgpred.executor import engine_scope
-
     with engine_scope(executor):
         return run_convert(
             get_adapter(dataset),
@@ -144,8 +150,10 @@ def dedup(
     conflicts, components, removed, kept, id_switches, ...); ``info["sibling_pairs"]``: how often a
     pair of sibling boxes (PandaSet's two lidars) that conflict ends with one kept.
     """
-    from sgpred.dedup import DedupOptions, run_dedup
-    from sgpred.executor import engine_scope
+    from sgpred.dedup import (
+        DedupOptions,
+        run_dedup,
+    )  # lazy: keeps networkx, pandas, pyarrow, shapely off sgpred --help
 
     opts = DedupOptions(iou=iou, exact_max_nodes=exact_max_nodes)
     with engine_scope(executor):
@@ -203,10 +211,12 @@ def build_graphs(
     matching counts and ``by_location`` (with ``k_nearest``, ``edges_found`` before thinning);
     ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
     """
-    from sgpred.executor import engine_scope
-    from sgpred.scene.build import BuildParams, node_feature_groups
-    from sgpred.scene.stage import run_build_graphs
-    from sgpred.scene.targets import parse_horizons
+    from sgpred.scene.build import (
+        BuildParams,
+        node_feature_groups,
+    )  # lazy: keeps pandas, pyarrow off sgpred --help
+    from sgpred.scene.stage import run_build_graphs  # lazy: keeps pandas, pyarrow off sgpred --help
+    from sgpred.scene.targets import parse_horizons  # lazy: keeps pandas off sgpred --help
 
     params = BuildParams(
         max_distance=max_distance,
@@ -251,10 +261,12 @@ def build_cases(
     ``out`` (default WORKSPACE/cases). ``counts``: cases, cases_train / _val / _test, scenes,
     scenes_without_cases, target_tracks, short_tracks, cases_without_lanes.
     """
-    from sgpred.executor import engine_scope
-    from sgpred.forecast.cases import CaseParams
-    from sgpred.forecast.stage import run_cases
-    from sgpred.training.splits import check_fractions, parse_fractions
+    from sgpred.forecast.cases import CaseParams  # lazy: keeps pandas off sgpred --help
+    from sgpred.forecast.stage import run_cases  # lazy: keeps pandas off sgpred --help
+    from sgpred.training.splits import (
+        check_fractions,
+        parse_fractions,
+    )  # lazy: keeps pandas off sgpred --help
 
     params = CaseParams(
         stride=stride,
@@ -327,11 +339,8 @@ def train(
     the ranks are torchrun's and ``nproc`` stays 1): the batch size is the global batch; rank 0 alone
     writes and reports; ``counts["world_size"]`` and ``info["rank"]`` say so (docs/cluster.md).
     """
-    from sgpred.errors import OptionError
-    from sgpred.executor import engine_scope
-    from sgpred.training.distributed import on_ranks
-    from sgpred.training.stage import train_stage
-    from sgpred.training.sweep import read_sweep
+    from sgpred.training.distributed import on_ranks  # lazy: keeps torch off sgpred --help
+    from sgpred.training.stage import train_stage  # lazy: keeps pandas, torch off sgpred --help
 
     if nproc != 1 and (seeds or sweep or (config_file is not None and read_sweep(config_file))):
         raise OptionError("nproc", "trains one run on several processes; it does not combine with a sweep")
@@ -389,9 +398,6 @@ def baselines(
     ``warnings``: model runs that no stored baseline set matches. ``workers`` / ``executor``: the
     datasets (selections) fit side by side, as ``build_graphs``'s; the folders do not depend on them.
     """
-    from sgpred.evaluation.stage import BaselinesOptions, fit_baselines
-    from sgpred.executor import engine_scope
-
     options = BaselinesOptions(
         datasets=tuple(datasets),
         target=target,
@@ -471,10 +477,6 @@ def evaluate(
     ``info["rows"]`` holds minADE_6, minFDE_6, MR_6, minADE_1, ... per row; ``submission``: also write
     the INTERPRET submission zip of ``submission_of`` (default: the lowest minFDE_6).
     """
-    from sgpred.evaluation.stage import EvalOptions, run_eval
-    from sgpred.executor import engine_scope
-    from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
-
     if is_forecast_report(report):
         fc_options = ForecastEvalOptions(
             report=report, split=split, bootstrap=bootstrap, ci=ci, include_unfinished=include_unfinished
@@ -486,8 +488,6 @@ def evaluate(
                 progress=progress,
             )  # fmt: skip
     if submission is not None or submission_of is not None:
-        from sgpred.errors import UsageError
-
         raise UsageError("--submission is written by the forecasting report: add --report forecast")
 
     options = EvalOptions(
@@ -574,7 +574,10 @@ def write_predictions(
     written whole or not at all. ``output``: the file (else the run folder); ``counts``: rows, scenes,
     graphs, tracks; ``info``: run, split, format, columns, table (the DataFrame); ``warnings``: an
     unfinished run included, graphs of another build than the run's."""
-    from sgpred.evaluation.predictions import PredictOptions, run_predict
+    from sgpred.evaluation.predictions import (
+        PredictOptions,
+        run_predict,
+    )  # lazy: keeps pandas off sgpred --help
 
     options = PredictOptions(split=split, device=device, include_unfinished=include_unfinished)
     return run_predict(Workspace.of(workspace), run, options, runs=runs, graphs=graphs, out=out)
@@ -618,7 +621,7 @@ def render(
     probabilities and the ground truth are drawn over the graph (one frame only). ``output``: the file
     or folder written; ``counts["frames"]``; ``info["lanes"]``: where the lanes came from.
     """
-    from sgpred.render import render_scene
+    from sgpred.render import render_scene  # lazy: keeps pandas, pyarrow, torch off sgpred --help
 
     return render_scene(
         Workspace.of(workspace),
@@ -667,7 +670,7 @@ def view(
     ``frames``: only frames A..B (``"A:B"`` or (A, B), inclusive); ``graphs``, ``tracks``,
     ``map_file`` as :func:`render`'s. ``counts``: scenes, frames; ``info["pages"]``: the files written.
     """
-    from sgpred.viewer import view_scenes
+    from sgpred.viewer import view_scenes  # lazy: keeps pandas, pyarrow, torch off sgpred --help
 
     return view_scenes(
         Workspace.of(workspace),
@@ -707,8 +710,6 @@ def synth(
     ``gzip`` (True): sequences 001/, 002/, ... in PandaSet's layout; a folder that is not empty is
     replaced only with ``force``; ``counts``: sequences, frames, cuboids, duplicates.
     """
-    from sgpred.synth.stage import run_synth
-
     return run_synth(dataset, out, workspace=workspace, seed=seed, force=force, progress=progress, **options)
 
 
@@ -734,7 +735,7 @@ def export(
     text in ``info["text"]``. ``counts``: graphs, nodes, edges, edges_lon / _lat / _int. For the graph
     itself, ``sgpred.export.graph_to_networkx(shard, g)``; the attributes are listed in ``sgpred.export``.
     """
-    from sgpred.export import export_scene
+    from sgpred.export import export_scene  # lazy: keeps pandas, pyarrow off sgpred --help
 
     return export_scene(
         Workspace.of(workspace), scene, frame, frames=frames, graphs=graphs, format=format, out=out
@@ -765,8 +766,6 @@ def run_pipeline(
     file is an ``OptionError`` naming the file and the key (``[build-graphs].max_distance``).
     """
     import time
-
-    from sgpred.pipeline import find_pipeline_file, read_pipeline
 
     start = time.perf_counter()
     ws = Workspace.of(workspace)
@@ -804,7 +803,6 @@ def run_pipeline(
 
 def _pipeline_steps(pipe: Any, ws: Workspace, engine: dict[str, Any]) -> Any:
     """Each stage of ``pipe`` run in order: (its result, why it ran or skipped)."""
-    from sgpred.pipeline import file_errors, manifest_stage
 
     def stage(name: str, folder: Path, call: Any) -> tuple[StageResult, str]:
         with file_errors(pipe.path, name):
@@ -819,8 +817,6 @@ def _pipeline_steps(pipe: Any, ws: Workspace, engine: dict[str, Any]) -> Any:
     dataset = opts.pop("dataset", dataset)
     root = opts.pop("root", None if dataset is None else ws.synth / dataset)
     if dataset is None or root is None:
-        from sgpred.errors import OptionError
-
         raise OptionError("convert", "needs dataset and root (or a [synth] table)", path=pipe.path)
     yield stage("convert", ws.tracks, lambda: convert(dataset, root, workspace=ws, **engine, **opts))
     if pipe.has("dedup"):
@@ -852,10 +848,7 @@ def _train_steps(path: Path, run: Any, ws: Workspace, progress: ProgressCallback
     retrained or skipped as its run folder says (``sgpred.training.stage.run_state``)."""
     from dataclasses import replace
 
-    from sgpred.pipeline import TRAIN_REASONS, file_errors
-    from sgpred.training.config import build_config
-    from sgpred.training.stage import run_state
-    from sgpred.training.sweep import plan_sweep
+    from sgpred.training.stage import run_state  # lazy: keeps pandas, torch off sgpred --help
 
     with file_errors(path, "train"):
         if run.sweep:
@@ -882,8 +875,6 @@ def runs_list(*, workspace: WorkspaceLike = None, runs_dir: str | Path | None = 
     and best_val_l1; ``counts``: runs and per status."""
     from collections import Counter
 
-    from sgpred.runs import list_runs
-
     folder = Path(runs_dir) if runs_dir is not None else Workspace.of(workspace).runs
     rows = [r.to_dict() for r in list_runs(folder)]
     counts = {"runs": len(rows), **Counter(r["status"] for r in rows)}
@@ -902,8 +893,6 @@ def runs_diff(
     parameters (config.json) and metrics (metrics.json), flattened to ``a.b`` keys; only what differs
     unless ``everything``. ``info["rows"]``: section (params / metrics), key, a, b, differs;
     ``counts``: rows, differing."""
-    from sgpred.runs import diff_runs, find_run
-
     folder = Path(runs_dir) if runs_dir is not None else Workspace.of(workspace).runs
     left, right = find_run(a, folder), find_run(b, folder)
     rows = [r.to_dict() for r in diff_runs(left, right, everything=everything)]

@@ -42,6 +42,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import shapely
 
+import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import DataError, OptionError
 from sgpred.io import write_json
 from sgpred.options import check_float, check_int
@@ -544,13 +545,13 @@ def dedup_folder(
     """Deduplicate every scene of ``in_dir`` into ``out_dir`` (scene files, scenes.parquet with the kept
     rows and tracks, report.json, frame_stats.parquet); returns the report. ``home``: the folder's final
     place, when ``out_dir`` is a temporary one (scenes.parquet's paths are relative to it)."""
-    from sgpred.executor import make_executor
-
     jobs = [
         Job(str(scene_file(in_dir, r.dataset, r.scene)), r.dataset, r.scene, str(out_dir), opts)
         for r in scenes.itertuples()
     ]
-    results = list(tracked(make_executor(workers).map(dedup_job, jobs), progress, STAGE, len(jobs)))
+    results = list(
+        tracked(sgpred.executor.make_executor(workers).map(dedup_job, jobs), progress, STAGE, len(jobs))
+    )
     by_scene = {(r.dataset, r.scene): r for r in results}
     rows = []
     for r in read_scene_rows(in_dir):

@@ -24,6 +24,7 @@ from typing import Any, Protocol, TypeVar
 
 from sgpred import interrupts
 from sgpred.errors import OptionError, SgpredError, UsageError
+from sgpred.options import check_float
 
 logger = logging.getLogger(__name__)
 
@@ -237,8 +238,6 @@ def configure_ray(*, timeout: float | None = None, verbose: bool | None = None) 
     """The connect timeout (seconds) and whether Ray's own log lines reach the terminal (the CLI's
     --ray-timeout and -v); None leaves a setting as it is."""
     if timeout is not None:
-        from sgpred.options import check_float
-
         _ray_options["timeout"] = check_float("ray_timeout", timeout, positive=True)
     if verbose is not None:
         _ray_options["verbose"] = bool(verbose)

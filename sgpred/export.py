@@ -29,6 +29,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import OptionError
+from sgpred.io import atomic_path, check_writable
+from sgpred.options import check_int
 from sgpred.results import StageResult
 from sgpred.scene.tensors import EDGE_TYPES, GraphShard
 from sgpred.tracks import AGENT_TYPES
@@ -160,10 +162,8 @@ def export_scene(
     atomically to ``out`` (default WORKSPACE/exports/<scene>_<frame>.<ext>); ``out="-"``: nothing is
     written: ``info["stdout"]`` is True and the caller prints ``info["text"]``.
     ``counts``: graphs, nodes, edges (and per type)."""
-    from sgpred.io import atomic_path, check_writable
-    from sgpred.options import check_int
-    from sgpred.render import SceneView, parse_frames
-    from sgpred.scene.reader import read_scene_shard
+    from sgpred.render import SceneView, parse_frames  # lazy: keeps torch out of this module's import
+    from sgpred.scene.reader import read_scene_shard  # lazy: keeps torch out of this module's import
 
     t0 = time.perf_counter()
     fmt = export_format(format, out)

@@ -33,8 +33,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sgpred.errors import DataError, OptionError
+from sgpred.errors import DataError, OptionError, UsageError
 from sgpred.results import StageResult
+from sgpred.training.config import SWEEP_TABLE, config_table, load_config_data
+from sgpred.training.sweep import check_sweep
 from sgpred.workspace import Manifest
 
 PIPELINE_FILE = "sgpred.toml"
@@ -93,8 +95,6 @@ class Pipeline:
 
 def find_pipeline_file(file: str | Path | None, workspace: Path) -> Path:
     """``file``, or WORKSPACE/sgpred.toml; a UsageError (exit 2) when neither exists."""
-    from sgpred.errors import UsageError
-
     path = Path(file) if file is not None else workspace / PIPELINE_FILE
     if not path.is_file():
         hint = "" if file is not None else "; write one (docs/pipeline.md) or give it as `sgpred run FILE`"
@@ -105,8 +105,6 @@ def find_pipeline_file(file: str | Path | None, workspace: Path) -> Path:
 def read_pipeline(path: str | Path, signatures: Mapping[str, Callable[..., Any]]) -> Pipeline:
     """Read and check a pipeline file; ``signatures``: the API function of each stage (its keywords are
     the keys a stage table may hold, besides those a function takes as ``**options``)."""
-    from sgpred.training.config import load_config_data
-
     path = Path(path)
     data = load_config_data(path)
     workspace = data.pop("workspace", None)
@@ -151,9 +149,6 @@ def _stage_table(stage: str, table: Mapping[str, Any], function: Callable[..., A
 
 def _train_runs(value: Any, path: Path) -> tuple[TrainRun, ...]:
     """The ``[[train]]`` tables (or one ``[train]`` table), each checked as a train config file is."""
-    from sgpred.training.config import SWEEP_TABLE, config_table
-    from sgpred.training.sweep import check_sweep
-
     if value is None:
         return ()
     tables = [value] if isinstance(value, dict) else value

@@ -34,13 +34,16 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sgpred.errors import DataError, OptionError
-from sgpred.io import check_writable
+from sgpred.forecast.render_modes import draw_forecast, forecast_run
+from sgpred.io import atomic_path, check_writable
+from sgpred.lanes import load_map
 from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.inferred import infer_lanes
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.reader import read_scene_shard
 from sgpred.scene.tensors import EDGE_TYPES, TARGET_ROLES, GraphShard
-from sgpred.tracks import AGENT_TYPES
+from sgpred.tracks import AGENT_TYPES, read_scene, read_scenes
 
 if TYPE_CHECKING:
     from sgpred.workspace import Workspace
@@ -135,8 +138,6 @@ def load_scene_view(
     tracks = None
     scene_row = None
     if tracks_dir is not None and (Path(tracks_dir) / "scenes.parquet").exists():
-        from sgpred.tracks import read_scene, read_scenes
-
         scenes = read_scenes(tracks_dir)
         rows = scenes[(scenes["scene"] == scene) & (scenes["dataset"] == shard.dataset)]
         if len(rows):
@@ -147,20 +148,14 @@ def load_scene_view(
     if lanes is not None:
         view.lanes, view.lanes_source = lanes, "given"
     elif map_path is not None:
-        from sgpred.lanes import load_map
-
         view.lanes, view.lanes_source = load_map(map_path, cache_dir), str(map_path)
     elif (graphs_dir / "lanes" / f"{scene}.npz").exists():
         path = graphs_dir / "lanes" / f"{scene}.npz"
         view.lanes, view.lanes_source = LaneGraph.load(path), str(path)
     elif scene_row is not None and isinstance(scene_row.get("map_path"), str) and scene_row["map_path"]:
-        from sgpred.lanes import load_map
-
         view.lanes = load_map(scene_row["map_path"], cache_dir)
         view.lanes_source = scene_row["map_path"]
     elif tracks is not None:
-        from sgpred.lanes.inferred import infer_lanes
-
         view.lanes, view.lanes_source = infer_lanes(tracks, source=f"inferred:{scene}"), "inferred"
     return view
 
@@ -763,8 +758,6 @@ def render_frame(
     g = view.graph_of_frame(frame)
     import matplotlib.pyplot as plt
 
-    from sgpred.io import atomic_path
-
     fig, ax = _figure(options.dpi)
     try:
         extent = _extent(view, [g], options)
@@ -806,8 +799,6 @@ def render_frames(
     graphs = view.graphs_in(first, last)
     extent = _extent(view, graphs, options)
     import matplotlib.pyplot as plt
-
-    from sgpred.io import atomic_path
 
     gif = out.suffix.lower() == ".gif"
     check_out(out, several=True)
@@ -904,7 +895,6 @@ def _forecast_overlay(
         return None
     if span is not None or frame is None:
         raise OptionError("forecast", "draws the forecasts of one frame: give FRAME, not --frames")
-    from sgpred.forecast.render_modes import draw_forecast, forecast_run
 
     run = forecast_run(ws.runs, forecast)
     return lambda ax: draw_forecast(ax, run, graphs_dir.parent / "cases", scene, frame)

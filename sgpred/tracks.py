@@ -31,6 +31,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from sgpred.errors import DataError, SchemaError
+from sgpred.workspace import record_path, recorded_path
 
 SCHEMA_VERSION = 1
 METADATA_KEY = b"sgpred.schema_version"
@@ -224,8 +225,6 @@ def write_scenes_table(rows: Sequence[dict], root: str | Path, *, home: str | Pa
     """Write ``scenes.parquet`` (SCENE_SCHEMA) into a track folder, its file paths (absolute or relative
     to the working folder, as read) recorded as ``record_path`` does for the folder's final place
     ``home`` (default ``root``; a stage writes into a temporary folder first)."""
-    from sgpred.workspace import record_path
-
     base = Path(root if home is None else home)
     rows = _scene_paths(rows, lambda p: record_path(p, base))
     table = pa.Table.from_pylist(rows, schema=SCENE_SCHEMA)
@@ -237,8 +236,6 @@ def write_scenes_table(rows: Sequence[dict], root: str | Path, *, home: str | Pa
 def read_scene_table(root: str | Path) -> pa.Table:
     """A track folder's ``scenes.parquet`` as written (its own schema), file paths as this machine's:
     a relative one (a movable workspace) joined to ``root``, an absolute one (older folders) as it is."""
-    from sgpred.workspace import recorded_path
-
     path = Path(root) / "scenes.parquet"
     if not path.exists():
         raise DataError("not a track folder (no scenes.parquet); run `sgpred convert` first", path=root)

@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from sgpred import __version__
-from sgpred.errors import DataError
-from sgpred.io import atomic_path, read_json, sweep_once, write_json
+from sgpred.errors import DataError, OptionError, UsageError
+from sgpred.io import atomic_path, check_writable, read_json, sweep_once, write_json
 
 DEFAULT_WORKSPACE = "sgpred-work"
 ENV_WORKSPACE = "SGPRED_WORKSPACE"
@@ -540,8 +540,6 @@ def refuse_foreign_folder(out_dir: str | Path, *, dataset: str | None = None, fo
     With ``dataset``, also refuse (unless ``force``) a track folder converted from another dataset, so
     that converting a second dataset into the default workspace does not silently replace the first.
     """
-    from sgpred.errors import OptionError, UsageError
-
     out_dir = Path(out_dir)
     if out_dir.is_dir() and any(out_dir.iterdir()) and not (out_dir / MANIFEST).exists():
         raise UsageError(
@@ -563,9 +561,6 @@ def check_output(stage: Stage) -> None:
     """Before ``stage.up_to_date()`` and ``writing()`` (both lock and write beside the folder): refuse an
     output folder that holds another stage's output or that cannot be written (a file, a parent that is
     a file, no permission), in one line naming it."""
-    from sgpred.errors import UsageError
-    from sgpred.io import check_writable
-
     if stage.manifest is not None and stage.manifest.stage != stage.name:
         raise UsageError(
             f"holds the output of {stage.manifest.stage}, not {stage.name}; choose another folder",
