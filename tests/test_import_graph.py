@@ -11,6 +11,8 @@ The rules (docs/architecture.md, "Layers" and "Imports inside functions"):
   function so that ``sgpred --help`` (and the start-up of the other light modules) stays fast; such an
   import carries the marker comment ``# lazy: <why>`` on its line (or on the line above it), and is left
   out of the circle check. The CLI needs no marker: nothing imports the CLI, so it closes no circle.
+  Below the CLI, every import of an sgpred module inside a function carries the marker (the others
+  belong at the top of their module).
 - **No arrow up.** cli -> api -> stage libraries -> foundation. Nothing below the CLI imports the CLI,
   the API imports no CLI, a stage library imports neither the API nor the CLI, and a foundation module
   imports no stage library (nor the API, nor the CLI). This holds for every import, marked or not.
@@ -219,6 +221,34 @@ def test_known_circles_are_still_there() -> None:
 def test_no_import_upward_across_layers() -> None:
     found = upward(import_edges())
     assert not found, "imports upward across the layers of docs/architecture.md:\n" + "\n".join(found)
+
+
+def unmarked_function_imports(edges: list[Edge]) -> list[str]:
+    """``file:line`` of every import of an sgpred module inside a function, below the CLI, without the
+    ``# lazy:`` marker: it belongs at the top of its module (the CLI's stay in its functions unmarked)."""
+    return sorted({e.where for e in edges if e.in_function and not e.lazy and layer(e.source) != CLI})
+
+
+def test_function_level_imports_say_why() -> None:
+    found = unmarked_function_imports(import_edges())
+    assert not found, (
+        "imports of sgpred modules inside functions without '# lazy: <why>' (move each to the top of its "
+        "module; only one that keeps a heavy library off `sgpred --help` or a light module stays, marked):\n"
+        + "\n".join(found)
+    )
+
+
+def test_the_check_sees_an_unmarked_function_import(tmp_path: Path) -> None:
+    package = _write_package(
+        tmp_path,
+        {
+            "__init__.py": "",
+            "a.py": "def f():\n    from sgpred import b\n\ndef g():\n    import sgpred.b  # lazy: --help\n",
+            "b.py": "def h():\n    import json\n",
+            "cli/__init__.py": "def main():\n    from sgpred import a\n",
+        },
+    )
+    assert unmarked_function_imports(import_edges(package)) == ["sgpred/a.py:2"]
 
 
 def test_lazy_imports_say_why() -> None:
