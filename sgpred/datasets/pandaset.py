@@ -154,11 +154,6 @@ class SequenceResult:
 # --- discovery -------------------------------------------------------------------------------------
 
 
-def find_sequences(root: str | Path) -> list[Path]:
-    """Sequence folders under ``root`` (or ``root`` itself when it is one), sorted by name."""
-    return discover_sequences(root)[0]
-
-
 def discover_sequences(root: str | Path) -> tuple[list[Path], list[Path]]:
     """(sequence folders, other folders) under ``root``, sorted by name: a sequence has
     ``annotations/cuboids/`` (symlinked folders are followed); the other folders (hidden ones not

@@ -154,12 +154,12 @@ def test_plain_pkl_is_read(tmp_path):
     assert res.frames == 12 and len(df) > 12
 
 
-def test_find_sequences(tmp_path, synth):
+def test_discover_sequences(tmp_path, synth):
     path, _ = synth
-    assert ps.find_sequences(path.parent) == [path]
-    assert ps.find_sequences(path) == [path]
+    assert ps.discover_sequences(path.parent)[0] == [path]
+    assert ps.discover_sequences(path)[0] == [path]
     with pytest.raises(DataError, match="no PandaSet sequences"):
-        ps.find_sequences(tmp_path)
+        ps.discover_sequences(tmp_path)
 
 
 def test_faulty_boxes_and_speeds_are_dropped_and_counted(tmp_path):
