@@ -186,9 +186,6 @@ def run_predict(
     )
 
 
-FORECAST_COLUMNS = ("dataset", "scene", "frame", "track", "case_id", "mode", "probability", "step")
-
-
 def forecast_table(ws: Workspace, run_dir: Path, split: str, graphs: Path | None) -> pd.DataFrame:
     """A forecast run's predictions on the cases of ``split`` (cut when missing, as eval does): one row
     per case, mode and predicted step, in world coordinates (m)::
