@@ -48,10 +48,6 @@ class Scored:
     table: pd.DataFrame
     seconds: float  # prediction time
 
-    @property
-    def cases_per_s(self) -> float:
-        return len(self.table) / self.seconds if self.seconds > 0 else float("nan")
-
 
 def baseline_entries() -> list[Entry]:
     return [Entry(f"baseline-{k}", cls.title, "baseline", cls()) for k, cls in BASELINES.items()]
