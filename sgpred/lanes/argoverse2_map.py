@@ -47,7 +47,6 @@ from sgpred.lanes.lanelet2_map import JOIN_TOL, assemble, clean_polyline
 
 CODE_VERSION = 2  # bump when the arrays built from a map change meaning or content
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS", "BIKE")
-VEHICLE_LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS")
 MIDLINE_POINTS = 20  # samples per boundary when a segment has no centerline
 
 # Lane marks, read from the lane's side: a two-line mark (``DASH_SOLID`` = dashed on the left, solid on the
