@@ -22,7 +22,6 @@ import numpy as np
 from sgpred.scene.matching import LaneMatches
 from sgpred.scene.relations import RelationIndex, _join
 
-LANE_POSITION_COLUMNS: tuple[str, ...] = ("lateral_offset", "to_conflict")
 _OFFSETS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()  # conflict_offsets per RelationIndex
 
 
