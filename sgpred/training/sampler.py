@@ -73,10 +73,6 @@ class EpochSampler:
         # block order: consecutive chunks (storage order) per block, about BLOCK_SAMPLES samples
         self.block = torch.arange(len(self.sizes)) // max(1, BLOCK_SAMPLES // self.chunk)
 
-    @property
-    def num_chunks(self) -> int:
-        return self.size if self.chunk == 1 and self.order_kind == "random" else len(self.sizes)
-
     def epoch(self, generator: torch.Generator) -> torch.Tensor:
         """(S,) sample rows: a permutation of 0..S-1; advances ``generator``."""
         if self.order_kind == "block":

@@ -21,6 +21,11 @@ def _gen(seed):
     return torch.Generator().manual_seed(seed)
 
 
+def _num_chunks(sampler: EpochSampler) -> int:
+    """The units an epoch shuffles: single samples for plain shuffling, else the chunks."""
+    return sampler.size if sampler.chunk == 1 and sampler.order_kind == "random" else len(sampler.sizes)
+
+
 @pytest.mark.parametrize("chunk", [1, 3, 8, 1000])
 def test_every_sample_exactly_once_and_seeded(samples, chunk):
     sampler = EpochSampler(samples, chunk)
@@ -32,7 +37,7 @@ def test_every_sample_exactly_once_and_seeded(samples, chunk):
     gen = _gen(5)
     sampler.epoch(gen)
     assert torch.equal(second, sampler.epoch(gen))  # the generator's state decides (exact resume)
-    if sampler.num_chunks > 5:
+    if _num_chunks(sampler) > 5:
         assert not torch.equal(first, second)
         assert not torch.equal(first, sampler.epoch(_gen(6)))
 
