@@ -19,7 +19,7 @@ from sgpred.errors import DataError, OptionError
 from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
 from sgpred.tracks import AGENT_TYPES
 
-BAR_PX = 44  # sgpred.viewer.page.BAR_PX: the page's top bar
+BAR_PX = 44  # the page's top bar (sgpred/viewer/page.py: #bar, 44 px)
 WINDOW = (600, 600 + BAR_PX)  # a square map below the bar
 
 

@@ -6,8 +6,6 @@ SVG as wide as the window and as high as the rest; the scene's square extent is 
 and centred (scale = min(width / dx, height / dy)), north up.
 """
 
-BAR_PX = 44
-
 PAGE = r"""<!DOCTYPE html>
 <html lang="en">
 <head>
