@@ -238,16 +238,16 @@ def test_function_level_imports_say_why() -> None:
     )
 
 
+# a.py:2 is unmarked; the marked one, another library's and the CLI's need no marker
+UNMARKED = {
+    "a.py": "def f():\n    from sgpred import b\n\ndef g():\n    import sgpred.b  # lazy: --help\n",
+    "b.py": "def h():\n    import json\n",
+    "cli/__init__.py": "def main():\n    from sgpred import a\n",
+}
+
+
 def test_the_check_sees_an_unmarked_function_import(tmp_path: Path) -> None:
-    package = _write_package(
-        tmp_path,
-        {
-            "__init__.py": "",
-            "a.py": "def f():\n    from sgpred import b\n\ndef g():\n    import sgpred.b  # lazy: --help\n",
-            "b.py": "def h():\n    import json\n",
-            "cli/__init__.py": "def main():\n    from sgpred import a\n",
-        },
-    )
+    package = _write_package(tmp_path, {"__init__.py": "", **UNMARKED})
     assert unmarked_function_imports(import_edges(package)) == ["sgpred/a.py:2"]
 
 
