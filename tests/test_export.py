@@ -12,7 +12,8 @@ import torch
 from sgpred import api
 from sgpred.errors import DataError, OptionError
 from sgpred.export import graph_to_networkx
-from sgpred.synth.graphs import shard_from_frames, write_graphs_folder
+from sgpred.synth.graphs import write_graphs_folder
+from tests.graph_shards import shard_from_frames
 
 
 def _frame(frame: int) -> dict:

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from sgpred.synth.graphs import shard_from_frames, write_graphs_folder
+from sgpred.synth.graphs import write_graphs_folder
+from tests.graph_shards import shard_from_frames
 
 
 @pytest.fixture

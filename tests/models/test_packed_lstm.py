@@ -8,8 +8,8 @@ import torch
 
 from sgpred.models import build_model, model_config
 from sgpred.models.packed_lstm import packed_lstm
-from sgpred.synth.graphs import shard_from_frames
 from sgpred.training.data import FlatGraphs, make_samples
+from tests.graph_shards import shard_from_frames
 
 DEVICES = [
     "cpu",

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 from sgpred.models import build_model, model_config
-from sgpred.synth.graphs import shard_from_frames
 from sgpred.training.data import FlatGraphs, make_samples
+from tests.graph_shards import shard_from_frames
 
 DEVICES = [
     "cpu",

@@ -121,7 +121,7 @@ def test_batch_labels_and_nodes_follow_the_samples(samples):
 
 def test_loading_sorts_each_graphs_edges_by_their_first_node():
     """Edges come out sorted by (graph, i), each with its own attributes (the convolution's fast path)."""
-    from sgpred.synth.graphs import shard_from_frames
+    from tests.graph_shards import shard_from_frames
 
     x = [[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]]
     frames = [

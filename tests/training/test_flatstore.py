@@ -19,13 +19,14 @@ import torch
 
 from sgpred.errors import DataError
 from sgpred.scene.reader import open_graphs
-from sgpred.synth.graphs import make_graphs_folder, make_shard, shard_from_frames, write_graphs_folder
+from sgpred.synth.graphs import make_graphs_folder, make_shard, write_graphs_folder
 from sgpred.training import flatstore
 from sgpred.training.config import build_config
 from sgpred.training.data import FlatGraphs, load_flat
 from sgpred.training.loop import train
 from sgpred.training.predict import predict_run
 from sgpred.workspace import lock_file, set_lock_wait
+from tests.graph_shards import shard_from_frames
 
 
 def _unsorted_shard(scene: str):
