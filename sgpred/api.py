@@ -150,10 +150,8 @@ def dedup(
     conflicts, components, removed, kept, id_switches, ...); ``info["sibling_pairs"]``: how often a
     pair of sibling boxes (PandaSet's two lidars) that conflict ends with one kept.
     """
-    from sgpred.dedup import (
-        DedupOptions,
-        run_dedup,
-    )  # lazy: keeps networkx, pandas, pyarrow, shapely off sgpred --help
+    # lazy: keeps networkx, pandas, pyarrow, shapely off sgpred --help
+    from sgpred.dedup import DedupOptions, run_dedup
 
     opts = DedupOptions(iou=iou, exact_max_nodes=exact_max_nodes)
     with engine_scope(executor):
@@ -211,10 +209,8 @@ def build_graphs(
     matching counts and ``by_location`` (with ``k_nearest``, ``edges_found`` before thinning);
     ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
     """
-    from sgpred.scene.build import (
-        BuildParams,
-        node_feature_groups,
-    )  # lazy: keeps pandas, pyarrow off sgpred --help
+    # lazy: keeps pandas, pyarrow off sgpred --help
+    from sgpred.scene.build import BuildParams, node_feature_groups
     from sgpred.scene.stage import run_build_graphs  # lazy: keeps pandas, pyarrow off sgpred --help
     from sgpred.scene.targets import parse_horizons  # lazy: keeps pandas off sgpred --help
 
@@ -263,10 +259,9 @@ def build_cases(
     """
     from sgpred.forecast.cases import CaseParams  # lazy: keeps pandas off sgpred --help
     from sgpred.forecast.stage import run_cases  # lazy: keeps pandas off sgpred --help
-    from sgpred.training.splits import (
-        check_fractions,
-        parse_fractions,
-    )  # lazy: keeps pandas off sgpred --help
+
+    # lazy: keeps pandas off sgpred --help
+    from sgpred.training.splits import check_fractions, parse_fractions
 
     params = CaseParams(
         stride=stride,
@@ -574,10 +569,8 @@ def write_predictions(
     written whole or not at all. ``output``: the file (else the run folder); ``counts``: rows, scenes,
     graphs, tracks; ``info``: run, split, format, columns, table (the DataFrame); ``warnings``: an
     unfinished run included, graphs of another build than the run's."""
-    from sgpred.evaluation.predictions import (
-        PredictOptions,
-        run_predict,
-    )  # lazy: keeps pandas off sgpred --help
+    # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.predictions import PredictOptions, run_predict
 
     options = PredictOptions(split=split, device=device, include_unfinished=include_unfinished)
     return run_predict(Workspace.of(workspace), run, options, runs=runs, graphs=graphs, out=out)
