@@ -255,10 +255,8 @@ def default_selections(
     """One selection per dataset, made exactly as ``sgpred train`` makes its run's (same make_split).
 
     ``split_by="time"``: the blocks a run with a window of up to TIME_SPLIT_WINDOW frames gets."""
-    from sgpred.scene.reader import (
-        open_graphs,
-        select_dataset,
-    )  # lazy: keeps torch out of this module's import
+    # lazy: keeps torch out of this module's import
+    from sgpred.scene.reader import open_graphs, select_dataset
     from sgpred.training.data import resolve_target  # lazy: keeps torch out of this module's import
 
     folder = open_graphs(graphs_dir)

@@ -104,10 +104,8 @@ def _given_graphs(run_dir: Path, graphs: Path | None, split: str) -> tuple[list[
     own (None: predict_run takes the run's split); a note when they are another build than its own."""
     if graphs is None:
         return None, []
-    from sgpred.scene.reader import (
-        check_same_layout,
-        open_graphs,
-    )  # lazy: keeps torch out of this module's import
+    # lazy: keeps torch out of this module's import
+    from sgpred.scene.reader import check_same_layout, open_graphs
 
     folder, trained = open_graphs(graphs), load_run_config(run_dir)["graphs"]
     check_same_layout(folder, trained, what=f"run {run_dir.name}")

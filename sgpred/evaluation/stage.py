@@ -99,10 +99,8 @@ class BaselineSet:
 
 def _selections(options: BaselinesOptions, graphs_dir: Path, runs_dir: Path) -> tuple[list[Selection], str]:
     """The selections to fit (one per dataset, or the ``like`` run's) and the folders' suffix."""
-    from sgpred.evaluation.baselines import (
-        default_selections,
-        selection_of_run,
-    )  # lazy: keeps pandas off sgpred --help
+    # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.baselines import default_selections, selection_of_run
 
     if options.like:
         run_dir = Path(options.like) if Path(options.like).is_dir() else runs_dir / options.like
@@ -137,11 +135,8 @@ def fit_baselines(
     that writes its own folders. ``info["sets"]``: a ``BaselineSet`` per dataset; ``warnings``: the
     model runs no stored set matches.
     """
-    from sgpred.evaluation.baselines import (
-        FitJob,
-        fit_unit,
-        unmatched_runs,
-    )  # lazy: keeps pandas off sgpred --help
+    # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.baselines import FitJob, fit_unit, unmatched_runs
     from sgpred.evaluation.evaluate import worker_threads  # lazy: keeps pandas off sgpred --help
 
     t0 = time.perf_counter()
@@ -305,13 +300,9 @@ def run_eval(
     (the engine does not change the report).
     """
     from sgpred.evaluation.evaluate import evaluate  # lazy: keeps pandas off sgpred --help
-    from sgpred.evaluation.report import (
-        FORMATTERS,
-        build_rows,
-        format_table,
-        interval_warning,
-        rows_as_dicts,
-    )  # lazy: keeps pandas off sgpred --help
+
+    # lazy: keeps pandas off sgpred --help
+    from sgpred.evaluation.report import FORMATTERS, build_rows, format_table, interval_warning, rows_as_dicts
 
     t0 = time.perf_counter()
     options.validate()
