@@ -45,9 +45,9 @@ def frame_cases(cases_dir: Path, scene: str, frame: int) -> Any:
 def draw_forecast(ax, run_dir: Path, cases_dir: Path, scene: str, frame: int) -> list:
     """Draw the forecasts of the frame's cases (see the module docstring); returns the artists."""
     from sgpred.forecast.cases import to_world  # lazy: keeps pandas out of this module's import
-    from sgpred.forecast.predict import (
-        load_forecaster,
-    )  # lazy: keeps pandas, torch out of this module's import
+
+    # lazy: keeps pandas, torch out of this module's import
+    from sgpred.forecast.predict import load_forecaster
 
     cases = frame_cases(cases_dir, scene, frame)
     forecast = load_forecaster(run_dir).predict(cases)
