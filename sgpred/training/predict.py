@@ -273,11 +273,9 @@ def predict_run(
     import torch
 
     from sgpred.scene.reader import check_same_layout  # lazy: keeps torch out of this module's import
-    from sgpred.training.data import (
-        Samples,
-        apply_run_labels,
-        make_samples,
-    )  # lazy: keeps torch out of this module's import
+
+    # lazy: keeps torch out of this module's import
+    from sgpred.training.data import Samples, apply_run_labels, make_samples
     from sgpred.training.loop import predict_samples  # lazy: keeps torch out of this module's import
 
     run_dir = Path(run_dir)
