@@ -11,7 +11,6 @@ the test split, said in a warning. Scenes without a case and targets too short f
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ from sgpred.forecast.cases import CaseParams, index_rows, scene_cases
 from sgpred.lanes.graph import LaneGraph
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.training.splits import make_split
-from sgpred.workspace import Manifest, Stage, Workspace, check_output, recorded_path, refuse_foreign_folder
+from sgpred.workspace import Manifest, Stage, StageRun, Workspace, recorded_path, refuse_foreign_folder
 
 STAGE = "cases"
 SUM_KEYS = ("cases", "target_tracks", "short_tracks", "cases_without_lanes")
@@ -193,12 +192,8 @@ def run_cases(
     folder = open_graphs(graphs_dir)  # refuses a folder of another stage in one line
     refuse_foreign_folder(out_dir)
     stage = Stage(out_dir, STAGE, params.to_dict(), inputs={"graphs": folder.fingerprint})
-    check_output(stage)
-    if not force and stage.up_to_date():
-        counts = stage.manifest.counts if stage.manifest is not None else {}
-        return StageResult(STAGE, "skipped", out_dir, counts=counts, info={"graphs": str(graphs_dir)})
-    start = time.perf_counter()
-    with stage.writing() as run:
+
+    def write(run: StageRun) -> None:
         (run.path / "shards").mkdir()
         jobs, split_warning = case_jobs(ws, graphs_dir, run.path, params)
         results = []
@@ -215,15 +210,9 @@ def run_cases(
         tot = totals(results, index)
         run.counts.update(tot)
         run.info["graphs"] = str(Path(graphs_dir).resolve())
-    return StageResult(
-        STAGE,
-        "done",
-        out_dir,
-        counts=tot,
-        warnings=case_warnings(results, tot, split_warning),
-        elapsed_s=time.perf_counter() - start,
-        info={"graphs": str(graphs_dir)},
-    )
+        run.result_warnings = list(case_warnings(results, tot, split_warning))  # not recorded (as before)
+
+    return stage.run(write, force=force, info={"graphs": str(graphs_dir)})
 
 
 def ensure_cases(

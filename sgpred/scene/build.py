@@ -36,9 +36,8 @@ import pandas as pd
 import sgpred.datasets  # tests replace DATASETS (a plugin registered for one test): looked up when called
 from sgpred.datasets import frame_period_s
 from sgpred.errors import DataError, OptionError, SgpredError, UsageError
-from sgpred.io import atomic_path
 from sgpred.lanes import argoverse2_map, load_map
-from sgpred.lanes.graph import LaneGraph
+from sgpred.lanes.graph import LaneGraph, cached_lanes
 from sgpred.lanes.inferred import InferParams, infer_lanes
 from sgpred.options import check_bool, check_float, check_int
 from sgpred.scene.density import nearest_mask
@@ -55,7 +54,7 @@ from sgpred.scene.targets import (
 )
 from sgpred.scene.tensors import EDGE_FEATURES, FORMAT_VERSION, TARGET_ROLES, GraphShard
 from sgpred.tracks import AGENT_TYPES, VEHICLE_TYPES, read_scene, read_scenes, scene_file
-from sgpred.workspace import fingerprint
+from sgpred.workspace import entries_digest, fingerprint
 
 MATCH_TYPES: frozenset[str] = VEHICLE_TYPES | {"bicycle"}
 OUTSIDE_MARGIN = 10.0  # m: a matchable row this far outside the map's lanes' bounding box is "outside"
@@ -264,27 +263,15 @@ def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, 
     params = InferParams()
     digest = hashlib.sha256(source_file.read_bytes())
     digest.update(repr((params, INFERRED_CACHE_VERSION)).encode())
-    cached = None
-    if cache_dir is not None:
-        cached = Path(cache_dir) / "inferred" / f"{scene}-{digest.hexdigest()[:16]}.npz"
-        if cached.exists():
-            try:
-                return LaneGraph.load(cached)
-            except (OSError, ValueError, KeyError):
-                pass  # a broken cache entry is rebuilt
-    lanes = infer_lanes(df, params, source=f"inferred:{scene}")
-    if cached is not None:
-        cached.parent.mkdir(parents=True, exist_ok=True)
-        with atomic_path(cached) as tmp:
-            with open(tmp, "wb") as fh:
-                lanes.save(fh)
-    return lanes
+    entry = (
+        None if cache_dir is None else Path(cache_dir) / "inferred" / f"{scene}-{digest.hexdigest()[:16]}.npz"
+    )
+    return cached_lanes(entry, lambda: (infer_lanes(df, params, source=f"inferred:{scene}"), None))[0]
 
 
 def map_hint(dataset: str) -> str:
     """How a scene of ``dataset`` gets its map (its adapter says; a dataset sgpred does not know: a
     general hint)."""
-
     return (
         sgpred.datasets.get_adapter(dataset).map_hint
         if dataset in sgpred.datasets.DATASETS
@@ -745,14 +732,16 @@ def map_fingerprints(jobs: list[SceneJob]) -> str:
     file name and content (``sgpred.workspace.fingerprint``), not by folder, so a workspace holding its
     maps keeps it when moved or copied."""
 
-    h = hashlib.sha256()
-    for path in sorted({j.map_path for j in jobs if j.map_path}):
-        h.update(f"{Path(path).name}\0{fingerprint(path) if Path(path).exists() else 'missing'}\n".encode())
-        if argoverse2_map.is_argoverse2_map(
-            path
-        ):  # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged)
-            h.update(f"argoverse2-lanes-v{argoverse2_map.CODE_VERSION}\n".encode())
-    return h.hexdigest()[:16]
+    def stamp(path: str) -> str:
+        own = fingerprint(path) if Path(path).exists() else "missing"
+        # a new vector-map builder rebuilds (Lanelet2 fingerprints unchanged): its version on a line after
+        return (
+            f"{own}\nargoverse2-lanes-v{argoverse2_map.CODE_VERSION}"
+            if argoverse2_map.is_argoverse2_map(path)
+            else own
+        )
+
+    return entries_digest((Path(p).name, stamp(p)) for p in sorted({j.map_path for j in jobs if j.map_path}))
 
 
 def totals(results: list[SceneResult]) -> dict[str, Any]:
