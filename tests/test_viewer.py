@@ -20,7 +20,7 @@ from sgpred.scene.relation_types import BUILTIN_FEATURES
 from sgpred.scene.tensors import GraphShard
 from sgpred.tracks import AGENT_TYPES
 
-BAR_PX = 44  # sgpred.viewer.page.BAR_PX: the page's top bar
+BAR_PX = 44  # the page's top bar (sgpred/viewer/page.py: #bar, 44 px)
 WINDOW = (600, 600 + BAR_PX)  # a square map below the bar
 
 

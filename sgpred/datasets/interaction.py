@@ -55,7 +55,7 @@ from sgpred.datasets.interaction_csv import (
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_bool
 from sgpred.tracks import TRACK_SCHEMA, AgentType, Split, safe_scene_id, wrap_angle, write_scene
-from sgpred.workspace import files_fingerprint, fingerprint
+from sgpred.workspace import Workspace, files_fingerprint, fingerprint
 
 DATASET = "interaction"
 AUTO = "auto"
@@ -266,7 +266,6 @@ def _cache_folder(cache: Path | None) -> Path:
     """``cache``, else the default workspace's ``cache/`` (when discover is called without the stage)."""
     if cache is not None:
         return cache
-    from sgpred.workspace import Workspace
 
     return Workspace.resolve().root / "cache"
 

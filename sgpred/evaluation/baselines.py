@@ -26,7 +26,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, SchemaError
+from sgpred.errors import DataError, SchemaError, SgpredError
+from sgpred.evaluation.metrics import MetricAccumulator
 from sgpred.io import read_json, write_json
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, Baseline
 from sgpred.training.config import train_config_of
@@ -38,6 +39,7 @@ from sgpred.training.predict import (
     node_columns,
 )
 from sgpred.training.run_folder import is_forecast_run
+from sgpred.training.splits import make_split, time_gap
 from sgpred.workspace import record_path
 
 if TYPE_CHECKING:
@@ -122,8 +124,8 @@ def target_nodes(
     ``target`` all / ego / focal / scored (already resolved, not auto) and frame thinning ``every``. A model with a longer
     sequence predicts a subset of these nodes (frames without enough history have no sample).
     """
-    from sgpred.scene.reader import parse_part
-    from sgpred.training.data import make_samples
+    from sgpred.scene.reader import parse_part  # lazy: keeps torch out of this module's import
+    from sgpred.training.data import make_samples  # lazy: keeps torch out of this module's import
 
     flats = flats or FlatCache()
     folder = flats.open(graphs_dir)
@@ -135,7 +137,7 @@ def target_nodes(
         raise DataError(f"the {part} split has no scenes", path=folder.root)
     flat = flats.load(folder, list(scenes))
     if label is not None:  # a run on a label column of the graphs (train --horizon / --lateral)
-        from sgpred.training.data import select_labels
+        from sgpred.training.data import select_labels  # lazy: keeps torch out of this module's import
 
         flat = select_labels(flat, [label])
     samples = make_samples(flat, seq=1, every=every, target=target)
@@ -248,9 +250,11 @@ def default_selections(
     """One selection per dataset, made exactly as ``sgpred train`` makes its run's (same make_split).
 
     ``split_by="time"``: the blocks a run with a window of up to TIME_SPLIT_WINDOW frames gets."""
-    from sgpred.scene.reader import open_graphs, select_dataset
-    from sgpred.training.data import resolve_target
-    from sgpred.training.splits import make_split, time_gap
+    from sgpred.scene.reader import (  # lazy: keeps torch out of this module's import
+        open_graphs,
+        select_dataset,
+    )
+    from sgpred.training.data import resolve_target  # lazy: keeps torch out of this module's import
 
     folder = open_graphs(graphs_dir)
     gap = time_gap(1, folder.label_horizon) if split_by == "time" else 0
@@ -346,8 +350,6 @@ def _stored_outcomes(stages: Mapping[str, Stage]) -> list[BaselineOutcome]:
 
 def _test_metrics(preds: pd.DataFrame) -> dict[str, Any]:
     """A baseline's metrics.json body: its metrics per group on the test nodes."""
-    from sgpred.evaluation.metrics import MetricAccumulator
-
     acc = MetricAccumulator()
     acc.update(
         preds["pred"].to_numpy(),
@@ -446,8 +448,6 @@ def fit_unit(job: FitJob) -> list[BaselineOutcome]:
 
 def unmatched_runs(runs_dir: Path) -> list[str]:
     """Warnings for model runs that no stored baseline set matches (eval fits baselines for those)."""
-    from sgpred.errors import SgpredError
-
     if not runs_dir.is_dir():
         return []
     runs = [p for p in sorted(runs_dir.iterdir()) if (p / "config.json").exists()]

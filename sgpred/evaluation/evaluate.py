@@ -63,8 +63,15 @@ from sgpred.io import atomic_path
 from sgpred.results import ProgressCallback, no_progress
 from sgpred.training.baseline_kinds import BASELINE_PREFIX, BASELINES, BY_KEY
 from sgpred.training.config import train_config_of
-from sgpred.training.predict import FlatCache, load_run_config, load_run_split
-from sgpred.training.run_folder import is_forecast_run
+from sgpred.training.predict import (
+    FlatCache,
+    load_run_config,
+    load_run_split,
+    predict_run,
+    predict_runs,
+    sample_key,
+)
+from sgpred.training.run_folder import divergence, is_forecast_run, run_summary
 
 Predictor = Callable[..., pd.DataFrame]
 SPLITS = ("train", "val", "test")
@@ -162,8 +169,6 @@ def _split_runs(runs_dir: Path, names: Sequence[str]) -> tuple[list[Path], list[
 
 def unfinished_epochs(run_dir: Path, config: dict[str, Any]) -> str | None:
     """None for a finished run; else what it got to, e.g. "epoch 3 of at most 200" (interrupted)."""
-    from sgpred.training.run_folder import run_summary
-
     summary = run_summary(run_dir)
     if summary.get("finished"):
         return None
@@ -175,8 +180,6 @@ RETRAIN_LOWER_LR = "train it again with a lower learning rate (`sgpred train --l
 
 def diverged(run_dir: Path) -> str | None:
     """How a run's training diverged (its loss became non-finite), None when it did not."""
-    from sgpred.training.run_folder import divergence, run_summary
-
     return divergence(run_summary(run_dir))
 
 
@@ -376,8 +379,6 @@ def _call(fn: Predictor, job: _PredictJob, stats: list[dict]) -> list[pd.DataFra
     a job of several runs (a sweep's, grouped for ``predict_run`` only) in one pass (``predict_runs``)."""
     kwargs: dict[str, Any] = {"graphs_dir": job.graphs, "split": job.split, "device": job.device}
     if job.also:
-        from sgpred.training.predict import predict_runs
-
         return predict_runs([run for run, _ in job.runs], **kwargs, stats=stats, flats=_FLATS)
     params = inspect.signature(fn).parameters
     if "stats" in params:  # predict_run times sample building + model only
@@ -525,8 +526,6 @@ class _ModelScoring:
         one split: the samples and batches made once, every model on each batch), in the order of their
         first run. Only for ``predict_run`` in eval's own process (``-j 1``; with ``-j N`` the runs go
         side by side instead) on the runs' own graphs."""
-        from sgpred.training.predict import predict_run, sample_key
-
         if self.predict is not predict_run or self.workers != 1:
             return [[p] for p in misses]
         groups: dict[Any, list[Path]] = {}
@@ -551,8 +550,6 @@ class _ModelScoring:
 
 def _split_key(run_dir: Path, graphs: Path, split: str) -> tuple:
     """Which split's graphs a run reads (runs with equal keys share one read in a worker)."""
-    from sgpred.training.predict import load_run_split
-
     try:
         return (str(graphs.resolve()), tuple(load_run_split(run_dir).get(split, ())))
     except SgpredError:  # predicting it will say what is wrong
@@ -724,7 +721,7 @@ def _plan_others(
         if split == "all":
             raise wrong
         return {}
-    from sgpred.scene.reader import check_same_layout
+    from sgpred.scene.reader import check_same_layout  # lazy: keeps torch out of this module's import
 
     folder = _FLATS.open(graphs)
     have = set(folder.index["scene"].astype(str).unique())
@@ -802,8 +799,6 @@ def evaluate(
         model_dirs = _leave_out_unfinished(model_dirs, configs, bool(names), ev)
     _check_checkpoints(model_dirs)
     if predict is None:
-        from sgpred.training.predict import predict_run
-
         predict = predict_run
     graphs = None if graphs_dir is None else Path(graphs_dir)
     cache_path = None if cache_dir is None else Path(cache_dir)

@@ -18,9 +18,13 @@ import numpy as np
 import pandas as pd
 
 from sgpred.errors import DataError, UsageError
+from sgpred.evaluation.evaluate import unfinished_epochs
+from sgpred.forecast.baselines import BASELINES
 from sgpred.forecast.cases import CasesFolder, CaseShard
 from sgpred.forecast.metrics import Forecast, case_metrics
 from sgpred.models import is_forecast_model
+from sgpred.training.predict import load_run_config
+from sgpred.training.run_folder import config_model
 
 SPLITS = ("test", "val", "train", "all")
 
@@ -51,26 +55,19 @@ class Scored:
 
 
 def baseline_entries() -> list[Entry]:
-    from sgpred.forecast.baselines import BASELINES
-
     return [Entry(f"baseline-{k}", cls.title, "baseline", cls()) for k, cls in BASELINES.items()]
 
 
 def run_model(run_dir: Path) -> str:
     """The model a run folder trained (``training.run_folder.config_model`` of its checked config)."""
-    from sgpred.training.predict import load_run_config
-    from sgpred.training.run_folder import config_model
-
     return config_model(load_run_config(run_dir))
 
 
 def run_entry(run_dir: Path, graphs: Path | None = None) -> Entry:
     """The Entry of a forecast run (its predictor loaded), reading the scene graphs of ``graphs``: the
     folder the scored cases were cut from (eval --graphs OTHER), not the one the run trained on."""
-    from sgpred.training.predict import load_run_config
-
     try:
-        from sgpred.forecast.predict import load_forecaster  # type: ignore[import-not-found,unused-ignore]
+        from sgpred.forecast.predict import load_forecaster  # type: ignore[import-not-found,unused-ignore]  # lazy: keeps torch out of this module's import
     except ImportError as exc:
         raise UsageError(
             "this sgpred cannot load forecast runs (no forecasting model)", path=run_dir
@@ -84,9 +81,6 @@ def forecast_runs(
 ) -> tuple[list[Path], list[str]]:
     """The forecast run folders to score and notes: the named ones (a run of another model is a
     UsageError), else every finished forecast run in ``runs_dir`` (unfinished ones: a note)."""
-    from sgpred.evaluation.evaluate import unfinished_epochs
-    from sgpred.training.predict import load_run_config
-
     notes: list[str] = []
     if names:
         out = []

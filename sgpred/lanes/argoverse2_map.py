@@ -40,13 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from sgpred.errors import DataError
+from sgpred.errors import DataError, OptionError
 from sgpred.lanes.graph import LaneGraph, LaneType, cached_lanes
 from sgpred.lanes.lanelet2_map import JOIN_TOL, assemble, clean_polyline
 
 CODE_VERSION = 2  # bump when the arrays built from a map change meaning or content
 LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS", "BIKE")
-VEHICLE_LANE_TYPES: tuple[str, ...] = ("VEHICLE", "BUS")
 MIDLINE_POINTS = 20  # samples per boundary when a segment has no centerline
 
 # Lane marks, read from the lane's side: a two-line mark (``DASH_SOLID`` = dashed on the left, solid on the
@@ -101,8 +100,6 @@ def load_argoverse2_map_with_types(
 
 
 def _check_types(lane_types: Sequence[str]) -> tuple[str, ...]:
-    from sgpred.errors import OptionError
-
     if isinstance(lane_types, str) or not lane_types:
         raise OptionError("lane_types", f"must be a non-empty list of {', '.join(LANE_TYPES)}")
     unknown = [t for t in lane_types if t not in LANE_TYPES]

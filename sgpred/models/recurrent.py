@@ -43,5 +43,6 @@ class Recurrent(nn.Module):
         cell = self.lstm
         gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
         # rows batch.pack_take of gates_x form the packed layout (see Batch)
+        assert batch.pack_sizes is not None  # a recurrent batch is packed (Samples.batch)
         last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes, batch.pack_take)  # (S, H) by rank
         return self.phi(last_h[batch.last_rank]).squeeze(-1)

@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -27,6 +28,7 @@ import torch
 from sgpred.scene.relation_types import BUILTIN_FEATURES
 from sgpred.scene.tensors import FORMAT_VERSION, GraphShard
 from sgpred.tracks import AGENT_TYPES
+from sgpred.workspace import Stage
 
 NODE_FEATURES: tuple[str, ...] = tuple(f"type_{t}" for t in AGENT_TYPES) + ("speed",)
 ROAD_LENGTH = 200.0  # m
@@ -108,7 +110,8 @@ def _frame_edges(
     """A ``lon`` edge from each follower to its leader (with the gap), and random noisy ``lat`` edges."""
     n = len(leader)
     src = np.nonzero(leader >= 0)[0]
-    e_i, e_j = list(src), list(leader[src])
+    e_i: list[Any] = list(src)
+    e_j: list[Any] = list(leader[src])
     attrs = [[1.0, 0.0, 0.0, 1.0, float(gap[k])] for k in src]
     for k in range(n):
         if n > 2 and rng.random() < lat_edges:
@@ -187,8 +190,6 @@ def write_graphs_folder(
     """Write ``shards`` as a graphs folder (the build-graphs layout). ``splits``: scene -> official split;
     ``locations``: scene -> location (the index's column, as build-graphs writes it; none: no column)."""
     import pandas as pd
-
-    from sgpred.workspace import Stage
 
     root = Path(root)
     rows = []

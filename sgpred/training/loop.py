@@ -32,9 +32,12 @@ import torch
 
 from sgpred import __version__
 from sgpred.errors import DataError, OptionError, TrainingDiverged
+from sgpred.forecast.train_cases import forecast_split, open_run_cases
 from sgpred.io import check_writable, save_torch, write_json
 from sgpred.models import build_model, is_forecast_model, model_config
 from sgpred.scene.reader import GraphsFolder, open_graphs, select_dataset
+from sgpred.scene.targets import parse_target
+from sgpred.scene.tensors import torch_load_problem
 from sgpred.training import distributed, protocols
 from sgpred.training.config import TrainConfig, auto_batch_chunk, auto_batch_size, identity
 from sgpred.training.data import (
@@ -141,7 +144,7 @@ def evaluate(model: torch.nn.Module, samples: Samples, batch_size: int) -> dict[
     ``batch_size`` counts graphs (a recurrent sample of T frames is T graphs), bounding memory.
     A multi-output run: the mean over its columns of each column's L1 and MSE. Forecast cases
     (sgpred.forecast.model_data): ``l1`` is their minADE_K (m)."""
-    if getattr(samples, "forecast", False):
+    if not isinstance(samples, Samples):  # forecast cases
         return samples.evaluate(model, batch_size)
     if samples.flat.y_multi is not None:
         abs_k, sq_k, count_k = column_error_sums(model, samples, batch_size)
@@ -227,8 +230,6 @@ RETRAIN = "retrain with `sgpred train --force`"
 
 def load_checkpoint(path: Path) -> dict[str, Any]:
     """A best.pt / last.pt, read with torch's safe loader; anything else is one DataError naming it."""
-    from sgpred.scene.tensors import torch_load_problem
-
     if not path.exists():
         raise DataError("run has no checkpoint; train it first (`sgpred train`)", path=path)
     try:
@@ -269,8 +270,6 @@ def prepare(
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
     cases = None
     if is_forecast_model(cfg.model):
-        from sgpred.forecast.train_cases import open_run_cases
-
         cases = open_run_cases(cases_dir or Path(graphs_dir).parent / "cases", folder)
     target = resolve_target(cfg.target, folder.datasets)
     labels = run_label_columns(cfg.horizon, cfg.lateral, folder.target_names)
@@ -322,7 +321,6 @@ def label_frames(folder: GraphsFolder, labels: tuple[list[str], str] | None) -> 
     period = folder.targets.get("frame_period_ms")
     if labels is None or isinstance(period, bool) or not isinstance(period, int | float) or period <= 0:
         return folder.label_horizon
-    from sgpred.scene.targets import parse_target
 
     return max(round(parse_target(c)[1] * 1000.0 / period) for c in labels[0])
 
@@ -337,8 +335,6 @@ def samples_for(
 ) -> Samples:
     """The samples of ``scenes`` as run ``cfg`` sees them (a forecast run: its cases at ``cases_path``)."""
     if is_forecast_model(cfg.model):  # the split's cases joined to their graphs
-        from sgpred.forecast.train_cases import forecast_split
-
         if cases_path is None:
             raise DataError("a forecast run's samples need its cases folder", key="cases")
         return forecast_split(folder, scenes, cfg, Path(cases_path), split)  # type: ignore[return-value]
@@ -657,7 +653,8 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     (run.ddp or run.model).train()
     t0 = time.perf_counter()
     t_batches = 0.0
-    abs_sum, count = 0.0, 0
+    abs_sum: float = 0.0
+    count: float = 0  # target nodes (a float once summed over the ranks)
     n_batches = run.num_batches
     assert run.sampler is not None  # _choose_batching made it
     perm = run.sampler.epoch(run.shuffle).to(run.device)

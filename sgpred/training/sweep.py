@@ -39,7 +39,9 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
+import sgpred.executor
 from sgpred.errors import OptionError, SgpredError, UsageError
+from sgpred.executor import RayEngine, SerialExecutor, default_engine
 from sgpred.options import number_text
 from sgpred.results import ProgressCallback, StageResult, no_progress
 from sgpred.training.config import (
@@ -53,6 +55,8 @@ from sgpred.training.config import (
     read_config_file,
 )
 from sgpred.training.devices import MAX_AUTO_THREADS, auto_threads, available_cores, load_warning
+from sgpred.training.run_folder import check_existing, finished_summary, recorded_threads
+from sgpred.workspace import log
 
 SWEEP_TASK = "sweep"
 
@@ -244,8 +248,6 @@ def auto_slots(configs: Sequence[TrainConfig], *, cores: int | None = None) -> i
     core (``devices.available_cores``: the CPU affinity), ``cores // threads`` when the runs ask for
     ``threads`` each, never more than the runs; one on a GPU (the runs would share it) or the serial
     engine. Measured on 2 cores: docs/training.md, "The chosen schedule, measured"."""
-    from sgpred.executor import default_engine
-
     if not configs or default_engine() == "serial" or any(_on_gpu(c) for c in configs):
         return 1
     cores = cores or available_cores()
@@ -278,8 +280,6 @@ def schedule_line(counts: Mapping[str, Any], threads: Sequence[int]) -> str:
 def unit_threads(unit: SweepUnit, run_dir: Path, resume: bool) -> int:
     """The run's thread count: the configured one; else 0 (a lone run's default) when it runs alone;
     else the count a resumed run started with, else its share of the cores."""
-    from sgpred.training.run_folder import recorded_threads
-
     if unit.config.threads:
         return unit.config.threads
     if unit.concurrent <= 1 and ray_task_cpus() is None:
@@ -347,9 +347,6 @@ def run_sweep(
     chooses; the sweep's result (see the module docstring), or SweepError when a run failed. Finished
     runs are found first, so they take no worker; with ``workers`` given the runs left share the cores
     among themselves, a chosen schedule keeps every run's share of the whole sweep."""
-    from sgpred.executor import SerialExecutor, make_executor
-    from sgpred.workspace import log
-
     start = time.perf_counter()
     report = progress or no_progress
     outcomes = {
@@ -357,7 +354,7 @@ def run_sweep(
     }
     todo = [c for c in configs if c.name not in outcomes]
     slots = auto_slots(configs) if workers is None else workers
-    executor = make_executor(max(1, min(slots, len(todo))))
+    executor = sgpred.executor.make_executor(max(1, min(slots, len(todo))))  # (tests replace it)
     pinned = workers is None and slots > 1 and bool(todo)  # a chosen schedule: the whole sweep's share
     concurrent = slots if pinned else executor.workers  # the share's denominator (SweepUnit.concurrent)
     report(SWEEP_TASK, len(outcomes), len(configs), f"{len(todo)} to train, {executor.workers} at a time")
@@ -383,8 +380,7 @@ def run_sweep(
 def finished_outcome(cfg: TrainConfig, graphs: Path, runs: Path, *, resume: bool, force: bool) -> dict | None:
     """The outcome of a run that is finished with this configuration (it would be skipped), else None
     (also when checking fails: the run's own attempt then says why)."""
-    from sgpred.training.loop import prepare
-    from sgpred.training.run_folder import check_existing, finished_summary, recorded_threads
+    from sgpred.training.loop import prepare  # lazy: keeps pandas, torch off sgpred --help
 
     run_dir = runs / str(cfg.name)
     if force or not (run_dir / "metrics.json").exists():
@@ -409,8 +405,6 @@ def finished_outcome(cfg: TrainConfig, graphs: Path, runs: Path, *, resume: bool
 
 def _sweep_load_warning(configs: Sequence[TrainConfig], executor: Any, concurrent: int) -> str | None:
     """``load_warning`` for the threads of the runs side by side (none for a Ray cluster's runs)."""
-    from sgpred.executor import RayEngine
-
     cfg = configs[0]
     if isinstance(executor, RayEngine):
         if os.environ.get("RAY_ADDRESS"):
