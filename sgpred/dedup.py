@@ -521,7 +521,7 @@ def dedup_folder(
     """Deduplicate every scene of ``in_dir`` into ``out_dir`` (scene files, scenes.parquet with the kept
     rows and tracks, report.json, frame_stats.parquet); returns the report. ``home``: the folder's final
     place, when ``out_dir`` is a temporary one (scenes.parquet's paths are relative to it)."""
-    from sgpred.executor import make_executor
+    from sgpred.executor import make_executor  # lazy: read when called (tests replace it)
 
     jobs = [
         Job(str(scene_file(in_dir, r.dataset, r.scene)), r.dataset, r.scene, str(out_dir), opts)

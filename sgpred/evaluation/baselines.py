@@ -315,7 +315,7 @@ def _baseline_stages(
     graphs_dir: Path, runs_dir: str | Path, selection: Selection, suffix: str
 ) -> tuple[dict[str, Stage], dict[str, str]]:
     """One workspace stage per baseline folder of ``selection``, and their inputs (the graphs' fingerprint)."""
-    from sgpred.workspace import Stage, fingerprint
+    from sgpred.workspace import Stage, fingerprint  # lazy: read when called (tests replace it)
 
     params = {
         "dataset": selection.dataset,

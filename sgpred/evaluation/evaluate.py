@@ -587,7 +587,7 @@ def _score_models(
 ) -> Iterator[tuple[Path, RunResult]]:
     """Each model run's result, in order: from eval's cache, else predicted on the executor (each run a
     unit: its table streams to the cache or scratch folder and is read back here, one at a time)."""
-    from sgpred.executor import make_executor
+    from sgpred.executor import make_executor  # lazy: read when called (tests replace it)
 
     cached = {p: _cached(scoring, p, configs[p]) for p in model_dirs}
     misses = [p for p in model_dirs if cached[p] is None]
@@ -846,7 +846,7 @@ def _split_label(others: Sequence[OtherData | None], own: str) -> str:
 
 def _out_of_process(workers: int) -> bool:
     """Whether the session's executor for ``workers`` may run units in other processes."""
-    from sgpred.executor import SerialExecutor, make_executor
+    from sgpred.executor import SerialExecutor, make_executor  # lazy: read when called (tests replace it)
 
     return not isinstance(make_executor(workers), SerialExecutor)
 

@@ -202,7 +202,7 @@ def forecast_table(ws: Workspace, run_dir: Path, split: str, graphs: Path | None
     import numpy as np
     import pandas as pd
 
-    from sgpred.forecast.stage import ensure_cases
+    from sgpred.forecast.stage import ensure_cases  # lazy: read when called (tests replace it)
 
     folder = open_cases(ensure_cases(ws, graphs=graphs).output)
     entry = run_entry(run_dir, graphs=graphs)

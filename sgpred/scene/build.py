@@ -286,7 +286,7 @@ def inferred_lanes(df: pd.DataFrame, source_file: Path, cache_dir: Path | None, 
 def map_hint(dataset: str) -> str:
     """How a scene of ``dataset`` gets its map (its adapter says; a dataset sgpred does not know: a
     general hint)."""
-    from sgpred.datasets import DATASETS, get_adapter
+    from sgpred.datasets import DATASETS, get_adapter  # lazy: read when called (tests replace it)
 
     return get_adapter(dataset).map_hint if dataset in DATASETS else "convert it with its map"
 
@@ -800,6 +800,7 @@ def map_fingerprints(jobs: list[SceneJob]) -> str:
     """A fingerprint of the maps the jobs read (missing ones count as missing), for stage skipping: by
     file name and content (``sgpred.workspace.fingerprint``), not by folder, so a workspace holding its
     maps keeps it when moved or copied."""
+    # lazy: read when called (tests replace it)
     from sgpred.lanes.argoverse2_map import CODE_VERSION, is_argoverse2_map
 
     def stamp(path: str) -> str:
