@@ -8,7 +8,8 @@ from collections.abc import Sequence
 import numpy as np
 import torch
 
-from sgpred.scene.tensors import EDGE_FEATURES, GraphShard
+from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.tensors import GraphShard
 
 
 def shard_from_frames(frames: Sequence[dict], *, scene: str = "tiny", dataset: str = "synth") -> GraphShard:
@@ -26,7 +27,7 @@ def shard_from_frames(frames: Sequence[dict], *, scene: str = "tiny", dataset: s
         edges = np.asarray(fr.get("edges", []), dtype=np.int64).reshape(-1, 2)
         ea = torch.as_tensor(np.asarray(fr.get("edge_attr", []), dtype=np.float32).reshape(len(edges), -1))
         if ea.shape[1] == 0:
-            ea = torch.zeros(len(edges), len(EDGE_FEATURES))
+            ea = torch.zeros(len(edges), len(BUILTIN_FEATURES))
         tracks = torch.as_tensor(np.asarray(fr["tracks"], dtype=np.int64))
         n_tracks = max(n_tracks, int(tracks.max()) + 1 if n else 0)
         parts["x"].append(x)
@@ -45,7 +46,7 @@ def shard_from_frames(frames: Sequence[dict], *, scene: str = "tiny", dataset: s
         dataset=dataset,
         scene=scene,
         node_features=[f"f{i}" for i in range(width)],
-        edge_features=list(EDGE_FEATURES),
+        edge_features=list(BUILTIN_FEATURES),
         track_ids=[f"t{i}" for i in range(n_tracks)],
         frame=torch.tensor(parts["frame"], dtype=torch.int64),
         timestamp_ms=torch.tensor(parts["frame"], dtype=torch.int64) * 100,
@@ -69,8 +70,8 @@ def with_int_edges(shard: GraphShard) -> GraphShard:
     """``shard`` with every other ``lat`` edge made an ``int`` edge (the road simulation makes only lon
     and lat edges; relation ablations need all three types)."""
     attr = shard.edge_attr.clone()
-    lat = (attr[:, EDGE_FEATURES.index("lat")] == 1).nonzero().squeeze(1)[::2]
-    attr[lat, EDGE_FEATURES.index("lat")] = 0.0
-    attr[lat, EDGE_FEATURES.index("int")] = 1.0
+    lat = (attr[:, BUILTIN_FEATURES.index("lat")] == 1).nonzero().squeeze(1)[::2]
+    attr[lat, BUILTIN_FEATURES.index("lat")] = 0.0
+    attr[lat, BUILTIN_FEATURES.index("int")] = 1.0
     shard.edge_attr = attr
     return shard
