@@ -11,9 +11,10 @@ import pytest
 from sgpred.scene.build import BuildParams
 from sgpred.scene.relation_types import BUILTIN_FEATURES
 from sgpred.scene.tensors import FORMAT_VERSION
-from sgpred.synth.graphs import NODE_FEATURES, make_shard, with_int_edges, write_graphs_folder
+from sgpred.synth.graphs import NODE_FEATURES, make_shard, write_graphs_folder
 from sgpred.training.config import build_config
 from sgpred.training.loop import train
+from tests.graph_shards import with_int_edges
 
 SPLITS = {**{f"scene{k:02d}": "train" for k in range(6)}, "scene06": "val", "scene07": "val"}
 SPLITS |= {f"scene{k:02d}": "test" for k in (8, 9, 10)}

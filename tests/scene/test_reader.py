@@ -10,7 +10,8 @@ import torch
 
 from sgpred.scene.reader import open_graphs
 from sgpred.scene.relation_types import BUILTIN_FEATURES, BUILTIN_NAMES
-from sgpred.synth.graphs import make_shard, with_int_edges, write_graphs_folder
+from sgpred.synth.graphs import make_shard, write_graphs_folder
+from tests.graph_shards import with_int_edges
 
 
 @pytest.fixture(scope="module")

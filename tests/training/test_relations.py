@@ -13,13 +13,14 @@ import torch
 from sgpred.errors import OptionError
 from sgpred.scene.reader import open_graphs
 from sgpred.scene.relation_types import BUILTIN_FEATURES, BUILTIN_NAMES
-from sgpred.synth.graphs import make_shard, with_int_edges, write_graphs_folder
+from sgpred.synth.graphs import make_shard, write_graphs_folder
 from sgpred.training.config import build_config, identity
 from sgpred.training.data import load_flat, make_samples
 from sgpred.training.flat_graphs import FlatGraphs, edges_by_hearer
 from sgpred.training.loop import train
 from sgpred.training.predict import predict_run
 from sgpred.training.relations import keep_relations, parse_relations
+from tests.graph_shards import with_int_edges
 
 TYPE_COLUMNS = [BUILTIN_FEATURES.index(t) for t in BUILTIN_NAMES]
 
