@@ -108,9 +108,10 @@ def test_no_result_depends_on_uninitialised_memory(graphs, tmp_path, monkeypatch
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
+@pytest.mark.parametrize("protocol", ["paper", "fast"])
 @pytest.mark.parametrize("model", ["single", "recurrent"])
-def test_resume_equals_uninterrupted(graphs, tmp_path, model):
-    kw = dict(model=model, epochs=4, **({"seq": 3} if model == "recurrent" else {}))
+def test_resume_equals_uninterrupted(graphs, tmp_path, model, protocol):
+    kw = dict(model=model, epochs=4, protocol=protocol, **({"seq": 3} if model == "recurrent" else {}))
     whole = train(_cfg(name="whole", **kw), graphs, tmp_path)
 
     class Interrupt(Exception):

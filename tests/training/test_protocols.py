@@ -12,7 +12,7 @@ import torch
 from sgpred.errors import OptionError, UsageError
 from sgpred.synth.graphs import make_graphs_folder
 from sgpred.training.config import TrainConfig, build_config, identity
-from sgpred.training.loop import Callbacks, train
+from sgpred.training.loop import train
 from sgpred.training.predict import load_run_config
 from sgpred.training.protocols import FAST_PRESET, FAST_WARMUP
 
@@ -84,23 +84,6 @@ def test_a_fast_run_follows_one_cycle_to_its_budget(graphs, tmp_path):
     assert res.summary["best_epoch"] == best + 1
     assert load_run_config(res.run_dir)["train"]["protocol"] == "fast"
     assert res.run_dir.name.endswith("-fast")
-
-
-def test_a_fast_run_resumes_as_if_never_interrupted(graphs, tmp_path):
-    kw = dict(protocol="fast", model="recurrent", seq=3, epochs=4)
-    whole = train(_cfg(name="whole", **kw), graphs, tmp_path)
-
-    class Interrupt(Exception):
-        pass
-
-    def stop_after_two(row):
-        if row["epoch"] == 2:
-            raise Interrupt
-
-    with pytest.raises(Interrupt):
-        train(_cfg(name="cut", **kw), graphs, tmp_path, callbacks=Callbacks(on_epoch=stop_after_two))
-    resumed = train(_cfg(name="cut", **kw), graphs, tmp_path, resume=True)
-    assert resumed.status == "resumed" and _same(whole.run_dir, resumed.run_dir)
 
 
 def test_a_finished_fast_run_is_not_extended_to_a_larger_budget(graphs, tmp_path):
