@@ -36,8 +36,10 @@ from sgpred.executor import engine_scope
 from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
 from sgpred.options import config_from, keyword_signature
 from sgpred.pipeline import TRAIN_REASONS, file_errors, find_pipeline_file, manifest_stage, read_pipeline
+from sgpred.render_options import DEFAULT_DPI, GIF_FPS
 from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
 from sgpred.runs import diff_runs, find_run, list_runs
+from sgpred.scene.relation_params import RelationParams
 from sgpred.synth.stage import run_synth
 from sgpred.training.config import TrainConfig, build_config
 from sgpred.training.sweep import plan_sweep, read_sweep
@@ -175,7 +177,7 @@ def build_graphs(
     workspace: WorkspaceLike = None,
     tracks: str | Path | None = None,
     out: str | Path | None = None,
-    max_distance: float = 50.0,
+    max_distance: float = RelationParams.max_distance,
     node_features: str | Sequence[str] = ("type", "speed"),
     label_horizon: float = 1.0,
     delta_frames: int | None = None,
@@ -599,12 +601,12 @@ def render(
     tracks: str | Path | None = None,
     map_file: str | Path | None = None,
     out: str | Path | None = None,
-    fps: float = 10.0,
+    fps: float = GIF_FPS,
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
     around: str | int | None = None,
     radius: float | None = None,
-    dpi: int = 120,
+    dpi: int = DEFAULT_DPI,
     progress: ProgressCallback | None = None,
     forecast: str | Path | None = None,
 ) -> StageResult:

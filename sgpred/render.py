@@ -40,6 +40,7 @@ from sgpred.lanes import load_map
 from sgpred.lanes.graph import LaneGraph
 from sgpred.lanes.inferred import infer_lanes
 from sgpred.options import check_bool, check_float, check_int
+from sgpred.render_options import DEFAULT_DPI, GIF_FPS
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.reader import read_scene_shard
 from sgpred.scene.relation_types import (
@@ -82,7 +83,6 @@ DEFAULT_SIZE = {  # (length, width) in m where the track table does not say
 }
 MARGIN = 12.0  # m around the participants
 DEFAULT_RADIUS = 30.0  # m around the track of ``around``
-DEFAULT_DPI = 120
 LABEL_BOX = {"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.75}
 LABEL_PLACES = (0.5, 0.38, 0.62, 0.27, 0.73, 0.18, 0.82)  # where on its arc an edge label may go (apex first)
 
@@ -820,7 +820,7 @@ def render_frames(
     first: int,
     last: int,
     out: str | Path,
-    fps: float = 10.0,
+    fps: float = GIF_FPS,
     progress: ProgressCallback | None = None,
     options: DrawOptions | None = None,
 ) -> tuple[Path, int]:
@@ -872,7 +872,7 @@ def render_scene(
     tracks: str | Path | None = None,
     map_file: str | Path | None = None,
     out: str | Path | None = None,
-    fps: float = 10.0,
+    fps: float = GIF_FPS,
     edges: str | Sequence[str] | None = None,
     labels: bool = True,
     around: str | int | None = None,

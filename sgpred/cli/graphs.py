@@ -9,6 +9,7 @@ from typing import Annotated, Any
 import typer
 
 from sgpred.results import StageResult
+from sgpred.scene.relation_params import RelationParams
 
 EPILOG = (
     "Examples:\n\n"
@@ -92,7 +93,7 @@ def build_graphs_command(
     ctx: typer.Context,
     tracks: TracksOpt = None,
     out: OutOpt = None,
-    max_distance: MaxDistanceOpt = 50.0,
+    max_distance: MaxDistanceOpt = RelationParams.max_distance,
     node_features: NodeFeaturesOpt = "type,speed",
     label_horizon: LabelHorizonOpt = 1.0,
     delta_frames: DeltaFramesOpt = None,

@@ -7,6 +7,8 @@ from typing import Annotated
 
 import typer
 
+from sgpred.render_options import DEFAULT_DPI, GIF_FPS
+
 EPILOG = (
     "Examples:\n\n"
     "  sgpred render DR_USA_Roundabout_FT_000 120\n\n"
@@ -94,12 +96,12 @@ def render(
     tracks: TracksOpt = None,
     map_file: MapOpt = None,
     out: OutOpt = None,
-    fps: FpsOpt = 10.0,
+    fps: FpsOpt = GIF_FPS,
     edges: EdgesOpt = None,
     labels: LabelsOpt = True,
     around: AroundOpt = None,
     radius: RadiusOpt = None,
-    dpi: DpiOpt = 120,
+    dpi: DpiOpt = DEFAULT_DPI,
     forecast: ForecastOpt = None,
 ) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""

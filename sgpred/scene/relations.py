@@ -48,27 +48,9 @@ import numpy as np
 
 from sgpred.lanes.graph import ConflictKind, LaneGraph
 from sgpred.scene.matching import LaneMatches, key_runs
+from sgpred.scene.relation_params import RelationParams
 
 LON, LAT, INT = 0, 1, 2
-
-
-@dataclass(frozen=True)
-class RelationParams:
-    """Relation search parameters.
-
-    - ``max_distance`` [50 m]: maximum along-road distance of a relation (see module docstring)
-    - ``lat_change_only`` [False]: only neighbours into which a lane change is allowed are ``lat``
-    - ``fork_tolerance`` [3 m]: a CROSSING between two lanes that leave the same lane (a fork) at less
-      than this from both starts is the fork itself, not a crossing of routes (diverging centerlines of
-      a Lanelet2 fork often touch just after their common start); such conflicts are ignored
-    - ``slack`` [10 m]: extra room in the precomputed route search for projections that lie before a
-      lane's start or past its end (matching extrapolates up to a few metres); it only costs precompute
-    """
-
-    max_distance: float = 50.0
-    lat_change_only: bool = False
-    fork_tolerance: float = 3.0
-    slack: float = 10.0
 
 
 @dataclass(frozen=True)
