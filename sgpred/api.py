@@ -856,9 +856,11 @@ def _train_steps(path: Path, run: Any, ws: Workspace, progress: ProgressCallback
 
     with file_errors(path, "train"):
         if run.sweep:
-            configs = plan_sweep(run.sweep, base=None, config_file=None, options=run.options)
+            configs = plan_sweep(
+                run.sweep, base=None, config_file=None, options=run.options, graphs=ws.graphs
+            )
         else:
-            cfg = build_config(None, **run.options)
+            cfg = build_config(None, graphs=ws.graphs, **run.options)
             configs = [replace(cfg, name=cfg.name or cfg.default_name())]
     for cfg in configs:
         with file_errors(path, "train"):

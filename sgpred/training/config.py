@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -18,6 +19,7 @@ from sgpred.models import CONV_KINDS, MODELS, get_model, model_names
 from sgpred.options import (
     NamePart,
     check_bool,
+    check_int,
     declared,
     keyed,
     option,
@@ -143,6 +145,54 @@ def _parse_fractions(text: str) -> list[float]:
     return parse_fractions(text)
 
 
+def seq_seconds(value: Any) -> float | None:
+    """The seconds of a ``seq`` given as time (``"1.5s"``); None for a count of scenes (or a bad text)."""
+    if not isinstance(value, str) or not value.strip().lower().endswith("s"):
+        return None
+    try:
+        seconds = float(value.strip()[:-1])
+    except ValueError:
+        return None
+    return seconds if math.isfinite(seconds) and seconds > 0 else None
+
+
+def _check_seq(value: Any, path: str | Path | None) -> None:
+    """``seq``: a whole number of scenes (at least 1) or positive seconds with an ``s`` suffix."""
+    if isinstance(value, str):
+        if seq_seconds(value) is None:
+            raise OptionError(
+                "seq", f"must be scenes (e.g. 15) or seconds (e.g. 1.5s), not {value!r}", path=path
+            )
+        return
+    check_int("seq", value, minimum=1, path=path)
+
+
+def _parse_seq(text: str) -> int | str:
+    """The command line's ``--seq``: digits are scenes, anything else is checked as seconds."""
+    return int(text) if text.strip().isdigit() else text.strip()
+
+
+def scenes_of_seconds(seconds: float, frame_period_s: float, stride: int = 1) -> int:
+    """Scenes of the window that spans ``seconds`` at ``frame_period_s`` with ``stride`` frames between
+    scenes, rounded half up (at least 1): 1.5 s is 15 scenes at 10 Hz, 38 (37.5) at 25 Hz."""
+    return max(1, math.floor(seconds / (frame_period_s * stride) + 0.5 + 1e-9))
+
+
+def graphs_frame_period(graphs: Path, dataset: str | None) -> float:
+    """The registered frame period of the dataset a run trains on (of the graphs folder ``graphs``);
+    an OptionError naming ``seq`` where the dataset is not registered."""
+    from sgpred.datasets import frame_period_s  # lazy: the registry loads plug-ins
+    from sgpred.scene.reader import open_graphs, select_dataset  # lazy: pandas, torch (sgpred --help)
+
+    names = select_dataset(open_graphs(graphs), dataset).datasets
+    period = frame_period_s(names[0]) if len(names) == 1 else None
+    if period is None:
+        raise OptionError(
+            "seq", f"in seconds needs a registered dataset's frame period; the graphs hold {names}"
+        )
+    return period
+
+
 def _check_lr_factor(value: float, path: str | Path | None) -> None:
     if value >= 1:
         raise OptionError("lr_factor", f"must be below 1, got {value:g}", path=path)
@@ -166,12 +216,15 @@ class TrainConfig:
         choices=_registered_models,
         name=NamePart(0),
     )
-    seq: int | None = option(
+    # scenes, or seconds ("1.5s"): turned into scenes at the training graphs' frame period (resolved)
+    seq: int | str | None = option(
         None,
-        "Recurrent: scenes per sequence (paper: 5, 10, 15)",
+        "Recurrent: scenes per sequence (paper: 5, 10, 15), or seconds, e.g. 1.5s: the scenes that span "
+        "them at the training graphs' frame period (15 at 10 Hz, 38 at 25 Hz)",
         default_text=str(DEFAULT_SEQ),
         panel=MODEL_PANEL,
-        minimum=1,
+        check=_check_seq,
+        parse=_parse_seq,
         name=NamePart(0),
     )
     stride: int = option(
@@ -347,20 +400,44 @@ class TrainConfig:
         name=NamePart(15, valued),
         later=True,
     )
+    # recorded, not given: the seconds ``seq`` was given in (resolved() sets it; seq holds the scenes)
+    seq_seconds: float | None = option(
+        None, "The seconds --seq was given in (recorded when resolved)", later=True, runtime=True
+    )
 
-    def resolved(self, origins: Mapping[str, str | Path] | None = None) -> TrainConfig:
+    def resolved(
+        self, origins: Mapping[str, str | Path] | None = None, graphs: str | Path | None = None
+    ) -> TrainConfig:
         """Validated (OptionError naming the key) with the derived fields filled.
 
-        ``origins`` maps the keys that came from a config file to that file, which errors then name."""
+        ``origins`` maps the keys that came from a config file to that file, which errors then name.
+        ``graphs``: the training graphs, whose dataset's frame period turns a ``seq`` in seconds into
+        scenes (``seq_seconds`` then records the seconds)."""
         validate(self, origins or {})
         spec = get_model(self.model)
-        seq: int | None = self.seq if self.seq is not None else DEFAULT_SEQ if spec.sequence else 1
+        seq, seconds = self.seq, self.seq_seconds
+        if isinstance(seq, str):
+            seconds = seq_seconds(seq)
+            if graphs is None:
+                raise OptionError(
+                    "seq",
+                    "in seconds needs the training graphs' frame period",
+                    path=(origins or {}).get("seq"),
+                )
+            assert seconds is not None  # checked by validate
+            seq = scenes_of_seconds(seconds, graphs_frame_period(Path(graphs), self.dataset), self.stride)
+        seq = seq if seq is not None else DEFAULT_SEQ if spec.sequence else 1
         if spec.forecast:
             seq = None  # the cases' observed frames (sgpred.forecast.train_cases)
         relations = parse_relations(self.relations)  # canonical: None (all), "none", "lon,int"
         horizon = None if self.horizon is None else horizon_option(self.horizon)  # "2", "0.5", "all"
         return replace(
-            self, seq=seq, fractions=[float(f) for f in self.fractions], relations=relations, horizon=horizon
+            self,
+            seq=seq,
+            seq_seconds=seconds,
+            fractions=[float(f) for f in self.fractions],
+            relations=relations,
+            horizon=horizon,
         )
 
     def default_name(self) -> str:
@@ -524,25 +601,36 @@ OPTION_NAMES = frozenset(f.name for f in fields(TrainConfig))
 
 
 def build_config(
-    file: str | Path | None = None, *, base: TrainConfig | None = None, **overrides: Any
+    file: str | Path | None = None,
+    *,
+    base: TrainConfig | None = None,
+    graphs: str | Path | None = None,
+    **overrides: Any,
 ) -> TrainConfig:
-    """``base`` (or the defaults), then ``file``, then the ``overrides`` that are not None; resolved."""
+    """``base`` (or the defaults), then ``file``, then the ``overrides`` that are not None; resolved
+    (a ``seq`` in seconds at the frame period of the training ``graphs``)."""
     unknown = sorted(set(overrides) - OPTION_NAMES)
     if unknown:
         raise OptionError(unknown[0], f"is not a training option; known: {', '.join(sorted(OPTION_NAMES))}")
+    if overrides.get("seq_seconds") is not None:
+        raise OptionError("seq_seconds", "is recorded from a --seq in seconds, not given")
     values: dict[str, Any] = asdict(base) if base is not None else {}
     origins: dict[str, str | Path] = {}
     if file is not None:
         from_file = read_config_file(file)
+        if "seq_seconds" in from_file:
+            raise OptionError("seq_seconds", "is recorded from a seq in seconds, not given", path=file)
         values.update(from_file)
         origins = dict.fromkeys(from_file, Path(file))
     for key, value in overrides.items():
         if value is not None:
             values[key] = value
             origins.pop(key, None)
+    if "seq" in origins or overrides.get("seq") is not None:
+        values["seq_seconds"] = None  # a base's record is of its own seq; resolved() records this one's
     given = {k for k, v in values.items() if v != _DEFAULTS.get(k)}  # a base's own values
     given |= set(origins) | {k for k, v in overrides.items() if v is not None}
-    return with_protocol_preset(TrainConfig(**values), given).resolved(origins)
+    return with_protocol_preset(TrainConfig(**values), given).resolved(origins, graphs)
 
 
 def with_protocol_preset(cfg: TrainConfig, given: set[str]) -> TrainConfig:

@@ -62,7 +62,7 @@ class SplitDataset(Dataset):
     def __init__(
         self, graphs: str | Path, split: str = "train", *, config: TrainConfig | None = None, **options: Any
     ) -> None:
-        cfg = build_config(None, base=config, **options)
+        cfg = build_config(None, base=config, graphs=graphs, **options)
         folder, splits, resolved, _ = prepare(cfg, Path(graphs))
         self._load(folder, _part(splits, split), cfg, resolved["target_resolved"], split)
 

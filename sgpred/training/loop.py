@@ -441,7 +441,7 @@ def train(
     group = distributed.current()
     if group is not None and not group.writes:
         cb = Callbacks()  # progress is rank 0's
-    cfg = cfg.resolved()
+    cfg = cfg.resolved(graphs=graphs_dir)
     if cfg.log is not None:
         check_event_log(cfg.log)  # before anything is written
     folder, split, resolved, ident = prepare(cfg, Path(graphs_dir), None if cases is None else Path(cases))

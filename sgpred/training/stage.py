@@ -57,7 +57,7 @@ def train_stage(
     options = dict(options or {})
     grid = sweep_spec(config_file, sweep, seeds, options)
     if grid:
-        configs = plan_sweep(grid, base=config, config_file=config_file, options=options)
+        configs = plan_sweep(grid, base=config, config_file=config_file, options=options, graphs=graphs_dir)
         for planned in configs[:1]:
             ensure_cases(ws, planned, graphs_dir, progress)
         return run_sweep(
@@ -70,7 +70,7 @@ def train_stage(
             sweep=grid,
             progress=progress,
         )
-    cfg = build_config(config_file, base=config, **options)
+    cfg = build_config(config_file, base=config, graphs=graphs_dir, **options)
     ensure_cases(ws, cfg, graphs_dir, progress)
     result = train_one(
         cfg, graphs_dir, runs_dir, resume=resume, force=force, progress=progress, warn_load=True

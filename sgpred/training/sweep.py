@@ -194,15 +194,17 @@ def plan_sweep(
     base: TrainConfig | None,
     config_file: str | Path | None,
     options: Mapping[str, Any],
+    graphs: str | Path | None = None,
 ) -> list[TrainConfig]:
-    """The resolved, named config of every combination (all validated before anything runs)."""
+    """The resolved, named config of every combination (all validated before anything runs); ``graphs``
+    the training graphs (their frame period turns a ``seq`` in seconds into scenes)."""
     named = options.get("name") is not None or (base is not None and base.name is not None)
     named = named or (config_file is not None and read_config_file(config_file).get("name") is not None)
     from_file = set(read_sweep(config_file)) if config_file is not None else set()
     configs: dict[str, TrainConfig] = {}
     for combo in combinations(sweep):
         try:
-            cfg = build_config(config_file, base=base, **{**options, **combo})
+            cfg = build_config(config_file, base=base, graphs=graphs, **{**options, **combo})
         except OptionError as exc:  # a swept value: named as the sweep table's
             if exc.key in from_file and exc.path is None:
                 raise OptionError(

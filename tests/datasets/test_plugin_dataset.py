@@ -238,6 +238,25 @@ def test_label_horizon_is_seconds_converted_per_dataset(toy_package):
 
 
 @pytest.mark.parametrize(
+    ("seq", "stride", "scenes"),
+    [
+        pytest.param("1.5s", 1, 38, id="1.5s-37.5-up"),
+        pytest.param("1s", 1, 25, id="1s"),
+        pytest.param("1.5s", 2, 19, id="1.5s-stride2"),  # 18.75 windows of 0.08 s
+    ],
+)
+def test_seq_in_seconds_is_scenes_at_25_hz(toy_package, tmp_path, seq, stride, scenes):
+    from sgpred.synth.graphs import make_graphs_folder
+    from sgpred.training.config import build_config
+
+    registry.load_plugins()
+    graphs = make_graphs_folder(tmp_path / "graphs", scenes=2, frames=10, dataset="toy")
+    cfg = build_config(None, graphs=graphs, model="recurrent", seq=seq, stride=stride)
+    assert (cfg.seq, cfg.seq_seconds) == (scenes, float(seq[:-1]))
+    assert build_config(None, graphs=graphs, model="recurrent", seq=15).seq == 15  # scenes stay scenes
+
+
+@pytest.mark.parametrize(
     "spec, message",
     [
         pytest.param(dict(name="a b"), "must be letters", id="bad-name"),

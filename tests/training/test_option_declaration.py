@@ -69,7 +69,7 @@ def test_a_new_field_is_an_option_everywhere_with_no_other_edit(tmp_path: Path):
     shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
     config = copy / "training" / "config.py"
     source = config.read_text()
-    anchor = "\n    def resolved(self"
+    anchor = "\n    def resolved("
     assert source.count(anchor) == 1
     config.write_text(source.replace(anchor, NEW_FIELD + anchor))
     env = {**os.environ, "PYTHONPATH": str(tmp_path)}
