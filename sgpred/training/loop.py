@@ -577,10 +577,12 @@ def _build(
     train_s.to(device)
     val_s.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr, fused=True)
-    batches = math.ceil(len(train_s) / (cfg.batch_size or auto_batch_size(len(train_s))))
-    sched = protocols.make_scheduler(cfg, opt, batches)
+    batch_size = cfg.batch_size or auto_batch_size(len(train_s))  # the scheduler's steps need it
+    sched = protocols.make_scheduler(cfg, opt, math.ceil(len(train_s) / batch_size))
     shuffle = torch.Generator().manual_seed(cfg.seed)
-    return Training(cfg, run_dir, resolved, device, train_s, val_s, model, opt, sched, shuffle)
+    return Training(
+        cfg, run_dir, resolved, device, train_s, val_s, model, opt, sched, shuffle, batch_size=batch_size
+    )
 
 
 def _restore(run: Training, ck: dict[str, Any]) -> None:
@@ -594,9 +596,9 @@ def _restore(run: Training, ck: dict[str, Any]) -> None:
 
 
 def _choose_batching(run: Training) -> None:
-    """Batch size and sampler chunk (the configured ones, or the defaults for this split)."""
+    """Record the batch size (chosen in _build) and choose the sampler chunk (the configured one, or
+    the default for this split)."""
     cfg, train_s = run.cfg, run.train_s
-    run.batch_size = cfg.batch_size or auto_batch_size(len(train_s))
     run.resolved["batch_size_resolved"] = run.batch_size
     # forecast cases: chunks of consecutive cases (those of one frame share its window)
     chunk = (
@@ -610,7 +612,7 @@ def _choose_batching(run: Training) -> None:
 
 
 def _run_epochs(run: Training, cb: Callbacks) -> None:
-    """Epochs until the maximum, or until ``patience`` epochs brought no improvement."""
+    """Epochs until the maximum, or (the paper protocol) until ``patience`` epochs brought no improvement."""
     if cb.on_start:
         cb.on_start(
             {
