@@ -31,6 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from timing import load
+
 RELEASED = 250_000  # Argoverse 2 motion forecasting: train + val + test scenarios
 STAGES = ("convert", "build-graphs")
 
@@ -147,10 +149,6 @@ def main() -> None:
     print(f"load: {load()}")
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
-
-
-def load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 if __name__ == "__main__":

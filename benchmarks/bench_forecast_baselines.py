@@ -17,16 +17,13 @@ grow with the load, the metrics do not).
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from pathlib import Path
 
+from timing import load
+
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_DATA = REPO.parent / "shared" / "data" / "interaction-full"
-
-
-def load() -> str:
-    return " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
 def timed(label: str, fn, *args, **kwargs):

@@ -31,6 +31,8 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from timing import load
+
 CLOCK_TICKS = os.sysconf("SC_CLK_TCK")
 MODELS = {
     "single": ["--model", "single"],
@@ -133,10 +135,6 @@ def test_l1(sgpred: list[str], ws: Path, runs: list[str], seed: int, out: Path) 
     subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
     rows = json.loads(out.read_text())["rows"]
     return {row["run"]: row["l1"] for row in rows if row.get("run") in runs}
-
-
-def load() -> str:
-    return " ".join(f"{v:.1f}" for v in os.getloadavg())
 
 
 def main() -> None:
