@@ -139,18 +139,26 @@ def test_usage_errors_stay_one_line_beside_rays_click(capsys) -> None:
     assert "No such option: --bogus" in err and "Traceback" not in err
 
 
-def _sleep_then(item: tuple[float, int]) -> int:
-    time.sleep(item[0])
-    return item[1]
+def _wait_for_release(item: tuple[str, int]) -> int:
+    """Unit 3 waits (at most a minute) until the caller has seen the first result; -1 if it never did."""
+    folder, i = item
+    if i != 3:
+        return i
+    deadline = time.monotonic() + 60
+    while not Path(folder, "first-result-seen").exists():
+        if time.monotonic() > deadline:
+            return -1
+        time.sleep(0.05)
+    return i
 
 
-def test_results_stream_back_in_input_order(local_ray: str) -> None:
-    # unit 0 is quick and unit 3 slow: the first result comes before the last unit is done
-    items = [(0.0, 0), (0.3, 1), (0.0, 2), (2.0, 3), (0.0, 4)]
-    results = make_executor(2, "ray").map(_sleep_then, items)
-    start = time.perf_counter()
+def test_results_stream_back_in_input_order(local_ray: str, tmp_path: Path) -> None:
+    # unit 3 cannot finish until the first result has come back: a map that gathered every result
+    # before yielding any would give -1 for it
+    items = [(str(tmp_path), i) for i in range(5)]
+    results = make_executor(2, "ray").map(_wait_for_release, items)
     assert next(results) == 0
-    assert time.perf_counter() - start < 1.5
+    Path(tmp_path, "first-result-seen").touch()
     assert list(results) == [1, 2, 3, 4]
 
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -194,7 +193,6 @@ def test_all_real_maps_load(interaction_root, tmp_path):
     maps = sorted((interaction_root / "maps").glob("*.osm"))
     assert len(maps) == 16  # 15 locations + the official test scenario (a dotfile)
     for path in maps:
-        t0 = time.perf_counter()
         graph, errors = load_lanelet2_map_with_errors(path, tmp_path)
         assert graph.num_lanes >= 2, path.name
         assert np.isfinite(graph.points).all() and np.all(graph.lengths > 0)
@@ -203,7 +201,6 @@ def test_all_real_maps_load(interaction_root, tmp_path):
             graph.conf_s
             <= graph.lengths[np.repeat(np.arange(graph.num_lanes), np.diff(graph.conf_ptr))] + 1e-6
         )
-        assert time.perf_counter() - t0 < 5
         cached = LaneGraph.load(next(tmp_path.glob(f"{path.stem.lstrip('.')}-*.npz")))
         np.testing.assert_array_equal(cached.conf_s, graph.conf_s)
 

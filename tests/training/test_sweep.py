@@ -350,13 +350,16 @@ def test_without_j_the_runs_share_one_queue_and_each_matches_the_same_run_alone(
     graphs, tmp_path, monkeypatch
 ):
     monkeypatch.setattr(sweep, "available_cores", lambda: 2)
-    lengths = {"epochs": [12, 1, 2]}  # a long run, then two short ones: the second slot takes both
+    lengths = {"epochs": [40, 1, 2]}  # a long run, then two short ones: a freed slot takes the third
     result = api.train(
         workspace=tmp_path, graphs=graphs, sweep=lengths, threads=None, **{**FAST, "epochs": None}
     )
     long_run, short, shorter = result.info["runs"]
     assert result.counts["concurrent"] == 2 and result.counts["scheduled"] == "auto"
-    assert short["finished_at"] <= shorter["started_at"] < long_run["finished_at"]  # the freed slot refilled
+    first_free, last_free = sorted((short["finished_at"], long_run["finished_at"]))
+    # the third waited for a slot and took the first freed one, not a second wave after both (which
+    # slot frees first is the start-up's race: one epoch against forty, each a few milliseconds)
+    assert first_free <= shorter["started_at"] < last_free
     threads = {r["threads"] for r in result.info["runs"]}
     assert len(threads) == 1 and result.info["schedule"].startswith(
         "2 side by side (chosen for 2 usable cores)"
