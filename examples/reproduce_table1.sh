@@ -15,8 +15,9 @@
 #   BATCH=       batch size; empty = sgpred's default (see docs/training.md), 1 = the paper exactly
 #   EVERY=1      keep every K-th target frame (train, baselines and eval all use the same)
 #   SEED=0       split and initialisation seed
-#   SEEDS=       several seeds, e.g. "0 1 2": every model is trained once per seed (runs <name>-seed<k>)
-#                and eval reports mean +- std over them (the scale run: EVERY=10 SEEDS="0 1 2")
+#   SEEDS=       several seeds, e.g. "0 1 2": every model is trained once per seed (runs <name>-seed<k>,
+#                two sweeps: Single Step with and without edge data, Recurrent 15/10/5) and eval
+#                reports mean +- std over them (the scale run: EVERY=10 SEEDS="0 1 2")
 #   DEVICE=auto  auto | cpu | cuda
 #   WORKERS=1    processes for convert / build-graphs
 #   SGPRED=sgpred  the command to run (e.g. ".venv/bin/sgpred")
@@ -49,13 +50,18 @@ if [ -n "$EPOCHS" ]; then train_opts+=(--epochs "$EPOCHS"); fi
 if [ -n "${BATCH:-}" ]; then train_opts+=(--batch-size "$BATCH"); fi
 if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
 
-# One seed: sgpred's default run names; several: <name>-seed<k> per seed (SEEDS).
-train_each_seed() {
-    local name=$1; shift
-    if [ "$PROTOCOL" != paper ]; then name="$name-$PROTOCOL"; fi  # beside the paper's runs
-    if [ -z "${SEEDS:-}" ]; then sg train "$@" "${train_opts[@]}"; return; fi
-    # one sweep per model: its runs side by side over the cores, one thread each (sgpred.training.sweep)
-    sg_nojobs train --name "$name" --seeds "$(echo $SEEDS | tr ' ' ',')" "$@" "${train_opts[@]}"
+# One seed: one model at a time, sgpred's default run names (single, recurrent5, ...-fast, ...).
+train_one() { sg train "$@" "${train_opts[@]}"; }
+
+# Several seeds (SEEDS): one sweep per model over its Table 1 variants and the seeds, so that the runs
+# keep every core busy to the end (sgpred.training.sweep: side by side, one thread each); run names are
+# sgpred's defaults with -seed<k> (e.g. recurrent15-every10-fast-seed0).
+train_sweep() {
+    local table=$1; shift
+    mkdir -p "$WS/sweeps"
+    printf '[sweep]\n%s\n' "$table" > "$WS/sweeps/$1.toml"
+    sg_nojobs train --config "$WS/sweeps/$1.toml" --seeds "$(echo $SEEDS | tr ' ' ',')" --model "$@" \
+        "${train_opts[@]}"
 }
 
 START=$(date +%s)
@@ -72,17 +78,26 @@ step "baselines"
 sg baselines --dataset interaction --every "$EVERY"
 took "baselines"
 
-step "train Single Step"
-train_each_seed single --model single
-took "train Single Step"
-step "train Single Step (no edge data)"
-train_each_seed single-noedge --model single --no-edge-data
-took "train Single Step (no edge data)"
-for T in 5 10 15; do
-    step "train Recurrent$T"
-    train_each_seed "recurrent$T" --model recurrent --seq "$T"
-    took "train Recurrent$T"
-done
+if [ -z "${SEEDS:-}" ]; then
+    step "train Single Step"
+    train_one --model single
+    took "train Single Step"
+    step "train Single Step (no edge data)"
+    train_one --model single --no-edge-data
+    took "train Single Step (no edge data)"
+    for T in 5 10 15; do
+        step "train Recurrent$T"
+        train_one --model recurrent --seq "$T"
+        took "train Recurrent$T"
+    done
+else
+    step "train Single Step, with and without edge data (seeds $SEEDS)"
+    train_sweep "edge_data = [true, false]" single
+    took "train Single Step"
+    step "train Recurrent15, 10, 5 (seeds $SEEDS)"
+    train_sweep "seq = [15, 10, 5]" recurrent
+    took "train Recurrent"
+fi
 
 step "eval"
 sg eval --report table --out "$WS/reports/table1.txt"

@@ -125,6 +125,8 @@ class ModelSpec:
     - ``sequence``: it reads sequences of ``--seq`` scenes (``--seq``, ``--stride``); else one scene
     - ``forecast``: a trajectory forecaster, trained on forecasting cases and scored by ``eval --report
       forecast`` (sgpred.forecast), not by the acceleration reports
+    - ``fast_epochs``, ``fast_lr``: ``train --protocol fast``'s budget and one-cycle peak for this model
+      where not given (sgpred.training.protocols; measured per model: docs/training.md "Protocols")
     """
 
     name: str
@@ -134,6 +136,8 @@ class ModelSpec:
     sequence: bool = False
     forecast: bool = False
     run_name: str = ""
+    fast_epochs: int = 30
+    fast_lr: float = 1e-2
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
@@ -165,9 +169,12 @@ def register(spec: ModelSpec, *, replace: bool = False) -> ModelSpec:
     return spec
 
 
-register(ModelSpec("single", "Single Step", "sgpred.models.single:SingleStep"))
+# the fast presets: a one-frame model's epochs are cheap and it gains from more of them; the recurrent
+# one reaches the paper protocol's test L1 in 30 epochs at a peak of 2e-2 (docs/training.md "Protocols")
+register(ModelSpec("single", "Single Step", "sgpred.models.single:SingleStep", fast_epochs=100))
 register(ModelSpec("recurrent", "Recurrent{seq}", "sgpred.models.recurrent:Recurrent", sequence=True,
-                   run_name="recurrent{seq}"))  # fmt: skip
+                   run_name="recurrent{seq}", fast_lr=2e-2))  # fmt: skip
+# the forecaster's fast preset is the first one (30 epochs at 1e-2), not tuned
 register(ModelSpec("forecast", "forecast", "sgpred.models.forecast:ForecastModel", ForecastModelConfig,
                    forecast=True))  # fmt: skip
 

@@ -26,7 +26,7 @@ from sgpred.options import (
     validate_options,
     valued,
 )
-from sgpred.training.protocols import FAST_PRESET, PROTOCOLS
+from sgpred.training.protocols import PROTOCOLS, fast_preset
 from sgpred.training.relations import name_suffix, parse_relations
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
@@ -69,6 +69,11 @@ TARGETS = ("auto", "all", "ego", "focal", "scored")
 LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
 # the epochs' sample order (sgpred.training.sampler): random (shuffled samples or chunks), block
 SAMPLE_ORDERS = ("random", "block")
+
+
+def _fast_presets(key: str) -> str:
+    """The fast presets' ``key`` per built-in model, for --help ("single 100, recurrent 30, ...")."""
+    return ", ".join(f"{name} {fast_preset(name)[key]:g}" for name in MODELS)
 
 
 def _registered_models() -> tuple[str, ...]:
@@ -275,13 +280,17 @@ class TrainConfig:
     )
     epochs: int = option(
         200,
-        f"Maximum epochs; --protocol fast: the budget ({FAST_PRESET['epochs']} unless given)",
+        "Maximum epochs; --protocol fast: the budget (unless given, the model's: "
+        + _fast_presets("epochs")
+        + ")",
         panel=OPTIMISATION_PANEL,
         minimum=1,
     )
     lr: float = option(
         1e-3,
-        f"Adam learning rate; --protocol fast: the one-cycle peak ({FAST_PRESET['lr']:g} unless given)",
+        "Adam learning rate; --protocol fast: the one-cycle peak (unless given, the model's: "
+        + _fast_presets("lr")
+        + ")",
         panel=OPTIMISATION_PANEL,
         positive=True,
     )
@@ -634,10 +643,10 @@ def build_config(
 
 
 def with_protocol_preset(cfg: TrainConfig, given: set[str]) -> TrainConfig:
-    """``cfg`` with its protocol's preset (FAST_PRESET for ``fast``) in the options not in ``given``."""
+    """``cfg`` with its protocol's preset (``fast``: its model's) in the options not in ``given``."""
     if cfg.protocol != "fast":
         return cfg
-    return replace(cfg, **{k: v for k, v in FAST_PRESET.items() if k not in given})
+    return replace(cfg, **{k: v for k, v in fast_preset(cfg.model).items() if k not in given})
 
 
 _DEFAULTS = asdict(TrainConfig())

@@ -8,19 +8,27 @@ validation L1 after every epoch, early stop after ``patience`` epochs without im
 torch.optim.lr_scheduler.OneCycleLR): the rate warms up from ``lr / 25`` to the peak ``lr`` over the
 first ``FAST_WARMUP`` of the steps, then anneals along a cosine to ``lr / 1e4`` at the last step of the
 ``epochs`` budget. The budget is fixed (the schedule needs its end), so there is no plateau rule and no
-early stop; the best epoch by validation L1 is kept, as with the paper's protocol. The options it does
-not set stay the user's: ``--epochs`` is the budget and ``--lr`` the peak. docs/training.md
-("Protocols") has the measurements behind the preset.
+early stop; the best epoch by validation L1 is kept, as with the paper's protocol. Where not given,
+``--epochs`` and ``--lr`` take the model's preset (``fast_preset``: its registry entry's
+``fast_epochs`` and ``fast_lr``); given, they are the budget and the peak. docs/training.md
+("Protocols") has the measurements behind the presets.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from sgpred.models import get_model
+
 PROTOCOLS = ("paper", "fast")
 FAST_WARMUP = 0.3  # share of the steps spent warming up
-# the values a fast run takes for the options the user did not give (measured: docs/training.md)
-FAST_PRESET: dict[str, Any] = {"epochs": 30, "lr": 1e-2}
+
+
+def fast_preset(model: str) -> dict[str, Any]:
+    """The options a fast run of ``model`` takes where the user gave none: its registry entry's budget
+    and peak rate (sgpred.models.ModelSpec)."""
+    spec = get_model(model)
+    return {"epochs": spec.fast_epochs, "lr": spec.fast_lr}
 
 
 def per_batch(protocol: str) -> bool:

@@ -9,12 +9,14 @@ from pathlib import Path
 import pytest
 import torch
 
+from sgpred import models
 from sgpred.errors import OptionError, UsageError
+from sgpred.models import ModelSpec, register
 from sgpred.synth.graphs import make_graphs_folder
 from sgpred.training.config import TrainConfig, build_config, identity
 from sgpred.training.loop import train
 from sgpred.training.predict import load_run_config
-from sgpred.training.protocols import FAST_PRESET, FAST_WARMUP
+from sgpred.training.protocols import FAST_WARMUP, fast_preset
 
 
 @pytest.fixture(scope="module")
@@ -52,9 +54,28 @@ def test_an_explicit_paper_protocol_is_todays_run_bit_for_bit(graphs, tmp_path, 
     assert "protocol" not in a["train"] and a["identity"] == b["identity"]  # run folders made before it
 
 
+@pytest.mark.parametrize(
+    ("model", "preset"), [("single", (100, 1e-2)), ("recurrent", (30, 2e-2))], ids=["single", "recurrent"]
+)
+def test_fast_takes_its_models_preset_where_the_user_gave_nothing(model, preset):
+    cfg = build_config(protocol="fast", model=model)
+    assert (cfg.epochs, cfg.lr) == preset == tuple(fast_preset(model).values())
+    given = build_config(protocol="fast", model=model, epochs=200, lr=1e-3)  # given values win
+    assert (given.epochs, given.lr) == (200, 1e-3)
+
+
+def test_a_registered_models_fast_preset_comes_from_its_registry_entry(monkeypatch):
+    monkeypatch.setattr(models, "MODELS", dict(models.MODELS))
+    register(
+        ModelSpec("slowpoke", "Slowpoke", "sgpred.models.single:SingleStep", fast_epochs=3, fast_lr=5e-4)
+    )
+    cfg = build_config(protocol="fast", model="slowpoke")
+    assert (cfg.epochs, cfg.lr) == (3, 5e-4)
+
+
 def test_fast_takes_its_preset_where_the_user_gave_nothing():
     cfg = build_config(protocol="fast")
-    assert (cfg.epochs, cfg.lr) == (FAST_PRESET["epochs"], FAST_PRESET["lr"])
+    assert (cfg.epochs, cfg.lr) == (fast_preset("single")["epochs"], fast_preset("single")["lr"])
     assert cfg.default_name() == "single-fast"
     given = build_config(protocol="fast", epochs=200, lr=1e-3)  # given values win, even the defaults
     assert (given.epochs, given.lr) == (200, 1e-3)
@@ -66,7 +87,7 @@ def test_fast_takes_its_preset_under_a_config_file_that_sets_other_keys(tmp_path
     path = tmp_path / "c.toml"
     path.write_text('protocol = "fast"\nepochs = 7\n')
     cfg = build_config(path)
-    assert (cfg.epochs, cfg.lr) == (7, FAST_PRESET["lr"])
+    assert (cfg.epochs, cfg.lr) == (7, fast_preset("single")["lr"])
 
 
 def test_a_fast_run_follows_one_cycle_to_its_budget(graphs, tmp_path):
@@ -97,7 +118,7 @@ def test_a_sweep_over_the_protocols_names_each_run_once_and_gives_fast_its_prese
 
     configs = plan_sweep({"protocol": ["paper", "fast"]}, base=None, config_file=None, options={})
     assert [c.name for c in configs] == ["single", "single-fast"]
-    assert [(c.epochs, c.lr) for c in configs] == [(200, 1e-3), (FAST_PRESET["epochs"], FAST_PRESET["lr"])]
+    assert [(c.epochs, c.lr) for c in configs] == [(200, 1e-3), tuple(fast_preset("single").values())]
 
 
 def test_an_unknown_protocol_names_the_key():
