@@ -31,7 +31,8 @@ from sgpred.datasets import get_adapter
 from sgpred.datasets.convert import run_convert
 from sgpred.dedup_options import DedupOptions
 from sgpred.errors import OptionError, UsageError
-from sgpred.evaluation.stage import BaselinesOptions, EvalOptions, fit_baselines, run_eval
+from sgpred.evaluation.options import EvalOptions, PredictOptions
+from sgpred.evaluation.stage import BaselinesOptions, fit_baselines, run_eval
 from sgpred.executor import engine_scope
 from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
 from sgpred.options import config_from, keyword_signature
@@ -433,26 +434,20 @@ def evaluate(
     workspace: WorkspaceLike = None,
     runs_dir: str | Path | None = None,
     graphs: str | Path | None = None,
-    split: str = "auto",
-    report: str = "table",
     out: str | Path | None = None,
-    by: str | Sequence[str] = (),
-    by_type: bool = False,
-    reference: str = "auto",
-    device: str = "auto",
-    cache: bool = True,
-    include_unfinished: bool = False,
-    per_seed: bool = False,
-    bootstrap: int = 1000,
-    ci: float = 0.95,
     cases: str | Path | None = None,
     submission: str | Path | None = None,
     submission_of: str | None = None,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
+    **options: Any,
 ) -> StageResult:
     """Score model runs and baselines on one split, as the paper's Table 1 (the ``eval`` stage).
+
+    ``options`` are the fields of ``sgpred.evaluation.options.EvalOptions`` (split, report, by,
+    by_type, reference, device, cache, include_unfinished, per_seed, bootstrap, ci; None means "not
+    given"); a bad key or value raises ``OptionError`` naming it.
 
     ``runs``: run names (in ``runs_dir``, default WORKSPACE/runs) or folders; default every run there.
     Each is scored on the graphs it was trained on (or ``graphs``) and compared with the baselines of
@@ -481,37 +476,28 @@ def evaluate(
     ``info["rows"]`` holds minADE_6, minFDE_6, MR_6, minADE_1, ... per row; ``submission``: also write
     the INTERPRET submission zip of ``submission_of`` (default: the lowest minFDE_6).
     """
-    if is_forecast_report(report):
+    opts: EvalOptions = config_from(EvalOptions, options)
+    names = [str(r) for r in runs]
+    if is_forecast_report(opts.report):
         fc_options = ForecastEvalOptions(
-            report=report, split=split, bootstrap=bootstrap, ci=ci, include_unfinished=include_unfinished
+            report=opts.report,
+            split=opts.split,
+            bootstrap=opts.bootstrap,
+            ci=opts.ci,
+            include_unfinished=opts.include_unfinished,
         )
         with engine_scope(executor):
             return run_forecast_eval(
-                Workspace.of(workspace), fc_options, [str(r) for r in runs], runs=runs_dir, graphs=graphs,
-                cases=cases, out=out, submission=submission, submission_of=submission_of, workers=workers,
+                Workspace.of(workspace), fc_options, names, runs=runs_dir, graphs=graphs, cases=cases,
+                out=out, submission=submission, submission_of=submission_of, workers=workers,
                 progress=progress,
             )  # fmt: skip
     if submission is not None or submission_of is not None:
         raise UsageError("--submission is written by the forecasting report: add --report forecast")
-
-    options = EvalOptions(
-        split=split,
-        report=report,
-        by=(by,) if isinstance(by, str) else tuple(by),
-        by_type=by_type,
-        reference=reference,
-        device=device,
-        cache=cache,
-        include_unfinished=include_unfinished,
-        per_seed=per_seed,
-        bootstrap=bootstrap,
-        ci=ci,
-    )
-    names = [str(r) for r in runs]
     with engine_scope(executor):
         return run_eval(
             Workspace.of(workspace),
-            options,
+            opts,
             names,
             runs=runs_dir,
             graphs=graphs,
@@ -530,12 +516,14 @@ def predict(
     workspace: WorkspaceLike = None,
     runs: str | Path | None = None,
     graphs: str | Path | None = None,
-    split: str = "test",
-    device: str = "auto",
-    include_unfinished: bool = False,
+    **options: Any,
 ) -> pd.DataFrame:
     """A trained run's predictions: a DataFrame with one row per predicted node (a labelled target
     node of ``split``: train, val, test or all) of the run's best checkpoint.
+
+    ``options`` are the fields of ``sgpred.evaluation.options.PredictOptions``: ``split`` (default
+    test), ``device`` (auto: CUDA when available, cpu or cuda), ``include_unfinished``; None means
+    "not given"; a bad key or value raises ``OptionError`` naming it.
 
     Columns: dataset, scene, frame, track (the track id), type (the agent type's name), is_ego, pred,
     label (m/s²), then the run kind's own (``pred:<column>`` / ``label:<column>`` for ``train
@@ -545,18 +533,9 @@ def predict(
     Refused (``SgpredError``): an unknown run, a baseline, a run without best.pt, an unfinished run
     (unless ``include_unfinished``), graphs of another layout or without the run's scenes. The frame's
     ``attrs`` hold run, split and warnings (as ``write_predictions``'s result)."""
-    result = write_predictions(
-        run,
-        None,
-        workspace=workspace,
-        runs=runs,
-        graphs=graphs,
-        split=split,
-        device=device,
-        include_unfinished=include_unfinished,
-    )
+    result = write_predictions(run, None, workspace=workspace, runs=runs, graphs=graphs, **options)
     table = result.info["table"]
-    table.attrs.update(run=result.info["run"], split=split, warnings=list(result.warnings))
+    table.attrs.update(run=result.info["run"], split=result.info["split"], warnings=list(result.warnings))
     return table
 
 
@@ -568,24 +547,25 @@ def write_predictions(
     workspace: WorkspaceLike = None,
     runs: str | Path | None = None,
     graphs: str | Path | None = None,
-    split: str = "test",
-    device: str = "auto",
-    include_unfinished: bool = False,
+    **options: Any,
 ) -> StageResult:
     """``predict``'s table written to ``out`` (``sgpred predict``): Parquet or CSV by its suffix, "-"
-    for no file and the CSV text in ``info["text"]``, None for no file. Everything that can be refused
+    for no file and the CSV text in ``info["text"]``, None for no file. ``options``: as ``predict``'s
+    (``sgpred.evaluation.options.PredictOptions``). Everything that can be refused
     (the file name and folder, the run, the graphs) is refused before the model runs, and the file is
     written whole or not at all. ``output``: the file (else the run folder); ``counts``: rows, scenes,
     graphs, tracks; ``info``: run, split, format, columns, table (the DataFrame); ``warnings``: an
     unfinished run included, graphs of another build than the run's."""
-    from sgpred.evaluation.predictions import (  # lazy: keeps pandas off sgpred --help
-        PredictOptions,
-        run_predict,
-    )
+    from sgpred.evaluation.predictions import run_predict  # lazy: keeps pandas off sgpred --help
 
-    options = PredictOptions(split=split, device=device, include_unfinished=include_unfinished)
-    return run_predict(Workspace.of(workspace), run, options, runs=runs, graphs=graphs, out=out)
+    opts = config_from(PredictOptions, options)
+    return run_predict(Workspace.of(workspace), run, opts, runs=runs, graphs=graphs, out=out)
 
+
+# the options spelled out for help(), IDEs and inspect
+evaluate.__signature__ = keyword_signature(evaluate, EvalOptions)  # type: ignore[attr-defined]
+predict.__signature__ = keyword_signature(predict, PredictOptions)  # type: ignore[attr-defined]
+write_predictions.__signature__ = keyword_signature(write_predictions, PredictOptions)  # type: ignore[attr-defined]
 
 # --- render ---
 

@@ -79,6 +79,15 @@ def check_choice(key: str, value: Any, choices: Collection[str], *, path: str | 
     return value
 
 
+def check_choices(
+    key: str, value: Any, choices: Collection[str], *, path: str | Path | None = None
+) -> tuple[str, ...]:
+    """A list or tuple of ``choices`` (a repeatable option's values)."""
+    if isinstance(value, str) or not isinstance(value, tuple | list):
+        raise OptionError(key, f"must be a list of {', '.join(choices)}, not {value!r}", path=path)
+    return tuple(check_choice(key, item, choices, path=path) for item in value)
+
+
 def check_str(key: str, value: Any, *, path: str | Path | None = None) -> str:
     """A non-empty string."""
     if not isinstance(value, str) or not value:
@@ -133,7 +142,11 @@ class Option:
     panel: str | None = None  # the --help panel (None: not on the command line, config file and API only)
     short: str | None = None  # a one-letter command-line alias, e.g. "-m"
     minimum: float | None = None  # numbers: the least value
+    maximum: float | None = None  # numbers: the greatest value
     positive: bool = False  # numbers: above zero
+    metavar: str | None = None  # the command line's name of the value in --help (TYPES), else its type
+    repeat: bool = False  # a tuple of choices, one per use of the flag (``--by location --by scene``)
+    negatable: bool = False  # a bool with both flags, ``--labels/--no-labels`` (else the one flipping it)
     # text: the values it takes, or a function that lists them when asked (a registry with plug-ins)
     choices: tuple[str, ...] | Callable[[], tuple[str, ...]] = ()
     check: Callable[[Any, str | Path | None], Any] | None = None  # a special check, after the type's
@@ -179,6 +192,8 @@ class Declared:
     def help_text(self) -> str:
         """The help, then ``[default: ...]``: the declared text, else the default as written."""
         shown = self.spec.default_text
+        if shown is None and self.spec.negatable:  # the flag that gives the default, as typer shows it
+            shown = self.name.replace("_", "-") if self.default else f"no-{self.name.replace('_', '-')}"
         if shown is None and self.default is not None and not isinstance(self.default, bool):
             shown = default_text(self.default)
         return f"{self.spec.help}  [default: {shown}]" if shown else self.spec.help
@@ -192,9 +207,19 @@ class Declared:
             check_bool(self.name, value, path=path)
         elif kind is int:
             least = None if spec.minimum is None else int(spec.minimum)
-            check_int(self.name, value, minimum=least, path=path)
+            most = None if spec.maximum is None else int(spec.maximum)
+            check_int(self.name, value, minimum=least, maximum=most, path=path)
         elif kind is float:
-            check_float(self.name, value, minimum=spec.minimum, positive=spec.positive, path=path)
+            check_float(
+                self.name,
+                value,
+                minimum=spec.minimum,
+                maximum=spec.maximum,
+                positive=spec.positive,
+                path=path,
+            )
+        elif spec.repeat:
+            check_choices(self.name, value, spec.choice_values(), path=path)
         elif kind is str and spec.choice_values():
             check_choice(self.name, value, spec.choice_values(), path=path)
         elif kind is str and spec.check is None:

@@ -3,8 +3,9 @@
 A command's function takes ``**given`` and gets its ``__signature__`` from ``config_parameters``: one
 typer option per declared option that has a help panel, with the flag ``--<name>`` (underscores as
 dashes), the declared alias, the help and its ``[default: ...]``, and the type (a choice option is an
-enum of its values, so --help lists them and completion offers them). A bool option is a flag that
-flips its default: ``--lateral`` (default False), ``--no-edge-data`` (default True). Every value
+enum of its values, so --help lists them and completion offers them; a ``repeat`` option takes one per
+use of its flag). A bool option is a flag that flips its default: ``--lateral`` (default False),
+``--no-edge-data`` (default True), or a ``negatable`` one has both (``--labels/--no-labels``). Every value
 defaults to None ("not given": the config file's value, else the dataclass's default stays), so no
 default is written here; ``config_values`` turns what typer parsed back into the config's keywords.
 """
@@ -26,7 +27,8 @@ KEYWORD = inspect.Parameter.KEYWORD_ONLY
 def flag_param(item: Declared) -> str:
     """The command function's parameter of an option: its name, or ``no_<name>`` for a flag that
     turns a default-True option off."""
-    return f"no_{item.name}" if item.base_type is bool and item.default is True else item.name
+    flips_off = item.base_type is bool and item.default is True and not item.spec.negatable
+    return f"no_{item.name}" if flips_off else item.name
 
 
 @cache
@@ -37,14 +39,21 @@ def choice_enum(name: str, choices: tuple[str, ...]) -> type[StrEnum]:
 
 def option_parameter(item: Declared) -> inspect.Parameter:
     """The typer option of one declared option."""
-    param = flag_param(item)
-    flags = [f"--{param.replace('_', '-')}", *([item.spec.short] if item.spec.short else [])]
-    info = typer.Option(*flags, help=item.help_text(), rich_help_panel=item.spec.panel)
+    param, spec = flag_param(item), item.spec
+    flag = f"--{param.replace('_', '-')}"
+    if spec.negatable:
+        flag = f"{flag}/--no-{param.replace('_', '-')}"
+    flags = [flag, *([spec.short] if spec.short else [])]
+    info = typer.Option(*flags, help=item.help_text(), rich_help_panel=spec.panel, metavar=spec.metavar)
     if item.base_type is bool:
+        if spec.negatable:  # None: neither flag given
+            return inspect.Parameter(param, KEYWORD, default=None, annotation=Annotated[bool | None, info])
         return inspect.Parameter(param, KEYWORD, default=False, annotation=Annotated[bool, info])
     kind: Any = item.base_type if item.base_type in (int, float, str) else str  # a list or union: text
-    if item.spec.choice_values():
-        kind = choice_enum(item.name, item.spec.choice_values())
+    if spec.choice_values():
+        kind = choice_enum(item.name, spec.choice_values())
+    if spec.repeat:
+        kind = list[kind]
     return inspect.Parameter(param, KEYWORD, default=None, annotation=Annotated[kind | None, info])
 
 
@@ -60,12 +69,15 @@ def config_parameters(config_type: type) -> list[inspect.Parameter]:
 
 def config_values(config_type: type, given: dict[str, Any]) -> dict[str, Any]:
     """What typer parsed (``given``, by parameter name) as the config's keywords: choices as their
-    text, parsed text (``--fractions``) as its value, a flag left out as None; None: not given."""
+    text, parsed text (``--fractions``) as its value, a flag left out as None, a repeated option as
+    the tuple of its values; None: not given."""
     out: dict[str, Any] = {}
     for item in on_command_line(config_type):
         value = given[flag_param(item)]
-        if item.base_type is bool:
+        if item.base_type is bool and not item.spec.negatable:
             value = (not item.default) if value else None
+        elif item.spec.repeat:
+            value = tuple(v.value if isinstance(v, Enum) else v for v in value) if value else None
         elif isinstance(value, Enum):
             value = value.value
         elif value is not None and item.spec.parse is not None:

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import contextlib
+import inspect
 from collections.abc import Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import Device, EvalSplit, GroupBy, Reference, Report
+from sgpred.cli.config_options import command_signature, config_values
+from sgpred.evaluation.options import EvalOptions
 
 if TYPE_CHECKING:
     from sgpred.cli._common import AppState
@@ -49,50 +51,9 @@ GraphsOpt = Annotated[
     ),
 ]
 RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-SplitOpt = Annotated[
-    EvalSplit,
-    typer.Option("--split", help="auto: test, and all on other data; all: other data only  [default: auto]"),
-]
-ReportOpt = Annotated[
-    Report,
-    typer.Option(
-        "--report",
-        "-r",
-        help="Table 1 as table, markdown, csv or json; horizons; lateral; ablation (per model, each ablated "
-        "relation / factor a row; ablation-markdown, -csv, -json: WORKSPACE/reports/ablation.<ext>); forecast "
-        "(trajectories: minADE / minFDE / MR; forecast-markdown, -csv, -json: WORKSPACE/reports/forecast.<ext>)",
-    ),
-]
 OutOpt = Annotated[
     Path | None,
     typer.Option("--out", "-o", help="Write the report here (table: also printed); - = standard output."),
-]
-UnfinishedOpt = Annotated[
-    bool,
-    typer.Option(
-        "--include-unfinished", help="Also score interrupted runs (their best.pt so far; rows marked)."
-    ),
-]
-ByOpt = Annotated[
-    list[GroupBy] | None,
-    typer.Option(
-        "--by",
-        help="Add rows per agent type (and ego / others), per location or per scene, each with its L1 "
-        "interval over its scenes (repeatable: --by location --by scene)",
-    ),
-]
-ByTypeOpt = Annotated[bool, typer.Option("--by-type", help="The same as --by type (kept for scripts).")]
-PerSeedOpt = Annotated[
-    bool,
-    typer.Option("--per-seed", help="Under each mean ± std row of seed siblings, each seed's row."),
-]
-BootstrapOpt = Annotated[
-    int, typer.Option("--bootstrap", help="Resamples of the test scenes for each row's L1 interval; 0: none.")
-]
-CiOpt = Annotated[float, typer.Option("--ci", help="The L1 interval's level, between 0 and 1.")]
-ReferenceOpt = Annotated[
-    Reference,
-    typer.Option("--reference", help="Improvement over: auto (the better of zero, mean-train), ..."),
 ]
 CasesOpt = Annotated[
     Path | None, typer.Option("--cases", help="--report forecast: cases folder  [default: WORKSPACE/cases]")
@@ -108,71 +69,52 @@ SubmissionOfOpt = Annotated[
         help="The predictor of --submission (a run, or baseline-cv-lane ...)  [default: best minFDE_6]",
     ),
 ]
-DeviceOpt = Annotated[Device, typer.Option("--device", help="auto: CUDA when available, as train")]
-NoCacheOpt = Annotated[
-    bool,
-    typer.Option(
-        "--no-cache", help="Rerun every model (default: reuse WORKSPACE/cache/eval while unchanged)."
-    ),
-]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+# what eval scores and where it writes (not EvalOptions: the runs, the folders, the files)
+LEADING = (
+    inspect.Parameter("run", KEYWORD, default=None, annotation=RunNames),
+    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+    inspect.Parameter("runs", KEYWORD, default=None, annotation=RunsOpt),
+)
+EXTRA = (
+    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+    inspect.Parameter("cases", KEYWORD, default=None, annotation=CasesOpt),
+    inspect.Parameter("submission", KEYWORD, default=None, annotation=SubmissionOpt),
+    inspect.Parameter("submission_of", KEYWORD, default=None, annotation=SubmissionOfOpt),
+)
 
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, help=HELP, no_args_is_help=False)(eval_command)
 
 
-def eval_command(
-    ctx: typer.Context,
-    run: RunNames = None,
-    graphs: GraphsOpt = None,
-    runs: RunsOpt = None,
-    split: SplitOpt = EvalSplit.auto,
-    report: ReportOpt = Report.table,
-    out: OutOpt = None,
-    by: ByOpt = None,
-    by_type: ByTypeOpt = False,
-    reference: ReferenceOpt = Reference.auto,
-    device: DeviceOpt = Device.auto,
-    no_cache: NoCacheOpt = False,
-    include_unfinished: UnfinishedOpt = False,
-    per_seed: PerSeedOpt = False,
-    bootstrap: BootstrapOpt = 1000,
-    ci: CiOpt = 0.95,
-    cases: CasesOpt = None,
-    submission: SubmissionOpt = None,
-    submission_of: SubmissionOfOpt = None,
-) -> None:
+def eval_command(ctx: typer.Context, **given: Any) -> None:
+    """Its options are EvalOptions' declared ones (sgpred.cli.config_options), LEADING and EXTRA."""
     from sgpred import api
     from sgpred.cli._common import reserve_stdout, state
-    from sgpred.cli.choices import choice_value
 
     st = state(ctx)
+    out = given["out"]
     if out is not None and str(out) == "-":
         reserve_stdout("--out -")  # the report alone on stdout; refused beside --json
     with _spinner(st) as progress:
         result = api.evaluate(
-            run or (),
+            given["run"] or (),
             workspace=st.ws,
-            runs_dir=runs,
-            graphs=graphs,
-            split=choice_value(split),
-            report=choice_value(report),
+            runs_dir=given["runs"],
+            graphs=given["graphs"],
             out=out,
-            by=[choice_value(b) for b in by or ()] + (["type"] if by_type else []),
-            reference=choice_value(reference),
-            device=choice_value(device),
-            cache=not no_cache,
-            include_unfinished=include_unfinished,
-            per_seed=per_seed,
-            bootstrap=bootstrap,
-            ci=ci,
-            cases=cases,
-            submission=submission,
-            submission_of=submission_of,
+            cases=given["cases"],
+            submission=given["submission"],
+            submission_of=given["submission_of"],
             workers=st.workers,
             progress=progress,
+            **config_values(EvalOptions, given),  # --split, --report, --by, ...: declared in EvalOptions
         )
     _print(result)
+
+
+eval_command.__signature__ = command_signature(EvalOptions, *EXTRA, leading=LEADING)  # type: ignore[attr-defined]
 
 
 def _print(result: StageResult) -> None:

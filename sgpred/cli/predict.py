@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import Device, PredictSplit, choice_value
+from sgpred.cli.config_options import command_signature, config_values
+from sgpred.evaluation.options import PredictOptions
 
 HELP = """Write a trained run's predictions: one row per predicted node of the split.
 
@@ -40,45 +42,36 @@ GraphsOpt = Annotated[
     ),
 ]
 RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-SplitOpt = Annotated[PredictSplit, typer.Option("--split", help="all: every scene (other data)")]
-DeviceOpt = Annotated[Device, typer.Option("--device", help="auto: CUDA when available")]
-UnfinishedOpt = Annotated[
-    bool, typer.Option("--include-unfinished", help="Also an interrupted run (its best.pt so far).")
-]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+# which run, where to write, which graphs (not PredictOptions: the run and the folders)
+LEADING = (
+    inspect.Parameter("run", KEYWORD, annotation=RunArg),
+    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+    inspect.Parameter("runs", KEYWORD, default=None, annotation=RunsOpt),
+)
 
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, help=HELP)(predict_command)
 
 
-def predict_command(
-    ctx: typer.Context,
-    run: RunArg,
-    out: OutOpt = None,
-    graphs: GraphsOpt = None,
-    runs: RunsOpt = None,
-    split: SplitOpt = PredictSplit.test,
-    device: DeviceOpt = Device.auto,
-    include_unfinished: UnfinishedOpt = False,
-) -> None:
+def predict_command(ctx: typer.Context, **given: Any) -> None:
+    """Its options are PredictOptions' declared ones (sgpred.cli.config_options) and LEADING."""
     from sgpred import api
     from sgpred.cli._common import record_result, reserve_stdout, show_result, state, warn
 
     st = state(ctx)
-    split, device = choice_value(split), choice_value(device)
+    run, out = given["run"], given["out"]
+    options = config_values(PredictOptions, given)  # --split, --device, ...: declared in PredictOptions
     to_stdout = out is not None and str(out) == "-"
     if to_stdout:
         reserve_stdout("--out -")  # the CSV alone on stdout; refused beside --json
-    target = out if out is not None else st.ws.root / "predictions" / f"{Path(run).name}-{split}.parquet"
+    if out is None:
+        split = options["split"] or PredictOptions().split  # the file's name: the split asked for
+        out = st.ws.root / "predictions" / f"{Path(run).name}-{split}.parquet"
     result = api.write_predictions(
-        run,
-        target,
-        workspace=st.ws,
-        runs=runs,
-        graphs=graphs,
-        split=split,
-        device=device,
-        include_unfinished=include_unfinished,
+        run, out, workspace=st.ws, runs=given["runs"], graphs=given["graphs"], **options
     )
     if to_stdout:
         typer.echo(result.info["text"], nl=False)
@@ -87,7 +80,10 @@ def predict_command(
         record_result(result)
         return
     c = result.counts
-    rows = {"run": result.info["run"], "split": split, "rows (predicted nodes)": c["rows"]}
+    rows = {"run": result.info["run"], "split": result.info["split"], "rows (predicted nodes)": c["rows"]}
     rows |= {"scenes": c["scenes"], "graphs": c["graphs"], "tracks": c["tracks"]}
     rows |= {"columns": ", ".join(result.info["columns"]), "file": str(result.output)}
     show_result(result, "predict", rows)
+
+
+predict_command.__signature__ = command_signature(PredictOptions, leading=LEADING)  # type: ignore[attr-defined]

@@ -50,6 +50,7 @@ from sgpred.evaluation.baselines import (
     selection_of_run,
 )
 from sgpred.evaluation.locations import add_locations, graphs_locations
+from sgpred.evaluation.options import EVAL_SPLITS  # auto: test, or all on other data; all: other data only
 from sgpred.evaluation.other_data import (
     AUTO,
     OtherData,
@@ -74,8 +75,6 @@ from sgpred.training.predict import (
 from sgpred.training.run_folder import divergence, is_forecast_run, run_summary
 
 Predictor = Callable[..., pd.DataFrame]
-SPLITS = ("train", "val", "test")
-EVAL_SPLITS = (AUTO, *SPLITS, "all")  # auto: test, or all on other data; all: other data only
 
 
 def check_split(split: str) -> str:

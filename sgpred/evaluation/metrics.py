@@ -23,7 +23,6 @@ OTHERS = "others"
 TYPE_PREFIX = "type:"
 LOCATION_PREFIX = "location:"  # eval --by location (sgpred.evaluation.locations)
 SCENE_PREFIX = "scene:"  # eval --by scene
-GROUP_BY = ("type", "location", "scene")  # what eval --by groups the nodes by
 
 
 def _errors(pred: np.ndarray, label: np.ndarray) -> np.ndarray:

@@ -20,13 +20,13 @@ unless asked otherwise), which graphs (the run's own, or ``graphs`` of another w
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from sgpred.errors import DataError, OptionError, UsageError
 from sgpred.evaluation.baselines import is_baseline
 from sgpred.evaluation.evaluate import unfinished_epochs
+from sgpred.evaluation.options import PredictOptions
 from sgpred.evaluation.other_data import foreign
 from sgpred.forecast.cases import open_cases, to_world
 from sgpred.forecast.scoring import run_entry, split_scenes
@@ -41,25 +41,11 @@ if TYPE_CHECKING:
 
     from sgpred.workspace import Workspace
 
-PREDICT_SPLITS = ("train", "val", "test", "all")
 # predict_run's key columns -> the table's names; every other column of predict_run follows ``label``
 PUBLIC_NAMES = {"track_id": "track", "agent_type": "type"}
 TABLE_COLUMNS = ("dataset", "scene", "frame", "track", "type", "is_ego", "pred", "label")
 FORMATS = {".parquet": "parquet", ".csv": "csv"}
 STDOUT = "-"
-
-
-@dataclass(frozen=True)
-class PredictOptions:
-    """What to predict: the run's ``split`` on its own graphs or on ``graphs``, on ``device``."""
-
-    split: str = "test"
-    device: str = "auto"
-    include_unfinished: bool = False
-
-    def __post_init__(self) -> None:
-        if self.split not in PREDICT_SPLITS:
-            raise OptionError("split", f"must be one of {', '.join(PREDICT_SPLITS)}, not {self.split!r}")
 
 
 def find_run(runs_dir: Path, run: str | Path) -> Path:

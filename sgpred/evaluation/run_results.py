@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 
 from sgpred.evaluation.locations import locations_of
-from sgpred.evaluation.metrics import ALL, EGO, GROUP_BY, LOCATION_PREFIX, OTHERS, SCENE_PREFIX, TYPE_PREFIX
+from sgpred.evaluation.metrics import ALL, EGO, LOCATION_PREFIX, OTHERS, SCENE_PREFIX, TYPE_PREFIX
+from sgpred.evaluation.options import GROUP_BY
 from sgpred.models import find_model
 from sgpred.training.config import TrainConfig, train_config_of
 

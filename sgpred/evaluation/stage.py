@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING, Any
 import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import OptionError
 from sgpred.evaluation.ablation import printed_table, report_stem
+from sgpred.evaluation.options import EvalOptions
 from sgpred.io import atomic_path, check_writable
-from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.options import check_choice, check_int, check_str
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.training.baseline_kinds import BASELINES
-from sgpred.training.config import DEVICES
 from sgpred.training.devices import pick_device
 from sgpred.training.run_folder import log_test_metrics
 
@@ -34,9 +34,6 @@ if TYPE_CHECKING:
     from sgpred.evaluation.baselines import BaselineOutcome, Selection
     from sgpred.evaluation.evaluate import Evaluation
     from sgpred.workspace import Workspace
-
-EVAL_REFERENCES = ("auto", "zero", "mean-train")
-
 
 # ------------------------------------------------------------------------------------------- baselines
 
@@ -169,60 +166,6 @@ def fit_baselines(
 
 
 # ------------------------------------------------------------------------------------------------ eval
-
-
-@dataclass(frozen=True)
-class EvalOptions:
-    """What eval scores and how it reports, validated by ``validate``.
-
-    ``reference``: the improvement is over auto (the better of Zero and Mean (train)), zero or
-    mean-train; ``cache``: reuse a model's predictions while its checkpoint, split and graphs are unchanged;
-    ``device``: auto (CUDA when torch sees one, as train's), cpu or cuda; ``include_unfinished``: score
-    interrupted runs too (their rows marked "unfinished"), else they are left out with a note.
-    """
-
-    split: str = "auto"  # test; on other data (sgpred.evaluation.other_data) all; or train, val, all
-    report: str = "table"
-    by: tuple[str, ...] = ()  # extra rows per type, location and / or scene (run_results.group_labels)
-    by_type: bool = False  # the same as "type" in ``by`` (the older option)
-    reference: str = "auto"
-    device: str = "auto"
-    cache: bool = True
-    include_unfinished: bool = False
-    per_seed: bool = False  # table / markdown / csv: each seed group's per-seed rows under its mean ± std
-    bootstrap: int = 1000  # resamples of the test scenes for each row's L1 interval; 0: no interval column
-    ci: float = 0.95  # the interval's level
-
-    @property
-    def groups(self) -> tuple[str, ...]:
-        """What the rows are grouped by beside "all" (``by``, and type with ``by_type``), in order."""
-        from sgpred.evaluation.metrics import GROUP_BY  # lazy: keeps numpy off sgpred --help
-
-        return tuple(g for g in GROUP_BY if g in self.by or (g == "type" and self.by_type))
-
-    def validate(self) -> EvalOptions:
-        from sgpred.evaluation.evaluate import check_split  # lazy: keeps pandas off sgpred --help
-        from sgpred.evaluation.report import FORMATTERS  # lazy: keeps pandas off sgpred --help
-
-        check_choice("report", self.report, FORMATTERS)
-        if self.reference not in EVAL_REFERENCES:
-            raise OptionError("reference", f"must be auto, zero or mean-train, not {self.reference!r}")
-        check_split(self.split)
-        check_bool("by_type", self.by_type)
-        from sgpred.evaluation.metrics import GROUP_BY  # lazy: keeps numpy off sgpred --help
-
-        if isinstance(self.by, str) or not isinstance(self.by, tuple | list):
-            raise OptionError("by", f"must be a list of {', '.join(GROUP_BY)}, not {self.by!r}")
-        for name in self.by:
-            check_choice("by", name, GROUP_BY)
-        check_bool("cache", self.cache)
-        check_bool("include_unfinished", self.include_unfinished)
-        check_bool("per_seed", self.per_seed)
-        check_int("bootstrap", self.bootstrap, minimum=0)
-        if not 0 < check_float("ci", self.ci) < 1:
-            raise OptionError("ci", f"must be between 0 and 1 (exclusive), got {self.ci:g}")
-        check_choice("device", self.device, DEVICES)
-        return self
 
 
 STDOUT = "-"  # ``out`` that means: no file, the caller prints ``info["text"]`` (standard output)

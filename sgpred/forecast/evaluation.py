@@ -27,11 +27,13 @@ if TYPE_CHECKING:
 
 @dataclass(frozen=True)
 class ForecastEvalOptions:
-    report: str = "forecast"
-    split: str = "auto"  # auto = test
-    bootstrap: int = 1000
-    ci: float = 0.95
-    include_unfinished: bool = False
+    """The options of eval that its forecasting report reads (their defaults: ``EvalOptions``'s)."""
+
+    report: str
+    split: str  # auto = test
+    bootstrap: int
+    ci: float
+    include_unfinished: bool
 
     def validate(self) -> ForecastEvalOptions:
         from sgpred.forecast.report import FORMATTERS  # lazy: keeps pandas off sgpred --help

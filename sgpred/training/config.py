@@ -71,6 +71,12 @@ LOGS = ("tensorboard",)  # experiment logs written beside metrics.csv (--log)
 SAMPLE_ORDERS = ("random", "block")
 
 
+def device_option(help: str, **spec: Any) -> Any:
+    """The ``device`` option of every stage that runs a model (train, eval, predict): auto (CUDA when
+    torch sees one), cpu or cuda; ``help`` and ``spec`` (its panel, ...) the stage's own."""
+    return option("auto", help, choices=DEVICES, **spec)
+
+
 def _registered_models() -> tuple[str, ...]:
     """The registered models, the --model choices (plug-ins included; sgpred.models is light: no torch).
     A plug-in that cannot be imported leaves the built-ins (a stage then stops on it, one line)."""
@@ -321,9 +327,7 @@ class TrainConfig:
         parse=_parse_fractions,
     )
     seed: int = option(0, "Seed (default: the global --seed).", default_text="", panel=RUN_PANEL, minimum=0)
-    device: str = option(
-        "auto", "auto: CUDA when torch sees one", panel=RUN_PANEL, choices=DEVICES, runtime=True
-    )
+    device: str = device_option("auto: CUDA when torch sees one", panel=RUN_PANEL, runtime=True)
     threads: int = option(
         0, THREADS_HELP, default_text=THREADS_DEFAULT, panel=RUN_PANEL, minimum=0, runtime=True
     )

@@ -52,11 +52,8 @@ def test_train_f_forces_a_retrain(sgpred_cli, tmp_path: Path):
 
 def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
     """(command, flag) -> the values the library accepts there."""
-    from sgpred.evaluation.evaluate import EVAL_SPLITS
-    from sgpred.evaluation.metrics import GROUP_BY
-    from sgpred.evaluation.predictions import PREDICT_SPLITS
+    from sgpred.evaluation.options import EVAL_REFERENCES, EVAL_SPLITS, GROUP_BY, PREDICT_SPLITS
     from sgpred.evaluation.report import FORMATTERS
-    from sgpred.evaluation.stage import EVAL_REFERENCES
     from sgpred.executor import _ENGINES as ENGINES
     from sgpred.export import FORMATS
     from sgpred.forecast.cases import TARGETS as CASE_TARGETS
