@@ -37,7 +37,7 @@ from sgpred.executor import engine_scope
 from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
 from sgpred.options import config_from, keyword_signature
 from sgpred.pipeline import TRAIN_REASONS, file_errors, find_pipeline_file, manifest_stage, read_pipeline
-from sgpred.render_options import DEFAULT_DPI, GIF_FPS
+from sgpred.render_options import ExportOptions, RenderOptions
 from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
 from sgpred.runs import diff_runs, find_run, list_runs
 from sgpred.scene.relation_params import RelationParams
@@ -581,17 +581,15 @@ def render(
     tracks: str | Path | None = None,
     map_file: str | Path | None = None,
     out: str | Path | None = None,
-    fps: float = GIF_FPS,
-    edges: str | Sequence[str] | None = None,
-    labels: bool = True,
-    around: str | int | None = None,
-    radius: float | None = None,
-    dpi: int = DEFAULT_DPI,
     progress: ProgressCallback | None = None,
     forecast: str | Path | None = None,
+    **options: Any,
 ) -> StageResult:
     """Draw a scene graph over its lanes: participants as oriented boxes, edges e_ij as arrows from i
     (who hears) to j coloured by type and labelled with their distance.
+
+    ``options`` are the fields of ``sgpred.render_options.RenderOptions`` (fps, edges, labels,
+    around, radius, dpi; None means "not given"); a bad key or value raises ``OptionError`` naming it.
 
     One ``frame`` of ``scene`` as .png / .svg, or ``frames`` (``"A:B"`` or (A, B), inclusive) as a .gif
     (``fps`` frames per second) or a folder of PNGs, to ``out`` (default WORKSPACE/renders/). Lanes:
@@ -607,6 +605,7 @@ def render(
     """
     from sgpred.render import render_scene  # lazy: keeps pandas, pyarrow, torch off sgpred --help
 
+    opts = config_from(RenderOptions, options)
     return render_scene(
         Workspace.of(workspace),
         scene,
@@ -616,15 +615,13 @@ def render(
         tracks=tracks,
         map_file=map_file,
         out=out,
-        fps=fps,
-        edges=edges,
-        labels=labels,
-        around=around,
-        radius=radius,
-        dpi=dpi,
         progress=progress,
         forecast=forecast,
+        **vars(opts),  # fps, edges, labels, around, radius, dpi
     )
+
+
+render.__signature__ = keyword_signature(render, RenderOptions)  # type: ignore[attr-defined]
 
 
 # --- view ---
@@ -708,22 +705,28 @@ def export(
     workspace: WorkspaceLike = None,
     frames: str | tuple[int, int] | None = None,
     graphs: str | Path | None = None,
-    format: str | None = None,
     out: str | Path | None = None,
+    **options: Any,
 ) -> StageResult:
     """Write a scene graph for other tools: graph ``frame`` of ``scene`` (or ``frames`` "A:B", inclusive,
     as one disjoint union) as a networkx MultiDiGraph with one typed edge per relation, in GraphML or
     node-link JSON (``format``, default from ``out``'s suffix, else graphml).
 
+    ``options`` are the fields of ``sgpred.render_options.ExportOptions`` (``format``; None means
+    "not given"); a bad key or value raises ``OptionError`` naming it.
     ``out``: the file (default WORKSPACE/exports/<scene>_<frame>.graphml), or "-" for no file and the
     text in ``info["text"]``. ``counts``: graphs, nodes, edges, edges_lon / _lat / _int. For the graph
     itself, ``sgpred.export.graph_to_networkx(shard, g)``; the attributes are listed in ``sgpred.export``.
     """
     from sgpred.export import export_scene  # lazy: keeps pandas, pyarrow off sgpred --help
 
+    opts = config_from(ExportOptions, options)
     return export_scene(
-        Workspace.of(workspace), scene, frame, frames=frames, graphs=graphs, format=format, out=out
+        Workspace.of(workspace), scene, frame, frames=frames, graphs=graphs, format=opts.format, out=out
     )
+
+
+export.__signature__ = keyword_signature(export, ExportOptions)  # type: ignore[attr-defined]
 
 
 # --- run (the pipeline file) ---

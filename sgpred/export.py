@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 from sgpred.errors import OptionError
 from sgpred.io import atomic_path, check_writable
 from sgpred.options import check_int
+from sgpred.render_options import EXPORT_FORMATS
 from sgpred.results import StageResult
 from sgpred.scene.relation_types import relation_names, shard_types
 from sgpred.scene.tensors import GraphShard
@@ -41,7 +42,7 @@ if TYPE_CHECKING:
 
     from sgpred.workspace import Workspace
 
-FORMATS = {"graphml": ".graphml", "json": ".json"}
+FORMATS = {name: f".{name}" for name in EXPORT_FORMATS}  # the suffix of each
 EDGE_DIRECTION = "e_ij goes from i to j: i hears j (the follower points to its leader)"
 
 

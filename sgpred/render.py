@@ -40,7 +40,7 @@ from sgpred.lanes import load_map
 from sgpred.lanes.graph import LaneGraph
 from sgpred.lanes.inferred import infer_lanes
 from sgpred.options import check_bool, check_float, check_int
-from sgpred.render_options import DEFAULT_DPI, GIF_FPS
+from sgpred.render_options import DEFAULT_DPI, DEFAULT_RADIUS, DPI_RANGE, GIF_FPS
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.scene.reader import read_scene_shard
 from sgpred.scene.relation_types import (
@@ -82,7 +82,6 @@ DEFAULT_SIZE = {  # (length, width) in m where the track table does not say
     "other": (1.0, 1.0),
 }
 MARGIN = 12.0  # m around the participants
-DEFAULT_RADIUS = 30.0  # m around the track of ``around``
 LABEL_BOX = {"boxstyle": "round,pad=0.1", "facecolor": "white", "edgecolor": "none", "alpha": 0.75}
 LABEL_PLACES = (0.5, 0.38, 0.62, 0.27, 0.73, 0.18, 0.82)  # where on its arc an edge label may go (apex first)
 
@@ -227,7 +226,7 @@ class DrawOptions:
     ) -> DrawOptions:
         if radius is not None and around is None:
             raise OptionError("radius", "needs --around TRACK (the track to zoom around)")
-        dpi = check_int("dpi", dpi, minimum=20, maximum=1200)
+        dpi = check_int("dpi", dpi, minimum=DPI_RANGE[0], maximum=DPI_RANGE[1])
         return cls(
             parse_edge_types(edges),
             check_bool("labels", labels),

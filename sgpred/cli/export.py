@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import ExportFormat, choice_value
+from sgpred.cli.config_options import command_signature, config_values
+from sgpred.render_options import ExportOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -33,10 +35,6 @@ FramesOpt = Annotated[
 GraphsOpt = Annotated[
     Path | None, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")
 ]
-FormatOpt = Annotated[
-    ExportFormat | None,
-    typer.Option("--format", help="File format (default: by --out's suffix, else graphml)."),
-]
 OutOpt = Annotated[
     Path | None,
     typer.Option(
@@ -45,31 +43,41 @@ OutOpt = Annotated[
 ]
 
 
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+# what to export, from where (not ExportOptions: the scene, its frames, the folder and the file)
+LEADING = (
+    inspect.Parameter("scene", KEYWORD, annotation=SceneArg),
+    inspect.Parameter("frame", KEYWORD, default=None, annotation=FrameArg),
+    inspect.Parameter("frames", KEYWORD, default=None, annotation=FramesOpt),
+    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+)
+OUT = inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt)
+
+
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, epilog=EPILOG)(export_command)
 
 
-def export_command(
-    ctx: typer.Context,
-    scene: SceneArg,
-    frame: FrameArg = None,
-    frames: FramesOpt = None,
-    graphs: GraphsOpt = None,
-    fmt: FormatOpt = None,
-    out: OutOpt = None,
-) -> None:
+def export_command(ctx: typer.Context, **given: Any) -> None:
     """Export a scene graph to GraphML or JSON (networkx, one typed edge per relation)."""
     from sgpred import api
     from sgpred.cli._common import console, record_result, reserve_stdout, state
     from sgpred.errors import UsageError
 
+    frame, frames, out = given["frame"], given["frames"], given["out"]
     if frame is None and frames is None:
         raise UsageError("export needs a FRAME or --frames A:B")
     st = state(ctx)
     if out is not None and str(out) == "-":
         reserve_stdout("--out -")  # standard output holds the graph alone (refused under --json)
     result = api.export(
-        scene, frame, workspace=st.ws, frames=frames, graphs=graphs, format=choice_value(fmt), out=out
+        given["scene"],
+        frame,
+        workspace=st.ws,
+        frames=frames,
+        graphs=given["graphs"],
+        out=out,
+        **config_values(ExportOptions, given),  # --format: declared in ExportOptions
     )
     record_result(result)  # for --json and -v
     if result.info["stdout"]:
@@ -81,3 +89,6 @@ def export_command(
         f"{c['edges']} edges)",
         highlight=False,
     )
+
+
+export_command.__signature__ = command_signature(ExportOptions, OUT, leading=LEADING)  # type: ignore[attr-defined]

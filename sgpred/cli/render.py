@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
-from sgpred.render_options import DEFAULT_DPI, GIF_FPS
+from sgpred.cli.config_options import command_signature, config_values
+from sgpred.render_options import RenderOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -55,23 +57,6 @@ OutOpt = Annotated[
         help="Output .png/.svg (one frame), .gif or a folder (--frames). Default WORKSPACE/renders/.",
     ),
 ]
-FpsOpt = Annotated[float, typer.Option("--fps", help="GIF frames per second (10 = real time).")]
-EdgesOpt = Annotated[
-    str | None,
-    typer.Option("--edges", metavar="TYPES", help="Relation types to draw, e.g. lon,int (default: all)."),
-]
-LabelsOpt = Annotated[
-    bool, typer.Option("--labels/--no-labels", help="Distance labels on the edges (track ids stay).")
-]
-
-AroundOpt = Annotated[
-    str | None, typer.Option("--around", metavar="TRACK", help="Zoom: a square view around this track id.")
-]
-RadiusOpt = Annotated[
-    float | None,
-    typer.Option("--radius", metavar="M", help="Half the side of the --around view in m (default 30)."),
-]
-DpiOpt = Annotated[int, typer.Option("--dpi", help="Dots per inch of a PNG (the picture is 7.5 in wide).")]
 ForecastOpt = Annotated[
     str | None,
     typer.Option(
@@ -81,55 +66,44 @@ ForecastOpt = Annotated[
         "ground truth of the frame's cases.",
     ),
 ]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+# what to draw, from where, to where (not RenderOptions: the scene, its frames, the folders and files)
+LEADING = (
+    inspect.Parameter("scene", KEYWORD, annotation=SceneArg),
+    inspect.Parameter("frame", KEYWORD, default=None, annotation=FrameArg),
+    inspect.Parameter("frames", KEYWORD, default=None, annotation=FramesOpt),
+    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+    inspect.Parameter("tracks", KEYWORD, default=None, annotation=TracksOpt),
+    inspect.Parameter("map_file", KEYWORD, default=None, annotation=MapOpt),
+    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+)
+FORECAST = inspect.Parameter("forecast", KEYWORD, default=None, annotation=ForecastOpt)
 
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, epilog=EPILOG)(render)
 
 
-def render(
-    ctx: typer.Context,
-    scene: SceneArg,
-    frame: FrameArg = None,
-    frames: FramesOpt = None,
-    graphs: GraphsOpt = None,
-    tracks: TracksOpt = None,
-    map_file: MapOpt = None,
-    out: OutOpt = None,
-    fps: FpsOpt = GIF_FPS,
-    edges: EdgesOpt = None,
-    labels: LabelsOpt = True,
-    around: AroundOpt = None,
-    radius: RadiusOpt = None,
-    dpi: DpiOpt = DEFAULT_DPI,
-    forecast: ForecastOpt = None,
-) -> None:
+def render(ctx: typer.Context, **given: Any) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
     from sgpred import api
     from sgpred.cli._common import console, progress_callback, record_result, state
     from sgpred.errors import UsageError
 
+    frame, frames = given["frame"], given["frames"]
     if frame is None and frames is None:
         raise UsageError("render needs a FRAME or --frames A:B")
     st = state(ctx)
+    paths = {key: given[key] for key in ("graphs", "tracks", "map_file", "out", "forecast")}
     with progress_callback(st) as progress:
         result = api.render(
-            scene,
+            given["scene"],
             frame,
             workspace=st.ws,
             frames=frames,
-            graphs=graphs,
-            tracks=tracks,
-            map_file=map_file,
-            out=out,
-            fps=fps,
-            edges=edges,
-            labels=labels,
-            around=around,
-            radius=radius,
-            dpi=dpi,
             progress=progress,
-            forecast=forecast,
+            **paths,
+            **config_values(RenderOptions, given),  # --fps, --edges, --labels, ...: declared in RenderOptions
         )
     lanes = result.info["lanes"]
     if frames is None:
@@ -137,3 +111,6 @@ def render(
     else:
         console.print(f"render: {result.output} ({result.counts['frames']} frames; lanes: {lanes})")
     record_result(result)  # for --json and -v
+
+
+render.__signature__ = command_signature(RenderOptions, FORECAST, leading=LEADING)  # type: ignore[attr-defined]

@@ -11,8 +11,8 @@ import pytest
 
 from sgpred import api
 from sgpred.cli.graphs import build_graphs_command
-from sgpred.cli.render import render as render_command
-from sgpred.render_options import DEFAULT_DPI, GIF_FPS
+from sgpred.options import default_text
+from sgpred.render_options import DEFAULT_DPI, GIF_FPS, RenderOptions
 from sgpred.scene.relation_params import RelationParams
 
 
@@ -32,6 +32,12 @@ def _render_scene() -> Callable[..., Any]:
     return render_scene
 
 
+def _render_options() -> Any:
+    """The declaration (the CLI's --fps / --dpi and api.render's keywords come from it:
+    tests/test_stage_options.py)."""
+    return RenderOptions
+
+
 def _build_params() -> Any:
     from sgpred.scene.build import BuildParams
 
@@ -46,12 +52,10 @@ CASES = [
         lambda: api.build_graphs, "max_distance", RelationParams.max_distance, id="api-max-distance"
     ),
     pytest.param(_build_params, "max_distance", RelationParams.max_distance, id="build-params-max-distance"),
-    pytest.param(lambda: render_command, "fps", GIF_FPS, id="cli-fps"),
-    pytest.param(lambda: api.render, "fps", GIF_FPS, id="api-fps"),
+    pytest.param(_render_options, "fps", GIF_FPS, id="render-options-fps"),
     pytest.param(_render_frames, "fps", GIF_FPS, id="render-frames-fps"),
     pytest.param(_render_scene, "fps", GIF_FPS, id="render-scene-fps"),
-    pytest.param(lambda: render_command, "dpi", DEFAULT_DPI, id="cli-dpi"),
-    pytest.param(lambda: api.render, "dpi", DEFAULT_DPI, id="api-dpi"),
+    pytest.param(_render_options, "dpi", DEFAULT_DPI, id="render-options-dpi"),
     pytest.param(_render_scene, "dpi", DEFAULT_DPI, id="render-scene-dpi"),
 ]
 
@@ -68,8 +72,8 @@ def test_default_is_the_one_declared(
     ("command", "flag", "shown"),
     [
         pytest.param("build-graphs", "--max-distance", "[default: 50.0]", id="max-distance"),
-        pytest.param("render", "--fps", "[default: 10.0]", id="fps"),
-        pytest.param("render", "--dpi", "[default: 120]", id="dpi"),
+        pytest.param("render", "--fps", f"[default: {default_text(GIF_FPS)}]", id="fps"),
+        pytest.param("render", "--dpi", f"[default: {DEFAULT_DPI}]", id="dpi"),
     ],
 )
 def test_help_shows_the_declared_default(command: str, flag: str, shown: str) -> None:
