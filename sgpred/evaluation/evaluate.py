@@ -210,7 +210,7 @@ def _leave_out_unfinished(
     return keep
 
 
-def _model_configs(model_dirs: Sequence[Path]) -> dict[Path, dict[str, Any]]:
+def _run_configs(model_dirs: Sequence[Path]) -> dict[Path, dict[str, Any]]:
     """Each model run's config (a cheap check that precedes any slow prediction)."""
     return {p: load_run_config(p) for p in model_dirs}
 
@@ -794,7 +794,7 @@ def evaluate(
     runs_dir = Path(runs_dir)
     ev = Evaluation([], own_split(split))
     base_dirs, model_dirs = _split_runs(runs_dir, names)
-    configs = _model_configs(model_dirs)
+    configs = _run_configs(model_dirs)
     if not include_unfinished:
         model_dirs = _leave_out_unfinished(model_dirs, configs, bool(names), ev)
     _check_checkpoints(model_dirs)

@@ -18,7 +18,7 @@ import torch
 from sgpred.errors import DataError
 from sgpred.forecast.metrics import Forecast
 from sgpred.forecast.model_data import forecast_samples
-from sgpred.models import build_model, is_forecast_model
+from sgpred.models import is_forecast_model, model_from_checkpoint
 from sgpred.scene.reader import GraphsFolder, open_graphs
 from sgpred.training.config import train_config_of
 from sgpred.training.data import load_flat
@@ -57,7 +57,7 @@ class Forecaster:
     def predict(self, cases: Any):
         """CaseShard of C cases -> Forecast: (C, K, T, 2) trajectories in the target frame, (C, K)
         probabilities, both float32, modes by probability (highest first)."""
-        k, t = int(self.model.config["modes"]), int(self.model.config["horizon"])
+        k, t = int(self.model.modes), int(self.model.horizon)
         if len(cases.frame) == 0:
             return Forecast(np.zeros((0, k, t, 2), np.float32), np.zeros((0, k), np.float32))
         samples = forecast_samples(self.scene_graphs(cases.scene), [cases], split=cases.scene)
@@ -90,9 +90,7 @@ def load_forecaster(
         raise DataError(
             f"not a forecast run (model {model_kind}); train one with --model forecast", path=run_dir
         )
-    checkpoint = load_checkpoint(run_dir / "best.pt")
-    model = build_model(checkpoint["model_config"])
-    model.load_state_dict(checkpoint["model"])
+    model = model_from_checkpoint(load_checkpoint(run_dir / "best.pt"))
     folder = open_graphs(_graphs_path(config, run_dir, graphs))
     return Forecaster(model, folder, train_config_of(config).relations, run_dir.name, batch_size)
 

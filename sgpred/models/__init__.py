@@ -10,15 +10,17 @@ the CLI's ``--model`` choice and the run-folder checks (``training.run_folder.is
 
 Checkpoints hold ``state_dict`` and the config as a plain dict only (never pickled classes)::
 
-    config = model_config("single", node_dim, edge_dim)   # the dict stored in config.json / checkpoints
-    model = build_model(config)                          # the ModelConfig from it, then the class
+    config = model_config("single", node_dim, edge_dim)  # a ModelConfig; config.to_dict() is stored
+    model = build_model(config)                         # its class, imported now
     pred = model(batch)                  # batch: sgpred.training.data.Batch -> (nodes of the last step,)
-                                         # or (nodes, outputs) for config["outputs"] > 1
+                                         # or (nodes, outputs) for config.outputs > 1
+    model = model_from_checkpoint(torch.load("best.pt", weights_only=True))  # the one way back
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
@@ -89,10 +91,9 @@ class ModelConfig:
         }
 
     @staticmethod
-    def from_dict(config: ModelConfig | dict[str, Any]) -> ModelConfig:
-        """The typed config of a stored dict, of its model's ``config_type`` (a ModelConfig as it is)."""
-        if isinstance(config, ModelConfig):
-            return config
+    def from_dict(config: Mapping[str, Any]) -> ModelConfig:
+        """The typed config of a stored dict (config.json's or a checkpoint's ``model_config``), of its
+        model's ``config_type``: the one place a stored model config turns typed again."""
         config_type = get_model(str(config.get("model"))).config_type
         names = {f.name for f in fields(config_type)}
         return config_type(**{key: value for key, value in config.items() if key in names})
@@ -217,20 +218,26 @@ def model_config(
     heads: int = 1,
     outputs: int = 1,
     forecast: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """The plain dict a model is rebuilt from (stored in config.json and every checkpoint): its
-    ``config_type``'s ``to_dict``. ``forecast``: the FORECAST_KEYS of a forecast model (its cases' H, T,
+) -> ModelConfig:
+    """The typed config a model is built from, of its ``config_type`` (its ``to_dict`` is what
+    config.json and every checkpoint store). ``forecast``: the FORECAST_KEYS of a forecast model (its cases' H, T,
     K; the kept node columns)."""
     spec = get_model(model)
     extra = {key: (forecast or {})[key] for key in FORECAST_KEYS} if spec.forecast else {}
     return spec.config_type(
         model, node_dim, edge_dim, hidden=hidden, edge_hidden=edge_hidden, phi_hidden=phi_hidden, steps=steps,
         conv=conv, edge_data=edge_data, heads=heads, outputs=outputs, **extra,
-    ).to_dict()  # fmt: skip
+    )  # fmt: skip
 
 
-def build_model(config: ModelConfig | dict[str, Any]) -> torch.nn.Module:
-    """The model of a config (a stored dict or a ModelConfig), its class imported now."""
-    typed = ModelConfig.from_dict(config)
-    model: torch.nn.Module = get_model(typed.model).load()(typed)
+def build_model(config: ModelConfig) -> torch.nn.Module:
+    """The model of a config, its class imported now (untrained weights)."""
+    model: torch.nn.Module = get_model(config.model).load()(config)
+    return model
+
+
+def model_from_checkpoint(checkpoint: Mapping[str, Any]) -> torch.nn.Module:
+    """The model of a loaded best.pt / last.pt (its stored ``model_config`` typed again, its weights)."""
+    model = build_model(ModelConfig.from_dict(checkpoint["model_config"]))
+    model.load_state_dict(checkpoint["model"])
     return model

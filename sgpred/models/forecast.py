@@ -78,7 +78,7 @@ class ForecastModel(nn.Module):
 
     def __init__(self, config: ForecastModelConfig):
         super().__init__()
-        self.config = config.to_dict()  # the plain dict checkpoints store
+        self.config = config
         hidden, width = config.hidden, config.phi_hidden
         self.modes, self.horizon = int(config.modes), int(config.horizon)
         self.observed, self.period_s = int(config.observed), float(config.period_s)
@@ -157,9 +157,9 @@ class ForecastModel(nn.Module):
     def __repr__(self) -> str:
         c = self.config
         return (
-            f"{type(self).__name__}(graph: {c['conv']} x{c['steps']} + LSTM {c['hidden']} over H="
-            f"{self.observed}, nodes {len(c['node_columns'])} place-free columns, edge_data="
-            f"{c['edge_data']}; lanes: PointNet {LANE_DIM} + attention; K={self.modes} x T={self.horizon})"
+            f"{type(self).__name__}(graph: {c.conv} x{c.steps} + LSTM {c.hidden} over H="
+            f"{self.observed}, nodes {len(c.node_columns)} place-free columns, edge_data="
+            f"{c.edge_data}; lanes: PointNet {LANE_DIM} + attention; K={self.modes} x T={self.horizon})"
         )
 
 

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
 class SingleStep(nn.Module):
     def __init__(self, config: ModelConfig):
         super().__init__()
-        self.config = config.to_dict()  # the plain dict checkpoints store
+        self.config = config
         self.encoder = GraphEncoder(config)
         self.phi = make_phi(config.hidden, config.phi_hidden, config.outputs)
 

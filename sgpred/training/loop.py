@@ -58,6 +58,7 @@ from sgpred.training.run_folder import (
     check_existing,
     final_metrics,
     finished_summary,
+    model_config_of,
     plot_loss,
     portable_config,
     recorded_threads,
@@ -266,7 +267,9 @@ def prepare(
     cfg: TrainConfig, graphs_dir: Path, cases_dir: Path | None = None
 ) -> tuple[GraphsFolder, dict, dict, dict]:
     """Open the graphs (and a forecast run's cases, default the graphs' sibling ``cases``), choose the
-    dataset, target and split; returns (folder, split, resolved config, what the identity hashes)."""
+    dataset, target and split; returns (folder, split, resolved config, what the identity hashes). The
+    resolved config is config.json's content with its ``model_config`` a typed ``ModelConfig``
+    (``run_folder.portable_config`` stores its ``to_dict``)."""
     folder = select_dataset(open_graphs(graphs_dir), cfg.dataset)
     cases = None
     if is_forecast_model(cfg.model):
@@ -394,7 +397,7 @@ class Training:
 
     cfg: TrainConfig
     run_dir: Path
-    resolved: dict[str, Any]  # what config.json holds
+    resolved: dict[str, Any]  # what config.json holds (its model config typed: portable_config stores it)
     device: torch.device
     train_s: Samples
     val_s: Samples
@@ -568,7 +571,7 @@ def _build(
     val_s: Samples,
 ) -> Training:
     """A fresh model (normalisation fitted on the training split), optimizer, scheduler and shuffle."""
-    model = build_model(resolved["model_config"])
+    model = build_model(model_config_of(resolved))
     if cfg.normalize:
         fit = getattr(model, "fit_normalization", None) or model.encoder.fit_normalization
         with sequential_reads(train_s.flat):  # a mapped store read front to back
@@ -749,7 +752,7 @@ def _evaluate_shared(run: Training) -> dict[str, float]:
 
 def _checkpoint(run: Training, improved: bool) -> None:
     """best.pt when the epoch improved, last.pt and the metrics always, the loss plot every 10 epochs."""
-    state, mcfg = run.state, run.resolved["model_config"]
+    state, mcfg = run.state, model_config_of(run.resolved).to_dict()  # checkpoints hold plain dicts
     if improved:
         save_torch(
             run.run_dir / "best.pt",

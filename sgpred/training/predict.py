@@ -24,7 +24,7 @@ import pandas as pd
 
 from sgpred.errors import DataError, SchemaError, UsageError
 from sgpred.io import read_json
-from sgpred.models import build_model
+from sgpred.models import model_from_checkpoint
 from sgpred.scene.targets import parse_target
 from sgpred.training.baseline_kinds import BY_KEY
 from sgpred.training.config import train_config_of
@@ -83,9 +83,7 @@ def load_model(run_dir: str | Path, device: str = "cpu"):
     """The run's model with its best weights, in eval mode."""
     from sgpred.training.loop import load_checkpoint  # lazy: keeps torch out of this module's import
 
-    ck = load_checkpoint(Path(run_dir) / "best.pt")
-    model = build_model(ck["model_config"])
-    model.load_state_dict(ck["model"])
+    model = model_from_checkpoint(load_checkpoint(Path(run_dir) / "best.pt"))
     return model.to(device).eval()
 
 

@@ -37,7 +37,7 @@ from typing import Any, Literal
 from sgpred import __version__
 from sgpred.errors import OptionError, UsageError
 from sgpred.io import atomic_path, read_json, write_json
-from sgpred.models import is_forecast_model
+from sgpred.models import ModelConfig, is_forecast_model
 from sgpred.training.config import grown_epochs, train_config_of
 from sgpred.workspace import Manifest, changed_output, log, record_outputs, record_path
 
@@ -259,14 +259,23 @@ class EventLog:
 
 
 def portable_config(resolved: dict[str, Any], run_dir: Path) -> dict[str, Any]:
-    """config.json's content: ``resolved`` with the graphs' path as the run folder records it, relative
-    when the graphs lie in the run's workspace (the runs folder's parent; ``sgpred.workspace.record_path``),
-    so a workspace moved or copied whole scores its own graphs. ``load_run_config`` reads it back."""
-    graphs = resolved.get("graphs")
+    """config.json's content: ``resolved`` with its ``ModelConfig`` as the stored dict (``to_dict``) and
+    the graphs' path as the run folder records it, relative when the graphs lie in the run's workspace
+    (the runs folder's parent; ``sgpred.workspace.record_path``), so a workspace moved or copied whole
+    scores its own graphs. ``load_run_config`` reads it back."""
+    stored = {**resolved, "model_config": model_config_of(resolved).to_dict()}
+    graphs = stored.get("graphs")
     if not isinstance(graphs, dict) or not isinstance(graphs.get("path"), str):
-        return resolved
+        return stored
     path = record_path(graphs["path"], run_dir, within=Path(run_dir).parent.parent)
-    return {**resolved, "graphs": {**graphs, "path": path}}
+    return {**stored, "graphs": {**graphs, "path": path}}
+
+
+def model_config_of(resolved: Mapping[str, Any]) -> ModelConfig:
+    """The typed model config a run's resolved config holds (sgpred.training.loop.prepare puts it there)."""
+    config = resolved["model_config"]
+    assert isinstance(config, ModelConfig), "a resolved run config holds its ModelConfig"
+    return config
 
 
 def _finite(value: Any) -> bool:
@@ -330,7 +339,7 @@ def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
         params=resolved["train"],
         inputs={"graphs": resolved["graphs"]["fingerprint"]},
         counts={"epochs": summary["epochs_run"], "train_samples": summary.get("train_samples", 0)},
-        info={"model_config": resolved["model_config"], "best_val_l1": summary["best_val_l1"]},
+        info={"model_config": model_config_of(resolved).to_dict(), "best_val_l1": summary["best_val_l1"]},
         created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         duration_s=round(summary.get("wall_s", 0.0), 3),
         fingerprint=resolved["identity"],

@@ -10,7 +10,15 @@ import pytest
 import sgpred.models as models
 from sgpred.errors import OptionError, UsageError
 from sgpred.evaluation.run_results import display_model_name
-from sgpred.models import ForecastModelConfig, ModelConfig, ModelSpec, build_model, model_config, register
+from sgpred.models import (
+    ForecastModelConfig,
+    ModelConfig,
+    ModelSpec,
+    build_model,
+    model_config,
+    model_from_checkpoint,
+    register,
+)
 from sgpred.training.config import TrainConfig
 from sgpred.training.run_folder import config_model, is_forecast_run
 
@@ -18,15 +26,28 @@ FORECAST = {"node_columns": [0, 2], "observed": 10, "horizon": 30, "modes": 6, "
 
 
 def test_the_stored_config_keeps_its_keys_and_order():
-    assert list(model_config("single", 5, 5)) == [
+    assert list(model_config("single", 5, 5).to_dict()) == [
         "model", "node_dim", "edge_dim", "hidden", "edge_hidden", "phi_hidden", "steps", "conv",
         "edge_data", "heads",
     ]  # fmt: skip
-    assert list(model_config("recurrent", 5, 5, outputs=3))[0] == "outputs"
-    stored = model_config("forecast", 5, 5, forecast=FORECAST)
+    assert list(model_config("recurrent", 5, 5, outputs=3).to_dict())[0] == "outputs"
+    built = model_config("forecast", 5, 5, forecast=FORECAST)
+    assert isinstance(built, ForecastModelConfig) and built.modes == 6
+    stored = built.to_dict()
     assert list(stored)[-5:] == list(FORECAST) and stored["node_columns"] == [0, 2]
-    typed = ModelConfig.from_dict(stored)
-    assert isinstance(typed, ForecastModelConfig) and typed.modes == 6 and typed.to_dict() == stored
+    assert ModelConfig.from_dict(stored) == built  # the stored dict reads back to the same typed config
+
+
+def test_a_checkpoint_turns_back_into_the_same_model(tmp_path):
+    import torch
+
+    config = model_config("recurrent", 3, 5, hidden=8, outputs=2)
+    model = build_model(config)
+    torch.save({"model": model.state_dict(), "model_config": config.to_dict()}, tmp_path / "best.pt")
+    again = model_from_checkpoint(torch.load(tmp_path / "best.pt", weights_only=True))
+    assert again.config == config
+    for name, tensor in model.state_dict().items():
+        assert torch.equal(again.state_dict()[name], tensor), name
 
 
 @pytest.mark.parametrize(

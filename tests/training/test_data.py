@@ -30,7 +30,7 @@ def _model(samples, conv="nnconv"):
 def _reference(model, flat, row: torch.Tensor) -> torch.Tensor:
     """One sample from the definition, frame by frame: the convolution on that frame's graph alone,
     nn.LSTMCell per track (zero state when it first appears, kept while absent), phi on the last frame."""
-    zero = torch.zeros(1, model.config["hidden"])
+    zero = torch.zeros(1, model.config.hidden)
     h: dict[int, torch.Tensor] = {}
     c: dict[int, torch.Tensor] = {}
     for gid in row.tolist():

@@ -60,9 +60,12 @@ def test_run_folder_layout(graphs, tmp_path, device):
     assert config["target_resolved"] == "all"
     split = json.loads((run / "split.json").read_text())
     assert set(split) == {"train", "val", "test"} and all(split.values())
-    for ck in ("best.pt", "last.pt"):  # plain containers only
+    for ck in ("best.pt", "last.pt"):  # plain containers only, the model config as config.json holds it
         data = torch.load(run / ck, weights_only=True)
-        assert "model" in data and data["model_config"]["model"] == "single"
+        assert "model" in data and data["model_config"] == config["model_config"]
+        assert type(data["model_config"]) is dict and data["model_config"]["model"] == "single"
+    manifest = json.loads((run / "manifest.json").read_text())
+    assert manifest["info"]["model_config"] == config["model_config"]
     last = torch.load(run / "last.pt", weights_only=True)
     assert last["epoch"] == 3 and "optimizer" in last and "scheduler" in last
     assert res.summary["finished"] and res.summary["best_epoch"] >= 1

@@ -81,14 +81,14 @@ def test_horizon_2_trains_on_that_column(graphs, tmp_path):
 
 
 def test_horizon_all_is_multi_output(graphs, tmp_path):
-    from sgpred.models import build_model
+    from sgpred.models import model_from_checkpoint
     from sgpred.training.loop import load_checkpoint
     from sgpred.training.predict import predict_run
 
     train(graphs, tmp_path, horizon="all")
     ck = load_checkpoint(tmp_path / "single-hall" / "best.pt")  # weights_only-loadable
     assert ck["model_config"]["outputs"] == 2
-    model = build_model(ck["model_config"])
+    model = model_from_checkpoint(ck)
     assert model.phi[-1].out_features == 2
     preds = predict_run(tmp_path / "single-hall")
     assert (preds["pred"] == preds["pred:a@1s"]).all() and (preds["label"] == 0.0).all()  # primary: 1 s
