@@ -16,7 +16,7 @@ import pytest
 import torch
 
 from sgpred.errors import DataError, OptionError
-from sgpred.scene.relation_types import BUILTIN_FEATURES
+from sgpred.scene.relation_types import BUILTIN_NAMES, EDGE_VALUES, RelationType
 from sgpred.scene.tensors import GraphShard
 from sgpred.tracks import AGENT_TYPES
 
@@ -24,22 +24,29 @@ BAR_PX = 44  # the page's top bar (sgpred/viewer/page.py: #bar, 44 px)
 WINDOW = (600, 600 + BAR_PX)  # a square map below the bar
 
 
-def viewer_shard() -> GraphShard:
+def viewer_shard(extra_type: str | None = None) -> GraphShard:
     """Three frames of three cars: A (track "1") at (0, 0), B ("2") moving +2 m a frame from (20, 0),
-    C ("7") at (10, 8). Edges: A->B lon, A<->C int both ways (one pair), B->C lat."""
+    C ("7") at (10, 8). Edges: A->B lon, A<->C int both ways (one pair), B->C lat; with ``extra_type``
+    (a relation type after the built-in ones) B<->C of that type both ways instead of the lat edge."""
+    types = [*BUILTIN_NAMES, *([] if extra_type is None else [extra_type])]
+    # (i, j, type, prob, dist) of each frame; the extra type relates B and C both ways
+    frame_edges = [(0, 1, "lon", 1.0, 20.0), (0, 2, "int", 1.0, 12.8), (2, 0, "int", 0.9, 11.5)]
+    frame_edges += [(1, 2, "lat", 1.0, -3.5)] if extra_type is None else [
+        (1, 2, extra_type, 1.0, 8.2), (2, 1, extra_type, 1.0, 8.2)
+    ]  # fmt: skip
     pos, edges, attrs, node_ptr, edge_ptr = [], [], [], [0], [0]
     for f in range(3):
         pos += [[0.0, 0.0], [20.0 + 2 * f, 0.0], [10.0, 8.0]]
-        edges += [[0, 1], [0, 2], [2, 0], [1, 2]]
-        attrs += [[1, 0, 0, 1.0, 20.0], [0, 0, 1, 1.0, 12.8], [0, 0, 1, 0.9, 11.5], [0, 1, 0, 1.0, -3.5]]
+        edges += [[i, j] for i, j, *_ in frame_edges]
+        attrs += [[float(t == name) for name in types] + [p, d] for _, _, t, p, d in frame_edges]
         node_ptr.append(node_ptr[-1] + 3)
-        edge_ptr.append(edge_ptr[-1] + 4)
+        edge_ptr.append(edge_ptr[-1] + len(frame_edges))
     n = node_ptr[-1]
     return GraphShard(
         dataset="toy",
         scene="toy_000",
         node_features=["car", "speed"],
-        edge_features=list(BUILTIN_FEATURES),
+        edge_features=[*types, *EDGE_VALUES],
         track_ids=["1", "2", "7"],
         frame=torch.arange(10, 13),
         timestamp_ms=torch.arange(10, 13) * 100,
@@ -59,12 +66,11 @@ def viewer_shard() -> GraphShard:
     )
 
 
-@pytest.fixture
-def graphs_dir(tmp_path) -> Path:
+def write_graphs(d: Path, shard: GraphShard) -> Path:
+    """A graphs folder of ``shard`` with one straight lane."""
     from sgpred.lanes.lanelet2_map import assemble
 
-    d = tmp_path / "graphs"
-    viewer_shard().save(d / "shards" / "toy_000.pt")
+    shard.save(d / "shards" / "toy_000.pt")
     line = np.array([[-10.0, -8.0], [40.0, -8.0]])
     lanes = assemble(
         lane_ids=np.arange(1), lines=[line], succ=[[]], left=np.array([-1]), right=np.array([-1]),
@@ -74,6 +80,11 @@ def graphs_dir(tmp_path) -> Path:
     (d / "lanes").mkdir()
     lanes.save(d / "lanes" / "toy_000.npz")
     return d
+
+
+@pytest.fixture
+def graphs_dir(tmp_path) -> Path:
+    return write_graphs(tmp_path / "graphs", viewer_shard())
 
 
 def page_data(path: Path) -> dict:
@@ -113,6 +124,76 @@ def test_page_data(graphs_dir, tmp_path):
         'SVGNS = "http://www.w3.org/2000/svg"', ""
     )  # nothing fetched
     assert "<script src" not in html and "<link" not in html
+
+
+@pytest.fixture
+def symmetric_type(monkeypatch):
+    """A throw-away symmetric relation type ``near`` registered for this test only."""
+    from sgpred.scene import relation_types as registry
+
+    monkeypatch.setattr(registry, "RELATION_TYPES", dict(registry.RELATION_TYPES))
+    return registry.register(RelationType("near", "#9467bd", "tests.test_viewer:no_edges", symmetric=True))
+
+
+def no_edges(rows):  # the throw-away type's finder (the test's shard holds its edges already)
+    raise AssertionError("not called")
+
+
+@pytest.mark.parametrize(
+    "name, symmetric", [pytest.param("near", True, id="plug-in"), pytest.param("lat", False, id="lat")]
+)
+def test_each_type_is_drawn_as_the_registry_says(symmetric_type, tmp_path, name, symmetric):
+    """The page's drawing of a relation type (colour, line, symmetric or not) comes from the registry:
+    a symmetric type registered here gets int's drawing (straight, no heads on a pair), lat keeps its
+    own; the page's script names no relation type."""
+    from sgpred.render import load_scene_view
+    from sgpred.scene.relation_types import get_type
+    from sgpred.viewer import scene_data
+    from sgpred.viewer.page import PAGE
+
+    view = load_scene_view(write_graphs(tmp_path / "graphs", viewer_shard("near")), "toy_000")
+    data = scene_data(view)
+    registered = get_type(name)
+    assert registered is not None and registered.symmetric is symmetric
+    assert data["style"]["edge_types"] == ["lon", "lat", "int", "near"]
+    assert data["style"]["edge_colours"][name] == registered.colour
+    assert data["style"]["edge_style"][name] == {
+        "width": registered.width, "opacity": registered.opacity, "z": registered.zorder, "symmetric": symmetric
+    }  # fmt: skip
+    edges = data["frames"][0]["edges"]
+    k = edges["type"].index("near")
+    assert edges["type"].count("near") == 1 and (edges["i"][k], edges["j"][k], edges["both"][k]) == (1, 2, 1)
+    assert not any(f'"{t}"' in PAGE for t in data["style"]["edge_types"])
+
+
+def test_a_type_the_registry_lacks_is_drawn_plain(tmp_path):
+    """A shard built with a plug-in this process does not load: its type is offered and drawn as a
+    plain grey directed line (not an error in the page)."""
+    from sgpred.render import load_scene_view
+    from sgpred.scene.relation_types import NEUTRAL_COLOUR
+    from sgpred.viewer import scene_data
+
+    view = load_scene_view(write_graphs(tmp_path / "graphs", viewer_shard("unknown")), "toy_000")
+    style = scene_data(view)["style"]
+    assert style["edge_types"][-1] == "unknown" and style["edge_colours"]["unknown"] == NEUTRAL_COLOUR
+    assert style["edge_style"]["unknown"]["symmetric"] is False
+
+
+@pytest.mark.browser
+def test_a_symmetric_plug_in_pair_has_no_heads_in_chromium(symmetric_type, tmp_path):
+    """In the browser, the plug-in symmetric type's reciprocal pair is one edge without arrow heads, as
+    int's; the directed lon edge keeps its head."""
+    from sgpred.render import load_scene_view
+    from sgpred.viewer import scene_data, write_page
+
+    chromium_binary()
+    view = load_scene_view(write_graphs(tmp_path / "graphs", viewer_shard("near")), "toy_000")
+    page = write_page(scene_data(view), tmp_path / "toy.html")
+    dom = chromium(tmp_path, page, "frame=10", screenshot=False)
+    lines = {t: re.findall(rf'<g class="edge t-{t}".*?</g>', dom, re.S) for t in ("near", "int", "lon")}
+    assert all(len(found) == 1 for found in lines.values()), lines
+    assert "marker" not in lines["near"][0] and "marker" not in lines["int"][0]
+    assert 'marker-end="url(#head-lon)"' in lines["lon"][0]
 
 
 def test_view_api_outputs_and_refusals(graphs_dir, tmp_path):

@@ -45,7 +45,7 @@ from sgpred.render import (
     short_id,
 )
 from sgpred.results import ProgressCallback, StageResult, tracked
-from sgpred.scene.relation_types import relation_types
+from sgpred.scene.relation_types import colour, is_symmetric, relation_names, shard_types, style
 from sgpred.training.predict import predict_run
 from sgpred.viewer.page import PAGE
 
@@ -153,16 +153,34 @@ def scene_data(
         },
         "node_features": list(shard.node_features),
         "style": {
-            "edge_types": [t.name for t in relation_types()],
-            "edge_colours": {t.name: t.colour for t in relation_types()},
-            "edge_style": {
-                t.name: {"width": t.width, "opacity": t.opacity, "z": t.zorder} for t in relation_types()
-            },
+            **edge_styles(view_types(shard.edge_features)),
             "class_colours": CLASS_COLOURS,
             "role_outline": {r: {"colour": c, "width": w} for r, (c, w) in ROLE_OUTLINE.items()},
             "unlabelled_alpha": UNLABELLED_ALPHA,
         },
         "frames": [_frame_data(view, g, preds) for g in tracked(graphs, progress, "view", len(graphs))],
+    }
+
+
+def view_types(edge_features: Sequence[str]) -> tuple[str, ...]:
+    """The relation types a page offers: the registered ones, then any other its shard holds (built
+    with a plug-in this process does not load)."""
+    registered = relation_names()
+    return (*registered, *(t for t in shard_types(edge_features) if t not in registered))
+
+
+def edge_styles(types: Sequence[str]) -> dict[str, Any]:
+    """How the page draws each relation type, all from the registry (sgpred.scene.relation_types; a type
+    it does not know: a plain grey line): its toggle's name, colour, line, and whether it is symmetric
+    (drawn straight, a reciprocal pair without arrow heads, as render.py does). The page's script names
+    no relation type."""
+    return {
+        "edge_types": list(types),
+        "edge_colours": {t: colour(t) for t in types},
+        "edge_style": {
+            t: dict(zip(("width", "opacity", "z"), style(t), strict=True), symmetric=is_symmetric(t))
+            for t in types
+        },
     }
 
 

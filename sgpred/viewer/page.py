@@ -149,12 +149,12 @@ function drawEdges(f) {
   const rows = e.i.map((_, k) => k).filter((k) => !state.hidden.has(e.type[k]));
   rows.sort((a, b) => S.edge_style[e.type[a]].z - S.edge_style[e.type[b]].z);
   const seen = new Map();
-  for (const k of rows) {  // bends as render.EdgeTable.arcs: int straight, further rows of a pair bent more
-    const i = e.i[k], j = e.j[k], t = e.type[k];
+  for (const k of rows) {  // bends as render.EdgeTable.arcs: symmetric types straight, further rows of a pair bent more
+    const i = e.i[k], j = e.j[k], t = e.type[k], symmetric = S.edge_style[t].symmetric;
     const key = Math.min(i, j) + ":" + Math.max(i, j);
     const count = seen.get(key) || 0;
     seen.set(key, count + 1);
-    const rad = (t === "int" ? 0 : 0.08) + 0.14 * count * (i < j ? 1 : -1);
+    const rad = (symmetric ? 0 : 0.08) + 0.14 * count * (i < j ? 1 : -1);
     const gx = n.x[j] - n.x[i], gy = n.y[j] - n.y[i], norm = Math.hypot(gx, gy) || 1;
     const cut = Math.min(2.0, 0.3 * norm), ux = gx / norm, uy = gy / norm;
     const sx = n.x[i] + ux * cut, sy = n.y[i] + uy * cut, ex = n.x[j] - ux * cut, ey = n.y[j] - uy * cut;
@@ -166,8 +166,9 @@ function drawEdges(f) {
       "data-i": D.tracks.id[n.track[i]], "data-j": D.tracks.id[n.track[j]], "data-both": e.both[k] }, g);
     const line = el("path", { d, fill: "none", stroke: S.edge_colours[t], "stroke-width": style.width * 1.5,
       "stroke-opacity": (style.opacity * (0.35 + 0.65 * Math.min(1, Math.max(0, prob)))).toFixed(3) }, grp);
-    if (!(e.both[k] && t === "int")) line.setAttribute("marker-end", `url(#head-${t})`);
-    if (e.both[k] && t !== "int") line.setAttribute("marker-start", `url(#head-${t})`);
+    // a reciprocal pair of a symmetric type has no heads, of another type heads at both ends
+    if (!(e.both[k] && symmetric)) line.setAttribute("marker-end", `url(#head-${t})`);
+    if (e.both[k] && !symmetric) line.setAttribute("marker-start", `url(#head-${t})`);
     el("path", { d, fill: "none", stroke: "transparent", "stroke-width": 8 }, grp);  // a wider hover target
     grp.addEventListener("mousemove", (ev) => showTip(ev, edgeTip(f, k)));
     grp.addEventListener("mouseleave", hideTip);
