@@ -22,7 +22,7 @@ import logging
 import os
 import threading
 import time
-from collections.abc import Callable, Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -414,7 +414,8 @@ class Stage:
         stage.manifest  # the manifest now on disk
 
     ``run`` is ``check_output``, then ``up_to_date()`` (skipped) or ``writing()`` (done), timed, as a
-    ``StageResult``. A stage writing several folders at once (the baselines) uses those two directly.
+    ``StageResult``; ``Stage.run_together`` the same for several folders made at once, all or none (the
+    baselines).
 
     ``up_to_date()`` takes the folder's lock and keeps it when the stage must run, until ``writing()``
     ends. An unreadable old manifest is an error of ``up_to_date()`` only, so a forced run (which goes
@@ -558,22 +559,54 @@ class Stage:
         with its ``result_info`` / ``result_warnings``. ``info`` goes to the result both ways;
         ``elapsed_s`` counts from ``start`` (a ``time.perf_counter()`` before discovery; default now).
         """
+        (result,) = Stage.run_together(
+            [self], lambda runs: write(runs[0]), force=force, info=info, start=start
+        )
+        return result
+
+    @staticmethod
+    def run_together(
+        stages: Sequence[Stage],
+        write: Callable[[list[StageRun]], object],
+        *,
+        force: bool = False,
+        info: Mapping[str, Any] | None = None,
+        start: float | None = None,
+    ) -> list[StageResult]:
+        """``run`` of stages whose folders are made together, all or none (the baselines: one fit, a
+        folder per baseline): skipped when every one is up to date (unless ``force``), else all written
+        by one ``write`` call, given their ``StageRun`` in the order of ``stages``; each folder moves
+        into place (with its manifest) only when ``write`` has returned. One result per stage."""
         start = time.perf_counter() if start is None else start
-        check_output(self)
-        if not force and self.up_to_date():
-            assert self.manifest is not None  # up to date: it was read
-            built = self.built_warnings
-            return StageResult(
-                self.name,
-                "skipped",
-                self.out_dir,
-                counts=self.manifest.counts,
-                warnings=built,
-                elapsed_s=time.perf_counter() - start,
-                info={**(info or {}), "warnings_when_built": len(built)},
-            )
-        with self.writing() as run:
-            write(run)
+        for stage in stages:
+            check_output(stage)
+        try:
+            current = not force and all(stage.up_to_date() for stage in stages)
+        except BaseException:  # a later one unreadable: an earlier one found stale gives its lock back
+            for stage in stages:
+                stage._unlock()
+            raise
+        if current:
+            return [stage._skipped(info, start) for stage in stages]
+        with contextlib.ExitStack() as writing:
+            runs = [writing.enter_context(stage.writing()) for stage in stages]
+            write(runs)
+        return [stage._done(run, info, start) for stage, run in zip(stages, runs, strict=True)]
+
+    def _skipped(self, info: Mapping[str, Any] | None, start: float) -> StageResult:
+        assert self.manifest is not None  # up to date: it was read
+        built = self.built_warnings
+        return StageResult(
+            self.name,
+            "skipped",
+            self.out_dir,
+            counts=self.manifest.counts,
+            warnings=built,
+            elapsed_s=time.perf_counter() - start,
+            info={**(info or {}), "warnings_when_built": len(built)},
+        )
+
+    def _done(self, run: StageRun, info: Mapping[str, Any] | None, start: float) -> StageResult:
         return StageResult(
             self.name,
             "done",

@@ -82,6 +82,55 @@ def test_a_failed_write_leaves_the_previous_output(tmp_path: Path):
     assert (out / "data.txt").read_text() == "hello\n" and Manifest.load(out).params == {"a": 1}  # type: ignore[union-attr]
 
 
+def _pair(tmp_path: Path, b: int = 1) -> list[Stage]:
+    return [
+        Stage(tmp_path / "a", "demo", {"a": 1}, inputs={}),
+        Stage(tmp_path / "b", "demo", {"b": b}, inputs={}),
+    ]
+
+
+def _write_each(runs: list[StageRun]) -> None:
+    for run in runs:
+        _write(run)
+
+
+@pytest.mark.parametrize(
+    ("b", "force", "expected"),
+    [(1, False, "skipped"), (2, False, "done"), (1, True, "done")],
+    ids=["all-current", "one-changed", "forced"],
+)
+def test_run_together_skips_all_or_writes_all(tmp_path: Path, b: int, force: bool, expected: str):
+    """Folders made together (the baselines): skipped only when every one is current, else all rewritten
+    by one write call (the unchanged one too), one result per stage."""
+    first = Stage.run_together(_pair(tmp_path), _write_each)
+    assert [r.status for r in first] == ["done", "done"] and [r.output for r in first] == [
+        tmp_path / "a",
+        tmp_path / "b",
+    ]
+    calls: list[int] = []
+    again = Stage.run_together(
+        _pair(tmp_path, b), lambda runs: (calls.append(len(runs)), _write_each(runs)), force=force
+    )
+    assert [r.status for r in again] == [expected] * 2 and calls == ([] if expected == "skipped" else [2])
+    assert all(dict(r.counts) == {"rows": 3, "files": 1} for r in again)
+    assert Manifest.load(tmp_path / "b").params == {"b": b}  # type: ignore[union-attr]
+
+
+def test_run_together_writes_none_when_the_write_fails(tmp_path: Path):
+    """A write that fails after filling the first folder leaves both previous outputs as they were."""
+    Stage.run_together(_pair(tmp_path), _write_each)
+
+    def fail(runs: list[StageRun]) -> None:
+        (runs[0].path / "data.txt").write_text("new")
+        raise DataError("bad row", path=tmp_path / "raw.csv")
+
+    with pytest.raises(DataError, match="bad row"):
+        Stage.run_together(_pair(tmp_path, 2), fail)
+    assert (tmp_path / "a" / "data.txt").read_text() == "hello\n"
+    assert Manifest.load(tmp_path / "b").params == {"b": 1}  # type: ignore[union-attr]
+    assert Stage.run_together(_pair(tmp_path), _write_each)[0].status == "skipped"  # no lock left behind
+
+
 def test_files_fingerprint_is_the_entries_digest_of_relative_names_and_stamps(tmp_path: Path):
     (tmp_path / "d").mkdir()
     a, b = tmp_path / "a.csv", tmp_path / "d" / "b.csv"

@@ -21,7 +21,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -40,10 +40,7 @@ from sgpred.training.predict import (
 )
 from sgpred.training.run_folder import is_forecast_run
 from sgpred.training.splits import make_split, time_gap
-from sgpred.workspace import record_path
-
-if TYPE_CHECKING:
-    from sgpred.workspace import Stage
+from sgpred.workspace import Stage, StageRun, record_path
 
 KEY_COLUMNS = ("dataset", "scene", "frame", "track_id")
 MEAN_COLUMNS = ("dataset", "label")  # what ``constants`` reads of the train nodes
@@ -313,9 +310,10 @@ class BaselineOutcome:
 
 def _baseline_stages(
     graphs_dir: Path, runs_dir: str | Path, selection: Selection, suffix: str
-) -> tuple[dict[str, Stage], dict[str, str]]:
-    """One workspace stage per baseline folder of ``selection``, and their inputs (the graphs' fingerprint)."""
-    from sgpred.workspace import Stage, fingerprint  # lazy: read when called (tests replace it)
+) -> tuple[list[Stage], dict[str, str]]:
+    """One workspace stage per baseline folder of ``selection`` (in BASELINES' order), and their inputs
+    (the graphs' fingerprint)."""
+    from sgpred.workspace import fingerprint  # lazy: read when called (tests replace it)
 
     params = {
         "dataset": selection.dataset,
@@ -325,23 +323,22 @@ def _baseline_stages(
         "split_source": selection.source,
     }
     inputs = {"graphs": fingerprint(graphs_dir)}
-    stages = {
-        b.key: Stage(
+    stages = [
+        Stage(
             baseline_folder(runs_dir, b, selection.dataset, suffix),
             "baselines",
             {"model": b.key, **params},
             inputs,
         )
         for b in BASELINES
-    }
+    ]
     return stages, inputs
 
 
-def _stored_outcomes(stages: Mapping[str, Stage]) -> list[BaselineOutcome]:
+def _stored_outcomes(stages: Sequence[Stage]) -> list[BaselineOutcome]:
     """The outcomes of baseline folders that are up to date: their constants and manifest counts."""
     out = []
-    for b in BASELINES:
-        stage = stages[b.key]
+    for b, stage in zip(BASELINES, stages, strict=True):
         config = load_run_config(stage.out_dir, baseline=True)
         assert stage.manifest is not None  # up to date: its manifest was read
         out.append(BaselineOutcome(b, stage.out_dir, True, config["constant"], stage.manifest.counts))
@@ -361,9 +358,15 @@ def _test_metrics(preds: pd.DataFrame) -> dict[str, Any]:
 
 
 def _fit_and_write(
-    graphs_dir: Path, selection: Selection, stages: Mapping[str, Stage], inputs: Mapping[str, str], seed: int
+    graphs_dir: Path,
+    selection: Selection,
+    stages: Sequence[Stage],
+    runs: Sequence[StageRun],
+    inputs: Mapping[str, str],
+    seed: int,
 ) -> list[BaselineOutcome]:
-    """Fit the constants on the selection's train and test nodes and write each baseline's folder."""
+    """Fit the constants on the selection's train and test nodes and write each baseline's folder
+    (``runs``: the folders being written of ``stages``, one per baseline, in BASELINES' order)."""
     tables = NodeTables()  # the graphs folder opened once
     train = selection.nodes(graphs_dir, "train", columns=MEAN_COLUMNS, tables=tables)  # a mean needs no more
     test = selection.nodes(graphs_dir, "test", tables=tables)
@@ -384,16 +387,15 @@ def _fit_and_write(
         "split_digest": split_digest(selection.split),
     }
     out = []
-    for b in BASELINES:
+    for b, stage, run in zip(BASELINES, stages, runs, strict=True):
         metrics = _test_metrics(apply_constant(test, consts[b.key]))
-        folder = stages[b.key].out_dir  # its graphs recorded relative to it inside its workspace
+        folder = stage.out_dir  # its graphs recorded relative to it inside its workspace
         where = {"graphs": record_path(graphs_dir, folder, within=folder.parent.parent)}
-        with stages[b.key].writing() as run:
-            write_baseline(run.path, b, consts[b.key], {**config, **where}, selection.split)
-            write_json(run.path / "metrics.json", metrics)
-            run.counts.update(counts)
-            run.info["constant"] = consts[b.key]
-        out.append(BaselineOutcome(b, stages[b.key].out_dir, False, consts[b.key], counts))
+        write_baseline(run.path, b, consts[b.key], {**config, **where}, selection.split)
+        write_json(run.path / "metrics.json", metrics)
+        run.counts.update(counts)
+        run.info["constant"] = consts[b.key]
+        out.append(BaselineOutcome(b, folder, False, consts[b.key], counts))
     return out
 
 
@@ -408,13 +410,17 @@ def run_baselines(
 ) -> list[BaselineOutcome]:
     """Fit the baselines of one dataset's ``selection``; write ``runs_dir/baseline-<key>-<dataset>[-suffix]/``.
 
-    One stage per folder; skips when all of them are up to date with these graphs and this selection.
+    One stage per folder, run together (``Stage.run_together``): skipped when all of them are up to
+    date with these graphs and this selection, else all fitted and written.
     """
     graphs_dir = Path(graphs_dir).resolve()
     stages, inputs = _baseline_stages(graphs_dir, runs_dir, selection, suffix)
-    if not force and all(s.up_to_date() for s in stages.values()):
-        return _stored_outcomes(stages)
-    return _fit_and_write(graphs_dir, selection, stages, inputs, seed)
+    written: list[BaselineOutcome] = []
+    results = Stage.run_together(
+        stages, lambda runs: written.extend(_fit_and_write(graphs_dir, selection, stages, runs, inputs, seed)),
+        force=force,
+    )  # fmt: skip
+    return _stored_outcomes(stages) if results[0].status == "skipped" else written
 
 
 @dataclass(frozen=True)
