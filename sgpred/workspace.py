@@ -123,6 +123,42 @@ class Manifest:
                 f"unreadable manifest ({exc}); rerun its stage with --force to rebuild the folder", path=path
             ) from exc
 
+    @classmethod
+    def of_output(
+        cls,
+        folder: str | Path,
+        stage: str,
+        params: dict[str, Any],
+        inputs: dict[str, str],
+        *,
+        fingerprint: str,
+        counts: dict[str, Any],
+        info: dict[str, Any],
+        duration_s: float,
+        places: Iterable[str] = (),
+        warnings: Iterable[str] = (),
+    ) -> Manifest:
+        """The manifest of the output just written in ``folder`` (a stage's, a finished training run's):
+        this sgpred's version, the time now and the record of its files (``record_outputs``)."""
+        return cls(
+            stage=stage,
+            version=__version__,
+            params=params,
+            inputs=inputs,
+            counts=counts,
+            info=info,
+            created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            duration_s=round(duration_s, 3),
+            fingerprint=fingerprint,
+            outputs=record_outputs(folder),
+            places=list(places),
+            warnings=[str(w) for w in warnings],
+        )
+
+    def save(self, folder: str | Path) -> None:
+        """Write it as ``folder``'s manifest.json (atomically)."""
+        write_json(Path(folder) / MANIFEST, self.to_dict())
+
     def to_dict(self) -> dict[str, Any]:
         data = asdict(self)
         if not self.outputs:
@@ -199,6 +235,12 @@ def _canonical(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, default=str)
 
 
+def canonical_digest(obj: Any) -> str:
+    """SHA-256 (16 hex) of ``obj`` as canonical JSON (sorted keys, other values as text): the one hash of
+    parameters, for a stage output's fingerprint, a training run's identity, a split's digest."""
+    return hashlib.sha256(_canonical(obj).encode()).hexdigest()[:16]
+
+
 def places_fingerprint(folder: str | Path) -> str:
     """A fingerprint of where a stage output's inputs lie (its manifest's ``places``: convert's root,
     maps), for a stage that copies the paths its input names (dedup copies scenes.parquet): it reruns
@@ -207,7 +249,7 @@ def places_fingerprint(folder: str | Path) -> str:
     if manifest is None:
         return ""
     where = {k: manifest.params.get(k, manifest.inputs.get(k)) for k in manifest.places}
-    return hashlib.sha256(_canonical(where).encode()).hexdigest()[:16]
+    return canonical_digest(where)
 
 
 def fingerprint(path: str | Path) -> str:
@@ -260,6 +302,16 @@ def record_outputs(folder: str | Path) -> dict[str, dict[str, Any]]:
             size = p.stat().st_size
             out[rel] = {"size": size, "hash": content_hash(p, size)}
     return out
+
+
+def output_changed(folder: str | Path, manifest: Manifest | None) -> str | None:
+    """Whether an output's files changed since ``manifest`` recorded them: the note (also logged as a
+    warning) naming the first missing or changed one; None when all are as written, or for no manifest
+    (a folder written before the record existed is trusted)."""
+    problem = None if manifest is None else changed_output(folder, manifest.outputs)
+    if problem is not None:
+        log.warning(problem)
+    return problem
 
 
 def changed_output(folder: str | Path, outputs: Mapping[str, Any]) -> str | None:
@@ -481,10 +533,9 @@ class Stage:
     def _intact(self) -> bool:
         """Whether the recorded output files are as written (a manifest without a record: yes)."""
         assert self.manifest is not None
-        problem = changed_output(self.out_dir, self.manifest.outputs)
+        problem = output_changed(self.out_dir, self.manifest)
         if problem is not None:
             self.notes.append(problem)
-            log.warning(problem)
         return problem is None
 
     def up_to_date(self) -> bool:
@@ -514,7 +565,7 @@ class Stage:
                 run = StageRun(tmp)
                 yield run
                 manifest = self._new_manifest(run, start)
-                write_json(tmp / MANIFEST, manifest.to_dict())
+                manifest.save(tmp)
             self.manifest, self._manifest_error = manifest, None
         finally:
             self._unlock()
@@ -523,19 +574,17 @@ class Stage:
         params = {k: v for k, v in self.params.items() if k not in self.places}
         inputs = {k: v for k, v in self.inputs.items() if k not in self.places}
         body = {"stage": self.name, "params": params, "inputs": inputs, "counts": run.counts}
-        return Manifest(
-            stage=self.name,
-            version=__version__,
-            params=self.params,
-            inputs=self.inputs,
+        return Manifest.of_output(
+            run.path,
+            self.name,
+            self.params,
+            self.inputs,
+            fingerprint=canonical_digest(body),
             counts=json.loads(_canonical(run.counts)),
             info=json.loads(_canonical(run.info)),
-            created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            duration_s=round(time.time() - start, 3),
-            fingerprint=hashlib.sha256(_canonical(body).encode()).hexdigest()[:16],
-            outputs=record_outputs(run.path),
+            duration_s=time.time() - start,
             places=sorted(self.places),
-            warnings=[str(w) for w in run.warnings],
+            warnings=run.warnings,
         )
 
     @property

@@ -13,6 +13,7 @@ from sgpred.workspace import (
     Manifest,
     Stage,
     Workspace,
+    canonical_digest,
     content_hash,
     fingerprint,
     lock_file,
@@ -111,6 +112,37 @@ def test_the_manifest_records_the_outputs_and_a_changed_one_means_rebuild(tmp_pa
     (out / "index.txt").unlink()
     gone = Stage(out, "demo", {}, {})
     assert not gone.up_to_date() and gone.notes == [f"{out / 'index.txt'} is missing; rebuilding"]
+
+
+def test_canonical_digest_is_the_hash_every_recorded_fingerprint_was_written_with():
+    # pinned: sha256 of json.dumps(obj, sort_keys=True, default=str), 16 hex (run identities, stage
+    # fingerprints, split digests on disk were written so; another value would rebuild them all)
+    assert canonical_digest({"b": 1, "a": Path("x/y")}) == "f1780e298d2becf4"
+    assert canonical_digest({"a": Path("x/y"), "b": 1}) == "f1780e298d2becf4"
+
+
+def test_a_manifest_of_an_output_is_saved_with_the_keys_of_before(tmp_path: Path):
+    (tmp_path / "a.txt").write_text("a")
+    made = Manifest.of_output(
+        tmp_path, "train", {"x": 1}, {"g": "f"}, fingerprint="id", counts={}, info={}, duration_s=1.23456
+    )
+    made.save(tmp_path)
+    data = read_json(tmp_path / MANIFEST)
+    # no places / warnings keys when there are none (a training run's manifest.json as before)
+    assert list(data) == [
+        "stage",
+        "version",
+        "params",
+        "inputs",
+        "counts",
+        "info",
+        "created",
+        "duration_s",
+        "fingerprint",
+        "outputs",
+    ]
+    assert data["duration_s"] == 1.235 and list(data["outputs"]) == ["a.txt"]
+    assert Manifest.load(tmp_path) == made
 
 
 def test_a_manifest_without_an_outputs_record_is_trusted_as_before(tmp_path: Path):

@@ -15,7 +15,6 @@ check that a model and the baselines were scored on the same nodes.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from collections.abc import Mapping, Sequence
@@ -40,7 +39,7 @@ from sgpred.training.predict import (
 )
 from sgpred.training.run_folder import is_forecast_run
 from sgpred.training.splits import make_split, time_gap
-from sgpred.workspace import Stage, StageRun, record_path
+from sgpred.workspace import Stage, StageRun, canonical_digest, record_path
 
 KEY_COLUMNS = ("dataset", "scene", "frame", "track_id")
 MEAN_COLUMNS = ("dataset", "label")  # what ``constants`` reads of the train nodes
@@ -49,7 +48,7 @@ MEAN_COLUMNS = ("dataset", "label")  # what ``constants`` reads of the train nod
 def split_digest(split: Mapping[str, Sequence[str]]) -> str:
     """A short hash of a scene split (order of scenes inside a part does not matter)."""
     canon = {k: sorted(map(str, v)) for k, v in sorted(split.items())}
-    return hashlib.sha256(json.dumps(canon, sort_keys=True).encode()).hexdigest()[:16]
+    return canonical_digest(canon)
 
 
 def constants(train: pd.DataFrame, test: pd.DataFrame) -> dict[str, dict[str, float]]:

@@ -6,7 +6,6 @@ one place that checks the values, naming the key (and the file, for a value read
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from collections.abc import Mapping
@@ -28,6 +27,7 @@ from sgpred.options import (
 )
 from sgpred.training.protocols import FAST_PRESET, PROTOCOLS
 from sgpred.training.relations import name_suffix, parse_relations
+from sgpred.workspace import canonical_digest
 
 # The default batch size is chosen from the size of the training split (docs/training.md has the
 # measurements on the real INTERACTION graphs): LARGE when the split has at least AUTO_LARGE_FROM samples
@@ -512,7 +512,7 @@ def identity(config: dict[str, Any]) -> str:
             )
         if chunk != 1:
             body["batch_chunk"] = chunk
-    return hashlib.sha256(json.dumps(body, sort_keys=True, default=str).encode()).hexdigest()[:16]
+    return canonical_digest(body)
 
 
 def grown_epochs(config: dict[str, Any], old: dict[str, Any]) -> bool:

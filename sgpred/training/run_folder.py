@@ -29,17 +29,15 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from sgpred import __version__
 from sgpred.errors import OptionError, UsageError
 from sgpred.io import atomic_path, read_json, write_json
 from sgpred.models import ModelConfig, is_forecast_model
 from sgpred.training.config import grown_epochs, train_config_of
-from sgpred.workspace import Manifest, changed_output, log, record_outputs, record_path
+from sgpred.workspace import MANIFEST, Manifest, log, output_changed, record_path
 
 METRIC_COLUMNS = ("epoch", "train_l1", "val_l1", "lr", "time_s", "load_s", "graphs_per_s")
 
@@ -115,11 +113,7 @@ def check_existing(
 def _damaged(run_dir: Path) -> bool:
     """Whether a finished run's files changed since its manifest recorded them (then it is retrained;
     runs written before the record existed are trusted as before)."""
-    manifest = Manifest.load(run_dir)
-    problem = None if manifest is None else changed_output(run_dir, manifest.outputs)
-    if problem is not None:
-        log.warning(problem)
-    return problem is not None
+    return output_changed(run_dir, Manifest.load(run_dir)) is not None
 
 
 def finished_summary(run_dir: Path) -> dict[str, Any]:
@@ -155,7 +149,7 @@ def write_diverged(run_dir: Path, history: list[dict], summary: dict) -> None:
     """The metrics of a run that diverged (its finite epochs; ``summary`` says where it diverged), and no
     manifest: it is not finished."""
     write_metrics(run_dir, history, summary)
-    (run_dir / "manifest.json").unlink(missing_ok=True)
+    (run_dir / MANIFEST).unlink(missing_ok=True)
 
 
 BASELINE_STYLE = {"Zero": "#7f7f7f", "Mean (train)": "#bcbd22"}  # reference line colours on loss.png
@@ -332,20 +326,19 @@ def log_test_metrics(
 
 
 def write_manifest(run_dir: Path, resolved: dict, summary: dict) -> None:
-    """The workspace manifest of a finished run (stage "train", fingerprint = the run's identity)."""
-    manifest = Manifest(
-        stage="train",
-        version=__version__,
-        params=resolved["train"],
-        inputs={"graphs": resolved["graphs"]["fingerprint"]},
+    """The workspace manifest of a finished run (stage "train", fingerprint = the run's identity), as a
+    stage's is made (``Manifest.of_output``) but written in place: the run folder is not renamed into
+    place at the end (see the module docstring)."""
+    Manifest.of_output(
+        run_dir,
+        "train",
+        resolved["train"],
+        {"graphs": resolved["graphs"]["fingerprint"]},
+        fingerprint=resolved["identity"],
         counts={"epochs": summary["epochs_run"], "train_samples": summary.get("train_samples", 0)},
         info={"model_config": model_config_of(resolved).to_dict(), "best_val_l1": summary["best_val_l1"]},
-        created=time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        duration_s=round(summary.get("wall_s", 0.0), 3),
-        fingerprint=resolved["identity"],
-        outputs=record_outputs(run_dir),
-    )
-    write_json(run_dir / "manifest.json", manifest.to_dict())
+        duration_s=summary.get("wall_s", 0.0),
+    ).save(run_dir)
 
 
 def config_model(config: Mapping[str, Any]) -> str:

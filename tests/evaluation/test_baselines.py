@@ -103,6 +103,8 @@ def test_empty_or_unknown_split_is_a_data_error(graphs: Path):
 def test_split_digest_ignores_order():
     assert split_digest({"a": ["x", "y"]}) == split_digest({"a": ["y", "x"]})
     assert split_digest({"a": ["x"]}) != split_digest({"a": ["y"]})
+    # pinned: the digest baseline folders already record (another value would refit them all)
+    assert split_digest({"train": ["s2", "s1"], "val": ["s3"], "test": []}) == "e5b782f824bcd0cf"
 
 
 def test_default_selection_is_the_training_split(graphs: Path):

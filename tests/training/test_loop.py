@@ -66,6 +66,11 @@ def test_run_folder_layout(graphs, tmp_path, device):
         assert type(data["model_config"]) is dict and data["model_config"]["model"] == "single"
     manifest = json.loads((run / "manifest.json").read_text())
     assert manifest["info"]["model_config"] == config["model_config"]
+    assert list(manifest) == [  # the keys (and order) of every finished run's manifest.json so far
+        *("stage", "version", "params", "inputs", "counts", "info", "created", "duration_s", "fingerprint"),
+        "outputs",
+    ]
+    assert manifest["fingerprint"] == config["identity"] and manifest["stage"] == "train"
     last = torch.load(run / "last.pt", weights_only=True)
     assert last["epoch"] == 3 and "optimizer" in last and "scheduler" in last
     assert res.summary["finished"] and res.summary["best_epoch"] >= 1
