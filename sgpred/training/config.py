@@ -72,8 +72,9 @@ SAMPLE_ORDERS = ("random", "block")
 
 
 def _fast_presets(key: str) -> str:
-    """The fast presets' ``key`` per built-in model, for --help ("single 100, recurrent 30, ...")."""
-    return ", ".join(f"{name} {fast_preset(name)[key]:g}" for name in MODELS)
+    """The fast presets' ``key`` per built-in model, for --help ("single 100, recurrent 30, ..."); read
+    from the registry as it is at import, without loading plug-ins (one that fails is the stage's error)."""
+    return ", ".join(f"{spec.name} {getattr(spec, 'fast_' + key):g}" for spec in MODELS.values())
 
 
 def device_option(help: str, **spec: Any) -> Any:
