@@ -31,15 +31,17 @@ from sgpred.datasets import get_adapter
 from sgpred.datasets.convert import run_convert
 from sgpred.dedup_options import DedupOptions
 from sgpred.errors import OptionError, UsageError
-from sgpred.evaluation.stage import BaselinesOptions, EvalOptions, fit_baselines, run_eval
+from sgpred.evaluation.baseline_options import BaselinesOptions
+from sgpred.evaluation.stage import EvalOptions, fit_baselines, run_eval
 from sgpred.executor import engine_scope
+from sgpred.forecast.case_options import CaseOptions
 from sgpred.forecast.evaluation import ForecastEvalOptions, is_forecast_report, run_forecast_eval
 from sgpred.options import config_from, keyword_signature
 from sgpred.pipeline import TRAIN_REASONS, file_errors, find_pipeline_file, manifest_stage, read_pipeline
 from sgpred.render_options import DEFAULT_DPI, GIF_FPS
 from sgpred.results import ProgressCallback, StageResult, collected_warnings, with_warnings
 from sgpred.runs import diff_runs, find_run, list_runs
-from sgpred.scene.relation_params import RelationParams
+from sgpred.scene.graph_options import GraphOptions
 from sgpred.synth.stage import run_synth
 from sgpred.training.config import TrainConfig, build_config
 from sgpred.training.sweep import plan_sweep, read_sweep
@@ -177,23 +179,17 @@ def build_graphs(
     workspace: WorkspaceLike = None,
     tracks: str | Path | None = None,
     out: str | Path | None = None,
-    max_distance: float = RelationParams.max_distance,
-    node_features: str | Sequence[str] = ("type", "speed"),
-    label_horizon: float = 1.0,
-    delta_frames: int | None = None,
-    lat_change_only: bool = False,
-    allow_missing_maps: bool = False,
-    k_nearest: int | None = None,
-    horizons: str | Sequence[float] | None = None,
-    lateral: bool = False,
     force: bool = False,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
+    **options: Any,
 ) -> StageResult:
     """Build the scene graphs: per frame, vehicles and bicycles matched to lanes, lon / lat / int
     relations within ``max_distance`` metres along the road, label a = dv over ``label_horizon`` seconds.
 
+    ``options`` are the fields of ``sgpred.scene.graph_options.GraphOptions`` (their defaults and help
+    there; None means "not given"); a bad keyword or value raises ``sgpred.errors.OptionError`` naming it.
     The label horizon is seconds here; each scene gets it in frames of its dataset's registered frame
     period (``sgpred.datasets.DatasetSpec.frame_period_s``: 10 frames at 10 Hz, 25 at 25 Hz), so a track
     folder of several datasets has each labelled over the same time. ``delta_frames`` (if given) is the
@@ -211,29 +207,18 @@ def build_graphs(
     matching counts and ``by_location`` (with ``k_nearest``, ``edges_found`` before thinning);
     ``warnings``: inferred-lane notes and the counts of unmatched or odd rows.
     """
-    from sgpred.scene.build import (  # lazy: keeps pandas, pyarrow off sgpred --help
-        BuildParams,
-        node_feature_groups,
-    )
+    from sgpred.scene.build import BuildParams  # lazy: keeps pandas, pyarrow off sgpred --help
     from sgpred.scene.stage import run_build_graphs  # lazy: keeps pandas, pyarrow off sgpred --help
-    from sgpred.scene.targets import parse_horizons  # lazy: keeps pandas off sgpred --help
 
-    params = BuildParams(
-        max_distance=max_distance,
-        lat_change_only=lat_change_only,
-        delta_frames=delta_frames,
-        label_horizon=label_horizon,
-        node_features=node_feature_groups(node_features),
-        allow_missing_maps=allow_missing_maps,
-        k_nearest=k_nearest,
-        horizons=parse_horizons(horizons),
-        lateral=lateral,
-    )
+    params = config_from(BuildParams, options)  # the options of GraphOptions, checked
     ws = Workspace.of(workspace)
     with engine_scope(executor):
         return run_build_graphs(
             ws, params, tracks=tracks, out=out, force=force, workers=workers, progress=progress
         )
+
+
+build_graphs.__signature__ = keyword_signature(build_graphs, GraphOptions)  # type: ignore[attr-defined]
 
 
 # --- cases ---
@@ -244,37 +229,26 @@ def build_cases(
     workspace: WorkspaceLike = None,
     graphs: str | Path | None = None,
     out: str | Path | None = None,
-    stride: int = 10,
-    every: int = 1,
-    targets: str = "auto",
-    seed: int = 0,
-    fractions: str | Sequence[float] = (0.7, 0.15, 0.15),
     force: bool = False,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
+    **options: Any,
 ) -> StageResult:
     """Cut the forecasting cases (sgpred.forecast.cases) from the graphs: 10 observed + 30 predicted
     frames (Argoverse 2: 50 + 60), targets fully observed vehicles (Argoverse 2: focal; ``targets``
     auto, vehicles, focal or scored), one every ``stride`` frames, then every ``every``-th case; the
-    split is train's for ``seed`` and ``fractions``. Reads ``graphs`` (default WORKSPACE/graphs), writes
+    split is train's for ``seed`` and ``fractions`` (three numbers, or text such as "0.7,0.15,0.15").
+    ``options`` are the fields of ``sgpred.forecast.case_options.CaseOptions`` (their defaults and help
+    there; None means "not given"); a bad keyword or value raises ``sgpred.errors.OptionError`` naming it.
+    Reads ``graphs`` (default WORKSPACE/graphs), writes
     ``out`` (default WORKSPACE/cases). ``counts``: cases, cases_train / _val / _test, scenes,
     scenes_without_cases, target_tracks, short_tracks, cases_without_lanes.
     """
     from sgpred.forecast.cases import CaseParams  # lazy: keeps pandas off sgpred --help
     from sgpred.forecast.stage import run_cases  # lazy: keeps pandas off sgpred --help
-    from sgpred.training.splits import (  # lazy: keeps pandas off sgpred --help
-        check_fractions,
-        parse_fractions,
-    )
 
-    params = CaseParams(
-        stride=stride,
-        every=every,
-        targets=targets,
-        seed=seed,
-        fractions=check_fractions(parse_fractions(fractions)),
-    )
+    params = config_from(CaseParams, options)  # the options of CaseOptions, checked
     with engine_scope(executor):
         return run_cases(
             Workspace.of(workspace),
@@ -285,6 +259,9 @@ def build_cases(
             workers=workers,
             progress=progress,
         )
+
+
+build_cases.__signature__ = keyword_signature(build_cases, CaseOptions)  # type: ignore[attr-defined]
 
 
 # --- train ---
@@ -376,21 +353,17 @@ def baselines(
     workspace: WorkspaceLike = None,
     graphs: str | Path | None = None,
     runs: str | Path | None = None,
-    datasets: Sequence[str] = (),
-    target: str = "auto",
-    every: int = 1,
-    fractions: Sequence[float] | str = (0.7, 0.15, 0.15),
-    like: str | Path | None = None,
-    seed: int = 0,
-    split_by: str = "scene",
     force: bool = False,
     workers: int = 1,
     executor: str | None = None,
     progress: ProgressCallback | None = None,
+    **options: Any,
 ) -> StageResult:
     """Fit the constant baselines Zero, Mean (the test labels' mean, as the paper; it peeks) and
     Mean (train) on the split and target nodes ``train`` uses, and store each as a run folder.
 
+    ``options`` are the fields of ``sgpred.evaluation.baseline_options.BaselinesOptions`` (their defaults and help
+    there; None means "not given"); a bad keyword or value raises ``sgpred.errors.OptionError`` naming it.
     Per dataset of ``graphs`` (default WORKSPACE/graphs; ``datasets`` to pick some), writes
     ``runs`` (default WORKSPACE/runs) ``/baseline-<zero|mean|mean-train>-<dataset>/``. The split is the
     one ``train`` makes with the same ``seed`` and ``fractions`` (three numbers, or text such as
@@ -402,25 +375,19 @@ def baselines(
     ``warnings``: model runs that no stored baseline set matches. ``workers`` / ``executor``: the
     datasets (selections) fit side by side, as ``build_graphs``'s; the folders do not depend on them.
     """
-    options = BaselinesOptions(
-        datasets=tuple(datasets),
-        target=target,
-        every=every,
-        fractions=fractions if isinstance(fractions, str) else tuple(fractions),
-        like=None if like is None else str(like),
-        seed=seed,
-        split_by=split_by,
-    )
     with engine_scope(executor):
         return fit_baselines(
             Workspace.of(workspace),
-            options,
+            config_from(BaselinesOptions, options),  # checked when made
             graphs=graphs,
             runs=runs,
             force=force,
             workers=workers,
             progress=progress,
         )
+
+
+baselines.__signature__ = keyword_signature(baselines, BaselinesOptions)  # type: ignore[attr-defined]
 
 
 # --- eval ---

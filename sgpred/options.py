@@ -157,6 +157,16 @@ def option(default: Any, help: str = "", **spec: Any) -> Any:
     return field(default=default, metadata=metadata)
 
 
+def option_as(config_type: type, name: str, help: str, **spec: Any) -> Any:
+    """A field declaring ``config_type``'s option ``name`` again for a stage where it means the same
+    (the split of cases and baselines is train's): its default and checks (bounds, choices, ``check``,
+    ``parse``, the help's default text) are that option's; ``help`` and ``spec`` (the panel, or any of
+    those) this stage's. The default stays written once."""
+    item = {item.name: item for item in declared(config_type)}[name]  # KeyError: no such option
+    same = ("default_text", "minimum", "positive", "choices", "check", "parse")
+    return option(item.default, help, **{**{key: getattr(item.spec, key) for key in same}, **spec})
+
+
 @dataclass(frozen=True)
 class Declared:
     """One declared option of a config dataclass: its name, resolved type, default and Option."""

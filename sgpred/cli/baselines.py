@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import inspect
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import SplitBy, Target, choice_value
+from sgpred.cli.config_options import command_signature, config_values
+from sgpred.evaluation.baseline_options import BaselinesOptions
 
 if TYPE_CHECKING:
     from sgpred.evaluation.stage import BaselineSet
@@ -34,57 +36,37 @@ RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [defa
 DatasetOpt = Annotated[
     list[str] | None, typer.Option("--dataset", help="Only this dataset (repeatable)  [default: all]")
 ]
-TargetOpt = Annotated[
-    Target, typer.Option("--target", help="auto: ego for PandaSet, all otherwise (as train).")
-]
-EveryOpt = Annotated[
-    int, typer.Option("--every", min=1, help="Keep every K-th target frame (as train --every).")
-]
-FractionsOpt = Annotated[str, typer.Option("--fractions", help="Train,val,test shares (as train).")]
-SplitByOpt = Annotated[SplitBy, typer.Option("--split-by", help="As train; folders then end in -time.")]
-LikeOpt = Annotated[
-    str | None, typer.Option("--like", help="Copy the split, dataset and target selection of this run.")
-]
-SeedOpt = Annotated[int | None, typer.Option("--seed", help="Split seed (default: the global --seed).")]
 ForceOpt = Annotated[bool, typer.Option("--force", "-f", help="Refit even if the baselines are up to date.")]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+LEADING = (
+    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+    inspect.Parameter("runs", KEYWORD, default=None, annotation=RunsOpt),
+    inspect.Parameter("dataset", KEYWORD, default=None, annotation=DatasetOpt),
+)
+FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
 
 
 def register(app: typer.Typer, name: str) -> None:
     app.command(name, help=HELP, no_args_is_help=False)(baselines_command)
 
 
-def baselines_command(
-    ctx: typer.Context,
-    graphs: GraphsOpt = None,
-    runs: RunsOpt = None,
-    dataset: DatasetOpt = None,
-    target: TargetOpt = Target.auto,
-    every: EveryOpt = 1,
-    fractions: FractionsOpt = "0.7,0.15,0.15",
-    split_by: SplitByOpt = SplitBy.scene,
-    like: LikeOpt = None,
-    seed: SeedOpt = None,
-    force: ForceOpt = False,
-) -> None:
+def baselines_command(ctx: typer.Context, **given: Any) -> None:
     from sgpred import api
     from sgpred.cli._common import console, progress_callback, record_result, skipped, state, summary, warn
 
     st = state(ctx)
+    options = config_values(BaselinesOptions, given)  # --target, ...: declared in BaselinesOptions
+    options["seed"] = st.seed if options["seed"] is None else options["seed"]  # the global --seed
     with progress_callback(st) as progress:
         result = api.baselines(
             workspace=st.ws,
-            graphs=graphs,
-            runs=runs,
-            datasets=dataset or (),
-            target=choice_value(target),
-            every=every,
-            fractions=fractions,
-            like=like,
-            split_by=choice_value(split_by),
-            seed=st.seed if seed is None else seed,
-            force=force,
+            graphs=given["graphs"],
+            runs=given["runs"],
+            datasets=given["dataset"] or None,
+            force=given["force"],
             workers=st.workers,
             progress=progress,
+            **options,
         )
     for entry in result.info["sets"]:
         if entry.skipped:
@@ -96,6 +78,9 @@ def baselines_command(
         f"{result.counts['folders']} baseline folder(s) in {result.output}; next: `sgpred eval --report table`"
     )
     record_result(result)  # for --json and -v
+
+
+baselines_command.__signature__ = command_signature(BaselinesOptions, FORCE, leading=LEADING)  # type: ignore[attr-defined]
 
 
 def _set_rows(entry: BaselineSet) -> dict[str, str]:

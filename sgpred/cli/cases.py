@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.choices import CaseTargets
+from sgpred.cli.config_options import command_signature, config_values, listed_first
+from sgpred.forecast.case_options import CaseOptions
 
 HELP = """Cut the forecasting cases from the scene graphs (WORKSPACE/graphs -> WORKSPACE/cases).
 
@@ -25,55 +27,42 @@ GraphsOpt = Annotated[
     Path | None, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")
 ]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Cases folder  [default: WORKSPACE/cases]")]
-StrideOpt = Annotated[
-    int,
-    typer.Option("--stride", min=1, help="Frames between two cases' last observed frames (not Argoverse 2)."),
-]
-EveryOpt = Annotated[
-    int, typer.Option("--every", min=1, help="Keep every K-th case of a scene (quick runs).")
-]
-TargetsOpt = Annotated[
-    CaseTargets,
-    typer.Option("--targets", help="Whose futures: auto is focal for Argoverse 2, else vehicles."),
-]
-FractionsOpt = Annotated[str, typer.Option("--fractions", help="Train,val,test shares (as train).")]
-SeedOpt = Annotated[int | None, typer.Option("--seed", help="Split seed (default: the global --seed).")]
 ForceOpt = Annotated[
     bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
 ]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+FOLDERS = (
+    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+)
+FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+# --help's order (CaseOptions' fields are in the manifest's order); the other options follow as declared
+HELP_ORDER = ("graphs", "out", "stride", "every", "targets", "fractions")
 
 
-def cases_command(
-    ctx: typer.Context,
-    graphs: GraphsOpt = None,
-    out: OutOpt = None,
-    stride: StrideOpt = 10,
-    every: EveryOpt = 1,
-    targets: TargetsOpt = CaseTargets.auto,
-    fractions: FractionsOpt = "0.7,0.15,0.15",
-    seed: SeedOpt = None,
-    force: ForceOpt = False,
-) -> None:
+def cases_command(ctx: typer.Context, **given: Any) -> None:
     from sgpred import api
     from sgpred.cli._common import progress_callback, show_result, state
-    from sgpred.cli.choices import choice_value
 
     st = state(ctx)
+    options = config_values(CaseOptions, given)  # --stride, ...: declared in CaseOptions
+    options["seed"] = st.seed if options["seed"] is None else options["seed"]  # the global --seed
     with progress_callback(st) as progress:
         result = api.build_cases(
             workspace=st.ws,
-            graphs=graphs,
-            out=out,
-            stride=stride,
-            every=every,
-            targets=choice_value(targets),
-            seed=st.seed if seed is None else seed,
-            fractions=fractions,
-            force=force,
+            graphs=given["graphs"],
+            out=given["out"],
+            force=given["force"],
             workers=st.workers,
             progress=progress,
+            **options,
         )
     show_result(result, "cases", None if result.skipped else summary_rows(result.counts, result.output))
+
+
+cases_command.__signature__ = listed_first(  # type: ignore[attr-defined]
+    command_signature(CaseOptions, FORCE, leading=FOLDERS), HELP_ORDER
+)
 
 
 def summary_rows(counts: Mapping[str, Any], output: Path) -> dict[str, Any]:

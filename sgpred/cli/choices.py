@@ -13,23 +13,10 @@ from enum import Enum, StrEnum
 from typing import Any
 
 
-class Target(StrEnum):
-    auto = "auto"
-    all = "all"
-    ego = "ego"
-    focal = "focal"
-    scored = "scored"
-
-
 class Device(StrEnum):
     auto = "auto"
     cpu = "cpu"
     cuda = "cuda"
-
-
-class SplitBy(StrEnum):
-    scene = "scene"
-    time = "time"
 
 
 class EvalSplit(StrEnum):
@@ -62,13 +49,6 @@ class Report(StrEnum):
     forecast_markdown = "forecast-markdown"
     forecast_csv = "forecast-csv"
     forecast_json = "forecast-json"
-
-
-class CaseTargets(StrEnum):
-    auto = "auto"
-    vehicles = "vehicles"
-    focal = "focal"
-    scored = "scored"
 
 
 class Reference(StrEnum):

@@ -88,6 +88,15 @@ def command_signature(
     return inspect.Signature([ctx, *params])
 
 
+def listed_first(signature: inspect.Signature, names: tuple[str, ...]) -> inspect.Signature:
+    """``signature`` with the parameters ``names`` first (after ``ctx``), in that order, the others as
+    they were: for a command whose --help lists its options in another order than its config's fields
+    (which keep the order a stage manifest's params were written in)."""
+    ctx, *params = signature.parameters.values()
+    params.sort(key=lambda p: names.index(p.name) if p.name in names else len(names))
+    return signature.replace(parameters=[ctx, *params])
+
+
 def _panel(param: inspect.Parameter) -> str | None:
     return getattr(param.annotation.__metadata__[0], "rich_help_panel", None)
 

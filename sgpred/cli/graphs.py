@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
+from sgpred.cli.config_options import command_signature, config_values, listed_first
 from sgpred.results import StageResult
-from sgpred.scene.relation_params import RelationParams
+from sgpred.scene.graph_options import GraphOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -31,79 +33,20 @@ TracksOpt = Annotated[
     ),
 ]
 OutOpt = Annotated[Path | None, typer.Option("--out", "-o", help="Graphs folder (default WORKSPACE/graphs).")]
-MaxDistanceOpt = Annotated[
-    float, typer.Option("--max-distance", min=0.1, help="Maximum along-road distance of a relation (m).")
-]
-NodeFeaturesOpt = Annotated[
-    str, typer.Option("--node-features", help="Comma-separated node feature groups, in order.")
-]
-LabelHorizonOpt = Annotated[
-    float,
-    typer.Option(
-        "--label-horizon",
-        min=0.001,
-        help="Label horizon (s): a = dv over this time, in frames of each scene's dataset "
-        "(10 at 10 Hz, 25 at 25 Hz).",
-    ),
-]
-DeltaFramesOpt = Annotated[
-    int | None,
-    typer.Option("--delta-frames", min=1, help="Label horizon in frames instead, the same at every dataset."),
-]
-LatChangeOnlyOpt = Annotated[
-    bool, typer.Option("--lat-change-only", help="lat only between lanes with an allowed lane change.")
-]
-AllowMissingMapsOpt = Annotated[
-    bool,
-    typer.Option(
-        "--allow-missing-maps", help="Infer lanes from the tracks where a map is missing or broken."
-    ),
-]
-KNearestOpt = Annotated[
-    int | None,
-    typer.Option(
-        "--k-nearest",
-        min=1,
-        help="Keep per node and relation type only the K nearest relations (lon: the leader first; "
-        "lat: per side; int: the nearest conflict). Default: all.",
-    ),
-]
-HorizonsOpt = Annotated[
-    str | None,
-    typer.Option(
-        "--horizons",
-        help="Extra label columns a@h: the speed change over each horizon, in seconds (e.g. 0.5,1,2,3; "
-        "each a whole number of frames). Default: none (y stays the 1-s label).",
-    ),
-]
-LateralOpt = Annotated[
-    bool,
-    typer.Option(
-        "--lateral",
-        help="Also the 2-D acceleration in the participant's frame (a_lon@h, a_lat@h per horizon; "
-        "1 s without --horizons) and the recorded future displacement, for ADE / FDE.",
-    ),
-]
 ForceOpt = Annotated[
     bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
 ]
+KEYWORD = inspect.Parameter.KEYWORD_ONLY
+FOLDERS = (
+    inspect.Parameter("tracks", KEYWORD, default=None, annotation=TracksOpt),
+    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+)
+FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+# --help's order (GraphOptions' fields are in the manifest's order); the other options follow as declared
+HELP_ORDER = ("tracks", "out", "max_distance", "node_features", "label_horizon", "delta_frames")
 
 
-def build_graphs_command(
-    ctx: typer.Context,
-    tracks: TracksOpt = None,
-    out: OutOpt = None,
-    max_distance: MaxDistanceOpt = RelationParams.max_distance,
-    node_features: NodeFeaturesOpt = "type,speed",
-    label_horizon: LabelHorizonOpt = 1.0,
-    delta_frames: DeltaFramesOpt = None,
-    lat_change_only: LatChangeOnlyOpt = False,
-    allow_missing_maps: AllowMissingMapsOpt = False,
-    k_nearest: KNearestOpt = None,
-    horizons: HorizonsOpt = None,
-    lateral: LateralOpt = False,
-    force: ForceOpt = False,
-) -> None:
+def build_graphs_command(ctx: typer.Context, **given: Any) -> None:
     """Build the scene graphs: nodes, lon/lat/int edges with probability and distance, labels."""
     from sgpred import api
     from sgpred.cli._common import progress_callback, show_result, state
@@ -112,22 +55,19 @@ def build_graphs_command(
     with progress_callback(st) as progress:
         result = api.build_graphs(
             workspace=st.ws,
-            tracks=tracks,
-            out=out,
-            max_distance=max_distance,
-            node_features=node_features,
-            label_horizon=label_horizon,
-            delta_frames=delta_frames,
-            lat_change_only=lat_change_only,
-            allow_missing_maps=allow_missing_maps,
-            k_nearest=k_nearest,
-            horizons=horizons,
-            lateral=lateral,
-            force=force,
+            tracks=given["tracks"],
+            out=given["out"],
+            force=given["force"],
             workers=st.workers,
             progress=progress,
+            **config_values(GraphOptions, given),  # --max-distance, ...: declared in GraphOptions
         )
     show_result(result, "build-graphs", None if result.skipped else summary_rows(result))
+
+
+build_graphs_command.__signature__ = listed_first(  # type: ignore[attr-defined]
+    command_signature(GraphOptions, FORCE, leading=FOLDERS), HELP_ORDER
+)
 
 
 def summary_rows(result: StageResult) -> dict[str, Any]:

@@ -15,15 +15,16 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import sgpred.executor  # tests replace make_executor: looked up when called
 from sgpred.errors import OptionError
 from sgpred.evaluation.ablation import printed_table, report_stem
+from sgpred.evaluation.baseline_options import BaselinesOptions
 from sgpred.io import atomic_path, check_writable
-from sgpred.options import check_bool, check_choice, check_float, check_int, check_str
+from sgpred.options import check_bool, check_choice, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.training.baseline_kinds import BASELINES
 from sgpred.training.config import DEVICES
@@ -39,44 +40,6 @@ EVAL_REFERENCES = ("auto", "zero", "mean-train")
 
 
 # ------------------------------------------------------------------------------------------- baselines
-
-
-@dataclass(frozen=True)
-class BaselinesOptions:
-    """How the baselines choose their nodes (as ``sgpred train`` does), validated by ``validate``.
-
-    ``like``: a run folder or a run name in the runs folder whose split, dataset and target selection
-    are copied (then ``datasets``, ``target``, ``every`` and ``fractions`` are not used).
-    """
-
-    datasets: tuple[str, ...] = ()
-    target: str = "auto"
-    every: int = 1
-    fractions: tuple[float, ...] | str = (0.7, 0.15, 0.15)  # or text: "0.7,0.15,0.15"
-    like: str | None = None
-    seed: int = 0
-    split_by: str = "scene"  # or "time", as train --split-by (folders then end in -time)
-
-    def validate(self) -> BaselinesOptions:
-        """These options, checked, with ``fractions`` as three floats (when no ``like``)."""
-        from sgpred.training.data import resolve_target  # lazy: keeps pandas, torch off sgpred --help
-        from sgpred.training.splits import SPLIT_BY, parse_fractions  # lazy: keeps pandas off sgpred --help
-
-        resolve_target(self.target, [])  # the training code's check of a target
-        check_int("every", self.every, minimum=1)
-        check_int("seed", self.seed)
-        for dataset in self.datasets:
-            check_str("datasets", dataset)
-        if self.like is not None:
-            check_str("like", self.like)
-            return self
-        check_choice("split_by", self.split_by, SPLIT_BY)
-        fractions = parse_fractions(self.fractions)
-        if fractions[2] == 0:
-            raise OptionError(
-                "fractions", f"{fractions} leave the test split empty; the baselines are scored on it"
-            )
-        return replace(self, fractions=tuple(fractions))
 
 
 @dataclass(frozen=True)
@@ -105,7 +68,6 @@ def _selections(options: BaselinesOptions, graphs_dir: Path, runs_dir: Path) -> 
     if options.like:
         run_dir = Path(options.like) if Path(options.like).is_dir() else runs_dir / options.like
         return [selection_of_run(run_dir)], f"like-{run_dir.name}"
-    assert not isinstance(options.fractions, str)  # validated: three floats already
     selections = default_selections(
         graphs_dir,
         seed=options.seed,
@@ -140,7 +102,6 @@ def fit_baselines(
     from sgpred.evaluation.evaluate import worker_threads  # lazy: keeps pandas off sgpred --help
 
     t0 = time.perf_counter()
-    options = options.validate()
     check_int("workers", workers, minimum=1)
     graphs_dir = Path(graphs) if graphs is not None else ws.graphs
     runs_dir = Path(runs) if runs is not None else ws.runs

@@ -33,12 +33,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pandas as pd
 
-from sgpred.errors import DataError, OptionError, SchemaError
+from sgpred.errors import DataError, SchemaError
+from sgpred.forecast.case_options import CaseOptions
 from sgpred.forecast.lanes_ahead import lane_hypotheses
-from sgpred.options import check_int
+from sgpred.options import check_int, validate_options
 from sgpred.scene.matching import MatchIndex
 from sgpred.scene.tensors import load_tensor_dict, save_tensor_dict
-from sgpred.training.splits import check_fractions
+from sgpred.training.splits import check_fractions, parse_fractions
 from sgpred.workspace import require_stage_output
 
 if TYPE_CHECKING:
@@ -48,7 +49,6 @@ if TYPE_CHECKING:
     from sgpred.scene.tensors import GraphShard
 
 CASES_FORMAT = 1
-TARGETS: tuple[str, ...] = ("auto", "vehicles", "focal", "scored")
 PERIOD_MS = 100  # INTERPRET and Argoverse 2 are 10 Hz; a scene at another rate has no cases
 DEFAULT_WINDOW = (10, 30)  # observed, predicted frames (INTERPRET)
 WINDOWS: dict[str, tuple[int, int]] = {"argoverse2": (50, 60)}
@@ -67,24 +67,19 @@ def lane_spacing(horizon: int) -> float:
 
 
 @dataclass(frozen=True)
-class CaseParams:
-    """Options of the cases stage, checked when made (they go into the manifest, ``to_dict``)."""
+class CaseParams(CaseOptions):
+    """Options of the cases stage (``CaseOptions``, declared there) and the shape of a case's lane
+    context, checked when made (they go into the manifest, ``to_dict``)."""
 
-    stride: int = 10  # frames between two cases' last observed frames (not Argoverse 2)
-    every: int = 1  # keep every k-th case of a scene (quick runs)
-    targets: str = "auto"  # auto: focal for Argoverse 2, vehicles elsewhere
-    seed: int = 0  # the split seed (as train --seed)
-    fractions: tuple[float, float, float] = (0.7, 0.15, 0.15)  # as train --fractions
     max_lanes: int = 6  # L lane hypotheses per case
     lane_points: int = 20  # P points per hypothesis
 
     def __post_init__(self) -> None:
-        if self.targets not in TARGETS:
-            raise OptionError("targets", f"must be one of {', '.join(TARGETS)}, not {self.targets!r}")
+        """The one check of every option; ``fractions`` become three floats (so the manifest is the same)."""
+        if isinstance(self.fractions, str):  # the API's text, as --fractions
+            object.__setattr__(self, "fractions", parse_fractions(self.fractions))
+        validate_options(self)
         checked = {
-            "stride": check_int("stride", self.stride, minimum=1),
-            "every": check_int("every", self.every, minimum=1),
-            "seed": check_int("seed", self.seed),
             "fractions": check_fractions(list(self.fractions)),
             "max_lanes": check_int("max_lanes", self.max_lanes, minimum=1),
             "lane_points": check_int("lane_points", self.lane_points, minimum=2),

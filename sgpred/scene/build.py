@@ -38,8 +38,9 @@ from sgpred.errors import DataError, OptionError, SgpredError, UsageError
 from sgpred.lanes import load_map
 from sgpred.lanes.graph import LaneGraph, cached_lanes
 from sgpred.lanes.inferred import InferParams, infer_lanes
-from sgpred.options import check_bool, check_float, check_int
+from sgpred.options import validate_options
 from sgpred.scene.density import nearest_mask
+from sgpred.scene.graph_options import GraphOptions
 from sgpred.scene.lane_position import lane_position
 from sgpred.scene.matching import LaneMatches, MatchIndex, MatchKind
 from sgpred.scene.relation_types import (
@@ -82,7 +83,6 @@ NODE_FEATURE_GROUPS: dict[str, tuple[str, ...]] = {
     "ego": ("is_ego",),  # 1 for the ego vehicle
     "lane_position": ("lateral_offset", "to_conflict"),  # m; see sgpred.scene.lane_position
 }
-DEFAULT_NODE_FEATURES: tuple[str, ...] = ("type", "speed")
 DEFAULT_FRAME_PERIOD_MS = 100.0  # an unregistered dataset's scene with no two frames of a track (no labels)
 COLUMNS = ["track_id", "frame", "timestamp_ms", "agent_type", "x", "y", "heading", "vx", "vy", "speed",
            "length", "width", "is_ego", "track_category"]  # fmt: skip
@@ -126,43 +126,27 @@ def node_feature_groups(value: str | Sequence[str]) -> tuple[str, ...]:
 
 
 @dataclass(frozen=True)
-class BuildParams:
-    """Options of graph building, checked when made (they go into the graphs manifest, ``to_dict``).
-
-    ``node_features`` may be given as a comma-separated string too; it is kept as a tuple of group names.
+class BuildParams(GraphOptions):
+    """Options of graph building (``GraphOptions``, declared there), checked when made, and the label
+    horizon in frames per dataset once the stage knows them; they go into the graphs manifest
+    (``to_dict``). ``node_features`` may be given as a comma-separated string too; it is kept as a tuple
+    of group names.
     """
 
-    max_distance: float = RelationParams.max_distance  # m, relation search bound
-    lat_change_only: bool = False
-    # the label horizon in frames at every dataset (``--delta-frames``); None: ``label_horizon`` seconds,
-    # in frames of each scene's dataset (its registered frame period: 10 at 10 Hz, 25 at 25 Hz)
-    delta_frames: int | None = None
-    node_features: tuple[str, ...] = DEFAULT_NODE_FEATURES
-    allow_missing_maps: bool = False  # a missing / broken map: infer lanes from the tracks instead
-    k_nearest: int | None = None  # keep per node and type the k nearest relations (None: all)
-    horizons: tuple[float, ...] = ()  # s: extra label columns a@h (sgpred.scene.targets); () none
-    lateral: bool = False  # also a_lon@h, a_lat@h and the future displacement (sgpred.scene.targets)
-    label_horizon: float = 1.0  # s: the paper's label a = dv / dt over this time
     # (dataset, frames) of the label horizon per dataset of the track folder: set by ``for_datasets``
     dataset_frames: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:
-        """The one check of every option; numbers become float / int (so the manifest is the same)."""
-        checked = {
-            "max_distance": check_float("max_distance", self.max_distance, positive=True),
-            "lat_change_only": check_bool("lat_change_only", self.lat_change_only),
-            "delta_frames": None
-            if (d := self.delta_frames) is None
-            else check_int("delta_frames", d, minimum=1),
+        """The one check of every option; numbers become float, text tuples (so the manifest is the same)."""
+        validate_options(self)
+        normalised = {
+            "max_distance": float(self.max_distance),
             "node_features": node_feature_groups(self.node_features),
-            "allow_missing_maps": check_bool("allow_missing_maps", self.allow_missing_maps),
-            "k_nearest": None if (k := self.k_nearest) is None else check_int("k_nearest", k, minimum=1),
             "horizons": parse_horizons(self.horizons),
-            "lateral": check_bool("lateral", self.lateral),
-            "label_horizon": check_float("label_horizon", self.label_horizon, positive=True),
+            "label_horizon": float(self.label_horizon),
             "dataset_frames": tuple((str(d), int(k)) for d, k in self.dataset_frames),
         }
-        for key, value in checked.items():
+        for key, value in normalised.items():
             object.__setattr__(self, key, value)
 
     @property

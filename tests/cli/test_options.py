@@ -59,7 +59,7 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
     from sgpred.evaluation.stage import EVAL_REFERENCES
     from sgpred.executor import _ENGINES as ENGINES
     from sgpred.export import FORMATS
-    from sgpred.forecast.cases import TARGETS as CASE_TARGETS
+    from sgpred.forecast.case_options import TARGETS as CASE_TARGETS
     from sgpred.forecast.report import FORMATTERS as FORECAST_FORMATTERS
     from sgpred.models import CONV_KINDS, model_names
     from sgpred.training.config import DEVICES, LOGS, SAMPLE_ORDERS, TARGETS
