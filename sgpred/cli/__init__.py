@@ -261,8 +261,9 @@ def error_text(exc: Exception) -> str:
 
 
 def choice_error_text(exc: Any) -> str | None:
-    """The one line for a value that is none of a choice option's (sgpred.cli.choices): the option's
-    flag, the value and the choices; None for other bad values (click's usage block shows them)."""
+    """The one line for a value that is none of a choice option's (an enum made by
+    sgpred.cli.config_options): the option's flag, the value and the choices; None for other bad values
+    (click's usage block shows them)."""
     from enum import Enum
     from typing import get_args
 

@@ -56,7 +56,7 @@ def _library_choices() -> dict[tuple[tuple[str, ...], str], tuple[str, ...]]:
     from sgpred.evaluation.report import FORMATTERS
     from sgpred.executor import _ENGINES as ENGINES
     from sgpred.export import FORMATS
-    from sgpred.forecast.cases import TARGETS as CASE_TARGETS
+    from sgpred.forecast.case_options import TARGETS as CASE_TARGETS
     from sgpred.forecast.report import FORMATTERS as FORECAST_FORMATTERS
     from sgpred.models import CONV_KINDS, model_names
     from sgpred.training.config import DEVICES, LOGS, SAMPLE_ORDERS, TARGETS
@@ -98,7 +98,7 @@ def test_a_choice_option_shows_and_completes_its_values(
     completed = [
         item.value for item in option.shell_complete(cmd.make_context("x", [], resilient_parsing=True), "")
     ]
-    assert tuple(completed) == tuple(values)  # the CLI's enum is the library's tuple (sgpred.cli.choices)
+    assert tuple(completed) == tuple(values)  # the CLI's enum is the library's tuple
     monkeypatch.setenv("COLUMNS", "400")  # eval --report's 14 values on one line
     code, out, _ = sgpred_cli(*path, "--help")
     assert code == 0 and re.search(rf"<(list\[)?{re.escape('|'.join(values))}\]?>", out), out
