@@ -628,7 +628,7 @@ CASES: list[Case] = [
     Case("opt-build-graphs-node-features", _run("build-graphs", "--node-features", "bogus"), 2,
          "--node-features has an unknown group 'bogus'"),
     Case("opt-build-graphs-max-distance", _run("build-graphs", "--max-distance", "-5"), 2,
-         "Invalid value for '--max-distance'", click=True),
+         "--max-distance must be positive, got -5"),
     Case("opt-train-epochs-not-a-number", _run("train", "--epochs", "ten"), 2,
          "Invalid value for '--epochs'", click=True),
     Case("opt-unknown-option", _run("build-graphs", "--bogus"), 2, "No such option: --bogus", click=True),
