@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values
+from sgpred.cli.config_options import command_signature, config_values, force_parameter, keyword
 from sgpred.evaluation.baseline_options import BaselinesOptions
 
 if TYPE_CHECKING:
@@ -36,14 +35,13 @@ RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [defa
 DatasetOpt = Annotated[
     list[str] | None, typer.Option("--dataset", help="Only this dataset (repeatable)  [default: all]")
 ]
-ForceOpt = Annotated[bool, typer.Option("--force", "-f", help="Refit even if the baselines are up to date.")]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
+FORCE_HELP = "Refit even if the baselines are up to date."
 LEADING = (
-    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
-    inspect.Parameter("runs", KEYWORD, default=None, annotation=RunsOpt),
-    inspect.Parameter("dataset", KEYWORD, default=None, annotation=DatasetOpt),
+    keyword("graphs", GraphsOpt),
+    keyword("runs", RunsOpt),
+    keyword("dataset", DatasetOpt),
 )
-FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+FORCE = force_parameter(FORCE_HELP)
 
 
 def register(app: typer.Typer, name: str) -> None:

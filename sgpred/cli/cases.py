@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values, listed_first
+from sgpred.cli.config_options import command_signature, config_values, force_parameter, keyword, listed_first
 from sgpred.forecast.case_options import CaseOptions
 
 HELP = """Cut the forecasting cases from the scene graphs (WORKSPACE/graphs -> WORKSPACE/cases).
@@ -27,15 +26,11 @@ GraphsOpt = Annotated[
     Path | None, typer.Option("--graphs", help="Graphs folder  [default: WORKSPACE/graphs]")
 ]
 OutOpt = Annotated[Path | None, typer.Option("--out", help="Cases folder  [default: WORKSPACE/cases]")]
-ForceOpt = Annotated[
-    bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
-]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 FOLDERS = (
-    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
-    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+    keyword("graphs", GraphsOpt),
+    keyword("out", OutOpt),
 )
-FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+FORCE = force_parameter()
 # --help's order (CaseOptions' fields are in the manifest's order); the other options follow as declared
 HELP_ORDER = ("graphs", "out", "stride", "every", "targets", "fractions")
 

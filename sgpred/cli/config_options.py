@@ -22,6 +22,19 @@ import typer
 from sgpred.options import Declared, declared
 
 KEYWORD = inspect.Parameter.KEYWORD_ONLY
+REQUIRED = inspect.Parameter.empty  # keyword(..., REQUIRED): an argument without a default
+RERUN_HELP = "Rerun even if inputs and parameters are unchanged."
+
+
+def keyword(name: str, annotation: Any, default: Any = None) -> inspect.Parameter:
+    """A keyword-only parameter of a command whose signature is built (``command_signature``): the
+    folders, files and arguments beside its options dataclass's fields."""
+    return inspect.Parameter(name, KEYWORD, default=default, annotation=annotation)
+
+
+def force_parameter(help: str = RERUN_HELP) -> inspect.Parameter:
+    """The ``--force`` / ``-f`` flag of a stage that is skipped while its output is up to date."""
+    return keyword("force", Annotated[bool, typer.Option("--force", "-f", help=help)], False)
 
 
 def flag_param(item: Declared) -> str:

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values
+from sgpred.cli.config_options import command_signature, config_values, force_parameter, keyword
 from sgpred.dedup_options import DedupOptions
 from sgpred.results import StageResult
 
@@ -28,13 +27,9 @@ InputOpt = Annotated[
 OutOpt = Annotated[
     Path | None, typer.Option("--out", "-o", help="Output track folder (default WORKSPACE/tracks-dedup).")
 ]
-ForceOpt = Annotated[
-    bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
-]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 EXTRA = (
-    inspect.Parameter("input", KEYWORD, default=None, annotation=InputOpt),
-    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+    keyword("input", InputOpt),
+    keyword("out", OutOpt),
 )
 
 
@@ -57,7 +52,7 @@ def dedup_command(ctx: typer.Context, **given: Any) -> None:
     show_result(result, "dedup", None if result.skipped else summary_rows(result))
 
 
-FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+FORCE = force_parameter()
 dedup_command.__signature__ = command_signature(DedupOptions, FORCE, leading=EXTRA)  # type: ignore[attr-defined]
 
 

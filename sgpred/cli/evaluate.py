@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import contextlib
-import inspect
 from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values
+from sgpred.cli.config_options import command_signature, config_values, keyword
 from sgpred.evaluation.options import EvalOptions
 
 if TYPE_CHECKING:
@@ -69,18 +68,17 @@ SubmissionOfOpt = Annotated[
         help="The predictor of --submission (a run, or baseline-cv-lane ...)  [default: best minFDE_6]",
     ),
 ]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 # what eval scores and where it writes (not EvalOptions: the runs, the folders, the files)
 LEADING = (
-    inspect.Parameter("run", KEYWORD, default=None, annotation=RunNames),
-    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
-    inspect.Parameter("runs", KEYWORD, default=None, annotation=RunsOpt),
+    keyword("run", RunNames),
+    keyword("graphs", GraphsOpt),
+    keyword("runs", RunsOpt),
 )
 EXTRA = (
-    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
-    inspect.Parameter("cases", KEYWORD, default=None, annotation=CasesOpt),
-    inspect.Parameter("submission", KEYWORD, default=None, annotation=SubmissionOpt),
-    inspect.Parameter("submission_of", KEYWORD, default=None, annotation=SubmissionOfOpt),
+    keyword("out", OutOpt),
+    keyword("cases", CasesOpt),
+    keyword("submission", SubmissionOpt),
+    keyword("submission_of", SubmissionOfOpt),
 )
 
 

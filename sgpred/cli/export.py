@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values
+from sgpred.cli.config_options import REQUIRED, command_signature, config_values, keyword
 from sgpred.render_options import ExportOptions
 
 EPILOG = (
@@ -43,15 +42,14 @@ OutOpt = Annotated[
 ]
 
 
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 # what to export, from where (not ExportOptions: the scene, its frames, the folder and the file)
 LEADING = (
-    inspect.Parameter("scene", KEYWORD, annotation=SceneArg),
-    inspect.Parameter("frame", KEYWORD, default=None, annotation=FrameArg),
-    inspect.Parameter("frames", KEYWORD, default=None, annotation=FramesOpt),
-    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
+    keyword("scene", SceneArg, REQUIRED),
+    keyword("frame", FrameArg),
+    keyword("frames", FramesOpt),
+    keyword("graphs", GraphsOpt),
 )
-OUT = inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt)
+OUT = keyword("out", OutOpt)
 
 
 def register(app: typer.Typer, name: str) -> None:

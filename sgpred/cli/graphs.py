@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values, listed_first
+from sgpred.cli.config_options import command_signature, config_values, force_parameter, keyword, listed_first
 from sgpred.results import StageResult
 from sgpred.scene.graph_options import GraphOptions
 
@@ -33,15 +32,11 @@ TracksOpt = Annotated[
     ),
 ]
 OutOpt = Annotated[Path | None, typer.Option("--out", "-o", help="Graphs folder (default WORKSPACE/graphs).")]
-ForceOpt = Annotated[
-    bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
-]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 FOLDERS = (
-    inspect.Parameter("tracks", KEYWORD, default=None, annotation=TracksOpt),
-    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+    keyword("tracks", TracksOpt),
+    keyword("out", OutOpt),
 )
-FORCE = inspect.Parameter("force", KEYWORD, default=False, annotation=ForceOpt)
+FORCE = force_parameter()
 # --help's order (GraphOptions' fields are in the manifest's order); the other options follow as declared
 HELP_ORDER = ("tracks", "out", "max_distance", "node_features", "label_horizon", "delta_frames")
 

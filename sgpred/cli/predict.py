@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values
+from sgpred.cli.config_options import REQUIRED, command_signature, config_values, keyword
 from sgpred.evaluation.options import PredictOptions
 
 HELP = """Write a trained run's predictions: one row per predicted node of the split.
@@ -42,13 +41,12 @@ GraphsOpt = Annotated[
     ),
 ]
 RunsOpt = Annotated[Path | None, typer.Option("--runs", help="Runs folder  [default: WORKSPACE/runs]")]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 # which run, where to write, which graphs (not PredictOptions: the run and the folders)
 LEADING = (
-    inspect.Parameter("run", KEYWORD, annotation=RunArg),
-    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
-    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
-    inspect.Parameter("runs", KEYWORD, default=None, annotation=RunsOpt),
+    keyword("run", RunArg, REQUIRED),
+    keyword("out", OutOpt),
+    keyword("graphs", GraphsOpt),
+    keyword("runs", RunsOpt),
 )
 
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values
+from sgpred.cli.config_options import REQUIRED, command_signature, config_values, keyword
 from sgpred.render_options import RenderOptions
 
 EPILOG = (
@@ -66,18 +65,17 @@ ForecastOpt = Annotated[
         "ground truth of the frame's cases.",
     ),
 ]
-KEYWORD = inspect.Parameter.KEYWORD_ONLY
 # what to draw, from where, to where (not RenderOptions: the scene, its frames, the folders and files)
 LEADING = (
-    inspect.Parameter("scene", KEYWORD, annotation=SceneArg),
-    inspect.Parameter("frame", KEYWORD, default=None, annotation=FrameArg),
-    inspect.Parameter("frames", KEYWORD, default=None, annotation=FramesOpt),
-    inspect.Parameter("graphs", KEYWORD, default=None, annotation=GraphsOpt),
-    inspect.Parameter("tracks", KEYWORD, default=None, annotation=TracksOpt),
-    inspect.Parameter("map_file", KEYWORD, default=None, annotation=MapOpt),
-    inspect.Parameter("out", KEYWORD, default=None, annotation=OutOpt),
+    keyword("scene", SceneArg, REQUIRED),
+    keyword("frame", FrameArg),
+    keyword("frames", FramesOpt),
+    keyword("graphs", GraphsOpt),
+    keyword("tracks", TracksOpt),
+    keyword("map_file", MapOpt),
+    keyword("out", OutOpt),
 )
-FORECAST = inspect.Parameter("forecast", KEYWORD, default=None, annotation=ForecastOpt)
+FORECAST = keyword("forecast", ForecastOpt)
 
 
 def register(app: typer.Typer, name: str) -> None:

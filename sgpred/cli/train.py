@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import inspect
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from sgpred.cli.config_options import command_signature, config_values, parameter_panels
+from sgpred.cli.config_options import command_signature, config_values, keyword, parameter_panels
 from sgpred.training.config import (
     DATA_PANEL,
     MODEL_PANEL,
@@ -55,13 +54,9 @@ is given; the summary says how they were scheduled.
 """
 
 
-def _extra(name: str, annotation: Any, default: Any = None) -> inspect.Parameter:
-    return inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, default=default, annotation=annotation)
-
-
 # the options of the command that are not TrainConfig fields (the runs' folders, the sweep, processes)
 EXTRA = (
-    _extra(
+    keyword(
         "graphs",
         Annotated[
             Path | None,
@@ -70,7 +65,7 @@ EXTRA = (
             ),
         ],
     ),
-    _extra(
+    keyword(
         "seeds",
         Annotated[
             str | None,
@@ -81,7 +76,7 @@ EXTRA = (
             ),
         ],
     ),
-    _extra(
+    keyword(
         "nproc",
         Annotated[
             int | None,
@@ -93,7 +88,7 @@ EXTRA = (
             ),
         ],
     ),
-    _extra(
+    keyword(
         "config",
         Annotated[
             Path | None,
@@ -105,7 +100,7 @@ EXTRA = (
             ),
         ],
     ),
-    _extra(
+    keyword(
         "resume",
         Annotated[
             bool,
@@ -117,7 +112,7 @@ EXTRA = (
         ],
         False,
     ),
-    _extra(
+    keyword(
         "force",
         Annotated[
             bool,
@@ -130,7 +125,7 @@ EXTRA = (
         ],
         False,
     ),
-    _extra(
+    keyword(
         "runs",
         Annotated[
             Path | None,
