@@ -50,7 +50,7 @@ def test_ctrl_c_stops_a_process_pool_without_worker_tracebacks(tmp_path: Path) -
         text=True,
         start_new_session=True,
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600  # a hang guard, not a time limit
     while len(list(tmp_path.glob("started-*"))) < 2:
         assert proc.poll() is None and time.monotonic() < deadline
         time.sleep(0.05)

@@ -227,7 +227,7 @@ def test_ctrl_c_cancels_the_outstanding_tasks(
         start_new_session=True,
         env=env,
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600  # a hang guard, not a time limit
     while len(list(tmp_path.glob("started-*"))) < 2:
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.05)

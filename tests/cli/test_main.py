@@ -297,7 +297,7 @@ def _interrupt(tmp_path: Path, ws: Path, mode: str, *args: str) -> tuple[int, st
         text=True,
         env=env,
     )
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 600  # a guard against a hang, not a time limit: a loaded machine is slow
     while not ready.exists():
         assert proc.poll() is None, proc.communicate()
         assert time.monotonic() < deadline
