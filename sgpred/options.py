@@ -14,13 +14,33 @@ from collections.abc import Callable, Collection, Mapping
 from dataclasses import MISSING, dataclass, field, fields
 from functools import cache, partial
 from pathlib import Path
-from typing import Any, get_args, get_type_hints
+from typing import Any, TypeVar, get_args, get_type_hints
 
 from sgpred.errors import OptionError
 
 
 def _type_name(value: Any) -> str:
     return type(value).__name__
+
+
+_Number = TypeVar("_Number", int, float)
+
+
+def _within(
+    key: str,
+    value: _Number,
+    minimum: float | None,
+    maximum: float | None,
+    spec: str,
+    path: str | Path | None,
+) -> _Number:
+    """``value`` if within [minimum, maximum]: the one bounds check of the number validators; ``spec``
+    formats the numbers of the message ("" for integers as written, "g" for floats)."""
+    if minimum is not None and value < minimum:
+        raise OptionError(key, f"must be at least {minimum:{spec}}, got {value:{spec}}", path=path)
+    if maximum is not None and value > maximum:
+        raise OptionError(key, f"must be at most {maximum:{spec}}, got {value:{spec}}", path=path)
+    return value
 
 
 def check_int(
@@ -34,11 +54,7 @@ def check_int(
     """An integer (not a bool) within [minimum, maximum]."""
     if isinstance(value, bool) or not isinstance(value, int):
         raise OptionError(key, f"must be an integer, not {_type_name(value)} {value!r}", path=path)
-    if minimum is not None and value < minimum:
-        raise OptionError(key, f"must be at least {minimum}, got {value}", path=path)
-    if maximum is not None and value > maximum:
-        raise OptionError(key, f"must be at most {maximum}, got {value}", path=path)
-    return value
+    return _within(key, value, minimum, maximum, "", path)
 
 
 def check_float(
@@ -58,11 +74,7 @@ def check_float(
         raise OptionError(key, f"must be a finite number, got {value}", path=path)
     if positive and value <= 0:
         raise OptionError(key, f"must be positive, got {value:g}", path=path)
-    if minimum is not None and value < minimum:
-        raise OptionError(key, f"must be at least {minimum:g}, got {value:g}", path=path)
-    if maximum is not None and value > maximum:
-        raise OptionError(key, f"must be at most {maximum:g}, got {value:g}", path=path)
-    return value
+    return _within(key, value, minimum, maximum, "g", path)
 
 
 def check_bool(key: str, value: Any, *, path: str | Path | None = None) -> bool:

@@ -617,6 +617,22 @@ def _announced(jobs: Iterator[_PredictJob], score: _Scorer) -> Iterator[_Predict
         yield job
 
 
+def _made_once(
+    sets: dict[tuple, _BaselineSet],
+    key: tuple,
+    fit: Callable[[], _BaselineSet],
+    note: Callable[[], str],
+    ev: Evaluation,
+) -> _BaselineSet:
+    """``sets[key]``, fit on the first call and said once in the notes: the runs of one selection share
+    one fitted set (a stored set that does not match, or other data)."""
+    entry = sets.get(key)
+    if entry is None:
+        entry = sets[key] = fit()
+        ev.notes.append(note())
+    return entry
+
+
 def _match_baselines(
     result: RunResult,
     path: Path,
@@ -631,14 +647,14 @@ def _match_baselines(
     entry = sets.get(sel.identity())
     if entry is None or not _same_nodes(result.preds, entry.nodes):
         # no stored set for this split/target, or one on other graphs: fit on the graphs this run used
-        fit_key = (*sel.identity(), "fit", str(where))
-        entry = sets.get(fit_key)
-        if entry is None:
-            entry = sets[fit_key] = _fit_set(where, sel, ev.split, path.name, tables)
-            ev.notes.append(
-                f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
-                f"its own split (`sgpred baselines --like {path.name}` stores them)"
-            )
+        entry = _made_once(
+            sets,
+            (*sel.identity(), "fit", str(where)),
+            lambda: _fit_set(where, sel, ev.split, path.name, tables),
+            lambda: f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
+            f"its own split (`sgpred baselines --like {path.name}` stores them)",
+            ev,
+        )
         if not _same_nodes(result.preds, entry.nodes):
             raise DataError("its predictions are not on the nodes of its own split and target", path=path)
     return entry
@@ -657,14 +673,14 @@ def _other_set(
     split (the graphs it was trained on), Mean on the labels scored; shared by runs with one selection."""
     sel = selection_of_run(path, config)
     own = Path(config["graphs"]["path"])
-    key = ("other", *sel.identity(), str(own), str(other.graphs.resolve()), other.scenes)
-    entry = sets.get(key)
-    if entry is None:
-        entry = sets[key] = _fit_other(own, sel, other, path.name, tables)
-        ev.notes.append(
-            f"{path.name}: scored on other data ({other.label}); Zero and Mean (train) fit on its own "
-            f"training split ({trained_label(own, sel.split.get('train', []))}), Mean on the labels scored"
-        )
+    entry = _made_once(
+        sets,
+        ("other", *sel.identity(), str(own), str(other.graphs.resolve()), other.scenes),
+        lambda: _fit_other(own, sel, other, path.name, tables),
+        lambda: f"{path.name}: scored on other data ({other.label}); Zero and Mean (train) fit on its own "
+        f"training split ({trained_label(own, sel.split.get('train', []))}), Mean on the labels scored",
+        ev,
+    )
     if not _same_nodes(result.preds, entry.nodes):
         raise DataError("its predictions are not on the target nodes of the scenes scored", path=path)
     return entry
