@@ -651,8 +651,10 @@ def _match_baselines(
             sets,
             (*sel.identity(), "fit", str(where)),
             lambda: _fit_set(where, sel, ev.split, path.name, tables),
-            lambda: f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
-            f"its own split (`sgpred baselines --like {path.name}` stores them)",
+            lambda: (
+                f"{path.name}: no stored baselines match its split/target/graphs; Zero and Mean fit on "
+                f"its own split (`sgpred baselines --like {path.name}` stores them)"
+            ),
             ev,
         )
         if not _same_nodes(result.preds, entry.nodes):
@@ -677,8 +679,10 @@ def _other_set(
         sets,
         ("other", *sel.identity(), str(own), str(other.graphs.resolve()), other.scenes),
         lambda: _fit_other(own, sel, other, path.name, tables),
-        lambda: f"{path.name}: scored on other data ({other.label}); Zero and Mean (train) fit on its own "
-        f"training split ({trained_label(own, sel.split.get('train', []))}), Mean on the labels scored",
+        lambda: (
+            f"{path.name}: scored on other data ({other.label}); Zero and Mean (train) fit on its own "
+            f"training split ({trained_label(own, sel.split.get('train', []))}), Mean on the labels scored"
+        ),
         ev,
     )
     if not _same_nodes(result.preds, entry.nodes):
