@@ -71,6 +71,10 @@ class AppState:
 
         return Workspace(self.workspace)
 
+    def seed_or_global(self, seed: int | None) -> int:
+        """A command's own --seed, else the global --seed: the one rule of every seeded command."""
+        return self.seed if seed is None else seed
+
     def global_args(self) -> list[str]:
         """The flags that a nested command line (the demo's stages) inherits from this one."""
         flags = [("--quiet", self.quiet), ("--verbose", self.verbose), ("--json", self.json_output)]

@@ -54,7 +54,7 @@ def baselines_command(ctx: typer.Context, **given: Any) -> None:
 
     st = state(ctx)
     options = config_values(BaselinesOptions, given)  # --target, ...: declared in BaselinesOptions
-    options["seed"] = st.seed if options["seed"] is None else options["seed"]  # the global --seed
+    options["seed"] = st.seed_or_global(options["seed"])  # the global --seed
     with progress_callback(st) as progress:
         result = api.baselines(
             workspace=st.ws,

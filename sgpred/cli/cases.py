@@ -41,7 +41,7 @@ def cases_command(ctx: typer.Context, **given: Any) -> None:
 
     st = state(ctx)
     options = config_values(CaseOptions, given)  # --stride, ...: declared in CaseOptions
-    options["seed"] = st.seed if options["seed"] is None else options["seed"]  # the global --seed
+    options["seed"] = st.seed_or_global(options["seed"])  # the global --seed
     with progress_callback(st) as progress:
         result = api.build_cases(
             workspace=st.ws,

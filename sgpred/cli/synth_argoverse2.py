@@ -54,7 +54,7 @@ def synth_argoverse2(
             "argoverse2",
             out,
             workspace=st.ws,
-            seed=st.seed if seed is None else seed,
+            seed=st.seed_or_global(seed),
             scenarios=scenarios,
             splits=splits,
             vehicles=vehicles,

@@ -44,7 +44,7 @@ def synth_interaction(
             "interaction",
             out,
             workspace=st.ws,
-            seed=st.seed if seed is None else seed,
+            seed=st.seed_or_global(seed),
             duration=duration,
             vehicles=vehicles,
             pedestrians=pedestrians,

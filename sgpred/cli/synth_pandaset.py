@@ -44,7 +44,7 @@ def synth_pandaset(
             "pandaset",
             out,
             workspace=st.ws,
-            seed=st.seed if seed is None else seed,
+            seed=st.seed_or_global(seed),
             frames=frames,
             objects=objects,
             density=density,
