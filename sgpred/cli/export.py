@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from sgpred.cli.config_options import REQUIRED, command_signature, config_values, keyword
+from sgpred.cli.scene_args import GraphsOpt, SceneArg, check_frame_given
 from sgpred.render_options import ExportOptions
 
 EPILOG = (
@@ -21,18 +22,11 @@ EPILOG = (
     "Read back with networkx.read_graphml, or node_link_graph(data, edges='edges'). See docs/scene-graphs.md."
 )
 
-SceneArg = Annotated[
-    str,
-    typer.Argument(metavar="SCENE", help="Scene id (as in the graphs' index.parquet).", show_default=False),
-]
 FrameArg = Annotated[
     int | None, typer.Argument(metavar="FRAME", help="Frame to export (or --frames).", show_default=False)
 ]
 FramesOpt = Annotated[
     str | None, typer.Option("--frames", metavar="A:B", help="Range A:B (inclusive), as one graph.")
-]
-GraphsOpt = Annotated[
-    Path | None, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")
 ]
 OutOpt = Annotated[
     Path | None,
@@ -60,11 +54,9 @@ def export_command(ctx: typer.Context, **given: Any) -> None:
     """Export a scene graph to GraphML or JSON (networkx, one typed edge per relation)."""
     from sgpred import api
     from sgpred.cli._common import console, record_result, reserve_stdout, state
-    from sgpred.errors import UsageError
 
     frame, frames, out = given["frame"], given["frames"], given["out"]
-    if frame is None and frames is None:
-        raise UsageError("export needs a FRAME or --frames A:B")
+    check_frame_given("export", frame, frames)
     st = state(ctx)
     if out is not None and str(out) == "-":
         reserve_stdout("--out -")  # standard output holds the graph alone (refused under --json)

@@ -8,6 +8,7 @@ from typing import Annotated, Any
 import typer
 
 from sgpred.cli.config_options import REQUIRED, command_signature, config_values, keyword
+from sgpred.cli.scene_args import GraphsOpt, SceneArg, check_frame_given
 from sgpred.render_options import RenderOptions
 
 EPILOG = (
@@ -27,19 +28,12 @@ EPILOG = (
     "per-scene lanes, else the scene's Lanelet2 map, else lanes inferred from the tracks. See docs/lanes.md."
 )
 
-SceneArg = Annotated[
-    str,
-    typer.Argument(metavar="SCENE", help="Scene id (as in the graphs' index.parquet).", show_default=False),
-]
 FrameArg = Annotated[
     int | None,
     typer.Argument(metavar="FRAME", help="Frame number to draw (or --frames).", show_default=False),
 ]
 FramesOpt = Annotated[
     str | None, typer.Option("--frames", help="Range A:B (inclusive): a GIF or a PNG folder.")
-]
-GraphsOpt = Annotated[
-    Path | None, typer.Option("--graphs", "-g", help="Graphs folder (default WORKSPACE/graphs).")
 ]
 TracksOpt = Annotated[
     Path | None,
@@ -86,11 +80,9 @@ def render(ctx: typer.Context, **given: Any) -> None:
     """Bird's-eye view of a scene graph: lanes, participants, and edges with their distances."""
     from sgpred import api
     from sgpred.cli._common import console, progress_callback, record_result, state
-    from sgpred.errors import UsageError
 
     frame, frames = given["frame"], given["frames"]
-    if frame is None and frames is None:
-        raise UsageError("render needs a FRAME or --frames A:B")
+    check_frame_given("render", frame, frames)
     st = state(ctx)
     paths = {key: given[key] for key in ("graphs", "tracks", "map_file", "out", "forecast")}
     with progress_callback(st) as progress:
