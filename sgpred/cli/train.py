@@ -148,7 +148,7 @@ def train_command(ctx: typer.Context, **given: Any) -> None:
     st = state(ctx)
     options = config_values(TrainConfig, given)
     if given["seeds"] is None or options["seed"] is not None:  # (--seed beside --seeds: refused by the API)
-        options["seed"] = st.seed_or_global(options["seed"])  # the global --seed wins
+        options["seed"] = st.seed_or_global(options["seed"])  # its own --seed, else the global one
     paths = dict(
         workspace=st.workspace, graphs=given["graphs"], runs=given["runs"], config_file=given["config"]
     )

@@ -92,6 +92,8 @@ def _registered_models() -> tuple[str, ...]:
         return tuple(MODELS)
 
 
+DEFAULT_FRACTIONS = (0.7, 0.15, 0.15)  # train, val, test: the --fractions default, declared once
+
 SPLIT_BY = ("scene", "time")  # how a split is cut (sgpred.training.splits)
 
 # train --help's panels: ~35 options read by what they are about
@@ -330,7 +332,7 @@ class TrainConfig:
     )
     normalize: bool = option(True, "Standardise node and edge features by the training split's statistics")
     fractions: list[float] = option(
-        [0.7, 0.15, 0.15],
+        list(DEFAULT_FRACTIONS),
         "Train,val,test shares",
         panel=DATA_PANEL,
         check=_check_fractions,

@@ -35,7 +35,7 @@ import pandas as pd
 
 from sgpred.errors import DataError, OptionError
 from sgpred.options import check_float
-from sgpred.training.config import SPLIT_BY  # the option's values, declared with it
+from sgpred.training.config import DEFAULT_FRACTIONS, SPLIT_BY  # the option's default and values
 
 SPLITS: tuple[str, ...] = ("train", "val", "test")
 # The longest sample window a time split leaves room for by default (frames): the paper's longest model,
@@ -136,7 +136,7 @@ def split_method(index_df: pd.DataFrame, by: str = "scene") -> str:
 def make_split(
     index_df: pd.DataFrame,
     seed: int,
-    fractions: Sequence[float] = (0.7, 0.15, 0.15),
+    fractions: Sequence[float] = DEFAULT_FRACTIONS,
     *,
     by: str = "scene",
     gap: int = 0,
@@ -213,7 +213,7 @@ def _blocks(frames: np.ndarray, fractions: Sequence[float], gap: int) -> list[tu
 
 
 def make_time_split(
-    index_df: pd.DataFrame, fractions: Sequence[float] = (0.7, 0.15, 0.15), gap: int = 0
+    index_df: pd.DataFrame, fractions: Sequence[float] = DEFAULT_FRACTIONS, gap: int = 0
 ) -> dict[str, list[str]]:
     """Blocks ``scene@first:last`` per split: every scene's frames cut into contiguous train, val and
     test blocks (in time order, by ``fractions`` of its frame span), ``gap`` frames apart.
