@@ -105,7 +105,7 @@ STAGES = [
         {"target": "ego", "every": 3, "fractions": (0.6, 0.2, 0.2), "split_by": "time", "like": "some-run",
          "seed": 4, "datasets": ("a", "b")},
         # train's declaration: the baselines' split is train's (option_as), so its default is theirs
-        ("training/config.py", "        [0.7, 0.15, 0.15],\n", "        [0.8, 0.1, 0.1],\n"),
+        ("training/config.py", "DEFAULT_FRACTIONS = (0.7, 0.15, 0.15)", "DEFAULT_FRACTIONS = (0.8, 0.1, 0.1)"),
         ("fractions", [0.8, 0.1, 0.1], "[default: 0.8,0.1,0.1]"),
         ("every", 0),
     ),
