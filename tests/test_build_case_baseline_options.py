@@ -6,29 +6,19 @@ that dataclass's values, and a default changed in the declaration reaches both t
 from __future__ import annotations
 
 import importlib
-import inspect
-import json
-import os
-import shutil
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
-import typer
 
 from sgpred import api
-from sgpred.cli import app
-from sgpred.cli.config_options import flag_param, on_command_line
 from sgpred.errors import OptionError, UsageError
 from sgpred.evaluation.baseline_options import BaselinesOptions
 from sgpred.forecast.case_options import CaseOptions
 from sgpred.options import config_from, declared
 from sgpred.scene.graph_options import GraphOptions
-
-PACKAGE = Path(__file__).resolve().parents[1] / "sgpred"
+from tests.option_checks import check_api_keywords, check_flags_are_declared, probe_edited_copy
 
 
 def _build_params() -> type:
@@ -113,37 +103,15 @@ STAGES = [
 IDS = [stage.command for stage in STAGES]
 
 
-def _click_params(command: str) -> dict[str, Any]:
-    return {p.name: p for p in typer.main.get_command(app).commands[command].params}  # type: ignore[attr-defined]
-
-
 @pytest.mark.parametrize("stage", STAGES, ids=IDS)
 def test_the_command_s_options_are_the_declared_ones(stage: Stage):
-    """One flag per declared option, with the declared help (its [default: ...] from the field), no
-    default of its own; every other parameter is a folder or --force."""
-    params = _click_params(stage.command)
-    options = {flag_param(item): item for item in on_command_line(stage.options)}
-    assert {item.name for item in declared(stage.options)} - {
-        i.name for i in options.values()
-    } == stage.hidden
-    assert set(params) - {"help"} == set(options) | stage.explicit
-    for name, item in options.items():
-        param = params[name]
-        assert param.help == item.help_text(), name
-        assert param.default in (None, False), name  # the dataclass's default is the only one
-        assert f"--{name.replace('_', '-')}" in param.opts
+    check_flags_are_declared(stage.command, stage.options, stage.explicit, stage.hidden)
 
 
 @pytest.mark.parametrize("stage", STAGES, ids=IDS)
 def test_the_api_takes_the_declared_options_as_keywords(stage: Stage, tmp_path: Path):
     function = getattr(api, stage.api)
-    keywords = inspect.signature(function).parameters
-    for item in declared(stage.options):
-        assert keywords[item.name].kind is inspect.Parameter.KEYWORD_ONLY, item.name
-        assert keywords[item.name].default is None, item.name  # "not given": the dataclass's default
-    with pytest.raises(OptionError) as err:  # refused before anything is read or written
-        function(workspace=tmp_path / "ws", colour="red")
-    assert err.value.key == "colour" and "known:" in str(err.value)
+    check_api_keywords(function, stage.options, (), tmp_path / "ws")
     key, value = stage.bad
     with pytest.raises(OptionError) as err:  # the declaration's check
         function(workspace=tmp_path / "ws", **{key: value})
@@ -227,24 +195,8 @@ print(json.dumps({"help": help_text.splitlines(), "seen": [list(v) if isinstance
 def test_a_default_changed_in_the_declaration_reaches_the_flag_and_the_api(stage: Stage, tmp_path: Path):
     """A copy of the package with one default changed where it is declared: --help shows it, and the
     command (no flag given) and the API (no keyword given) hand it to the stage."""
-    copy = tmp_path / "sgpred"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    file, text, changed = stage.edit
-    source = (copy / file).read_text()
-    assert source.count(text) == 1, text
-    (copy / file).write_text(source.replace(text, changed))
     option, value, shown = stage.changed
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
-    done = subprocess.run(
-        [sys.executable, "-c", PROBE, stage.command, *stage.stage, option],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,  # the copy, not the checkout, is imported
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    out = json.loads(done.stdout)
+    out = probe_edited_copy(tmp_path, stage.edit, PROBE, stage.command, *stage.stage, option)
     flag = f"--{option.replace('_', '-')}"
     assert any(flag in line and shown in line for line in out["help"]), out["help"]
     assert out["seen"] == [value, value]  # the command's, the API's

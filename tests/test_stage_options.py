@@ -4,28 +4,18 @@ dataclass, and what the command parses reaches the API as that dataclass's value
 
 from __future__ import annotations
 
-import inspect
-import json
-import os
-import shutil
-import subprocess
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
-import typer
 
 from sgpred import api
-from sgpred.cli import app
-from sgpred.cli.config_options import flag_param, on_command_line
-from sgpred.errors import OptionError, UsageError
+from sgpred.errors import UsageError
 from sgpred.evaluation.options import EvalOptions, PredictOptions
 from sgpred.options import config_from, declared
 from sgpred.render_options import ExportOptions, RenderOptions
-
-PACKAGE = Path(__file__).resolve().parents[1] / "sgpred"
+from tests.option_checks import check_api_keywords, check_flags_are_declared, probe_edited_copy
 
 
 @dataclass(frozen=True)
@@ -91,41 +81,17 @@ STAGES = [
 IDS = [stage.command for stage in STAGES]
 
 
-def _click_params(command: str) -> dict[str, Any]:
-    return {p.name: p for p in typer.main.get_command(app).commands[command].params}  # type: ignore[attr-defined]
-
-
 @pytest.mark.parametrize("stage", STAGES, ids=IDS)
 def test_the_command_s_options_are_the_declared_ones(stage: Stage):
-    """One flag per declared option, with the declared help (its [default: ...] from the field), no
-    default of its own; every other parameter is a run, a folder or a file."""
-    params = _click_params(stage.command)
-    options = {flag_param(item): item for item in on_command_line(stage.options)}
-    assert [item.name for item in options.values()] == [item.name for item in declared(stage.options)]
-    assert set(params) - {"help"} == set(options) | stage.explicit
-    for name, item in options.items():
-        param = params[name]
-        assert param.help == item.help_text(), name
-        assert param.default in (None, False), name  # the dataclass's default is the only one
-        assert f"--{name.replace('_', '-')}" in param.opts
-        if item.spec.short:
-            assert item.spec.short in param.opts
-        if item.spec.negatable:
-            assert param.secondary_opts == [f"--no-{name.replace('_', '-')}"]
+    check_flags_are_declared(stage.command, stage.options, stage.explicit)
 
 
 @pytest.mark.parametrize("stage", STAGES, ids=IDS)
 def test_the_api_takes_the_declared_options_as_keywords(stage: Stage, tmp_path: Path):
     for function_name in stage.api:
-        function = getattr(api, function_name)
-        keywords = inspect.signature(function).parameters
-        for item in declared(stage.options):
-            assert keywords[item.name].kind is inspect.Parameter.KEYWORD_ONLY, item.name
-            assert keywords[item.name].default is None, item.name  # "not given": the dataclass's default
-        with pytest.raises(OptionError) as err:  # refused before anything is read or written
-            function(*stage.call[function_name], workspace=tmp_path / "ws", colour="red")
-        assert err.value.key == "colour" and "known:" in str(err.value)
-    assert not (tmp_path / "ws").exists()
+        check_api_keywords(
+            getattr(api, function_name), stage.options, stage.call[function_name], tmp_path / "ws"
+        )
 
 
 @pytest.mark.parametrize("stage", STAGES, ids=IDS)
@@ -160,20 +126,6 @@ print(json.dumps(out.splitlines()))
 @pytest.mark.parametrize("stage", STAGES, ids=IDS)
 def test_a_default_changed_in_the_declaration_shows_in_help(stage: Stage, tmp_path: Path):
     """A copy of the package with one default changed in the options dataclass: --help shows it."""
-    copy = tmp_path / "sgpred"
-    shutil.copytree(PACKAGE, copy, ignore=shutil.ignore_patterns("__pycache__"))
-    file, text, changed, shown = stage.edit
-    source = (copy / file).read_text()
-    assert source.count(text) == 1, text
-    (copy / file).write_text(source.replace(text, changed))
-    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
-    done = subprocess.run(
-        [sys.executable, "-c", PROBE, stage.command],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,  # the copy, not the checkout, is imported
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    assert any(shown in line for line in json.loads(done.stdout))
+    *edit, shown = stage.edit
+    help_lines = probe_edited_copy(tmp_path, tuple(edit), PROBE, stage.command)
+    assert any(shown in line for line in help_lines)
