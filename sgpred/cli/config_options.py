@@ -4,8 +4,9 @@ A command's function takes ``**given`` and gets its ``__signature__`` from ``con
 typer option per declared option that has a help panel, with the flag ``--<name>`` (underscores as
 dashes), the declared alias, the help and its ``[default: ...]``, and the type (a choice option is an
 enum of its values, so --help lists them and completion offers them; a ``repeat`` option takes one per
-use of its flag). A bool option is a flag that flips its default: ``--lateral`` (default False),
-``--no-edge-data`` (default True), or a ``negatable`` one has both (``--labels/--no-labels``). Every value
+use of its flag; a ``Path`` option, or one that is a path or a word such as ``"auto"``, takes a path). A
+bool option is a flag that flips its default: ``--lateral`` (default False), ``--no-edge-data`` (default
+True), or a ``negatable`` one has both (``--labels/--no-labels``). Every value
 defaults to None ("not given": the config file's value, else the dataclass's default stays), so no
 default is written here; ``config_values`` turns what typer parsed back into the config's keywords.
 """
@@ -15,7 +16,8 @@ from __future__ import annotations
 import inspect
 from enum import Enum, StrEnum
 from functools import cache
-from typing import Annotated, Any
+from pathlib import Path
+from typing import Annotated, Any, get_args
 
 import typer
 
@@ -63,6 +65,8 @@ def option_parameter(item: Declared) -> inspect.Parameter:
             return inspect.Parameter(param, KEYWORD, default=None, annotation=Annotated[bool | None, info])
         return inspect.Parameter(param, KEYWORD, default=False, annotation=Annotated[bool, info])
     kind: Any = item.base_type if item.base_type in (int, float, str) else str  # a list or union: text
+    if item.base_type is Path or Path in get_args(item.base_type):  # a path, or "auto" or a path: a path
+        kind = Path
     if spec.choice_values():
         kind = choice_enum(item.name, spec.choice_values())
     if spec.repeat:

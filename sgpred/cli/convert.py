@@ -5,11 +5,14 @@ module its ``DatasetSpec.cli`` names (``sgpred.cli.convert_<dataset>`` for sgpre
 from __future__ import annotations
 
 import importlib
+import inspect
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
+
+from sgpred.cli.config_options import REQUIRED, command_signature, config_values, force_parameter, keyword
 
 if TYPE_CHECKING:
     from sgpred.datasets import DatasetSpec
@@ -24,6 +27,20 @@ OutOption = Annotated[
 ForceOption = Annotated[
     bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
 ]
+
+
+def convert_signature(options_type: type, root_help: str) -> inspect.Signature:
+    """A typed convert command's signature: ``ROOT`` (``root_help``), ``--out``, one flag per option of
+    the adapter's options dataclass ``options_type`` on the command line (its declaration: help,
+    ``[default: ...]``), then ``--force``."""
+    root = keyword("root", Annotated[Path, typer.Argument(help=root_help)], REQUIRED)
+    return command_signature(options_type, force_parameter(), leading=(root, keyword("out", OutOption)))
+
+
+def given_options(options_type: type, given: dict[str, Any]) -> dict[str, Any]:
+    """The adapter's options the command line gave (what typer parsed, ``given``), as ``api.convert``'s
+    keywords; one not given is left out, so the options dataclass's default holds."""
+    return {key: value for key, value in config_values(options_type, given).items() if value is not None}
 
 
 def register(app: typer.Typer, name: str) -> None:

@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
-from sgpred.cli.convert import ForceOption, OutOption, run_command, table_rows
+from sgpred.cli.convert import convert_signature, given_options, run_command, table_rows
+from sgpred.datasets.argoverse2_options import ConvertOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -18,40 +18,27 @@ EPILOG = (
     "docs/argoverse2.md."
 )
 
-RootArgument = Annotated[
-    Path,
-    typer.Argument(help="Argoverse 2 folder (train/, val/, test/ or scenario folders) or one scenario file."),
-]
-KeepStaticOption = Annotated[
-    bool,
-    typer.Option(
-        "--keep-static",
-        help="Keep static, background, construction and unknown objects (as agent_type other).",
-    ),
-]
+ROOT_HELP = "Argoverse 2 folder (train/, val/, test/ or scenario folders) or one scenario file."
 
 
 def register(sub: typer.Typer, name: str) -> None:
     sub.command(name, epilog=EPILOG)(convert_argoverse2)
 
 
-def convert_argoverse2(
-    ctx: typer.Context,
-    root: RootArgument,
-    out: OutOption = None,
-    keep_static: KeepStaticOption = False,
-    force: ForceOption = False,
-) -> None:
+def convert_argoverse2(ctx: typer.Context, **given: Any) -> None:
     """Convert Argoverse 2 scenarios (tracks, their maps and splits) to the track table."""
     run_command(
         ctx,
         "argoverse2",
-        root,
-        out=out,
-        force=force,
+        given["root"],
+        out=given["out"],
+        force=given["force"],
         summary_rows=summary_rows,
-        keep_static=keep_static,
+        **given_options(ConvertOptions, given),  # --keep-static: declared in ConvertOptions
     )
+
+
+convert_argoverse2.__signature__ = convert_signature(ConvertOptions, ROOT_HELP)  # type: ignore[attr-defined]
 
 
 def summary_rows(result: Any, verbose: bool) -> dict[str, Any]:

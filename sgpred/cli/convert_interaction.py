@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
-from sgpred.cli.convert import ForceOption, OutOption, run_command, table_rows
+from sgpred.cli.convert import convert_signature, given_options, run_command, table_rows
+from sgpred.datasets.interaction_options import ConvertOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -17,64 +17,29 @@ EPILOG = (
     "multi-agent files anywhere under ROOT, chosen by their header. See docs/tracks.md."
 )
 
-RootArgument = Annotated[
-    Path,
-    typer.Argument(
-        help="INTERACTION folder, zip archive, or one track file (.csv, .csv.gz, .csv.zst), searched recursively."
-    ),
-]
-MapsOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--maps", help="Folder of <location>.osm maps (default: maps/ beside recorded_trackfiles/)."
-    ),
-]
-SplitOption = Annotated[
-    Path | None,
-    typer.Option(
-        "--split",
-        help="Official validation list (location lines, then vehicle_tracks_NNN lines); "
-        "default: a validation-set-list*.txt found under ROOT.",
-    ),
-]
-NoSplitOption = Annotated[bool, typer.Option("--no-split", help="Set no train/val split.")]
-TestScenarioOption = Annotated[
-    bool,
-    typer.Option(
-        "--include-test-scenario",
-        help="Also convert the devkit's synthetic .TestScenarioForScripts recording (left out by default: "
-        "it is not traffic).",
-    ),
-]
+ROOT_HELP = (
+    "INTERACTION folder, zip archive, or one track file (.csv, .csv.gz, .csv.zst), searched recursively."
+)
 
 
 def register(sub: typer.Typer, name: str) -> None:
     sub.command(name, epilog=EPILOG)(convert_interaction)
 
 
-def convert_interaction(
-    ctx: typer.Context,
-    root: RootArgument,
-    out: OutOption = None,
-    maps: MapsOption = None,
-    split: SplitOption = None,
-    no_split: NoSplitOption = False,
-    include_test_scenario: TestScenarioOption = False,
-    force: ForceOption = False,
-) -> None:
+def convert_interaction(ctx: typer.Context, **given: Any) -> None:
     """Convert INTERACTION recordings (vehicles, pedestrians, v1.2 cases) to the track table."""
     run_command(
         ctx,
         "interaction",
-        root,
-        out=out,
-        force=force,
+        given["root"],
+        out=given["out"],
+        force=given["force"],
         summary_rows=summary_rows,
-        maps=maps,
-        split="auto" if split is None else split,
-        no_split=no_split,
-        include_test_scenario=include_test_scenario,
+        **given_options(ConvertOptions, given),  # --maps, --split, ...: declared in ConvertOptions
     )
+
+
+convert_interaction.__signature__ = convert_signature(ConvertOptions, ROOT_HELP)  # type: ignore[attr-defined]
 
 
 def summary_rows(result: Any, verbose: bool) -> dict[str, Any]:

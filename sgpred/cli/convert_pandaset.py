@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
-from sgpred.cli.convert import ForceOption, OutOption, run_command
+from sgpred.cli.convert import convert_signature, given_options, run_command
+from sgpred.datasets.pandaset_options import ConvertOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -20,65 +20,28 @@ EPILOG = (
 )
 
 
-# Defaults shown in --help without importing the library (pandas) at start-up; equal to
-# sgpred.datasets.pandaset.EGO_LENGTH / EGO_WIDTH (a test checks).
-EGO_LENGTH = 5.2
-EGO_WIDTH = 2.0
-
-RootArgument = Annotated[
-    Path, typer.Argument(help="PandaSet folder (sequences 001/, 002/, ...) or one sequence.")
-]
-MaxRangeOption = Annotated[
-    float,
-    typer.Option(
-        "--max-range", help="Drop objects farther than this from the ego in that frame (m; inf: keep)."
-    ),
-]
-KeepStaticOption = Annotated[
-    bool,
-    typer.Option("--keep-static", help="Keep cones, signs, barriers, towed objects (as agent_type other)."),
-]
-FilterOrderOption = Annotated[
-    int, typer.Option("--filter-order", help="Butterworth low-pass order for velocities.")
-]
-CutoffOption = Annotated[
-    float, typer.Option("--cutoff-hz", help="Low-pass cut-off (Hz), below half the frame rate.")
-]
-EgoLengthOption = Annotated[float, typer.Option("--ego-length", help="Length of the ego's box (m).")]
-EgoWidthOption = Annotated[float, typer.Option("--ego-width", help="Width of the ego's box (m).")]
+ROOT_HELP = "PandaSet folder (sequences 001/, 002/, ...) or one sequence."
 
 
 def register(sub: typer.Typer, name: str) -> None:
     sub.command(name, epilog=EPILOG)(convert_pandaset)
 
 
-def convert_pandaset(
-    ctx: typer.Context,
-    root: RootArgument,
-    out: OutOption = None,
-    max_range: MaxRangeOption = 80.0,
-    keep_static: KeepStaticOption = False,
-    filter_order: FilterOrderOption = 2,
-    cutoff_hz: CutoffOption = 1.0,
-    ego_length: EgoLengthOption = EGO_LENGTH,
-    ego_width: EgoWidthOption = EGO_WIDTH,
-    force: ForceOption = False,
-) -> None:
+def convert_pandaset(ctx: typer.Context, **given: Any) -> None:
     """Convert PandaSet sequences (cuboids, ego poses) to the track table, with filtered velocities."""
+    options = given_options(ConvertOptions, given)  # --max-range, ...: declared in ConvertOptions
     run_command(
         ctx,
         "pandaset",
-        root,
-        out=out,
-        force=force,
-        summary_rows=lambda result, verbose: summary_rows(result, max_range),
-        max_range=max_range,
-        keep_static=keep_static,
-        filter_order=filter_order,
-        cutoff_hz=cutoff_hz,
-        ego_length=ego_length,
-        ego_width=ego_width,
+        given["root"],
+        out=given["out"],
+        force=given["force"],
+        summary_rows=lambda result, verbose: summary_rows(result, ConvertOptions(**options).max_range),
+        **options,
     )
+
+
+convert_pandaset.__signature__ = convert_signature(ConvertOptions, ROOT_HELP)  # type: ignore[attr-defined]
 
 
 def summary_rows(result: Any, max_range: float) -> dict[str, Any]:

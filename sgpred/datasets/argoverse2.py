@@ -43,10 +43,10 @@ import numpy as np
 import pandas as pd
 
 from sgpred.datasets import bounds
+from sgpred.datasets.argoverse2_options import ConvertOptions
 from sgpred.datasets.base import ConvertSummary, DatasetAdapter, UnitPlan, walk_files
 from sgpred.datasets.bounds import DropTally
 from sgpred.errors import DataError
-from sgpred.options import check_bool
 from sgpred.tracks import AgentType, Split, safe_scene_id, to_table, wrap_angle, write_scene
 from sgpred.workspace import files_fingerprint
 
@@ -94,16 +94,6 @@ ROW_FAULTS = (
     bounds.VELOCITY_OUT_OF_RANGE,
     "nan_heading",
 )
-
-
-@dataclass(frozen=True)
-class ConvertOptions:
-    """Parameters of the conversion (recorded in the manifest)."""
-
-    keep_static: bool = False  # keep static / background / construction / unknown objects as ``other``
-
-    def __post_init__(self) -> None:
-        check_bool("keep_static", self.keep_static)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ import pyarrow.compute as pc
 
 from sgpred.datasets import bounds, sources
 from sgpred.datasets import interaction_v12 as v12
-from sgpred.datasets.base import ConvertSummary, DatasetAdapter, check_path, walk_files
+from sgpred.datasets.base import ConvertSummary, DatasetAdapter, walk_files
 from sgpred.datasets.interaction_csv import (
     Layout,
     TrackFile,
@@ -52,13 +52,12 @@ from sgpred.datasets.interaction_csv import (
     read_header,
     read_source,
 )
-from sgpred.errors import DataError, OptionError
-from sgpred.options import check_bool
+from sgpred.datasets.interaction_options import AUTO, TEST_SCENARIO, ConvertOptions
+from sgpred.errors import DataError
 from sgpred.tracks import TRACK_SCHEMA, AgentType, Split, safe_scene_id, wrap_angle, write_scene
 from sgpred.workspace import Workspace, files_fingerprint, fingerprint
 
 DATASET = "interaction"
-AUTO = "auto"
 
 # Below this speed (m/s) the velocity direction is noise: a track without psi_rad (pedestrians) keeps the
 # heading it last had while moving (leading slow rows take the first moving heading).
@@ -97,41 +96,7 @@ _TRACK_FILE = re.compile(r"^(?:vehicle|pedestrian)_tracks_(\d+)$")
 _VAL_ENTRY = re.compile(r"^vehicle_tracks_(\d+)(?:\.csv)?$")
 _VAL_LIST = re.compile(r"validation-set-list.*\.txt\Z", re.S)
 
-# The official devkit's synthetic test recording (recorded_trackfiles/.TestScenarioForScripts/): not
-# traffic, left out unless asked for (``include_test_scenario``) or named as ROOT itself.
-TEST_SCENARIO = ".TestScenarioForScripts"
-
 RECORDING_NAMES = "*.csv, *.csv.gz, *.csv.zst"  # what ROOT is searched for (``interaction_csv.CSV_SUFFIXES``)
-
-
-@dataclass(frozen=True)
-class ConvertOptions:
-    """Parameters of the conversion. ``maps``: folder of ``<location>.osm`` (default: a ``maps/`` folder
-    beside the recordings); ``split``: the official validation list, or ``"auto"`` for one found under
-    the root; ``no_split``: set no train/val split; ``include_test_scenario``: convert the devkit's
-    synthetic test recording (``TEST_SCENARIO``) too; ``cache``: the folder that maps found inside a zip
-    archive are extracted into, under ``maps/`` (the convert stage sets the workspace's ``cache/``)."""
-
-    maps: Path | None = None
-    split: Path | str = AUTO
-    no_split: bool = False
-    include_test_scenario: bool = False
-    cache: Path | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "maps", check_path("maps", self.maps, optional=True))
-        object.__setattr__(self, "cache", check_path("cache", self.cache, optional=True))
-        check_bool("include_test_scenario", self.include_test_scenario)
-        if not (isinstance(self.split, str) and self.split == AUTO):
-            object.__setattr__(self, "split", check_path("split", self.split))
-        check_bool("no_split", self.no_split)
-        if self.no_split and self.split != AUTO:
-            raise OptionError("no_split", "cannot be combined with a split file")
-
-    @property
-    def split_list(self) -> Path | str | None:
-        """What ``discover`` takes: a list file, ``"auto"``, or None for no split."""
-        return None if self.no_split else self.split
 
 
 @dataclass(frozen=True)

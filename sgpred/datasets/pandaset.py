@@ -43,8 +43,10 @@ import pandas as pd
 from sgpred.datasets import bounds
 from sgpred.datasets.base import ConvertSummary, DatasetAdapter, UnitPlan
 from sgpred.datasets.bounds import DropTally
+from sgpred.datasets.pandaset_options import EGO_LENGTH as EGO_LENGTH  # re-exported: the ego box
+from sgpred.datasets.pandaset_options import EGO_WIDTH as EGO_WIDTH
+from sgpred.datasets.pandaset_options import ConvertOptions
 from sgpred.errors import DataError, OptionError
-from sgpred.options import check_bool, check_float, check_int
 from sgpred.tracks import AgentType, MotionState, safe_scene_id, to_table, wrap_angle, write_scene
 from sgpred.workspace import files_fingerprint
 
@@ -94,9 +96,6 @@ BOX_COLUMNS = ("yaw", "position.x", "position.y", "dimensions.x", "dimensions.y"
 OPTIONAL_COLUMNS = ("attributes.object_motion", "cuboids.sensor_id", "cuboids.sibling_id")
 
 EGO_ID = "ego"
-# The PandaSet car is a Chrysler Pacifica: 5.17 m long, 2.02 m wide without mirrors.
-EGO_LENGTH = 5.2
-EGO_WIDTH = 2.0
 EGO_MOVING_SPEED = 0.3  # m/s; the ego's motion_state is "moving" at or above, "stopped" below
 
 _FRAME_FILE = re.compile(r"^(\d+)\.pkl(\.gz)?$")
@@ -104,32 +103,6 @@ _FRAME_FILE = re.compile(r"^(\d+)\.pkl(\.gz)?$")
 # Why a cuboid was dropped (the first listed fault wins), as INTERACTION's reasons where they agree; after
 # the velocities, rows faster than sgpred.datasets.bounds.MAX_SPEED are dropped as velocity_out_of_range.
 BOX_FAULTS = ("nan_position", bounds.POSITION_OUT_OF_RANGE, bounds.BAD_SIZE, "nan_heading")
-
-
-@dataclass(frozen=True)
-class ConvertOptions:
-    """Parameters of the conversion (recorded in the manifest)."""
-
-    max_range: float = 80.0  # m from the ego in the same frame; inf keeps everything
-    keep_static: bool = False
-    filter_order: int = 2  # Butterworth order
-    cutoff_hz: float = 1.0  # low-pass cut-off; must be below half the frame rate (5 Hz at 10 Hz)
-    ego_length: float = EGO_LENGTH
-    ego_width: float = EGO_WIDTH
-
-    def __post_init__(self) -> None:
-        self.validate()
-
-    def validate(self) -> None:
-        """Check every field (OptionError naming the key); an int given for a float is stored as one."""
-        max_range = self.max_range
-        if isinstance(max_range, bool) or not isinstance(max_range, int | float) or not max_range > 0:
-            raise OptionError("max_range", f"must be > 0 (got {max_range}); use inf to keep all")
-        object.__setattr__(self, "max_range", float(max_range))
-        check_bool("keep_static", self.keep_static)
-        check_int("filter_order", self.filter_order, minimum=1, maximum=8)
-        for key in ("cutoff_hz", "ego_length", "ego_width"):
-            object.__setattr__(self, key, check_float(key, getattr(self, key), positive=True))
 
 
 @dataclass

@@ -197,11 +197,14 @@ def test_dedup_without_input(tmp_path, sgpred):
     assert code == 2 and "--iou" in err
 
 
-def test_cli_ego_defaults_match_the_library():
+def test_cli_ego_defaults_are_the_library_s():
+    """The command writes no default of its own: --ego-length / --ego-width show the options' (issue 23)."""
     from sgpred.cli import convert_pandaset as cli
     from sgpred.datasets import pandaset as ps
 
-    assert (cli.EGO_LENGTH, cli.EGO_WIDTH) == (ps.EGO_LENGTH, ps.EGO_WIDTH)
+    assert not hasattr(cli, "EGO_LENGTH") and not hasattr(cli, "EGO_WIDTH")
+    options = ps.ConvertOptions()
+    assert (options.ego_length, options.ego_width) == (ps.EGO_LENGTH, ps.EGO_WIDTH)
 
 
 def test_help_has_examples(sgpred):
