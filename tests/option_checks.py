@@ -26,8 +26,11 @@ PACKAGE = Path(__file__).resolve().parents[1] / "sgpred"
 
 
 def click_params(command: str) -> dict[str, Any]:
-    """The click parameters of ``sgpred COMMAND``, by name."""
-    return {p.name: p for p in typer.main.get_command(app).commands[command].params}  # type: ignore[attr-defined]
+    """The click parameters of ``sgpred COMMAND`` (``"convert pandaset"``: a sub-command), by name."""
+    found: Any = typer.main.get_command(app)
+    for name in command.split():
+        found = found.commands[name]
+    return {p.name: p for p in found.params}
 
 
 def check_flags_are_declared(
