@@ -156,6 +156,9 @@ class Option:
     minimum: float | None = None  # numbers: the least value
     maximum: float | None = None  # numbers: the greatest value
     positive: bool = False  # numbers: above zero
+    # numbers: the command line checks minimum / maximum itself, as click's range (``<int range> [x>=0]``
+    # in --help, click's message), as the synth commands always did; the dataclass checks them too
+    click_range: bool = False
     metavar: str | None = None  # the command line's name of the value in --help (TYPES), else its type
     repeat: bool = False  # a tuple of choices, one per use of the flag (``--by location --by scene``)
     negatable: bool = False  # a bool with both flags, ``--labels/--no-labels`` (else the one flipping it)

@@ -59,7 +59,15 @@ def option_parameter(item: Declared) -> inspect.Parameter:
     if spec.negatable:
         flag = f"{flag}/--no-{param.replace('_', '-')}"
     flags = [flag, *([spec.short] if spec.short else [])]
-    info = typer.Option(*flags, help=item.help_text(), rich_help_panel=spec.panel, metavar=spec.metavar)
+    bounds: dict[str, Any] = {}
+    if spec.click_range and item.base_type in (int, float):  # click's range: --help shows it
+        bounds = {
+            k: None if v is None else item.base_type(v)
+            for k, v in (("min", spec.minimum), ("max", spec.maximum))
+        }
+    info = typer.Option(
+        *flags, help=item.help_text(), rich_help_panel=spec.panel, metavar=spec.metavar, **bounds
+    )
     if item.base_type is bool:
         if spec.negatable:  # None: neither flag given
             return inspect.Parameter(param, KEYWORD, default=None, annotation=Annotated[bool | None, info])

@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
 import typer
 
+from sgpred.cli.config_options import RERUN_HELP
+from sgpred.cli.synth import run_synth_command, synth_signature
 from sgpred.results import StageResult
+from sgpred.synth.argoverse2_options import StageOptions
 
 EPILOG = (
     "Examples:\n\n"
@@ -17,51 +19,22 @@ EPILOG = (
     "Then: sgpred convert argoverse2 OUT && sgpred build-graphs"
 )
 
-OutArg = Annotated[Path, typer.Argument(help="Folder to write <split>/<scenario_id>/ folders into.")]
-SeedOpt = Annotated[int | None, typer.Option("--seed", help="Random seed (default: the global --seed).")]
-ScenariosOpt = Annotated[int, typer.Option("--scenarios", min=1, help="How many scenarios.")]
-SplitsOpt = Annotated[
-    str, typer.Option("--splits", help="Split folders the scenarios are dealt into, in turn (empty: none).")
-]
-VehiclesOpt = Annotated[
-    int, typer.Option("--vehicles", min=1, help="Vehicles on the main road of each scenario.")
-]
-ForceOpt = Annotated[
-    bool, typer.Option("--force", "-f", help="Rerun even if inputs and parameters are unchanged.")
-]
-
 
 def register(sub: typer.Typer, name: str) -> None:
     sub.command(name, epilog=EPILOG)(synth_argoverse2)
 
 
-def synth_argoverse2(
-    ctx: typer.Context,
-    out: OutArg,
-    seed: SeedOpt = None,
-    scenarios: ScenariosOpt = 4,
-    splits: SplitsOpt = "train,val",
-    vehicles: VehiclesOpt = 8,
-    force: ForceOpt = False,
-) -> None:
+def synth_argoverse2(ctx: typer.Context, **given: Any) -> None:
     """Generate Argoverse 2-format scenarios: a two-lane road with a crossing road, vehicles, a pedestrian."""
-    from sgpred import api
-    from sgpred.cli._common import progress_callback, show_result, state
+    run_synth_command(ctx, "argoverse2", StageOptions, given, summary_rows)  # declared in StageOptions
 
-    st = state(ctx)
-    with progress_callback(st) as progress:
-        result = api.synth(
-            "argoverse2",
-            out,
-            workspace=st.ws,
-            seed=st.seed_or_global(seed),
-            scenarios=scenarios,
-            splits=splits,
-            vehicles=vehicles,
-            force=force,
-            progress=progress,
-        )
-    show_result(result, "synth argoverse2", summary_rows(result))
+
+synth_argoverse2.__signature__ = synth_signature(  # type: ignore[attr-defined]
+    StageOptions,
+    "Folder to write <split>/<scenario_id>/ folders into.",
+    out_required=True,
+    force_help=RERUN_HELP,
+)
 
 
 def summary_rows(result: StageResult) -> dict[str, Any]:

@@ -8,6 +8,9 @@ from typing import Any
 
 import typer
 
+from sgpred.cli.synth import run_synth_command, synth_signature
+from sgpred.synth.interaction_options import StageOptions
+
 EPILOG = (
     "Examples:\n\n"
     "  sgpred synth interaction                       # into WORKSPACE/synth/interaction\n\n"
@@ -22,38 +25,23 @@ def register(sub: typer.Typer, name: str) -> None:
     sub.command(name, epilog=EPILOG)(synth_interaction)
 
 
-def synth_interaction(
-    ctx: typer.Context,
-    out: Path = typer.Argument(None, help="Output folder (default WORKSPACE/synth/interaction)."),
-    seed: int = typer.Option(None, "--seed", help="Random seed (default: the global --seed)."),
-    duration: float = typer.Option(60.0, "--duration", min=1.0, help="Seconds of traffic (10 Hz)."),
-    vehicles: int = typer.Option(24, "--vehicles", min=0, help="Vehicles entering during the recording."),
-    pedestrians: int = typer.Option(4, "--pedestrians", min=0, help="Pedestrians crossing the road."),
-    recordings: int = typer.Option(
-        1, "--recordings", min=1, help="Recordings (vehicle_tracks_NNN), one scene each."
-    ),
-    force: bool = typer.Option(False, "--force", "-f", help="Regenerate even if the output is up to date."),
-) -> None:
+def synth_interaction(ctx: typer.Context, **given: Any) -> None:
     """Generate a map (two-lane road, on-ramp merge, crossing road, crosswalk) and IDM traffic on it."""
-    from sgpred import api
-    from sgpred.cli._common import progress_callback, show_result, state
+    run_synth_command(  # --duration, --vehicles, ...: declared in StageOptions
+        ctx,
+        "interaction",
+        StageOptions,
+        given,
+        lambda result: None if result.skipped else summary_rows(result.output, result.counts, result.info),
+    )
 
-    st = state(ctx)
-    with progress_callback(st) as progress:
-        result = api.synth(
-            "interaction",
-            out,
-            workspace=st.ws,
-            seed=st.seed_or_global(seed),
-            duration=duration,
-            vehicles=vehicles,
-            pedestrians=pedestrians,
-            recordings=recordings,
-            force=force,
-            progress=progress,
-        )
-    rows = None if result.skipped else summary_rows(result.output, result.counts, result.info)
-    show_result(result, "synth interaction", rows)
+
+synth_interaction.__signature__ = synth_signature(  # type: ignore[attr-defined]
+    StageOptions,
+    "Output folder (default WORKSPACE/synth/interaction).",
+    out_required=False,
+    force_help="Regenerate even if the output is up to date.",
+)
 
 
 def summary_rows(out_dir: Path, counts: Mapping[str, Any], info: Mapping[str, Any]) -> dict[str, Any]:

@@ -8,6 +8,9 @@ from typing import Any
 
 import typer
 
+from sgpred.cli.synth import run_synth_command, synth_signature
+from sgpred.synth.pandaset_options import SynthOptions
+
 EPILOG = (
     "Examples:\n\n"
     "  sgpred synth pandaset data/pandaset-synth\n\n"
@@ -21,39 +24,23 @@ def register(sub: typer.Typer, name: str) -> None:
     sub.command(name, epilog=EPILOG)(synth_pandaset)
 
 
-def synth_pandaset(
-    ctx: typer.Context,
-    out: Path = typer.Argument(..., help="Folder to write sequences 001/, 002/, ... into."),
-    seed: int = typer.Option(None, "--seed", help="Random seed (default: the global --seed)."),
-    frames: int = typer.Option(80, "--frames", min=2, help="Frames per sequence (10 Hz)."),
-    objects: int = typer.Option(
-        None, "--objects", min=0, help="Physical objects per sequence (default ~32; duplicates extra)."
-    ),
-    density: float = typer.Option(1.0, "--density", min=0.0, help="Scale the default object mix."),
-    sequences: int = typer.Option(1, "--sequences", min=1, help="How many sequences (seeds differ)."),
-    no_gzip: bool = typer.Option(False, "--no-gzip", help="Write NN.pkl instead of NN.pkl.gz."),
-    force: bool = typer.Option(False, "--force", "-f", help="Write even if OUT already has sequences."),
-) -> None:
+def synth_pandaset(ctx: typer.Context, **given: Any) -> None:
     """Generate PandaSet-format sequences: IDM traffic on a curved road, parked cars, duplicates."""
-    from sgpred import api
-    from sgpred.cli._common import progress_callback, show_result, state
+    run_synth_command(  # --frames, --objects, ...: declared in SynthOptions
+        ctx,
+        "pandaset",
+        SynthOptions,
+        given,
+        lambda result: summary_rows(result.output, result.counts, result.info),
+    )
 
-    st = state(ctx)
-    with progress_callback(st) as progress:
-        result = api.synth(
-            "pandaset",
-            out,
-            workspace=st.ws,
-            seed=st.seed_or_global(seed),
-            frames=frames,
-            objects=objects,
-            density=density,
-            sequences=sequences,
-            gzip=not no_gzip,
-            force=force,
-            progress=progress,
-        )
-    show_result(result, "synth pandaset", summary_rows(result.output, result.counts, result.info))
+
+synth_pandaset.__signature__ = synth_signature(  # type: ignore[attr-defined]
+    SynthOptions,
+    "Folder to write sequences 001/, 002/, ... into.",
+    out_required=True,
+    force_help="Write even if OUT already has sequences.",
+)
 
 
 def summary_rows(out_dir: Path, counts: Mapping[str, Any], info: Mapping[str, Any]) -> dict[str, Any]:

@@ -32,9 +32,8 @@ from typing import Any
 
 import numpy as np
 
-from sgpred.errors import OptionError
-from sgpred.options import check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.synth.argoverse2_options import StageOptions, check_splits
 from sgpred.workspace import Stage, StageRun, refuse_foreign_folder
 
 STAGE = "synth-argoverse2"
@@ -48,7 +47,6 @@ BIKE_WIDTH = 1.5
 CROSS_GAP = 5.0  # s: a crossing vehicle goes when no main-road vehicle reaches the box sooner
 BOX = 6.0  # m: the intersection box is |x| <= BOX on the main road, |y| <= ... on the crossing road
 ORIGIN = (2150.0, -640.0)  # where the map's intersection lies in the city frame
-SPLIT_NAMES = ("train", "val", "test")
 
 
 def scenario_schema():
@@ -505,46 +503,6 @@ def generate_argoverse2(
         written.setdefault(split, []).append(sid)
         rows += n
     return SynthResult(written, rows)
-
-
-def check_splits(splits: Sequence[str] | str) -> tuple[str, ...]:
-    """Split folder names from a sequence or a comma-separated string; each train / val / test, once."""
-    names = (
-        tuple(p.strip() for p in splits.split(",") if p.strip()) if isinstance(splits, str) else tuple(splits)
-    )
-    bad = [p for p in names if not isinstance(p, str) or p not in SPLIT_NAMES]
-    if bad or len(set(names)) != len(names):
-        raise OptionError("splits", f"must be distinct names of {', '.join(SPLIT_NAMES)}, not {splits!r}")
-    return names
-
-
-@dataclass(frozen=True)
-class StageOptions:
-    """The options of ``synth argoverse2`` (``sgpred.api.synth("argoverse2", ...)``), checked on creation.
-
-    ``scenarios`` to write, dealt in turn into the ``splits`` folders (a comma-separated string is
-    accepted; empty: all straight under OUT); ``vehicles`` on the main road of each scenario.
-    """
-
-    seed: int = 0
-    scenarios: int = 4
-    splits: tuple[str, ...] = ("train", "val")
-    vehicles: int = 8
-
-    def __post_init__(self) -> None:
-        check_int("seed", self.seed)
-        check_int("scenarios", self.scenarios, minimum=1)
-        object.__setattr__(self, "splits", check_splits(self.splits))
-        check_int("vehicles", self.vehicles, minimum=1, maximum=40)
-
-    def params(self) -> dict[str, Any]:
-        """The stage's manifest parameters (what makes a rerun skip itself)."""
-        return {
-            "seed": self.seed,
-            "scenarios": self.scenarios,
-            "splits": list(self.splits),
-            "vehicles": self.vehicles,
-        }
 
 
 def synth_stage(

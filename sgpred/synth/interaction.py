@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sgpred.options import check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
 from sgpred.synth import interaction_map as geo
+from sgpred.synth.interaction_options import StageOptions
 from sgpred.synth.interaction_traffic import simulate
 from sgpred.workspace import Stage, StageRun, refuse_foreign_folder
 
@@ -153,38 +153,6 @@ def _write_recording(
         n,
         m,
     )
-
-
-@dataclass(frozen=True)
-class StageOptions:
-    """The options of ``synth interaction`` (``sgpred.api.synth("interaction", ...)``), checked on creation.
-
-    ``duration`` is in seconds of traffic (10 Hz); ``vehicles`` enter during each recording,
-    ``pedestrians`` cross the road; ``recordings`` (``vehicle_tracks_NNN``) are one scene each.
-    """
-
-    seed: int = 0
-    duration: float = 60.0
-    vehicles: int = 24
-    pedestrians: int = 4
-    recordings: int = 1
-
-    def __post_init__(self) -> None:
-        check_int("seed", self.seed)
-        object.__setattr__(self, "duration", check_float("duration", self.duration, minimum=1.0))
-        check_int("vehicles", self.vehicles, minimum=0)
-        check_int("pedestrians", self.pedestrians, minimum=0)
-        check_int("recordings", self.recordings, minimum=1)
-
-    def params(self) -> dict[str, float | int]:
-        """The stage's manifest parameters (what makes a rerun skip itself)."""
-        return {
-            "seed": self.seed,
-            "duration_s": self.duration,
-            "vehicles": self.vehicles,
-            "pedestrians": self.pedestrians,
-            "recordings": self.recordings,
-        }
 
 
 def synth_stage(

@@ -31,8 +31,8 @@ import pandas as pd
 
 from sgpred.errors import OptionError
 from sgpred.io import atomic_path, check_writable
-from sgpred.options import check_bool, check_float, check_int
 from sgpred.results import ProgressCallback, StageResult, tracked
+from sgpred.synth.pandaset_options import SynthOptions
 from sgpred.tracks import wrap_angle
 
 STAGE = "synth-pandaset"
@@ -670,29 +670,8 @@ def generate_pandaset(
 
 
 @dataclass(frozen=True)
-class StageOptions:
-    """The options of ``synth pandaset`` (``sgpred.api.synth("pandaset", ...)``), checked on creation.
-
-    ``frames`` per sequence (10 Hz); ``objects`` physical objects per sequence (None: about 32, from
-    ``density``, which scales the default mix; duplicates come on top); ``sequences`` to write (their
-    seeds differ); ``gzip``: ``NN.pkl.gz`` like the release, else ``NN.pkl``.
-    """
-
-    seed: int = 0
-    frames: int = 80
-    objects: int | None = None
-    density: float = 1.0
-    sequences: int = 1
-    gzip: bool = True
-
-    def __post_init__(self) -> None:
-        check_int("seed", self.seed)
-        check_int("frames", self.frames, minimum=2)
-        if self.objects is not None:
-            check_int("objects", self.objects, minimum=0)
-        object.__setattr__(self, "density", check_float("density", self.density, minimum=0.0))
-        check_int("sequences", self.sequences, minimum=1)
-        check_bool("gzip", self.gzip)
+class StageOptions(SynthOptions):
+    """The declared options (``sgpred.synth.pandaset_options.SynthOptions``) and the generator's config."""
 
     def config(self) -> SynthConfig:
         return SynthConfig(
