@@ -45,6 +45,7 @@ MODELS: tuple[tuple[str, ...], ...] = (
 AV2_MODELS: tuple[tuple[str, ...], ...] = (MODELS[0], MODELS[2])  # a small third part: no ablation
 WORKSPACES = ("interaction", "pandaset", "argoverse2")
 FORECAST_EPOCHS = 5  # at most: the forecast part is a few seconds
+SCENARIOS = 8  # Argoverse 2-format scenarios: --scenarios's default, and pipeline()'s
 
 
 def pipeline(
@@ -54,7 +55,7 @@ def pipeline(
     epochs: int,
     recordings: int,
     sequences: int,
-    scenarios: int = 8,
+    scenarios: int = SCENARIOS,
     threads: int | None = None,
 ) -> list[tuple[str, list[str]]]:
     """The stage command lines of the demo, as (title, argv) pairs, global options included
@@ -106,7 +107,9 @@ def demo_command(
     epochs: int = typer.Option(30, "--epochs", min=1, help="Training epochs per model (the paper: 200)."),
     recordings: int = typer.Option(6, "--recordings", min=3, help="INTERACTION-format recordings (scenes)."),
     sequences: int = typer.Option(10, "--sequences", min=3, help="PandaSet-format sequences (scenes)."),
-    scenarios: int = typer.Option(8, "--scenarios", min=3, help="Argoverse 2-format scenarios (scenes)."),
+    scenarios: int = typer.Option(
+        SCENARIOS, "--scenarios", min=3, help="Argoverse 2-format scenarios (scenes)."
+    ),
     threads: int | None = typer.Option(
         None,
         "--threads",
