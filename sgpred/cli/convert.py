@@ -43,6 +43,27 @@ def given_options(options_type: type, given: dict[str, Any]) -> dict[str, Any]:
     return {key: value for key, value in config_values(options_type, given).items() if value is not None}
 
 
+def run_declared_command(
+    ctx: typer.Context,
+    dataset: str,
+    options_type: type,
+    given: dict[str, Any],
+    summary_rows: Callable[[StageResult, bool], dict[str, Any]],
+) -> None:
+    """What a convert command built by ``convert_signature`` does: ``run_command`` with its ROOT,
+    ``--out``, ``--force`` and the adapter's options it was given (``given_options``)."""
+    options = given_options(options_type, given)
+    run_command(
+        ctx,
+        dataset,
+        given["root"],
+        out=given["out"],
+        force=given["force"],
+        summary_rows=summary_rows,
+        **options,
+    )
+
+
 def register(app: typer.Typer, name: str) -> None:
     sub = typer.Typer(help=HELP, no_args_is_help=True)
     for spec in cli_specs():

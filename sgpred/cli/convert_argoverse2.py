@@ -6,7 +6,7 @@ from typing import Any
 
 import typer
 
-from sgpred.cli.convert import convert_signature, given_options, run_command, table_rows
+from sgpred.cli.convert import convert_signature, run_declared_command, table_rows
 from sgpred.datasets.argoverse2_options import ConvertOptions
 
 EPILOG = (
@@ -27,15 +27,8 @@ def register(sub: typer.Typer, name: str) -> None:
 
 def convert_argoverse2(ctx: typer.Context, **given: Any) -> None:
     """Convert Argoverse 2 scenarios (tracks, their maps and splits) to the track table."""
-    run_command(
-        ctx,
-        "argoverse2",
-        given["root"],
-        out=given["out"],
-        force=given["force"],
-        summary_rows=summary_rows,
-        **given_options(ConvertOptions, given),  # --keep-static: declared in ConvertOptions
-    )
+    # --keep-static: declared in ConvertOptions
+    run_declared_command(ctx, "argoverse2", ConvertOptions, given, summary_rows)
 
 
 convert_argoverse2.__signature__ = convert_signature(ConvertOptions, ROOT_HELP)  # type: ignore[attr-defined]

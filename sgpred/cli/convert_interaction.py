@@ -6,7 +6,7 @@ from typing import Any
 
 import typer
 
-from sgpred.cli.convert import convert_signature, given_options, run_command, table_rows
+from sgpred.cli.convert import convert_signature, run_declared_command, table_rows
 from sgpred.datasets.interaction_options import ConvertOptions
 
 EPILOG = (
@@ -28,15 +28,8 @@ def register(sub: typer.Typer, name: str) -> None:
 
 def convert_interaction(ctx: typer.Context, **given: Any) -> None:
     """Convert INTERACTION recordings (vehicles, pedestrians, v1.2 cases) to the track table."""
-    run_command(
-        ctx,
-        "interaction",
-        given["root"],
-        out=given["out"],
-        force=given["force"],
-        summary_rows=summary_rows,
-        **given_options(ConvertOptions, given),  # --maps, --split, ...: declared in ConvertOptions
-    )
+    # --maps, --split, ...: declared in ConvertOptions
+    run_declared_command(ctx, "interaction", ConvertOptions, given, summary_rows)
 
 
 convert_interaction.__signature__ = convert_signature(ConvertOptions, ROOT_HELP)  # type: ignore[attr-defined]

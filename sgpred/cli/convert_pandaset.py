@@ -6,7 +6,7 @@ from typing import Any
 
 import typer
 
-from sgpred.cli.convert import convert_signature, given_options, run_command
+from sgpred.cli.convert import convert_signature, given_options, run_declared_command
 from sgpred.datasets.pandaset_options import ConvertOptions
 
 EPILOG = (
@@ -29,16 +29,11 @@ def register(sub: typer.Typer, name: str) -> None:
 
 def convert_pandaset(ctx: typer.Context, **given: Any) -> None:
     """Convert PandaSet sequences (cuboids, ego poses) to the track table, with filtered velocities."""
-    options = given_options(ConvertOptions, given)  # --max-range, ...: declared in ConvertOptions
-    run_command(
-        ctx,
-        "pandaset",
-        given["root"],
-        out=given["out"],
-        force=given["force"],
-        summary_rows=lambda result, verbose: summary_rows(result, ConvertOptions(**options).max_range),
-        **options,
-    )
+
+    def rows(result: Any, verbose: bool) -> dict[str, Any]:  # after the run: the options are checked
+        return summary_rows(result, ConvertOptions(**given_options(ConvertOptions, given)).max_range)
+
+    run_declared_command(ctx, "pandaset", ConvertOptions, given, rows)  # --max-range, ...: in ConvertOptions
 
 
 convert_pandaset.__signature__ = convert_signature(ConvertOptions, ROOT_HELP)  # type: ignore[attr-defined]
