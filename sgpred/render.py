@@ -799,10 +799,19 @@ def render_frame(
         if overlay is not None:
             overlay(ax)
         with atomic_path(out) as tmp:
-            fig.savefig(tmp, format=out.suffix.lower()[1:])
+            save_figure(fig, tmp, out.suffix.lower()[1:])
     finally:
         plt.close(fig)
     return out
+
+
+def save_figure(fig, path: Path, fmt: str) -> None:
+    """Save ``fig`` so that the same drawing gives the same bytes: no creation date in the metadata
+    and fixed SVG element ids (matplotlib salts them with a random uuid by default)."""
+    import matplotlib
+
+    with matplotlib.rc_context({"svg.hashsalt": "sgpred"}):
+        fig.savefig(path, format=fmt, metadata={"Date": None} if fmt == "svg" else None)
 
 
 def _gif_frame(fig):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from pathlib import Path
 
 import numpy as np
@@ -75,14 +76,22 @@ def graphs_dir(tmp_path) -> Path:
     return d
 
 
+def drawn_texts(svg: Path) -> set[str]:
+    """The texts drawn in an SVG written by matplotlib, which puts each one in a comment before its
+    glyphs; coordinates and metadata (e.g. a time stamp) are left out."""
+    return {t.strip() for t in re.findall(r"<!-- (.*?) -->", svg.read_text())}
+
+
 def test_png_and_svg(graphs_dir, tmp_path):
     view = load_scene_view(graphs_dir, "toy_000")
     assert view.lanes is not None and view.lanes.num_lanes == 2
     png = render_frame(view, 11, tmp_path / "f.png")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 10_000
     svg = render_frame(view, 11, tmp_path / "f.svg")
-    text = svg.read_text()
-    assert "<svg" in text and "15.0" in text and "12.3 (0.50)" in text  # edge labels: distance, prob
+    assert "<svg" in svg.read_text()
+    assert {"15.0", "12.3 (0.50)"} <= drawn_texts(svg)  # edge labels: distance, probability
+    again = render_frame(view, 11, tmp_path / "again.svg")
+    assert again.read_bytes() == svg.read_bytes()  # no time stamp, no random element ids
 
 
 def test_gif_and_png_folder(graphs_dir, tmp_path):
@@ -294,16 +303,16 @@ def test_edges_and_no_labels(graphs_dir, tmp_path):
 
     ws = tmp_path / "ws"
     lon = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, edges="lon", out=tmp_path / "lon.svg")
-    text = lon.output.read_text()
+    text = drawn_texts(lon.output)
     assert "15.0" in text and "12.3 (0.50)" not in text and "8.0 (0.80)" not in text
     both = api.render(
         "toy_000", 11, workspace=ws, graphs=graphs_dir, edges=["int", "lat"], out=tmp_path / "li.svg"
     )
-    text = both.output.read_text()
+    text = drawn_texts(both.output)
     assert "12.3 (0.50)" in text and "8.0 (0.80)" in text and "15.0" not in text
     bare = api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, labels=False, out=tmp_path / "bare.svg")
-    text = bare.output.read_text()
-    assert "12.3" not in text and "15.0" not in text and "ego 1" in text  # track ids stay
+    text = drawn_texts(bare.output)
+    assert not any("12.3" in t or "15.0" in t for t in text) and "ego 1" in text  # track ids stay
     for edges in ("lon,foo", "", ("lon", 3), 7):
         with pytest.raises(OptionError) as err:
             api.render("toy_000", 11, workspace=ws, graphs=graphs_dir, edges=edges)
