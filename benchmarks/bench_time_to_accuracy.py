@@ -16,7 +16,9 @@ load average is printed at the start and the end, and everything goes to WS/repo
 
 Finished runs are skipped by ``sgpred train`` (their curves are then read from an earlier
 tta-*.curve.csv beside the report); ``--train paper`` or ``--train fast`` trains only that side, and
-reads the other's curve from an earlier call.
+reads the other's curve from an earlier call. ``--fast-args "--epochs 20 --lr 3e-2" --label e20``
+measures a candidate fast setting (run tta-<model>-fast-e20-seed<k>, report tta-e20-seed<k>.json)
+against the paper curve already there.
 """
 
 from __future__ import annotations
@@ -149,6 +151,8 @@ def main() -> None:
         default="paper,fast",
         help="the protocols to train now; the other's curve is read from an earlier call's curve file",
     )
+    ap.add_argument("--fast-args", default="", help="more `sgpred train` options for the fast side")
+    ap.add_argument("--label", default="", help="names the fast run and the report (with --fast-args)")
     ap.add_argument("--sgpred", default=f"{sys.executable} -m sgpred", help="the command to run")
     args = ap.parse_args()
     sgpred = args.sgpred.split()
@@ -160,7 +164,7 @@ def main() -> None:
         result["models"][model] = bench_model(args, sgpred, model, reports)  # type: ignore[index]
     result["load_end"] = load()
     print(f"load at end: {load()}")
-    out = reports / f"tta-seed{args.seed}.json"
+    out = reports / f"tta-{args.label + '-' if args.label else ''}seed{args.seed}.json"
     out.write_text(json.dumps(result, indent=2) + "\n")
     print(f"report: {out}")
 
@@ -169,7 +173,8 @@ def bench_model(args: argparse.Namespace, sgpred: list[str], model: str, reports
     """Both protocols of ``model`` side by side -> their curves, times to the target and test L1."""
     sides = []
     for protocol in ("paper", "fast"):
-        name = f"tta-{model}-{protocol}-seed{args.seed}"
+        label = f"-{args.label}" if protocol == "fast" and args.label else ""
+        name = f"tta-{model}-{protocol}{label}-seed{args.seed}"
         side = Side(protocol, args.workspace / "runs" / name, reports / f"{name}.curve.csv")
         if protocol not in args.train.split(","):
             side.rows = read_curve(side.curve_path) if side.curve_path.exists() else []
@@ -192,6 +197,7 @@ def bench_model(args: argparse.Namespace, sgpred: list[str], model: str, reports
                 protocol,
                 "--name",
                 name,
+                *(args.fast_args.split() if protocol == "fast" else []),
             ]
             side.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL)
         sides.append(side)
@@ -207,8 +213,9 @@ def bench_model(args: argparse.Namespace, sgpred: list[str], model: str, reports
     target = min(row["val_l1"] for row in paper.rows)
     reached = {side.name: time_to(side.rows, target) for side in sides}
     runs = [s.run_dir.name for s in sides]
+    label = f"-{args.label}" if args.label else ""
     tests = test_l1(
-        sgpred, args.workspace, runs, args.seed, reports / f"tta-{model}-seed{args.seed}-eval.json"
+        sgpred, args.workspace, runs, args.seed, reports / f"tta-{model}{label}-seed{args.seed}-eval.json"
     )
     summary: dict[str, object] = {"target_val_l1": target, "load_end": load()}
     for side in sides:

@@ -11,7 +11,10 @@
 #              runs as the "all relations" rows (finished runs are skipped, not retrained).
 #
 # Environment (all optional):
-#   EPOCHS=200     maximum epochs (the paper's protocol, early stopping after 25)
+#   PROTOCOL=paper the training protocol (paper or fast, sgpred train --protocol); fast runs are named
+#                  <name>-fast-seed<k>, so both protocols' runs can share one workspace
+#   EPOCHS=        maximum epochs (paper: 200 with early stopping after 25; fast: the model's preset
+#                  budget unless given)
 #   EVERY=10       every K-th target frame (close to the paper's 13,603 training graphs)
 #   SEEDS=0,1,2    seeds of every run (a sweep: <name>-seed<k>); eval reports mean +- std and intervals
 #   WORKERS=2      runs of a sweep side by side (each gets cores / WORKERS threads)
@@ -19,7 +22,7 @@
 #   SGPRED=sgpred  the command to run (e.g. ".venv/bin/sgpred")
 #   PYTHON=python3 the Python with sgpred installed (the leave-one-location-out tables)
 #
-# Reports land in WORKSPACE/reports/: ablation-single.md, ablation-recurrent5.md, density.md,
+# Reports land in WORKSPACE/reports/: ablation-single$P.md, ablation-recurrent5$P.md, density.md,
 # features.md, horizons.md, lateral.md, and the leave-one-location-out tables under WORKSPACE-lolo/reports/
 # (leave_one_location_out.md; gap.md: trained with and without the location, on its test recordings).
 # Reruns skip every finished stage and run; an interrupted training continues with RESUME=1.
@@ -29,7 +32,8 @@ DATA=${1:-../shared/data/interaction-full}
 WS=${2:-sgpred-beyond}
 SGPRED=${SGPRED:-sgpred}
 PYTHON=${PYTHON:-python3}
-EPOCHS=${EPOCHS:-200}
+PROTOCOL=${PROTOCOL:-paper}
+EPOCHS=${EPOCHS:-}
 EVERY=${EVERY:-10}
 SEEDS=${SEEDS:-0,1,2}
 WORKERS=${WORKERS:-2}
@@ -41,10 +45,20 @@ if [ ! -d "$DATA" ]; then
 fi
 
 sg() { $SGPRED -w "$WS" "$@"; }
-train_opts=(--epochs "$EPOCHS" --every "$EVERY" --dataset interaction --device cpu --seeds "$SEEDS")
+case $PROTOCOL in
+    paper) P=""; EPOCHS=${EPOCHS:-200} ;;
+    fast) P="-fast" ;;
+    *) echo "error: PROTOCOL=$PROTOCOL: expected paper or fast" >&2; exit 2 ;;
+esac
+train_opts=(--protocol "$PROTOCOL" --every "$EVERY" --dataset interaction --device cpu --seeds "$SEEDS")
+if [ -n "$EPOCHS" ]; then train_opts+=(--epochs "$EPOCHS"); fi
 if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
 train() { sg -j "$WORKERS" train "$@" "${train_opts[@]}"; }
-runs_named() { local pattern=$1; (cd "$WS/runs" && ls -d $pattern 2>/dev/null) || true; }
+# The runs of this protocol whose names match a glob (a paper report leaves out the *-fast-seed<k> runs).
+runs_named() {
+    local pattern=$1
+    (cd "$WS/runs" && ls -d $pattern 2>/dev/null) | if [ -n "$P" ]; then grep -- "$P-seed" ; else grep -v -- "-fast-seed"; fi || true
+}
 report() { local kind=$1 out=$2; shift 2; sg eval "$@" --report "$kind" --out "$WS/reports/$out"; }
 
 step() { printf '\n== %s (%s)\n' "$1" "$(date +%H:%M:%S)"; SECONDS=0; }
@@ -62,22 +76,22 @@ took "convert, build-graphs, baselines"
 # The "all relations" rows are single-seed<k> / recurrent5-seed<k> (reproduce_table1.sh's names).
 ablate() {
     local name=$1; shift
-    train --name "$name" "$@"
-    train --name "$name-noedge" --no-edge-data "$@"
+    train --name "$name$P" "$@"
+    train --name "$name-noedge$P" --no-edge-data "$@"
     for rel in lat,int lon,int lon,lat lon lat int none; do
-        train --name "$name-rel-${rel//,/-}" --relations "$rel" "$@"
+        train --name "$name-rel-${rel//,/-}$P" --relations "$rel" "$@"
     done
 }
 if wants ablation; then
     step "relation ablation: Single Step"
     ablate single --model single
-    report ablation-markdown ablation-single.md $(runs_named "single-seed*") $(runs_named "single-noedge-seed*") \
-        $(runs_named "single-rel-*")
+    report ablation-markdown ablation-single$P.md $(runs_named "single$P-seed*") $(runs_named "single-noedge$P-seed*") \
+        $(runs_named "single-rel-*-seed*")
     took "relation ablation: Single Step"
     step "relation ablation: Recurrent5"
     ablate recurrent5 --model recurrent --seq 5
-    report ablation-markdown ablation-recurrent5.md $(runs_named "recurrent5-seed*") \
-        $(runs_named "recurrent5-noedge-seed*") $(runs_named "recurrent5-rel-*")
+    report ablation-markdown ablation-recurrent5$P.md $(runs_named "recurrent5$P-seed*") \
+        $(runs_named "recurrent5-noedge$P-seed*") $(runs_named "recurrent5-rel-*-seed*")
     took "relation ablation: Recurrent5"
 fi
 
@@ -86,13 +100,13 @@ if wants density; then
     step "graph density"
     for k in 1 2 3; do
         sg build-graphs --k-nearest "$k" --out "$WS/graphs-k$k"
-        train --name "single-k$k" --model single --graphs "$WS/graphs-k$k"
+        train --name "single-k$k$P" --model single --graphs "$WS/graphs-k$k"
     done
     for d in 25 100; do
         sg build-graphs --max-distance "$d" --out "$WS/graphs-d$d"
-        train --name "single-d$d" --model single --graphs "$WS/graphs-d$d"
+        train --name "single-d$d$P" --model single --graphs "$WS/graphs-d$d"
     done
-    report ablation-markdown density.md $(runs_named "single-seed*") $(runs_named "single-k?-seed*") \
+    report ablation-markdown density$P.md $(runs_named "single$P-seed*") $(runs_named "single-k?$P-seed*") \
         $(runs_named "single-d*-seed*")
     took "graph density"
 fi
@@ -102,11 +116,11 @@ if wants features; then
     step "node features"
     for group in heading lane_position lanes size; do
         sg build-graphs --node-features "type,speed,$group" --out "$WS/graphs-$group"
-        train --name "single-$group" --model single --graphs "$WS/graphs-$group"
+        train --name "single-$group$P" --model single --graphs "$WS/graphs-$group"
     done
-    report ablation-markdown features.md $(runs_named "single-seed*") $(runs_named "single-heading-seed*") \
-        $(runs_named "single-lane_position-seed*") $(runs_named "single-lanes-seed*") \
-        $(runs_named "single-size-seed*")
+    report ablation-markdown features$P.md $(runs_named "single$P-seed*") $(runs_named "single-heading$P-seed*") \
+        $(runs_named "single-lane_position$P-seed*") $(runs_named "single-lanes$P-seed*") \
+        $(runs_named "single-size$P-seed*")
     took "node features"
 fi
 
@@ -116,16 +130,16 @@ if wants horizons || wants lateral; then
 fi
 if wants horizons; then
     step "horizons"
-    train --name single-hall --model single --graphs "$WS/graphs-targets" --horizon all
-    train --name recurrent5-hall --model recurrent --seq 5 --graphs "$WS/graphs-targets" --horizon all
-    report horizons horizons.md $(runs_named "*-hall-seed*")
+    train --name "single-hall$P" --model single --graphs "$WS/graphs-targets" --horizon all
+    train --name "recurrent5-hall$P" --model recurrent --seq 5 --graphs "$WS/graphs-targets" --horizon all
+    report horizons horizons$P.md $(runs_named "*-hall-seed*")
     took "horizons"
 fi
 if wants lateral; then
     step "lateral component"
-    train --name single-lateral --model single --graphs "$WS/graphs-targets" --lateral
-    train --name recurrent5-lateral --model recurrent --seq 5 --graphs "$WS/graphs-targets" --lateral
-    report lateral lateral.md $(runs_named "*-lateral-seed*")
+    train --name "single-lateral$P" --model single --graphs "$WS/graphs-targets" --lateral
+    train --name "recurrent5-lateral$P" --model recurrent --seq 5 --graphs "$WS/graphs-targets" --lateral
+    report lateral lateral$P.md $(runs_named "*-lateral-seed*")
     took "lateral component"
 fi
 

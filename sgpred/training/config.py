@@ -416,6 +416,17 @@ class TrainConfig:
         name=NamePart(15, valued),
         later=True,
     )
+    history_warmup: float = option(  # sgpred.training.protocols.history_length
+        0.0,
+        "--protocol fast, recurrent models: the share of the budget over which a training sample's "
+        "history grows from its latest scene to all of --seq (cheaper epochs; validation always sees "
+        "the whole history); 0: off",
+        panel=OPTIMISATION_PANEL,
+        minimum=0.0,
+        maximum=1.0,
+        name=NamePart(16, lambda key, value: f"-hw{value:g}"),
+        later=True,
+    )
     # recorded, not given: the seconds ``seq`` was given in (resolved() sets it; seq holds the scenes)
     seq_seconds: float | None = option(
         None, "The seconds --seq was given in (recorded when resolved)", later=True, runtime=True
@@ -430,6 +441,10 @@ class TrainConfig:
         ``graphs``: the training graphs, whose dataset's frame period turns a ``seq`` in seconds into
         scenes (``seq_seconds`` then records the seconds)."""
         validate(self, origins or {})
+        if self.history_warmup and self.protocol != "fast":
+            raise OptionError(
+                "history_warmup", "applies to --protocol fast only", path=(origins or {}).get("history_warmup")
+            )
         spec = get_model(self.model)
         seq, seconds = self.seq, self.seq_seconds
         if isinstance(seq, str):

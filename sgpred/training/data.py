@@ -197,6 +197,13 @@ class Samples:
     def seq_len(self) -> int:
         return self.seq.shape[1]
 
+    def latest(self, steps: int) -> Samples:
+        """The same samples cut to their latest ``steps`` graphs (the target frame last); ``self`` when
+        that is all of them."""
+        if steps >= self.seq_len:
+            return self
+        return Samples(flat=self.flat, seq=self.seq[:, -steps:], target_mask=self.target_mask)
+
     def to(self, device) -> Samples:
         self.flat.to(device)
         self.seq = self.seq.to(device)

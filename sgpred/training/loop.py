@@ -664,8 +664,9 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     assert run.sampler is not None  # _choose_batching made it
     perm = run.sampler.epoch(run.shuffle).to(run.device)
     per_batch = protocols.per_batch(run.cfg.protocol)
+    samples = _training_samples(run, epoch)
     for k, rows in enumerate(perm.split(run.batch_size)):
-        t_batch, step_sum, n = _step(run, rows)
+        t_batch, step_sum, n = _step(run, samples, rows)
         if per_batch:
             run.sched.step()
         if run.group is None:  # ranks: at the epoch's end, where they all see the same sums
@@ -686,7 +687,7 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
     _check_finite(run, "validation L1", val["l1"], f"epoch {epoch}")
     if not per_batch:
         run.sched.step(val["l1"])
-    graphs = len(run.train_s) * run.train_s.seq_len
+    graphs = len(samples) * samples.seq_len
     run.train_time += epoch_time
     run.graphs_seen += graphs
     return {
@@ -698,6 +699,14 @@ def _epoch(run: Training, cb: Callbacks) -> dict[str, Any]:
         "load_s": t_batches,
         "graphs_per_s": graphs / max(epoch_time, 1e-9),
     }
+
+
+def _training_samples(run: Training, epoch: int) -> Samples:
+    """The training split as ``epoch`` trains on it: its samples' latest ``history_length`` scenes (all
+    of them but in a fast run's history warm-up; forecast cases always whole)."""
+    if not isinstance(run.train_s, Samples):
+        return run.train_s
+    return run.train_s.latest(protocols.history_length(run.cfg, epoch, run.train_s.seq_len))
 
 
 def _check_finite(run: Training, what: str, value: float, where: str) -> None:
@@ -723,18 +732,19 @@ def _check_finite(run: Training, what: str, value: float, where: str) -> None:
     )
 
 
-def _step(run: Training, rows: torch.Tensor) -> tuple[float, float, int]:
-    """One optimiser step on the global batch ``rows`` -> (seconds spent building the batch, summed L1,
-    target nodes) of this process's part: all of it, or this rank's slice (``rank_share``)."""
+def _step(run: Training, samples: Samples, rows: torch.Tensor) -> tuple[float, float, int]:
+    """One optimiser step on the global batch ``rows`` of ``samples`` (the training split, or its latest
+    scenes in a history warm-up) -> (seconds spent building the batch, summed L1, target nodes) of this
+    process's part: all of it, or this rank's slice (``rank_share``)."""
     tb = time.perf_counter()
     if run.group is None:
-        batch = run.train_s.batch(rows)
+        batch = samples.batch(rows)
         t_batch = time.perf_counter() - tb
         loss, n = train_step(run.model, batch, run.opt, run.cfg.clip)
         return t_batch, float(loss.detach()) * n, n
     assert run.ddp is not None and run.target_counts is not None  # _set_up made them
     part, weight = rank_share(rows, run.group.rank, run.group.world)
-    batch = run.train_s.batch(part)
+    batch = samples.batch(part)
     t_batch = time.perf_counter() - tb
     nodes = int(run.target_counts[rows].sum())
     total, n = distributed.ddp_step(run.ddp, batch, run.opt, run.cfg.clip, nodes, weight)

@@ -12,10 +12,17 @@ early stop; the best epoch by validation L1 is kept, as with the paper's protoco
 ``--epochs`` and ``--lr`` take the model's preset (``fast_preset``: its registry entry's
 ``fast_epochs`` and ``fast_lr``); given, they are the budget and the peak. docs/training.md
 ("Protocols") has the measurements behind the presets.
+
+``--history-warmup W`` (fast, recurrent models): over the first W of the budget, training samples are cut
+to their latest ``history_length`` scenes, growing from one to all of ``--seq``. An epoch's cost grows
+with the scenes per sample (the LSTM's updates and the frames convolved), so the warm-up epochs, at a
+high rate where the model learns what one scene tells, cost less; validation always sees the whole
+history.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from sgpred.models import get_model
@@ -52,6 +59,16 @@ def make_scheduler(cfg: Any, opt: Any, batches_per_epoch: int) -> Any:
     return torch.optim.lr_scheduler.ReduceLROnPlateau(
         opt, mode="min", factor=cfg.lr_factor, patience=cfg.lr_patience
     )
+
+
+def history_length(cfg: Any, epoch: int, seq: int) -> int:
+    """The scenes per training sample in ``epoch`` (1-based) of a run over ``seq`` scenes: all of them,
+    except in a fast run's history warm-up (``cfg.history_warmup`` of its ``cfg.epochs``), where they
+    grow linearly from 1 to ``seq`` (reached at the warm-up's last epoch)."""
+    warm = cfg.history_warmup * cfg.epochs if cfg.protocol == "fast" else 0.0
+    if seq <= 1 or epoch > warm:
+        return seq
+    return max(1, min(seq, math.ceil(seq * epoch / warm)))
 
 
 def stops_early(protocol: str) -> bool:

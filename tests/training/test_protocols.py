@@ -125,3 +125,51 @@ def test_an_unknown_protocol_names_the_key():
     with pytest.raises(OptionError, match="protocol"):
         build_config(protocol="slow")
     assert math.isclose(build_config(protocol="fast", lr=2e-3).lr, 2e-3)
+
+
+@pytest.mark.parametrize(
+    ("warmup", "epochs", "seq", "lengths"),
+    [
+        (0.0, 4, 5, [5, 5, 5, 5]),
+        (0.5, 8, 5, [2, 3, 4, 5, 5, 5, 5, 5]),
+        (1.0, 3, 6, [2, 4, 6]),
+        (0.5, 8, 1, [1] * 8),
+    ],
+    ids=["off", "half", "whole", "one-frame"],
+)
+def test_history_warmup_grows_a_samples_scenes_to_all_of_seq(warmup, epochs, seq, lengths):
+    from sgpred.training.protocols import history_length
+
+    cfg = build_config(protocol="fast", model="recurrent", seq=seq, epochs=epochs, history_warmup=warmup)
+    assert [history_length(cfg, e, seq) for e in range(1, epochs + 1)] == lengths
+
+
+def test_history_warmup_trains_on_shorter_histories_and_validates_on_all(graphs, tmp_path, monkeypatch):
+    from sgpred.training import data
+
+    steps: list[int] = []  # the scenes of every batch built, training's and validation's, in order
+    batch = data.Samples.batch
+    monkeypatch.setattr(data.Samples, "batch", lambda self, rows: steps.append(self.seq_len) or batch(self, rows))
+    kw = dict(protocol="fast", model="recurrent", seq=4, epochs=4)
+    whole = train(_cfg(**kw), graphs, tmp_path / "a")
+    whole_steps, steps[:] = list(steps), []
+    warm = train(_cfg(history_warmup=0.5, **kw), graphs, tmp_path / "b")
+    assert set(whole_steps) == {4}
+    # epoch 1 trains on the latest 2 of 4 scenes, validates on all 4; from epoch 2 on, all 4
+    first_val = steps.index(4)
+    assert first_val > 0 and set(steps[:first_val]) == {2} and set(steps[first_val:]) == {4}
+    assert len(steps) == len(whole_steps)  # the same batches
+    assert warm.run_dir.name.endswith("-fast-hw0.5")
+    assert load_run_config(warm.run_dir)["train"]["history_warmup"] == 0.5
+    rw, rh = _rows(whole.run_dir), _rows(warm.run_dir)
+    assert [r["lr"] for r in rh] == [r["lr"] for r in rw]  # the same one-cycle schedule
+    assert rh[0]["train_l1"] != rw[0]["train_l1"]
+
+
+def test_history_warmup_needs_the_fast_protocol_and_a_share():
+    assert build_config(protocol="fast", model="recurrent", history_warmup=0.5).history_warmup == 0.5
+    with pytest.raises(OptionError, match="history_warmup"):
+        build_config(model="recurrent", history_warmup=0.5)
+    with pytest.raises(OptionError, match="history_warmup"):
+        build_config(protocol="fast", model="recurrent", history_warmup=1.5)
+    assert "history_warmup" not in build_config(protocol="fast").to_dict()  # off: old runs' identity
