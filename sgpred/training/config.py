@@ -441,11 +441,13 @@ class TrainConfig:
         ``graphs``: the training graphs, whose dataset's frame period turns a ``seq`` in seconds into
         scenes (``seq_seconds`` then records the seconds)."""
         validate(self, origins or {})
-        if self.history_warmup and self.protocol != "fast":
-            raise OptionError(
-                "history_warmup", "applies to --protocol fast only", path=(origins or {}).get("history_warmup")
-            )
         spec = get_model(self.model)
+        if self.history_warmup and (self.protocol != "fast" or not spec.sequence or spec.forecast):
+            raise OptionError(
+                "history_warmup",
+                "applies to --protocol fast with a recurrent model (--seq) only",
+                path=(origins or {}).get("history_warmup"),
+            )
         seq, seconds = self.seq, self.seq_seconds
         if isinstance(seq, str):
             seconds = seq_seconds(seq)

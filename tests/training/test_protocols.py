@@ -172,4 +172,6 @@ def test_history_warmup_needs_the_fast_protocol_and_a_share():
         build_config(model="recurrent", history_warmup=0.5)
     with pytest.raises(OptionError, match="history_warmup"):
         build_config(protocol="fast", model="recurrent", history_warmup=1.5)
+    with pytest.raises(OptionError, match="history_warmup"):  # one frame: nothing to warm up
+        build_config(protocol="fast", model="single", history_warmup=0.5)
     assert "history_warmup" not in build_config(protocol="fast").to_dict()  # off: old runs' identity
