@@ -149,7 +149,9 @@ def test_history_warmup_trains_on_shorter_histories_and_validates_on_all(graphs,
 
     steps: list[int] = []  # the scenes of every batch built, training's and validation's, in order
     batch = data.Samples.batch
-    monkeypatch.setattr(data.Samples, "batch", lambda self, rows: steps.append(self.seq_len) or batch(self, rows))
+    monkeypatch.setattr(
+        data.Samples, "batch", lambda self, rows: steps.append(self.seq_len) or batch(self, rows)
+    )
     kw = dict(protocol="fast", model="recurrent", seq=4, epochs=4)
     whole = train(_cfg(**kw), graphs, tmp_path / "a")
     whole_steps, steps[:] = list(steps), []
