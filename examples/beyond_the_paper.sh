@@ -64,6 +64,10 @@ report() { local kind=$1 out=$2; shift 2; sg eval "$@" --report "$kind" --out "$
 step() { printf '\n== %s (%s)\n' "$1" "$(date +%H:%M:%S)"; SECONDS=0; }
 took() { printf '== %s took %d s\n' "$1" "$SECONDS"; }
 wants() { [[ " $PARTS " == *" $1 "* ]]; }
+if [ -n "$P" ] && wants lolo; then
+    echo "error: PARTS has lolo: leave one location out runs the paper protocol only (PROTOCOL=paper)" >&2
+    exit 2
+fi
 
 step "convert, build-graphs, baselines"
 sg convert interaction "$DATA"
