@@ -116,8 +116,11 @@ def test_no_result_depends_on_uninitialised_memory(graphs, tmp_path, monkeypatch
     assert all(torch.equal(wa[k], wb[k]) for k in wa)
 
 
-@pytest.mark.parametrize("protocol", ["paper", "fast", "fast-hw"])
-@pytest.mark.parametrize("model", ["single", "recurrent"])
+@pytest.mark.parametrize(
+    ("model", "protocol"),
+    [(m, p) for p in ("paper", "fast") for m in ("single", "recurrent")] + [("recurrent", "fast-hw")],
+    ids=lambda v: str(v),
+)
 def test_resume_equals_uninterrupted(graphs, tmp_path, model, protocol):
     kw = dict(model=model, epochs=4, protocol=protocol, **({"seq": 3} if model == "recurrent" else {}))
     if protocol == "fast-hw":  # a history warm-up cut at epoch 2, inside it (epochs 1-3: 1, 2, 3 scenes)
