@@ -172,9 +172,9 @@ def main() -> None:
 def bench_model(args: argparse.Namespace, sgpred: list[str], model: str, reports: Path) -> dict[str, object]:
     """Both protocols of ``model`` side by side -> their curves, times to the target and test L1."""
     sides = []
+    label = f"-{args.label}" if args.label else ""  # names the fast run, the eval report
     for protocol in ("paper", "fast"):
-        label = f"-{args.label}" if protocol == "fast" and args.label else ""
-        name = f"tta-{model}-{protocol}{label}-seed{args.seed}"
+        name = f"tta-{model}-{protocol}{label if protocol == 'fast' else ''}-seed{args.seed}"
         side = Side(protocol, args.workspace / "runs" / name, reports / f"{name}.curve.csv")
         if protocol not in args.train.split(","):
             side.rows = read_curve(side.curve_path) if side.curve_path.exists() else []
@@ -213,7 +213,6 @@ def bench_model(args: argparse.Namespace, sgpred: list[str], model: str, reports
     target = min(row["val_l1"] for row in paper.rows)
     reached = {side.name: time_to(side.rows, target) for side in sides}
     runs = [s.run_dir.name for s in sides]
-    label = f"-{args.label}" if args.label else ""
     tests = test_l1(
         sgpred, args.workspace, runs, args.seed, reports / f"tta-{model}{label}-seed{args.seed}-eval.json"
     )
