@@ -77,7 +77,7 @@ mkdir -p "$WS/reports"
 took "convert, build-graphs, baselines"
 
 # Relation ablation: each type dropped, each alone, no edges at all, and edges without their data.
-# The "all relations" rows are single-seed<k> / recurrent5-seed<k> (reproduce_table1.sh's names).
+# The "all relations" rows are single$P-seed<k> / recurrent5$P-seed<k> (P: "" or "-fast").
 ablate() {
     local name=$1; shift
     train --name "$name$P" "$@"
