@@ -339,6 +339,9 @@ _guard = threading.Lock()
 _wait_for_locks = True
 
 
+_own_processes: set[int] = set()  # own_processes
+
+
 def set_lock_wait(wait: bool) -> None:
     """Whether a stage waits for another process writing its output folder (True) or raises a DataError."""
     global _wait_for_locks
@@ -367,6 +370,12 @@ def _flock_holders(path: str) -> list[int]:
     return pids
 
 
+def own_processes(pids: Iterable[int]) -> None:
+    """Mark ``pids`` as processes of this same run (the ranks ``train --nproc`` spawned): waiting for a
+    lock one of them holds is not announced as waiting for another sgpred."""
+    _own_processes.update(pids)
+
+
 def _holds_current_file(path: str) -> bool:
     """After flock: whether ``path`` still names the inode this process locked, not one its previous
     holder removed (True where /proc/locks cannot tell)."""
@@ -392,7 +401,7 @@ def _take(key: str, out_dir: Path) -> Any:
                 raise DataError(
                     f"another sgpred{who} is writing this folder; try again when it ends", path=out_dir
                 ) from None
-            if not said:
+            if not said and not set(holders) & _own_processes:  # a rank of this run is no other sgpred
                 log.warning(f"waiting for another sgpred writing {out_dir}{who}", extra={"sgpred_live": True})
                 said = True
             lock.acquire()

@@ -204,6 +204,22 @@ def _hold_lock(out: Path, seconds: float) -> subprocess.Popen:
     return proc
 
 
+def test_waiting_for_a_rank_of_the_same_run_is_not_announced(tmp_path: Path, caplog, monkeypatch):
+    from sgpred import workspace
+
+    monkeypatch.setattr(workspace, "_own_processes", set())
+    out = tmp_path / "out"
+    holder = _hold_lock(out, 1.0)
+    try:
+        workspace.own_processes([holder.pid])  # as train --nproc marks the ranks it spawned
+        start = time.monotonic()
+        _written(out)  # still waits for it
+        assert time.monotonic() - start > 0.3
+        assert "waiting for another sgpred" not in caplog.text
+    finally:
+        holder.wait()
+
+
 def test_a_second_process_waits_for_the_lock_or_fails_without_waiting(tmp_path: Path, caplog):
     out = tmp_path / "out"
     holder = _hold_lock(out, 1.5)

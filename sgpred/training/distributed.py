@@ -49,6 +49,7 @@ import torch
 from sgpred.errors import OptionError, SgpredError, UsageError
 from sgpred.options import check_int
 from sgpred.training.devices import MAX_AUTO_THREADS, available_cores, pick_device
+from sgpred.workspace import own_processes
 
 HOST = "127.0.0.1"  # where the ranks of --nproc meet
 READY_POLL_S = 0.2
@@ -381,6 +382,7 @@ def launch(nproc: int, fn: Callable[..., Any], args: tuple, kwargs: dict, progre
     ]
     for child in children:
         child.start()
+    own_processes(child.pid for child in children if child.pid is not None)
     try:
         _wait_ready(children, reports)
         dist.init_process_group(_backend(), store=store, rank=0, world_size=nproc)
@@ -409,6 +411,7 @@ def _child(
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     warnings.simplefilter("ignore")
+    logging.getLogger("sgpred").setLevel(logging.ERROR)  # e.g. no "waiting for" a lock rank 0 holds
     reports.put(("ready", rank, None))
     try:
         store = dist.TCPStore(HOST, port, world, is_master=False)
