@@ -339,7 +339,7 @@ _guard = threading.Lock()
 _wait_for_locks = True
 
 
-_own_processes: set[int] = set()  # own_processes
+_own_processes: set[int] = set()  # the ranks this process spawned (own_processes)
 
 
 def set_lock_wait(wait: bool) -> None:
@@ -371,8 +371,8 @@ def _flock_holders(path: str) -> list[int]:
 
 
 def own_processes(pids: Iterable[int]) -> None:
-    """Mark ``pids`` as processes of this same run (the ranks ``train --nproc`` spawned): waiting for a
-    lock one of them holds is not announced as waiting for another sgpred."""
+    """Mark ``pids`` as processes of this same run (the ranks ``train --nproc`` spawned): a lock one of
+    them holds is waited for without a message, even under --no-wait (it is no other sgpred)."""
     _own_processes.update(pids)
 
 
@@ -397,11 +397,12 @@ def _take(key: str, out_dir: Path) -> Any:
         except Timeout:
             holders = [p for p in _flock_holders(key) if p != os.getpid()]
             who = f" (pid {holders[0]})" if holders else ""
-            if not _wait_for_locks:
+            ours = bool(set(holders) & _own_processes)  # a rank of this run: no other sgpred, just wait
+            if not _wait_for_locks and not ours:
                 raise DataError(
                     f"another sgpred{who} is writing this folder; try again when it ends", path=out_dir
                 ) from None
-            if not said and not set(holders) & _own_processes:  # a rank of this run is no other sgpred
+            if not said and not ours:
                 log.warning(f"waiting for another sgpred writing {out_dir}{who}", extra={"sgpred_live": True})
                 said = True
             lock.acquire()

@@ -212,11 +212,13 @@ def test_waiting_for_a_rank_of_the_same_run_is_not_announced(tmp_path: Path, cap
     holder = _hold_lock(out, 1.0)
     try:
         workspace.own_processes([holder.pid])  # as train --nproc marks the ranks it spawned
+        set_lock_wait(False)  # --no-wait refuses another sgpred's lock, not a rank's of this run
         start = time.monotonic()
         _written(out)  # still waits for it
         assert time.monotonic() - start > 0.3
         assert "waiting for another sgpred" not in caplog.text
     finally:
+        set_lock_wait(True)
         holder.wait()
 
 
