@@ -126,8 +126,9 @@ class ModelSpec:
     - ``sequence``: it reads sequences of ``--seq`` scenes (``--seq``, ``--stride``); else one scene
     - ``forecast``: a trajectory forecaster, trained on forecasting cases and scored by ``eval --report
       forecast`` (sgpred.forecast), not by the acceleration reports
-    - ``fast_epochs``, ``fast_lr``: ``train --protocol fast``'s budget and one-cycle peak for this model
-      where not given (sgpred.training.protocols; measured per model: docs/training.md "Protocols")
+    - ``fast_epochs``, ``fast_lr``, ``fast_history_warmup``: ``train --protocol fast``'s budget, one-cycle
+      peak and history warm-up for this model where not given (sgpred.training.protocols; measured per
+      model: docs/training.md "Protocols")
     """
 
     name: str
@@ -139,6 +140,7 @@ class ModelSpec:
     run_name: str = ""
     fast_epochs: int = 30
     fast_lr: float = 1e-2
+    fast_history_warmup: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.name or not self.name.replace("_", "").replace("-", "").isalnum():
@@ -171,10 +173,11 @@ def register(spec: ModelSpec, *, replace: bool = False) -> ModelSpec:
 
 
 # the fast presets: a one-frame model's epochs are cheap and it gains from more of them; the recurrent
-# one reaches the paper protocol's test L1 in 30 epochs at a peak of 2e-2 (docs/training.md "Protocols")
+# one reaches the paper protocol's final validation L1 in 28 epochs at a peak of 2e-2, its histories
+# growing over the first half (docs/training.md "Protocols")
 register(ModelSpec("single", "Single Step", "sgpred.models.single:SingleStep", fast_epochs=100))
 register(ModelSpec("recurrent", "Recurrent{seq}", "sgpred.models.recurrent:Recurrent", sequence=True,
-                   run_name="recurrent{seq}", fast_lr=2e-2))  # fmt: skip
+                   run_name="recurrent{seq}", fast_epochs=28, fast_lr=2e-2, fast_history_warmup=0.5))  # fmt: skip
 # the forecaster's fast preset is the first one (30 epochs at 1e-2), not tuned
 register(ModelSpec("forecast", "forecast", "sgpred.models.forecast:ForecastModel", ForecastModelConfig,
                    forecast=True))  # fmt: skip

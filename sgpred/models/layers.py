@@ -38,6 +38,46 @@ class Standardize(nn.Module):
         return (values - self.mean) / self.std
 
 
+# Inputs at most this wide take Linear's fast backward (below) when it is on.
+SKINNY_INPUT = 16
+
+
+class _SkinnyWeightGradLinear(torch.autograd.Function):
+    """F.linear(x, W, b), x (n, in), whose weight gradient is computed as (x^T g)^T instead of
+    autograd's g^T x: for a long batch of narrow rows (edges: (m, 5) -> 32, nodes: (n, 9) -> 64) BLAS
+    takes 4-7x less time in that order (one thread, 99,000 x 5 -> 32: 1.3 ms against 9.3). The same
+    sums, in another order: equal to rounding."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | None) -> torch.Tensor:
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        return nn.functional.linear(x, weight, bias)
+
+    @staticmethod
+    @torch.autograd.function.once_differentiable
+    def backward(ctx, grad: torch.Tensor):
+        x, weight = ctx.saved_tensors
+        grad_x = grad @ weight if ctx.needs_input_grad[0] else None
+        grad_w = torch.mm(x.t(), grad).t() if ctx.needs_input_grad[1] else None  # (out, in)
+        grad_b = grad.sum(0) if ctx.has_bias and ctx.needs_input_grad[2] else None
+        return grad_x, grad_w, grad_b
+
+
+class Linear(nn.Linear):
+    """nn.Linear (the same parameters and forward pass) with an optional faster backward for narrow
+    inputs: ``fast_backward`` (set by the training protocol, sgpred.training.protocols; off, autograd's
+    arithmetic bit for bit) takes _SkinnyWeightGradLinear's order for inputs of at most SKINNY_INPUT
+    columns."""
+
+    fast_backward = False
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.fast_backward and self.in_features <= SKINNY_INPUT and x.dim() == 2 and torch.is_grad_enabled():
+            return _SkinnyWeightGradLinear.apply(x, self.weight, self.bias)
+        return super().forward(x)
+
+
 class EdgeMatrixConv(nn.Module):
     """NNConv(aggr="mean", root_weight=True, flow="target_to_source"), computed in a cheaper order.
 
@@ -57,7 +97,7 @@ class EdgeMatrixConv(nn.Module):
         super().__init__()
         self.in_channels, self.out_channels = in_dim, out_dim
         self.nn = theta_edge
-        self.lin = nn.Linear(in_dim, out_dim, bias=False)
+        self.lin = Linear(in_dim, out_dim, bias=False)
         self.bias = nn.Parameter(torch.zeros(out_dim))
         self.reset_parameters()
 
@@ -116,7 +156,7 @@ def make_conv(
     """
     if kind in ("nnconv", "pyg-nnconv"):
         theta_edge = nn.Sequential(
-            nn.Linear(edge_dim, edge_hidden), nn.ReLU(), nn.Linear(edge_hidden, in_dim * out_dim)
+            Linear(edge_dim, edge_hidden), nn.ReLU(), nn.Linear(edge_hidden, in_dim * out_dim)
         )
         if kind == "nnconv":
             return EdgeMatrixConv(in_dim, out_dim, theta_edge)  # no torch_geometric import (seconds)

@@ -16,7 +16,7 @@ from torch import nn
 
 from sgpred.models import ModelConfig
 from sgpred.models.layers import GraphEncoder, make_phi
-from sgpred.models.packed_lstm import packed_lstm
+from sgpred.models.packed_lstm import packed_lstm, truncated_packed_lstm
 
 if TYPE_CHECKING:
     from sgpred.training.data import Batch
@@ -29,6 +29,11 @@ class Recurrent(nn.Module):
         self.encoder = GraphEncoder(config)
         self.lstm = nn.LSTMCell(config.hidden, config.hidden)
         self.phi = make_phi(config.hidden, config.phi_hidden, config.outputs)
+        # Training only, set by the loop (sgpred.training.protocols.configure_backward), not part of the
+        # model: None backpropagates through the input projection and packed_lstm under autograd (the
+        # paper protocol's arithmetic); k >= 1 through truncated_packed_lstm, each participant's last k
+        # updates (the forward pass is the same either way).
+        self.backprop_window: int | None = None
 
     def forward(self, batch: Batch) -> torch.Tensor:
         """-> (nodes of the last step,) predicted acceleration.
@@ -41,8 +46,11 @@ class Recurrent(nn.Module):
         """
         z = self.encoder(batch.x, batch.edge_index, batch.edge_attr)  # each distinct frame once
         cell = self.lstm
-        gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
-        # rows batch.pack_take of gates_x form the packed layout (see Batch)
         assert batch.pack_sizes is not None  # a recurrent batch is packed (Samples.batch)
-        last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes, batch.pack_take)  # (S, H) by rank
+        if self.backprop_window and torch.is_grad_enabled():
+            last_h = truncated_packed_lstm(z, cell, batch.pack_sizes, batch.pack_take, self.backprop_window)
+        else:
+            gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
+            # rows batch.pack_take of gates_x form the packed layout (see Batch)
+            last_h = packed_lstm(gates_x, cell.weight_hh, batch.pack_sizes, batch.pack_take)  # (S, H) by rank
         return self.phi(last_h[batch.last_rank]).squeeze(-1)

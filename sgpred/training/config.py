@@ -420,11 +420,21 @@ class TrainConfig:
         0.0,
         "--protocol fast, recurrent models: the share of the budget over which a training sample's "
         "history grows from its latest scene to all of --seq (cheaper epochs; validation always sees "
-        "the whole history); 0: off",
+        "the whole history); 0: off (unless given, the model's: " + _fast_presets("history_warmup") + ")",
         panel=OPTIMISATION_PANEL,
         minimum=0.0,
         maximum=1.0,
         name=NamePart(16, lambda key, value: f"-hw{value:g}"),
+        later=True,
+    )
+    bptt: int = option(  # sgpred.models.packed_lstm.TruncatedPackedLSTM
+        0,
+        "--protocol fast, recurrent models: backpropagate through each participant's last K updates "
+        "only (truncated backpropagation through time: cheaper steps; the forward pass and validation "
+        "see the whole history); 0: through all of them",
+        panel=OPTIMISATION_PANEL,
+        minimum=0,
+        name=NamePart(17, lambda key, value: f"-bptt{value}"),
         later=True,
     )
     # recorded, not given: the seconds ``seq`` was given in (resolved() sets it; seq holds the scenes)
@@ -442,12 +452,13 @@ class TrainConfig:
         scenes (``seq_seconds`` then records the seconds)."""
         validate(self, origins or {})
         spec = get_model(self.model)
-        if self.history_warmup and (self.protocol != "fast" or not spec.sequence or spec.forecast):
-            raise OptionError(
-                "history_warmup",
-                "applies to --protocol fast with a recurrent model (--seq) only",
-                path=(origins or {}).get("history_warmup"),
-            )
+        for key in ("history_warmup", "bptt"):
+            if getattr(self, key) and (self.protocol != "fast" or not spec.sequence or spec.forecast):
+                raise OptionError(
+                    key,
+                    "applies to --protocol fast with a recurrent model (--seq) only",
+                    path=(origins or {}).get(key),
+                )
         seq, seconds = self.seq, self.seq_seconds
         if isinstance(seq, str):
             seconds = seq_seconds(seq)

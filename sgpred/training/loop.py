@@ -572,6 +572,7 @@ def _build(
 ) -> Training:
     """A fresh model (normalisation fitted on the training split), optimizer, scheduler and shuffle."""
     model = build_model(model_config_of(resolved))
+    protocols.configure_backward(model, cfg, train_s.seq_len)
     if cfg.normalize:
         fit = getattr(model, "fit_normalization", None) or model.encoder.fit_normalization
         with sequential_reads(train_s.flat):  # a mapped store read front to back

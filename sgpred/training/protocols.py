@@ -18,6 +18,13 @@ to their latest ``history_length`` scenes, growing from one to all of ``--seq``.
 with the scenes per sample (the LSTM's updates and the frames convolved), so the warm-up epochs, at a
 high rate where the model learns what one scene tells, cost less; validation always sees the whole
 history.
+
+``fast`` also backpropagates through cheaper kernels (``configure_backward``: the same gradient to
+rounding): the recurrent model's LSTM through sgpred.models.packed_lstm.truncated_packed_lstm, which
+holds the input projection and sums its gradient block by block, and narrow inputs' weight gradients in
+BLAS's faster order. ``--bptt K`` truncates the LSTM's gradient to each participant's last K updates
+(the backward pass then does about K / seq of the LSTM's and the projection's work). ``paper`` keeps
+autograd's arithmetic, bit for bit.
 """
 
 from __future__ import annotations
@@ -32,10 +39,10 @@ FAST_WARMUP = 0.3  # share of the steps spent warming up
 
 
 def fast_preset(model: str) -> dict[str, Any]:
-    """The options a fast run of ``model`` takes where the user gave none: its registry entry's budget
-    and peak rate (sgpred.models.ModelSpec)."""
+    """The options a fast run of ``model`` takes where the user gave none: its registry entry's budget,
+    peak rate and history warm-up (sgpred.models.ModelSpec)."""
     spec = get_model(model)
-    return {"epochs": spec.fast_epochs, "lr": spec.fast_lr}
+    return {"epochs": spec.fast_epochs, "lr": spec.fast_lr, "history_warmup": spec.fast_history_warmup}
 
 
 def per_batch(protocol: str) -> bool:
@@ -69,6 +76,23 @@ def history_length(cfg: Any, epoch: int, seq: int) -> int:
     if seq <= 1 or epoch > warm:
         return seq
     return max(1, min(seq, math.ceil(seq * epoch / warm)))
+
+
+def configure_backward(model: Any, cfg: Any, seq: int) -> None:
+    """How ``model`` backpropagates while it trains under ``cfg``: under ``paper`` as autograd does (bit
+    for bit); under ``fast`` through the cheaper kernels, the same gradient to rounding: narrow inputs'
+    weight gradients in BLAS's faster order (sgpred.models.layers.Linear.fast_backward), and the
+    recurrent model's LSTM through truncated_packed_lstm over ``cfg.bptt`` updates, or all ``seq``
+    (Recurrent.backprop_window)."""
+    if cfg.protocol != "fast":
+        return
+    from sgpred.models.layers import Linear  # lazy: the config module reads PROTOCOLS without torch
+
+    for module in model.modules():
+        if isinstance(module, Linear):
+            module.fast_backward = True
+        if hasattr(module, "backprop_window"):
+            module.backprop_window = cfg.bptt or max(seq, 1)
 
 
 def stops_early(protocol: str) -> bool:

@@ -133,3 +133,59 @@ def test_the_recurrent_model_equals_an_lstm_cell_loop():
     ref_grads = torch.autograd.grad(ref.square().sum(), list(model.parameters()))
     for got, want in zip(grads, ref_grads, strict=True):
         assert torch.allclose(got, want, atol=1e-9)
+
+
+def _reference_truncated(z, cell, sizes, take, window):
+    """nn.LSTMCell per participant, its state detached before its last ``window`` updates."""
+    gates_x = torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh)
+    rows = gates_x if take is None else gates_x[take]
+    off = [sum(sizes[:k]) for k in range(len(sizes))]
+    last = []
+    for rank in range(sizes[0]):
+        length = sum(1 for n in sizes if rank < n)
+        h = c = z.new_zeros(cell.hidden_size)
+        for k in range(length):
+            if k == length - window:
+                h, c = h.detach(), c.detach()
+            i, f, g, o = (rows[off[k] + rank] + cell.weight_hh @ h).chunk(4)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+        last.append(h)
+    return torch.stack(last)
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize("window", [1, 2, 3, 10], ids=lambda w: f"window{w}")
+@pytest.mark.parametrize(
+    "sizes, take",
+    [
+        ([5, 5, 3, 3, 1], None),
+        ([2, 1, 1, 1], None),
+        ([4, 3, 3, 1], [0, 1, 1, 4, 2, 0, 3, 3, 2, 4, 0]),  # rows repeat, as frames shared by samples do
+        ([4, 3, 3, 1], [11, 2, 7, 0, 5, 9, 1, 4, 10, 3, 6]),  # fewer packed rows than rows: per block
+    ],
+    ids=["packed", "one-long", "gathered-repeats", "gathered-per-block"],
+)
+def test_truncated_gradient_equals_a_reference_detached_before_the_window(device, window, sizes, take):
+    from sgpred.models.packed_lstm import truncated_packed_lstm
+
+    torch.manual_seed(4)
+    cell = torch.nn.LSTMCell(3, 2).double().to(device)
+    take_t = None if take is None else torch.tensor(take, device=device)
+    z = torch.randn(sum(sizes) if take is None else max(take) + 1, 3, dtype=torch.float64, device=device, requires_grad=True)
+    out = truncated_packed_lstm(z, cell, sizes, take_t, window)
+    full = packed_lstm(torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh), cell.weight_hh, sizes, take_t)
+    assert torch.equal(out, full)  # the forward pass is not truncated
+    ref = _reference_truncated(z, cell, sizes, take_t, window)
+    params = (z, *cell.parameters())
+    probe = torch.randn_like(out)
+    grads = torch.autograd.grad((out * probe).sum(), params)
+    ref_grads = torch.autograd.grad((ref * probe).sum(), params)
+    for got, want in zip(grads, ref_grads, strict=True):
+        assert torch.allclose(got, want, atol=1e-10)
+    if window >= len(sizes):  # the whole history: the full gradient
+        full_grads = torch.autograd.grad((full * probe).sum(), params)
+        for got, want in zip(grads, full_grads, strict=True):
+            assert torch.allclose(got, want, atol=1e-12)
+    elif window == 1:  # truncated: the inputs' gradient is not the full one
+        assert not torch.equal(grads[0], torch.autograd.grad((full * probe).sum(), params)[0])

@@ -55,13 +55,15 @@ def test_an_explicit_paper_protocol_is_todays_run_bit_for_bit(graphs, tmp_path, 
 
 
 @pytest.mark.parametrize(
-    ("model", "preset"), [("single", (100, 1e-2)), ("recurrent", (30, 2e-2))], ids=["single", "recurrent"]
+    ("model", "preset"),
+    [("single", (100, 1e-2, 0.0)), ("recurrent", (28, 2e-2, 0.5))],
+    ids=["single", "recurrent"],
 )
 def test_fast_takes_its_models_preset_where_the_user_gave_nothing(model, preset):
     cfg = build_config(protocol="fast", model=model)
-    assert (cfg.epochs, cfg.lr) == preset == tuple(fast_preset(model).values())
-    given = build_config(protocol="fast", model=model, epochs=200, lr=1e-3)  # given values win
-    assert (given.epochs, given.lr) == (200, 1e-3)
+    assert (cfg.epochs, cfg.lr, cfg.history_warmup) == preset == tuple(fast_preset(model).values())
+    given = build_config(protocol="fast", model=model, epochs=200, lr=1e-3, history_warmup=0)  # given win
+    assert (given.epochs, given.lr, given.history_warmup) == (200, 1e-3, 0)
 
 
 def test_a_registered_models_fast_preset_comes_from_its_registry_entry(monkeypatch):
@@ -118,7 +120,10 @@ def test_a_sweep_over_the_protocols_names_each_run_once_and_gives_fast_its_prese
 
     configs = plan_sweep({"protocol": ["paper", "fast"]}, base=None, config_file=None, options={})
     assert [c.name for c in configs] == ["single", "single-fast"]
-    assert [(c.epochs, c.lr) for c in configs] == [(200, 1e-3), tuple(fast_preset("single").values())]
+    assert [(c.epochs, c.lr, c.history_warmup) for c in configs] == [
+        (200, 1e-3, 0.0),
+        tuple(fast_preset("single").values()),
+    ]
 
 
 def test_an_unknown_protocol_names_the_key():
@@ -153,7 +158,7 @@ def test_history_warmup_trains_on_shorter_histories_and_validates_on_all(graphs,
         data.Samples, "batch", lambda self, rows: steps.append(self.seq_len) or batch(self, rows)
     )
     kw = dict(protocol="fast", model="recurrent", seq=4, epochs=4)
-    whole = train(_cfg(**kw), graphs, tmp_path / "a")
+    whole = train(_cfg(history_warmup=0, **kw), graphs, tmp_path / "a")  # not the model's preset
     whole_steps, steps[:] = list(steps), []
     warm = train(_cfg(history_warmup=0.5, **kw), graphs, tmp_path / "b")
     assert set(whole_steps) == {4}
@@ -177,3 +182,54 @@ def test_history_warmup_needs_the_fast_protocol_and_a_share():
     with pytest.raises(OptionError, match="history_warmup"):  # one frame: nothing to warm up
         build_config(protocol="fast", model="single", history_warmup=0.5)
     assert "history_warmup" not in build_config(protocol="fast").to_dict()  # off: old runs' identity
+
+
+@pytest.mark.parametrize(
+    ("protocol", "bptt", "window", "fast_linear"),
+    [("paper", 0, None, False), ("fast", 0, 4, True), ("fast", 2, 2, True)],
+    ids=["paper-autograd", "fast-whole-history", "fast-truncated"],
+)
+def test_the_protocol_chooses_how_the_model_backpropagates(protocol, bptt, window, fast_linear):
+    from sgpred.models import build_model, model_config
+    from sgpred.models.layers import Linear
+    from sgpred.training.protocols import configure_backward
+
+    cfg = build_config(protocol=protocol, model="recurrent", seq=4, bptt=bptt)
+    model = build_model(model_config("recurrent", 9, 5))
+    configure_backward(model, cfg, 4)
+    assert model.backprop_window == window
+    linears = [m for m in model.modules() if isinstance(m, Linear)]
+    assert linears and {m.fast_backward for m in linears} == {fast_linear}
+
+
+def test_bptt_truncates_training_only(graphs, tmp_path, monkeypatch):
+    from sgpred.models import packed_lstm, recurrent
+
+    windows: list[int] = []  # the window of every truncated_packed_lstm call (training batches only)
+    truncated = packed_lstm.truncated_packed_lstm
+    monkeypatch.setattr(
+        recurrent,
+        "truncated_packed_lstm",
+        lambda *a: windows.append(a[-1]) or truncated(*a),
+    )
+    kw = dict(protocol="fast", model="recurrent", seq=4, epochs=2, history_warmup=0)
+    whole = train(_cfg(**kw), graphs, tmp_path / "a")
+    whole_windows, windows[:] = list(windows), []
+    same = train(_cfg(bptt=4, name="same", **kw), graphs, tmp_path / "b")  # a window of all 4 scenes
+    assert set(whole_windows) == {4} and windows == whole_windows  # validation runs without it
+    assert _same(whole.run_dir, same.run_dir)  # the fast default backpropagates through all of them
+    windows[:] = []
+    cut = train(_cfg(bptt=1, **kw), graphs, tmp_path / "c")
+    assert set(windows) == {1} and len(windows) == len(whole_windows)
+    assert cut.run_dir.name.endswith("-fast-bptt1")
+    assert load_run_config(cut.run_dir)["train"]["bptt"] == 1
+    rw, rc = _rows(whole.run_dir), _rows(cut.run_dir)
+    assert rc[0]["train_l1"] != rw[0]["train_l1"]  # another gradient from the first batch on
+
+
+def test_bptt_needs_the_fast_protocol_and_a_recurrent_model():
+    assert build_config(protocol="fast", model="recurrent", bptt=3).bptt == 3
+    for bad in (dict(model="recurrent"), dict(protocol="fast", model="single"), dict(protocol="fast", model="recurrent", bptt=-1)):
+        with pytest.raises(OptionError, match="bptt"):
+            build_config(**{"bptt": 3, **bad})
+    assert "bptt" not in build_config(protocol="fast").to_dict()  # off: old runs' identity
