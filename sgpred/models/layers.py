@@ -73,7 +73,12 @@ class Linear(nn.Linear):
     fast_backward = False
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.fast_backward and self.in_features <= SKINNY_INPUT and x.dim() == 2 and torch.is_grad_enabled():
+        if (
+            self.fast_backward
+            and self.in_features <= SKINNY_INPUT
+            and x.dim() == 2
+            and torch.is_grad_enabled()
+        ):
             return _SkinnyWeightGradLinear.apply(x, self.weight, self.bias)
         return super().forward(x)
 

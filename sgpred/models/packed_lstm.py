@@ -125,7 +125,6 @@ class PackedLSTM(torch.autograd.Function):
     ) -> torch.Tensor:
         hidden = weight_hh.shape[1]
         g_cols = slice(2 * hidden, 3 * hidden)
-        off = _offsets(sizes)
         # acts: (n, 4H) sigmoid(i), sigmoid(f), s_g = sigmoid(-2 g_pre), sigmoid(o); tanh(g_pre) = 1 - 2 s_g
         scaled = gates_x.clone(memory_format=torch.contiguous_format)
         scaled[:, g_cols] *= -2
@@ -136,10 +135,12 @@ class PackedLSTM(torch.autograd.Function):
             acts = scaled.new_empty(len(take), scaled.shape[1])
         else:
             acts = scaled.index_select(0, take)
-        fill = None
-        if blockwise and take is not None:
-            fill = lambda a, b, act: torch.index_select(scaled, 0, take[a:b], out=act)  # noqa: E731
-        last, saved = _recur(acts, weight_hh, sizes, fill)
+
+        def gather(start: int, end: int, act: torch.Tensor) -> None:
+            assert take is not None  # blockwise
+            torch.index_select(scaled, 0, take[start:end], out=act)
+
+        last, saved = _recur(acts, weight_hh, sizes, gather if blockwise else None)
         ctx.sizes, ctx.rows, ctx.blockwise = sizes, len(gates_x), blockwise
         ctx.save_for_backward(weight_hh, *saved, take)
         return last
@@ -208,11 +209,16 @@ class TruncatedPackedLSTM(torch.autograd.Function):
         w_ih[g_cols] *= -2  # times a power of two: the same values as scaling the product
         b[g_cols] *= -2
         acts = z.new_empty(len(z) if take is None else len(take), 4 * hidden)
-        if take is not None and len(take) > len(z):  # rows repeat: project each once, then gather
-            scaled = torch.addmm(b, z, w_ih.t())  # (rows, 4H)
-            fill = lambda a, e, act: torch.index_select(scaled, 0, take[a:e], out=act)  # noqa: E731
-        else:  # project block by block, in cache (no (rows, 4H) temporary, a gather 4H / D narrower)
-            fill = lambda a, e, act: torch.addmm(b, z[a:e] if take is None else z[take[a:e]], w_ih.t(), out=act)  # noqa: E731
+        w_t = w_ih.t()
+        scaled = torch.addmm(b, z, w_t) if take is not None and len(take) > len(z) else None
+
+        def fill(start: int, end: int, act: torch.Tensor) -> None:
+            if scaled is not None and take is not None:  # rows repeat: each projected once, gathered
+                torch.index_select(scaled, 0, take[start:end], out=act)
+            else:  # block by block, in cache: no (rows, 4H) temporary, a gather 4H / D narrower
+                rows = z[start:end] if take is None else z.index_select(0, take[start:end])
+                torch.addmm(b, rows, w_t, out=act)
+
         last, saved = _recur(acts, weight_hh, sizes, fill)
         ctx.sizes, ctx.window = sizes, window
         ctx.save_for_backward(z, weight_ih, weight_hh, *saved, take)
@@ -227,7 +233,11 @@ class TruncatedPackedLSTM(torch.autograd.Function):
         off = _offsets(sizes)
         d_block = acts.new_empty(sizes[0] if sizes else 0, acts.shape[1])
         dz = torch.zeros_like(z)
-        grad_ih, grad_b, grad_hh = torch.zeros_like(weight_ih), acts.new_zeros(acts.shape[1]), torch.zeros_like(weight_hh)
+        grad_ih, grad_b, grad_hh = (
+            torch.zeros_like(weight_ih),
+            acts.new_zeros(acts.shape[1]),
+            torch.zeros_like(weight_hh),
+        )
         dh = acts.new_zeros(sizes[0] if sizes else 0, hidden)  # dL/dh of the current update, by rank
         dc = torch.zeros_like(dh)
         zero = acts.new_zeros(())

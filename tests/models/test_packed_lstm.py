@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from sgpred.models import build_model, model_config
+from sgpred.models.layers import Linear
 from sgpred.models.packed_lstm import packed_lstm
 from sgpred.training.data import FlatGraphs, make_samples
 from tests.graph_shards import shard_from_frames
@@ -117,7 +118,8 @@ def _reference_model(model, batch):
     return model.phi(h[batch.slot[batch.step_ptr[-2] :]]).squeeze(-1)
 
 
-def test_the_recurrent_model_equals_an_lstm_cell_loop():
+@pytest.mark.parametrize("window", [None, 5], ids=["autograd", "fast-kernels"])
+def test_the_recurrent_model_equals_an_lstm_cell_loop(window):
     flat = FlatGraphs.concat([shard_from_frames(_random_frames(3))])
     samples = make_samples(flat, seq=5)
     batch = samples.batch(torch.arange(len(samples)))  # overlapping windows share frames
@@ -126,6 +128,10 @@ def test_the_recurrent_model_equals_an_lstm_cell_loop():
     assert batch.pack_sizes[0] < batch.num_slots
     torch.manual_seed(2)
     model = build_model(model_config("recurrent", 3, 5)).double()
+    model.backprop_window = window  # 5: all of a sample's scenes (the fast protocol's default)
+    for module in model.modules():
+        if isinstance(module, Linear):
+            module.fast_backward = window is not None
     batch.x, batch.edge_attr = batch.x.double(), batch.edge_attr.double()
     out, ref = model(batch), _reference_model(model, batch)
     assert torch.allclose(out, ref, atol=1e-10)
@@ -172,9 +178,20 @@ def test_truncated_gradient_equals_a_reference_detached_before_the_window(device
     torch.manual_seed(4)
     cell = torch.nn.LSTMCell(3, 2).double().to(device)
     take_t = None if take is None else torch.tensor(take, device=device)
-    z = torch.randn(sum(sizes) if take is None else max(take) + 1, 3, dtype=torch.float64, device=device, requires_grad=True)
+    z = torch.randn(
+        sum(sizes) if take is None else max(take) + 1,
+        3,
+        dtype=torch.float64,
+        device=device,
+        requires_grad=True,
+    )
     out = truncated_packed_lstm(z, cell, sizes, take_t, window)
-    full = packed_lstm(torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh), cell.weight_hh, sizes, take_t)
+    full = packed_lstm(
+        torch.nn.functional.linear(z, cell.weight_ih, cell.bias_ih + cell.bias_hh),
+        cell.weight_hh,
+        sizes,
+        take_t,
+    )
     assert torch.equal(out, full)  # the forward pass is not truncated
     ref = _reference_truncated(z, cell, sizes, take_t, window)
     params = (z, *cell.parameters())

@@ -170,3 +170,29 @@ def test_a_batch_without_edges_trains():
     assert torch.allclose(out, conv.lin(x) + conv.bias)
     out.square().sum().backward()
     assert x.grad is not None and conv.nn[0].weight.grad is not None
+
+
+@pytest.mark.parametrize("device", DEVICES)
+@pytest.mark.parametrize(
+    ("inputs", "outputs", "bias"),
+    [(5, 32, True), (9, 64, False), (64, 32, True)],
+    ids=["edge-mlp", "root-weight", "wide-input"],
+)
+def test_linear_fast_backward_is_the_same_layer_and_gradient(device, inputs, outputs, bias):
+    """sgpred's Linear is nn.Linear; its fast backward (narrow inputs only) the same gradient to rounding."""
+    from sgpred.models.layers import Linear
+
+    torch.manual_seed(0)
+    layer = Linear(inputs, outputs, bias=bias).double().to(device)
+    x = torch.randn(300, inputs, dtype=torch.float64, device=device, requires_grad=True)
+    probe = torch.randn(300, outputs, dtype=torch.float64, device=device)
+    plain = layer(x)
+    grads = torch.autograd.grad((plain * probe).sum(), (x, *layer.parameters()))
+    layer.fast_backward = True
+    fast = layer(x)
+    assert torch.equal(fast, plain)
+    assert (fast.grad_fn.name() == "_SkinnyWeightGradLinearBackward") == (inputs <= 16)
+    fast_grads = torch.autograd.grad((fast * probe).sum(), (x, *layer.parameters()))
+    for got, want in zip(fast_grads, grads, strict=True):
+        assert torch.allclose(got, want, atol=1e-12)
+    assert set(layer.state_dict()) == set(torch.nn.Linear(inputs, outputs, bias=bias).state_dict())

@@ -229,7 +229,11 @@ def test_bptt_truncates_training_only(graphs, tmp_path, monkeypatch):
 
 def test_bptt_needs_the_fast_protocol_and_a_recurrent_model():
     assert build_config(protocol="fast", model="recurrent", bptt=3).bptt == 3
-    for bad in (dict(model="recurrent"), dict(protocol="fast", model="single"), dict(protocol="fast", model="recurrent", bptt=-1)):
+    for bad in (
+        dict(model="recurrent"),
+        dict(protocol="fast", model="single"),
+        dict(protocol="fast", model="recurrent", bptt=-1),
+    ):
         with pytest.raises(OptionError, match="bptt"):
             build_config(**{"bptt": 3, **bad})
     assert "bptt" not in build_config(protocol="fast").to_dict()  # off: old runs' identity
