@@ -15,6 +15,8 @@
 #                  <name>-fast-seed<k>, so both protocols' runs can share one workspace
 #   EPOCHS=        maximum epochs (paper: 200 with early stopping after 25; fast: the model's preset
 #                  budget unless given)
+#   HISTORY_WARMUP= train --history-warmup for every run (empty: each model's preset); 0 turns the
+#                  recurrent preset's warm-up off
 #   EVERY=10       every K-th target frame (close to the paper's 13,603 training graphs)
 #   SEEDS=0,1,2    seeds of every run (a sweep: <name>-seed<k>); eval reports mean +- std and intervals
 #   WORKERS=2      runs of a sweep side by side (each gets cores / WORKERS threads)
@@ -52,6 +54,7 @@ case $PROTOCOL in
 esac
 train_opts=(--protocol "$PROTOCOL" --every "$EVERY" --dataset interaction --device cpu --seeds "$SEEDS")
 if [ -n "$EPOCHS" ]; then train_opts+=(--epochs "$EPOCHS"); fi
+if [ -n "${HISTORY_WARMUP:-}" ]; then train_opts+=(--history-warmup "$HISTORY_WARMUP"); fi
 if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
 train() { sg -j "$WORKERS" train "$@" "${train_opts[@]}"; }
 # The runs of this protocol whose names match a glob (a paper report leaves out the *-fast-seed<k> runs).

@@ -20,6 +20,8 @@
 #                reports mean +- std over them (the scale run: EVERY=10 SEEDS="0 1 2")
 #   DEVICE=auto  auto | cpu | cuda
 #   WORKERS=1    processes for convert / build-graphs
+#   JOBS=        runs of a SEEDS sweep side by side (sgpred -j); empty = one per usable core
+#   THREADS=     CPU threads per training run (train --threads); empty = sgpred's choice
 #   SGPRED=sgpred  the command to run (e.g. ".venv/bin/sgpred")
 #
 # The split is by scene (recording), seeded, recorded in every run folder; the baselines use the same
@@ -44,11 +46,13 @@ if [ ! -d "$DATA" ]; then
 fi
 
 sg() { $SGPRED -w "$WS" --seed "$SEED" -j "$WORKERS" "$@"; }
-sg_nojobs() { $SGPRED -w "$WS" --seed "$SEED" "$@"; }  # without -j: a sweep picks its own schedule
+# without -j (JOBS empty): a sweep picks its own schedule
+sg_nojobs() { $SGPRED -w "$WS" --seed "$SEED" ${JOBS:+-j "$JOBS"} "$@"; }
 train_opts=(--protocol "$PROTOCOL" --every "$EVERY" --device "$DEVICE" --dataset interaction)
 if [ -n "$EPOCHS" ]; then train_opts+=(--epochs "$EPOCHS"); fi
 if [ -n "${BATCH:-}" ]; then train_opts+=(--batch-size "$BATCH"); fi
 if [ -n "${RESUME:-}" ]; then train_opts+=(--resume); fi
+if [ -n "${THREADS:-}" ]; then train_opts+=(--threads "$THREADS"); fi
 
 # One seed: one model at a time, sgpred's default run names (single, recurrent5, ...-fast, ...).
 train_one() { sg train "$@" "${train_opts[@]}"; }

@@ -173,8 +173,8 @@ def register(spec: ModelSpec, *, replace: bool = False) -> ModelSpec:
 
 
 # the fast presets: a one-frame model's epochs are cheap and it gains from more of them; the recurrent
-# one reaches the paper protocol's final validation L1 in 28 epochs at a peak of 2e-2, its histories
-# growing over the first half (docs/training.md "Protocols")
+# one reaches the paper protocol's accuracy in 28 epochs at a peak of 2e-2, a long history (15 scenes
+# and more, protocols.WARMUP_PRESET_FROM_SEQ) growing over the first half (docs/training.md "Protocols")
 register(ModelSpec("single", "Single Step", "sgpred.models.single:SingleStep", fast_epochs=100))
 register(ModelSpec("recurrent", "Recurrent{seq}", "sgpred.models.recurrent:Recurrent", sequence=True,
                    run_name="recurrent{seq}", fast_epochs=28, fast_lr=2e-2, fast_history_warmup=0.5))  # fmt: skip

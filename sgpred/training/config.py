@@ -25,7 +25,7 @@ from sgpred.options import (
     validate_options,
     valued,
 )
-from sgpred.training.protocols import PROTOCOLS, fast_preset
+from sgpred.training.protocols import PROTOCOLS, WARMUP_PRESET_FROM_SEQ, fast_preset
 from sgpred.training.relations import name_suffix, parse_relations
 from sgpred.workspace import canonical_digest
 
@@ -420,7 +420,11 @@ class TrainConfig:
         0.0,
         "--protocol fast, recurrent models: the share of the budget over which a training sample's "
         "history grows from its latest scene to all of --seq (cheaper epochs; validation always sees "
-        "the whole history); 0: off (unless given, the model's: " + _fast_presets("history_warmup") + ")",
+        "the whole history); 0: off (unless given, the model's for samples of "
+        + str(WARMUP_PRESET_FROM_SEQ)
+        + " scenes or more: "
+        + _fast_presets("history_warmup")
+        + "; else 0)",
         panel=OPTIMISATION_PANEL,
         minimum=0.0,
         maximum=1.0,
@@ -674,14 +678,16 @@ def build_config(
         values["seq_seconds"] = None  # a base's record is of its own seq; resolved() records this one's
     given = {k for k, v in values.items() if v != _DEFAULTS.get(k)}  # a base's own values
     given |= set(origins) | {k for k, v in overrides.items() if v is not None}
-    return with_protocol_preset(TrainConfig(**values), given).resolved(origins, graphs)
+    return with_protocol_preset(TrainConfig(**values).resolved(origins, graphs), given)
 
 
 def with_protocol_preset(cfg: TrainConfig, given: set[str]) -> TrainConfig:
-    """``cfg`` with its protocol's preset (``fast``: its model's) in the options not in ``given``."""
+    """Resolved ``cfg`` with its protocol's preset (``fast``: its model's, for its ``seq`` in scenes) in
+    the options not in ``given``."""
     if cfg.protocol != "fast":
         return cfg
-    return replace(cfg, **{k: v for k, v in fast_preset(cfg.model).items() if k not in given})
+    preset = fast_preset(cfg.model, cfg.seq if isinstance(cfg.seq, int) else None)
+    return replace(cfg, **{k: v for k, v in preset.items() if k not in given})
 
 
 _DEFAULTS = asdict(TrainConfig())

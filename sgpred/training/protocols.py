@@ -38,11 +38,21 @@ PROTOCOLS = ("paper", "fast")
 FAST_WARMUP = 0.3  # share of the steps spent warming up
 
 
-def fast_preset(model: str) -> dict[str, Any]:
-    """The options a fast run of ``model`` takes where the user gave none: its registry entry's budget,
-    peak rate and history warm-up (sgpred.models.ModelSpec)."""
+# The preset's history warm-up applies to samples of at least this many scenes. Measured at scale
+# (interaction-full, 28 epochs at 2e-2, three seeds, test L1 with / without W = 0.5): Recurrent15 0.095 /
+# (30 epochs) 0.094, Recurrent10 0.105 / 0.100, Recurrent5 0.136 / 0.129: it saves the most where the
+# history is long and costs accuracy where it is short (docs/training.md "Protocols").
+WARMUP_PRESET_FROM_SEQ = 15
+
+
+def fast_preset(model: str, seq: int | None = None) -> dict[str, Any]:
+    """The options a fast run of ``model`` over ``seq`` scenes takes where the user gave none: its
+    registry entry's budget, peak rate and history warm-up (sgpred.models.ModelSpec; the warm-up from
+    WARMUP_PRESET_FROM_SEQ scenes on, else 0)."""
     spec = get_model(model)
-    return {"epochs": spec.fast_epochs, "lr": spec.fast_lr, "history_warmup": spec.fast_history_warmup}
+    long = seq is not None and seq >= WARMUP_PRESET_FROM_SEQ
+    warmup = spec.fast_history_warmup if long else 0.0
+    return {"epochs": spec.fast_epochs, "lr": spec.fast_lr, "history_warmup": warmup}
 
 
 def per_batch(protocol: str) -> bool:

@@ -55,15 +55,21 @@ def test_an_explicit_paper_protocol_is_todays_run_bit_for_bit(graphs, tmp_path, 
 
 
 @pytest.mark.parametrize(
-    ("model", "preset"),
-    [("single", (100, 1e-2, 0.0)), ("recurrent", (28, 2e-2, 0.5))],
-    ids=["single", "recurrent"],
+    ("model", "seq", "preset"),
+    [
+        ("single", None, (100, 1e-2, 0.0)),
+        ("recurrent", 10, (28, 2e-2, 0.0)),  # a short history: no warm-up
+        ("recurrent", 15, (28, 2e-2, 0.5)),  # from WARMUP_PRESET_FROM_SEQ scenes on
+    ],
+    ids=["single", "recurrent10", "recurrent15"],
 )
-def test_fast_takes_its_models_preset_where_the_user_gave_nothing(model, preset):
-    cfg = build_config(protocol="fast", model=model)
-    assert (cfg.epochs, cfg.lr, cfg.history_warmup) == preset == tuple(fast_preset(model).values())
-    given = build_config(protocol="fast", model=model, epochs=200, lr=1e-3, history_warmup=0)  # given win
-    assert (given.epochs, given.lr, given.history_warmup) == (200, 1e-3, 0)
+def test_fast_takes_its_models_preset_where_the_user_gave_nothing(model, seq, preset):
+    kw = {"model": model, **({"seq": seq} if seq else {})}
+    cfg = build_config(protocol="fast", **kw)
+    assert (cfg.epochs, cfg.lr, cfg.history_warmup) == preset == tuple(fast_preset(model, seq).values())
+    warmup = 0.25 if seq else 0.0  # a one-frame model takes none
+    given = build_config(protocol="fast", epochs=200, lr=1e-3, history_warmup=warmup, **kw)  # given win
+    assert (given.epochs, given.lr, given.history_warmup) == (200, 1e-3, warmup)
 
 
 def test_a_registered_models_fast_preset_comes_from_its_registry_entry(monkeypatch):
