@@ -40,8 +40,8 @@ FAST_WARMUP = 0.3  # share of the steps spent warming up
 
 # The preset's history warm-up applies to samples of at least this many scenes. Measured at scale
 # (interaction-full, 28 epochs at 2e-2, three seeds, test L1 with / without W = 0.5): Recurrent15 0.095 /
-# (30 epochs) 0.094, Recurrent10 0.105 / 0.100, Recurrent5 0.136 / 0.129: it saves the most where the
-# history is long and costs accuracy where it is short (docs/training.md "Protocols").
+# (30 epochs, before the fast kernels) 0.094, Recurrent10 0.105 / 0.101, Recurrent5 0.136 / 0.130: it
+# saves the most where the history is long and costs accuracy where it is short (docs/training.md).
 WARMUP_PRESET_FROM_SEQ = 15
 
 
